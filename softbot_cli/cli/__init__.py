@@ -1,0 +1,1 @@
+"""Command-line interface: one typer module per command group. The CLI parses and delegates."""

@@ -1,0 +1,1 @@
+"""Plants: what produces the measured position (virtual rig, reduced rig, real hardware)."""
