@@ -1,0 +1,62 @@
+"""Sparse assembly over a fixed pattern: element blocks are scattered with one bincount.
+
+The CSR pattern of the free dofs is computed once from every field's connectivity; each later
+assembly only recomputes the data array.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import NDArray
+
+
+def element_dofs(conn: NDArray[np.int64]) -> NDArray[np.int64]:
+    """(E, n_loc) node indices -> (E, 3 n_loc) dof indices (node-major, xyz)."""
+    return (3 * conn[:, :, None] + np.arange(3)).reshape(len(conn), -1)
+
+
+class Assembler:
+    def __init__(self, n_nodes: int, fixed_nodes: NDArray[np.int64], conns: list[NDArray[np.int64]]):
+        self.n_dofs = 3 * n_nodes
+        free = np.ones(self.n_dofs, dtype=bool)
+        free[element_dofs(np.asarray(fixed_nodes).reshape(-1, 1)).ravel()] = False
+        self.free = np.flatnonzero(free)
+        self.n_free = len(self.free)
+        dof_to_free = -np.ones(self.n_dofs, dtype=np.int64)
+        dof_to_free[self.free] = np.arange(self.n_free)
+        self.dof_to_free = dof_to_free
+        self.conns = conns
+        keys = []
+        for c in conns:
+            d = dof_to_free[element_dofs(c)]  # (E, m)
+            r = np.repeat(d, d.shape[1], axis=1).ravel()
+            col = np.tile(d, (1, d.shape[1])).ravel()
+            k = np.where((r >= 0) & (col >= 0), r * self.n_free + col, -1)
+            keys.append(k)
+        allk = np.concatenate(keys)
+        valid = allk >= 0
+        uniq, inv = np.unique(allk[valid], return_inverse=True)
+        self.nnz = len(uniq)
+        scatter = np.full(len(allk), self.nnz, dtype=np.int64)  # invalid -> dummy slot
+        scatter[valid] = inv
+        self.scatter = scatter
+        self.indices = (uniq % self.n_free).astype(np.int32)
+        rows = uniq // self.n_free
+        self.indptr = np.zeros(self.n_free + 1, dtype=np.int32)
+        np.cumsum(np.bincount(rows, minlength=self.n_free), out=self.indptr[1:])
+
+    def vector(self, locals_: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+        """Sum element vectors (E, n_loc, 3) of each field into a nodal array (N, 3)."""
+        out = np.zeros(self.n_dofs)
+        for c, f in zip(self.conns, locals_):
+            if f is not None:
+                out += np.bincount(element_dofs(c).ravel(), weights=f.ravel(), minlength=self.n_dofs)
+        return out.reshape(-1, 3)
+
+    def matrix(self, blocks: list[NDArray[np.float64] | None]) -> sp.csr_matrix:
+        """Sum element matrices (E, m, m) of each field into the free-dof CSR matrix."""
+        w = np.concatenate([b.ravel() if b is not None else np.zeros(len(c) * (3 * c.shape[1]) ** 2)
+                            for c, b in zip(self.conns, blocks)])
+        data = np.bincount(self.scatter, weights=w, minlength=self.nnz + 1)[: self.nnz]
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_free, self.n_free))

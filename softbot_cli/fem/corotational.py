@@ -1,0 +1,57 @@
+"""Corotational linear elasticity (SOFA TetrahedronFEMForceField, method 'polar').
+
+Per element: F = R U (polar decomposition), corotated displacement u = Rᵀ x_e − X_e,
+internal force f = R K0 u, tangent R K0 Rᵀ (the usual approximation that drops ∂R/∂x; it is
+exact for rigid motions and in the small-strain limit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .tet import TetRest, deformation_gradient, isotropic_stiffness, lame
+
+
+def polar_rotation(F: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation factor R of F = R U for a batch (M, 3, 3), by SVD with reflection fix."""
+    U, _, Vt = np.linalg.svd(F)
+    R = U @ Vt
+    neg = np.linalg.det(R) < 0
+    if np.any(neg):
+        U[neg, :, 2] *= -1
+        R[neg] = U[neg] @ Vt[neg]
+    return R
+
+
+def block_rotate(R: NDArray[np.float64], K0: NDArray[np.float64]) -> NDArray[np.float64]:
+    """R_e K0 R_eᵀ with R_e = diag(R, R, R, R): (M, 12, 12)."""
+    M = len(R)
+    K = K0.reshape(M, 4, 3, 4, 3)
+    K = np.einsum("mij,majbk,mlk->maibl", R, K, R, optimize=True)
+    return K.reshape(M, 12, 12)
+
+
+@dataclass
+class Corotational:
+    rest: TetRest
+    young: float  # N/mm²
+    poisson: float
+
+    def __post_init__(self) -> None:
+        mu, lam = lame(self.young, self.poisson)
+        self.K0 = isotropic_stiffness(self.rest.grad, self.rest.volume, mu, lam)
+
+    def force(self, x_elem: NDArray[np.float64], with_stiffness: bool = True):
+        """Element forces (M, 4, 3) and, optionally, tangents (M, 12, 12)."""
+        F = deformation_gradient(x_elem, self.rest.grad)
+        R = polar_rotation(F)
+        M = len(R)
+        u = np.einsum("mji,maj->mai", R, x_elem) - self.rest.rest  # Rᵀ x − X
+        fl = np.einsum("mpq,mq->mp", self.K0, u.reshape(M, 12)).reshape(M, 4, 3)
+        f = np.einsum("mij,maj->mai", R, fl)
+        if not with_stiffness:
+            return f, None
+        return f, block_rotate(R, self.K0)

@@ -1,0 +1,59 @@
+"""Linear tetrahedra: rest shape-function gradients, volumes, deformation gradients."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass(frozen=True)
+class TetRest:
+    """Rest data of all linear tetrahedra.
+
+    grad: (M, 4, 3) ∂N_a/∂X (constant per element); volume: (M,) mm³.
+    """
+
+    grad: NDArray[np.float64]
+    volume: NDArray[np.float64]
+    rest: NDArray[np.float64]  # (M, 4, 3) rest node positions
+
+
+def tet_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
+    X = nodes[tets]  # (M,4,3)
+    Dm = np.swapaxes(X[:, 1:] - X[:, :1], 1, 2)  # columns X_a - X_0
+    det = np.linalg.det(Dm)
+    if np.any(det <= 0):
+        raise ValueError(f"{int(np.sum(det <= 0))} tetrahedra have non-positive volume")
+    Dinv = np.linalg.inv(Dm)  # rows: ∂N_a/∂X for a = 1..3
+    grad = np.empty((len(tets), 4, 3))
+    grad[:, 1:] = Dinv
+    grad[:, 0] = -Dinv.sum(axis=1)
+    return TetRest(grad=grad, volume=det / 6.0, rest=X)
+
+
+def deformation_gradient(x_elem: NDArray[np.float64], grad: NDArray[np.float64]) -> NDArray[np.float64]:
+    """F = Σ_a x_a ⊗ ∂N_a/∂X, (M, 3, 3) from element node positions (M, 4, 3)."""
+    return np.einsum("mai,maj->mij", x_elem, grad)
+
+
+def lame(young: float, poisson: float) -> tuple[float, float]:
+    """(μ, λ) from Young's modulus and Poisson's ratio."""
+    mu = young / (2.0 * (1.0 + poisson))
+    lam = young * poisson / ((1.0 + poisson) * (1.0 - 2.0 * poisson))
+    return mu, lam
+
+
+def isotropic_stiffness(grad: NDArray[np.float64], volume: NDArray[np.float64], mu: float,
+                        lam: float) -> NDArray[np.float64]:
+    """Small-strain element stiffness K0 (M, 12, 12), dof order (node a, component i).
+
+    K0[a i, b k] = V (μ δ_ik ∇N_a·∇N_b + μ ∂_k N_a ∂_i N_b + λ ∂_i N_a ∂_k N_b).
+    """
+    M = len(volume)
+    dd = np.einsum("maj,mbj->mab", grad, grad)
+    K = np.einsum("mab,ik->maibk", mu * dd, np.eye(3))
+    K += mu * np.einsum("mbi,mak->maibk", grad, grad)
+    K += lam * np.einsum("mai,mbk->maibk", grad, grad)
+    return (K * volume[:, None, None, None, None]).reshape(M, 12, 12)

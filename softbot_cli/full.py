@@ -1,0 +1,74 @@
+"""The full FEM model: every mesh node free (but the clamp), fiber springs, solved in x."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from . import linsolve
+from .effectors import observers
+from .fem.assembly import Assembler
+from .fem.system import ForceSystem, MechanicsConfig
+from .mesh import TetMesh
+from .solve import newton
+
+
+@dataclass
+class StaticResult:
+    x: NDArray[np.float64]  # (N, 3) nodal positions
+    tip: NDArray[np.float64]
+    middle: NDArray[np.float64] | None
+    iterations: int
+    residual: float
+    tolerance: float
+    converged: bool
+    seconds: float
+
+
+class FullModel:
+    """Static equilibrium Σ g(x) = 0 on the free dofs, warm-started from the last solution."""
+
+    def __init__(self, mesh: TetMesh, config: MechanicsConfig = MechanicsConfig(), solver: str = "auto"):
+        self.mesh = mesh
+        self.config = config
+        self.system = ForceSystem(mesh, config, fibers=True)
+        self.assembler = Assembler(mesh.n_nodes, mesh.fixed, self.system.conns)
+        self.observers = observers(mesh)
+        self.solver = linsolve.resolve(solver)
+        self.x = mesh.nodes.copy()
+        self.factorizations = 0
+
+    def evaluate(self, x: NDArray[np.float64]):
+        loc = self.system.local(x)
+        g = self.assembler.vector([f for f, _ in loc]) - self.system.weights
+        K = self.assembler.matrix([k for _, k in loc])
+        return -g.ravel()[self.assembler.free], K
+
+    def _step(self, K, r):
+        self.factorizations += 1
+        return linsolve.factorize(K, self.solver)(r)
+
+    def _retract(self, x, d):
+        out = x.copy().ravel()
+        out[self.assembler.free] += d
+        return out.reshape(-1, 3)
+
+    def tolerance(self) -> float:
+        return self.config.rtol * max(self.system.load_norm(), 1e-12)
+
+    def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        t0 = time.perf_counter()
+        self.system.set_pressures(np.asarray(pressures_kpa, float))
+        x0 = self.x if warm_start else self.mesh.nodes.copy()
+        tol = self.tolerance()
+        res = newton(x0, self.evaluate, self._step, self._retract, tol, self.config.max_iterations)
+        self.x = res.state
+        mid = self.observers.get("middle")
+        return StaticResult(res.state, self.observers["tip"](res.state), mid(res.state) if mid else None,
+                            res.iterations, res.residual, tol, res.converged, time.perf_counter() - t0)
+
+    def reset(self) -> None:
+        self.x = self.mesh.nodes.copy()
