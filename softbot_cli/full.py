@@ -57,7 +57,9 @@ class FullModel:
         return out.reshape(-1, 3)
 
     def tolerance(self) -> float:
-        return self.config.rtol * max(self.system.load_norm(), 1e-12)
+        """rtol · ‖external load at rest‖₂ on the free dofs."""
+        load = self.system.external_load(self.mesh.nodes).ravel()[self.assembler.free]
+        return self.config.rtol * max(float(np.linalg.norm(load)), 1e-12)
 
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
         t0 = time.perf_counter()

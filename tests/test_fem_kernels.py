@@ -195,3 +195,17 @@ def test_cavity_gradient_and_hessian_match_finite_differences():
     pressure = cavity.CavityPressure(np.full(len(tris), 0.2))
     _, H = pressure.force(x[tris])
     assert np.allclose(H, fd_tangent(pressure, x[tris]), atol=1e-8)
+
+
+def test_corotational_consistent_tangent_matches_finite_differences(mesh):
+    X, tets = mesh
+    rng = np.random.default_rng(9)
+    Q = random_rotation(rng)
+    x = (perturbed(X, rng, 0.08) @ Q.T)[tets]  # finite strain and a large rotation
+    mat = Corotational(tet_rest(X, tets), E, NU)
+    _, K = mat.force(x)
+    Kfd = fd_tangent(mat, x)
+    assert np.allclose(K, Kfd, rtol=1e-5, atol=1e-7 * np.abs(K).max())
+    # the approximate tangent R K0 Rᵀ differs from it away from the small-strain limit
+    _, Kapprox = Corotational(mat.rest, E, NU, tangent="approximate").force(x)
+    assert np.abs(Kapprox - Kfd).max() > 1e-3 * np.abs(K).max()

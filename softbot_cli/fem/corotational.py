@@ -1,8 +1,15 @@
 """Corotational linear elasticity (SOFA TetrahedronFEMForceField, method 'polar').
 
-Per element: F = R U (polar decomposition), corotated displacement u = Rᵀ x_e − X_e,
-internal force f = R K0 u, tangent R K0 Rᵀ (the usual approximation that drops ∂R/∂x; it is
-exact for rigid motions and in the small-strain limit).
+Per element: F = R S (polar decomposition), corotated displacement u = Rᵀ x_e − X_e,
+internal force f = R K0 u.
+
+Tangent: `tangent="approximate"` is SOFA's R K0 Rᵀ, which drops ∂R/∂x. It is exact for rigid motions
+and in the small-strain limit, but it misses the stress stiffness of the highly stressed chamber
+walls: measured on the robot, Newton then converges only linearly (ratio ≈ 0.5 at 20 kPa) and stalls
+from 50 kPa on. The default `"consistent"` tangent adds the rotation derivative
+δR = R [w]^, w = (tr(S) I − S)⁻¹ vee(Rᵀ δF − δFᵀ R), giving
+K_ac = R (K0_ac + Q_a A⁻¹ [∇N_c]^) Rᵀ, Q_a = −[(K0 u)_a]^ + Σ_b K0_ab [Rᵀ x_b]^, A = tr(S) I − S.
+It is not symmetric in general (the corotational force is not a potential force).
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from .cavity import hat
 from .tet import TetRest, deformation_gradient, isotropic_stiffness, lame
 
 
@@ -39,6 +47,7 @@ class Corotational:
     rest: TetRest
     young: float  # N/mm²
     poisson: float
+    tangent: str = "consistent"  # or "approximate" (R K0 Rᵀ)
 
     def __post_init__(self) -> None:
         mu, lam = lame(self.young, self.poisson)
@@ -54,4 +63,15 @@ class Corotational:
         f = np.einsum("mij,maj->mai", R, fl)
         if not with_stiffness:
             return f, None
-        return f, block_rotate(R, self.K0)
+        if self.tangent == "approximate":
+            return f, block_rotate(R, self.K0)
+        S = np.einsum("mji,mjk->mik", R, F)
+        A = np.einsum("m,ij->mij", np.trace(S, axis1=1, axis2=2), np.eye(3)) - S
+        Ainv = np.linalg.inv(A)
+        y = np.einsum("mji,maj->mai", R, x_elem)
+        K0 = self.K0.reshape(M, 4, 3, 4, 3)
+        Q = -hat(fl) + np.einsum("maibj,mbjk->maik", K0, hat(y), optimize=True)
+        G = hat(self.rest.grad)
+        Kb = K0 + np.einsum("maij,mjk,mckl->maicl", Q, Ainv, G, optimize=True)
+        K = np.einsum("mij,majbk,mlk->maibl", R, Kb, R, optimize=True)
+        return f, K.reshape(M, 12, 12)

@@ -113,15 +113,13 @@ class ForceSystem:
         """Element forces of the material alone (∝ E): used by the calibration's ∂g/∂E."""
         return self.material.force(x[self.mesh.tets], False)[0]
 
-    def load_norm(self) -> float:
-        """‖external load‖₂ at rest (pressure + gravity): the scale of the residual tolerance."""
-        f = -self.pressure.force(self.mesh.nodes[self.triangles], False)[0]
-        fp = np.zeros(self.mesh.n_dofs)
-        fp[:] = np.bincount((3 * self.triangles[:, :, None] + np.arange(3)).ravel(), weights=f.ravel(),
-                            minlength=self.mesh.n_dofs)
-        total = fp.reshape(-1, 3) + self.weights
-        total[self.mesh.fixed] = 0.0
-        return float(np.linalg.norm(total))
+    def external_load(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Nodal external load (N, 3) at positions x: pressure p ∂V/∂x plus weights (the scale of the
+        residual tolerance)."""
+        f = -self.pressure.force(x[self.triangles], False)[0]
+        dofs = (3 * self.triangles[:, :, None] + np.arange(3)).ravel()
+        fp = np.bincount(dofs, weights=f.ravel(), minlength=self.mesh.n_dofs).reshape(-1, 3)
+        return fp + self.weights
 
     # --- cavity geometry (one place for V and dV/dx, shared with the inverse problem) ------
     def pair_volumes(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
