@@ -468,6 +468,9 @@ def _scan_records(data: bytes, name: str) -> _Scan:
                 take(breakup_chunk(chunk, validate_crc=True))
             elif opcode == Opcode.FOOTER:
                 scan.footer = True
+                if data[body_start + length : body_start + length + len(MCAP_MAGIC)] != MCAP_MAGIC:
+                    scan.truncated = True
+                    scan.problems.append("file ends inside the closing MCAP magic (cut short after the footer)")
                 break
         except Exception as e:  # any decoding failure: the record's content is damaged
             scan.problems.append(f"skipped a damaged {Opcode(opcode).name.lower()} record at byte {pos} ({type(e).__name__})")
