@@ -312,8 +312,7 @@ def _polish(P: Array, q: Array, lo: Array, hi: Array, upper: NDArray[np.bool_],
     """Exact solution for a guessed active set: fix those variables on their bounds, solve
     P_FF x_F = −(q_F + P_FB x_B) for the rest; None unless the result satisfies the KKT
     conditions (feasible, free gradient ≈ 0, multipliers of the fixed bounds non-negative)."""
-    upper = upper & ~lower | (upper & lower & (hi - lo <= 0))
-    lower = lower & ~upper
+    lower = lower & ~upper  # both flagged only for a collapsed box (lo = hi): either will do
     fixed = upper | lower
     x = np.where(upper, hi, lo).astype(float)
     free = ~fixed
