@@ -1,0 +1,17 @@
+"""Beam-reduced model (paper §III-A, SPEC §5): rotations and the beam mapping x = A(q), J = ∂A/∂q."""
+
+from .beam import BeamMapping, BeamState
+from .rotations import exp_so3, hat, left_jacobian, log_so3, right_jacobian, right_jacobian_inv, slerp, vee
+
+__all__ = [
+    "BeamMapping",
+    "BeamState",
+    "exp_so3",
+    "hat",
+    "left_jacobian",
+    "log_so3",
+    "right_jacobian",
+    "right_jacobian_inv",
+    "slerp",
+    "vee",
+]
