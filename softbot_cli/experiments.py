@@ -43,7 +43,7 @@ from numpy.typing import NDArray
 
 import softbot_cli
 
-from .config import check, from_dict, load_yaml
+from .config import check, from_dict, load_yaml, to_dict
 from .control import OpenLoop, PIController, PIGains
 from .errors import UserError
 from .inverse import QPSettings
@@ -254,6 +254,11 @@ def experiment_from_dict(data: dict[str, Any] | None, where: str = "config",
     protocol = from_dict(PROTOCOLS[name], data.get("protocol"), where, prefix="protocol")
     controller = from_dict(ControllerConfig, data.get("controller"), where, prefix="controller")
     return ExperimentFile(name, protocol, controller, where)  # type: ignore[arg-type]
+
+
+def experiment_to_dict(ef: ExperimentFile) -> dict[str, Any]:
+    """Plain data in the file format (for /meta logs and sweeps); experiment_from_dict inverts it."""
+    return {"experiment": ef.experiment, "protocol": to_dict(ef.protocol), "controller": to_dict(ef.controller)}
 
 
 def load_experiment(name_or_path: str | Path, experiment: str | None = None) -> ExperimentFile:

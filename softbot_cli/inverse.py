@@ -214,8 +214,8 @@ def _clarabel_solve(P: Array, q: Array, lo: Array, hi: Array
     try:
         solver = clarabel.DefaultSolver(Ps, q, A, b, [clarabel.NonnegativeConeT(2 * n)], st)
         sol = solver.solve()
-    except BaseException as e:  # noqa: BLE001 - any solver failure means: use the fallback
-        if isinstance(e, (KeyboardInterrupt, SystemExit)):
+    except BaseException as e:  # noqa: BLE001 - pyo3 panics derive from BaseException
+        if isinstance(e, (KeyboardInterrupt, SystemExit, GeneratorExit)):
             raise
         return None, None, f"error: {type(e).__name__}", 0
     status = str(sol.status)
@@ -255,11 +255,12 @@ def active_set_box_qp(P: Array, q: Array, lo: Array, hi: Array, x0: Array | None
                       max_iter: int = 200) -> tuple[Array, int, bool]:
     """Box-constrained convex QP by projected Newton (Bertsekas) with a projected-gradient safeguard.
 
-    Each iteration fixes the binding set B (x on a bound with the gradient pushing outward), takes
-    the Newton step d_F = −P_FF⁺ g_F on the free variables (least squares if P_FF is singular),
-    and searches along the projection arc x(t) = clip(x + t d) with Armijo backtracking; if the
-    Newton direction is not a descent direction a projected-gradient step of length 1/L
-    (L = ‖P‖_F ≥ ‖P‖₂) is used instead. Stops when the projected gradient
+    Each iteration splits the variables into the ε-active set B (within ε_k = min(1e-3·scale, w_k)
+    of a bound with the gradient pushing outward, w_k the projected-gradient norm), which take a
+    diagonally scaled gradient step −g_i/P_ii, and the free set F, which takes the Newton step
+    d_F = −P_FF⁺ g_F (least squares if P_FF is singular); it then searches along the projection
+    arc x(t) = clip(x + t d) with Armijo backtracking. If d is not a descent direction, or the
+    search fails, a projected-gradient step of length 1/L (L = ‖P‖_F ≥ ‖P‖₂) is used instead. Stops when the projected gradient
     ‖x − clip(x − g/L)‖ ≤ 1e-10·max|bound| or no step decreases the objective beyond round-off.
     Returns (x, iterations, converged).
     """

@@ -13,7 +13,7 @@ from softbot_cli.control import OpenLoop, PIController
 from softbot_cli.errors import UserError
 from softbot_cli.experiments import (
     Exp1Config, Exp2Config, Exp3Config, TrajectorySpec, count_steps, default_experiment,
-    experiment_from_dict, lap_points, load_experiment, make_controller, targets,
+    experiment_from_dict, experiment_to_dict, lap_points, load_experiment, make_controller, targets,
 )
 
 PAPER = yaml.safe_load((Path("/work/shared/reference/paper-results.yaml")).read_text()) \
@@ -39,6 +39,15 @@ def test_repository_files_spell_out_the_defaults(name):
     assert set(raw["protocol"]) == {k for k in vars(d.protocol)}
     assert set(raw["controller"]["qp"]) == set(vars(d.controller.qp))
     assert set(raw["controller"]["gains"]) == set(vars(d.controller.gains))
+
+
+@pytest.mark.parametrize("name", ["exp1", "exp2", "exp3"])
+def test_plain_data_round_trip(name):
+    f = load_experiment(name)
+    d = experiment_to_dict(f)
+    assert yaml.safe_load(yaml.safe_dump(d)) == d  # plain data only
+    g = experiment_from_dict(d, "round-trip")
+    assert g.experiment == name and g.protocol == f.protocol and g.controller == f.controller
 
 
 def test_missing_folder_falls_back_to_defaults(monkeypatch, tmp_path):
