@@ -23,7 +23,8 @@ would leave only the header. `LogWriter.flush()` (call it once per control step)
 in progress — one small zstd chunk per step, still indexed for Foxglove — and flushes the file
 object, so a SIGKILL loses at most the step being written. ``fsync=True`` additionally forces the
 bytes to the disk at each flush (protects against a power cut / OS crash, not needed against a
-killed process; it costs about a millisecond per step on a local SSD, more on network disks).
+killed process; measured 2.7 ms per step on an ext4 VM disk against 0.16 ms without; a hardware run
+may want it, simulated runs do not need it).
 
 Reading (`read_log`) parses the MCAP record framing itself (the record bodies with mcap's record
 classes), so it knows the byte offset of every record: a file cut short (no footer, or a partial

@@ -5,8 +5,9 @@ Definitions (all in mm):
 - Tip error: Euclidean 3D distance between the measured and the desired tip at a step, over the
   *scored* steps only (``/desired.scored``; the lead-in is not scored). A step without a
   ``/measured`` message (tracker missed) is left out and counted in a warning.
-- True tip error (virtual plants, which log ``/truth``): the noise-free tip vs desired, the same
-  steps. It shows how much of the measured error is tracker noise.
+- True tip error (virtual plants, which log ``/truth``): the noise-free tip vs desired over the
+  scored steps that have a ``/truth`` sample (also those the tracker missed). Beside the measured
+  error it shows how much of it is tracker noise.
 - Middle error (exp3, two modules): measured middle vs *simulated* middle — the controller's
   model prediction of the junction — because the protocol gives no desired middle. It measures
   how well the model predicts the shape, not how well the middle is controlled.
@@ -714,15 +715,16 @@ def tracking_tables(rows: list[dict[str, Any]]) -> list[Table]:
         body = [[
             r["trajectory"], r["loop"], QUANTITIES[r["quantity"]], str(r["n"]), _f(r["median"]), _f(r["p25"]), _f(r["p75"]),
             _f(r["max_non_outlier"]), str(r["outliers"]), _f(r["max"]), _f(r["paper_median"], 1),
+            _f(r["paper_max_non_outlier"], 1),
         ] for r in group]
         note = ("tip: measured vs desired tip; (true): the noise-free /truth instead of the tracker. "
-                "Pooled over the runs of each row. Paper: the paper's median tip error.")
+                "Pooled over the runs of each row. Paper: the paper's median tip error (and its maximum non-outlier, given for C30/C40 open loop).")
         if exp == "exp3":
             note += (" middle vs model: measured middle vs the model's simulated middle (there is no desired middle),"
                      " i.e. how well the model predicts the junction.")
         tables.append(Table(f"{EXPERIMENT_TITLES.get(exp, exp)}, {plant} plant: error (mm)",
                             ["trajectory", "loop", "error", "n", "median", "p25", "p75", "max non-outlier", "outliers",
-                             "max", "paper median"], body, note))
+                             "max", "paper median", "paper max non-outlier"], body, note))
     return tables
 
 
