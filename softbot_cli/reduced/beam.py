@@ -249,8 +249,9 @@ def _geometric_blocks(seg: _Segments, k: IntArray, s: FloatArray, r: FloatArray,
     m = _cross(pf.u, f)
     dm = _cross(f, _cross(pf.u, d_omega))
     v = _matvec(RkT, m)
-    dv = _matmul(RkT, dm)
-    dv[:, 0:3] += _matmul(RkT, _hat(m))
+    dm_a = dm.copy()
+    dm_a[:, 0:3] += _hat(m)
+    dv = _matmul(RkT, dm_a)  # R_kᵀ (dm + [m]^ a)
     alpha, beta = pf.alpha, pf.beta
     da, db = coef_dalpha_over_theta(pf.theta), coef_dbeta_over_theta(pf.theta)
     z = _poly_apply(pf.psi, -alpha, beta, v)
