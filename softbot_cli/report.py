@@ -31,6 +31,7 @@ from __future__ import annotations
 import base64
 import html
 import math
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
@@ -52,6 +53,8 @@ QUANTITIES = {
     "middle": "middle vs model",
     "middle_true": "middle vs model (true)",
 }
+# Panel / row order of the paper's figures (Fig. 8: R20, R30, C30, C40; Fig. 10: C80, R60).
+TRAJECTORY_ORDER = ("R20", "R30", "C30", "C40", "C80", "R60", "points")
 EXPERIMENT_TITLES = {
     "exp1": "Experiment 1 — point-to-point (one module)",
     "exp2": "Experiment 2 — trajectory tracking (one module)",
@@ -208,6 +211,10 @@ def _loop_order(loop: str) -> int:
     return LOOPS.index(loop) if loop in LOOPS else len(LOOPS)
 
 
+def _traj_order(name: str) -> tuple[int, str]:
+    return (TRAJECTORY_ORDER.index(name) if name in TRAJECTORY_ORDER else len(TRAJECTORY_ORDER), name)
+
+
 def tracking_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
     """Exp 2/3 (and any non-exp1 run): statistics per plant × trajectory × loop × quantity."""
     cells: dict[tuple[str, str, str, str], list[RunData]] = {}
@@ -218,7 +225,7 @@ def tracking_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
             if r.mask(traj).any():
                 cells.setdefault((r.experiment, r.plant, traj, r.loop), []).append(r)
     rows = []
-    for (exp, plant, traj, loop), members in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2], _loop_order(kv[0][3]))):
+    for (exp, plant, traj, loop), members in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1], _traj_order(kv[0][2]), _loop_order(kv[0][3]))):
         for q in QUANTITIES:
             if q != "tip" and not any(r.has(q) for r in members):
                 continue
@@ -481,7 +488,9 @@ def fig_boxplots(members: Sequence[RunData], trajectories: list[str], quantities
                 colors.append(_loop_color(loop))
                 papers.append(paper_median(members[0].experiment, traj, loop) if q == "tip" else None)
             if data:
-                bp = ax.boxplot(data, whis=1.5, widths=0.5, sym="+", tick_labels=labels)
+                bp = ax.boxplot(data, whis=1.5, widths=0.5, sym="+")
+                ax.set_xticks(np.arange(1, len(labels) + 1))
+                ax.set_xticklabels(labels)
                 for i, c in enumerate(colors):
                     bp["boxes"][i].set_color(c)
                     for part in ("whiskers", "caps"):
@@ -621,19 +630,25 @@ def fig_error_time(members: Sequence[RunData], trajectories: list[str], title: s
     return fig
 
 
+def _safe(name: str) -> str:
+    """A file-name-safe version of a trajectory / plant name."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", name) or "_"
+
+
 def figures_for(runs: Sequence[RunData], folder: Path) -> list[FigureFile]:
     """Every figure, per experiment × plant."""
     folder.mkdir(parents=True, exist_ok=True)
     out: list[FigureFile] = []
     groups = _group([r for r in runs if r.scored.any()], lambda r: (r.experiment, r.plant))
     for (exp, plant), members in sorted(groups.items()):
-        stem = f"{exp}-{plant}"
+        stem = _safe(f"{exp}-{plant}")
         label = f"{exp}, {plant} plant"
         trajectories: list[str] = []
         for r in members:
             for tr in r.trajectories():
                 if tr not in trajectories and r.mask(tr).any():
                     trajectories.append(tr)
+        trajectories.sort(key=_traj_order)
         if exp == "exp1":
             out.append(_save(fig_xy_points(members, f"{label}: tip at the end of each hold"), folder, f"{stem}-xy", f"{label}: x-y positions at the end of each hold (paper Fig. 6a)"))
             out.append(_save(fig_point_errors(members, f"{label}: mean tip error per point"), folder, f"{stem}-points", f"{label}: mean tip error per point, open vs closed loop (paper Fig. 6b/c)"))
@@ -644,7 +659,7 @@ def figures_for(runs: Sequence[RunData], folder: Path) -> list[FigureFile]:
         for traj in trajectories:
             fig = fig_pressures(members, traj, f"{label}, {traj}: commanded pressure (open dotted, closed solid)")
             if fig is not None:
-                out.append(_save(fig, folder, f"{stem}-pressure-{traj}", f"{label}, {traj}: commanded pressures, open vs closed loop (paper Fig. 11)"))
+                out.append(_save(fig, folder, f"{stem}-pressure-{_safe(traj)}", f"{label}, {traj}: commanded pressures, open vs closed loop (paper Fig. 11)"))
         out.append(_save(fig_error_time(members, trajectories, f"{label}: tip error over time"), folder, f"{stem}-error-time", f"{label}: tip error over time with lap boundaries"))
     return out
 
