@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from . import linsolve
+from . import KPA, linsolve
 from .effectors import observers
 from .fem.assembly import Assembler
 from .fem.system import ForceSystem, MechanicsConfig
@@ -74,3 +74,21 @@ class FullModel:
 
     def reset(self) -> None:
         self.x = self.mesh.nodes.copy()
+
+    def linearization(self):
+        """W_ea = H_e K⁻¹ H_aᵀ, W_aa = H_a K⁻¹ H_aᵀ at the current equilibrium (mm/kPa, mm³/kPa),
+        with K the full tangent on the free dofs: the same quantities the reduced model gives."""
+        from .reduced.model import Linearization
+
+        _, K = self.evaluate(self.x)
+        solve = linsolve.factorize(K, self.solver)
+        free = self.assembler.free
+        Ha = self.system.pair_volume_gradients(self.x).reshape(self.mesh.n_pairs, -1)[:, free]
+        sol = np.column_stack([solve(h) for h in Ha])  # K⁻¹ H_aᵀ
+        def eff(key):
+            H = self.observers[key].matrix(self.mesh.n_nodes)[:, free]
+            return np.asarray(H @ sol) * KPA
+        mid = self.observers.get("middle")
+        W_aa = Ha @ sol * KPA
+        return Linearization(self.observers["tip"](self.x), mid(self.x) if mid else None, eff("tip"),
+                             eff("middle") if mid else None, 0.5 * (W_aa + W_aa.T))

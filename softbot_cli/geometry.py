@@ -106,8 +106,10 @@ class RobotGeometry:
         return np.asarray(zs)
 
     def breakpoints_z(self) -> list[float]:
-        """z values the mesh layers must contain (bottom, clamp face, chamber ends, junctions, tip)."""
-        zs = {self.z_bottom, 0.0, self.tip_z}
+        """z values the mesh layers must contain: bottom, clamp face, chamber ends, junctions, tip and
+        every beam frame (so each frame carries a rigid layer of nodes and the reduced model's
+        Jacobian has full column rank)."""
+        zs = {self.z_bottom, 0.0, self.tip_z, *self.frame_z().tolist()}
         for m in range(self.n_modules):
             zs.update(self.module_z_range(m))
             zs.update(self.chamber_z_range(m))

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 def element_dofs(conn: NDArray[np.int64]) -> NDArray[np.int64]:
     """(E, n_loc) node indices -> (E, 3 n_loc) dof indices (node-major, xyz)."""
-    return (3 * conn[:, :, None] + np.arange(3)).reshape(len(conn), -1)
+    return (3 * conn[:, :, None] + np.arange(3)).reshape(len(conn), 3 * conn.shape[1])
 
 
 class Assembler:
