@@ -48,6 +48,7 @@ tagging of cavity surfaces. `export_vtu` writes exactly that format, so export â
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import io
 import math
@@ -59,7 +60,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from .config import check
+from .config import ConfigValueError, check
 from .errors import UserError
 from .geometry import RobotGeometry, chamber_centres, slot_centres
 
@@ -136,9 +137,11 @@ class MeshPreset:
 
 # Tuned for the paper geometry; see the final numbers with `softbot build --mesh NAME`.
 PRESETS: dict[str, MeshPreset] = {
-    # tests: ~5k tets per module; the six chamber rings (D_ci/D_co hexagons) set the section floor
-    "coarse": MeshPreset(max_area=1.2, min_angle=25.0, circle_segments=6, dz=8.0),
-    # ~31k tets per module
+    # tests: ~7k tets per module. Its floor: ~200 section triangles (six chambers with D_ci/D_co
+    # hexagon rings, the 0.18 mm gaps between slots and chamber walls) x 13 layers (the layer
+    # planes include every beam frame, 5 mm apart), so dz does not matter below 5 mm here.
+    "coarse": MeshPreset(max_area=2.0, min_angle=25.0, circle_segments=6, dz=5.0),
+    # ~36k tets per module
     "default": MeshPreset(max_area=0.25, min_angle=28.0, circle_segments=12, dz=3.0),
     # convergence check: ~2.5x default's section triangles and 2x its layers (~5x the tets)
     "fine": MeshPreset(max_area=0.1, min_angle=28.0, circle_segments=18, dz=1.5),
@@ -146,13 +149,39 @@ PRESETS: dict[str, MeshPreset] = {
 
 
 def get_preset(preset: str | MeshPreset) -> MeshPreset:
-    """A preset by name (UserError for an unknown name) or the given MeshPreset."""
+    """A MeshPreset from a MeshPreset, a preset name, or a spec 'NAME:key=value,â€¦'.
+
+    The spec form overrides fields of a named preset, e.g. 'default:dz=1.5,circle_segments=16'
+    (NAME may be omitted: ':dz=1.5' means 'default:dz=1.5'). UserError for an unknown name, an
+    unknown key or a bad value."""
     if isinstance(preset, MeshPreset):
         return preset
+    name, sep, spec = preset.partition(":")
+    name = name.strip() or ("default" if sep else name)
+    if name not in PRESETS:
+        raise UserError(f"unknown mesh preset '{preset}' (choose {', '.join(PRESETS)}, or give a mesh file)")
+    if not sep:
+        return PRESETS[name]
+    fields = {f.name: f.type for f in dataclasses.fields(MeshPreset)}
+    changes: dict[str, Any] = {}
+    for item in filter(None, (x.strip() for x in spec.split(","))):
+        key, eq, value = (t.strip() for t in item.partition("="))
+        if not eq or key not in fields:
+            raise UserError(f"mesh preset '{preset}': '{item}' is not key=value with key in {', '.join(fields)}")
+        try:
+            changes[key] = int(value) if key == "circle_segments" else float(value)
+        except ValueError:
+            raise UserError(f"mesh preset '{preset}': {key}: '{value}' is not a number") from None
     try:
-        return PRESETS[preset]
-    except KeyError:
-        raise UserError(f"unknown mesh preset '{preset}' (choose {', '.join(PRESETS)}, or give a mesh file)") from None
+        return dataclasses.replace(PRESETS[name], **changes)
+    except ConfigValueError as e:
+        raise UserError(f"mesh preset '{preset}': {e.key}: {e.message}") from None
+
+
+def is_preset(text: str) -> bool:
+    """True if `text` names a preset or a preset spec (not a file)."""
+    name = text.partition(":")[0].strip()
+    return text in PRESETS or (":" in text and (name in PRESETS or name == "") and "=" in text)
 
 
 # --- geometric kernels ----------------------------------------------------------------------
@@ -481,7 +510,8 @@ def build_mesh(geometry: RobotGeometry, preset: str | MeshPreset = "default") ->
 
 
 def resolve_mesh(modules: int, mesh: str, geometry: RobotGeometry | None = None) -> TetMesh:
-    """The mesh for a `--mesh` argument: a preset name, or a file that meshio reads.
+    """The mesh for a `--mesh` argument: a preset name or spec (see `get_preset`), or a file that
+    meshio reads (a preset name wins over a file of the same name).
 
     `geometry` defaults to the paper robot with `modules` modules. UserError for an unknown preset,
     a missing or bad file, or a geometry whose module count differs from `modules`."""
@@ -491,7 +521,7 @@ def resolve_mesh(modules: int, mesh: str, geometry: RobotGeometry | None = None)
         geometry = RobotGeometry(n_modules=modules)
     elif geometry.n_modules != modules:
         raise UserError(f"geometry has {geometry.n_modules} module(s) but {modules} were asked for")
-    if mesh in PRESETS:
+    if is_preset(mesh):
         return build_mesh(geometry, mesh)
     path = Path(mesh)
     if not path.suffix and not path.exists():

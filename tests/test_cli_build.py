@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import sys
@@ -13,7 +14,7 @@ from typer.testing import CliRunner
 
 from softbot_cli.cli.main import app, main
 from softbot_cli.geometry import RobotGeometry
-from softbot_cli.mesh import build_mesh, load_mesh, tet_volumes
+from softbot_cli.mesh import PRESETS, build_mesh, load_mesh, tet_volumes
 
 runner = CliRunner()
 
@@ -43,6 +44,7 @@ def test_build_json_reports_the_mesh(modules: int) -> None:
     assert data["fibers"] == len(mesh.fibers)
     assert data["fixed_nodes"] == len(mesh.fixed)
     assert data["mesh"] == "coarse" and data["source"] == "preset" and data["export"] is None
+    assert data["preset"] == dataclasses.asdict(PRESETS["coarse"])
     assert 0 < data["quality_min"] <= data["quality_max"] <= 1
     assert abs(data["volume_mm3"] - tet_volumes(mesh.nodes, mesh.tets).sum()) < 1e-6
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from pathlib import Path
 from typing import Annotated, Any, Optional
@@ -9,7 +10,7 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from ..mesh import PRESETS, export_vtu, resolve_mesh, tet_quality, tet_volumes
+from ..mesh import PRESETS, export_vtu, get_preset, is_preset, resolve_mesh, tet_quality, tet_volumes
 from .common import JsonOpt, emit
 
 
@@ -22,7 +23,8 @@ def build_summary(modules: int, mesh: str, export: Path | None) -> dict[str, Any
     result: dict[str, Any] = {
         "modules": modules,
         "mesh": mesh,
-        "source": "preset" if mesh in PRESETS else "file",
+        "source": "preset" if is_preset(mesh) else "file",
+        "preset": dataclasses.asdict(get_preset(mesh)) if is_preset(mesh) else None,
         "nodes": tm.n_nodes,
         "tetrahedra": len(tm.tets),
         "cavities": len(tm.cavities),
@@ -44,6 +46,7 @@ def build_summary(modules: int, mesh: str, export: Path | None) -> dict[str, Any
 def _human(r: dict[str, Any]) -> str:
     rows = [
         ("mesh", f"{r['mesh']} ({r['source']})"),
+        *([("preset", ", ".join(f"{k}={v:g}" for k, v in r["preset"].items()))] if r["preset"] else []),
         ("modules", r["modules"]),
         ("nodes", r["nodes"]),
         ("tetrahedra", r["tetrahedra"]),
@@ -66,7 +69,8 @@ def register(app: typer.Typer) -> None:
     def build(
         modules: Annotated[int, typer.Option("--modules", help="Number of 55 mm modules (1 or 2).")] = 1,
         mesh: Annotated[
-            str, typer.Option("--mesh", help=f"Mesh preset ({', '.join(PRESETS)}) or a tetrahedral mesh file meshio reads.")
+            str, typer.Option("--mesh", help=f"Mesh preset ({', '.join(PRESETS)}), a preset with overrides (e.g. 'default:dz=1.5'), "
+            "or a tetrahedral mesh file meshio reads (cavity triangles tagged by cell data 'chamber').")
         ] = "default",
         export: Annotated[
             Optional[Path], typer.Option("--export", help="Write the rest mesh with cavity triangles (VTU for ParaView).")
