@@ -34,3 +34,21 @@ def make_model(kind: ModelKind, mesh: TetMesh, mechanics: MechanicsConfig, frame
     from .reduced.model import ReducedModel
 
     return ReducedModel(mesh, mechanics, frame_spacing=frame_spacing)
+
+
+def solve_ramped(model, pressures_kpa, max_step_kpa: float = 50.0):
+    """Solve at `pressures_kpa` from the model's current state in load steps of at most
+    `max_step_kpa` (continuation: large single steps make the full model's Newton slow to converge).
+    Returns the last StaticResult with iterations and seconds summed over the steps."""
+    import numpy as np
+
+    start = np.asarray(model.system.pressures_kpa, float).copy()
+    target = np.asarray(pressures_kpa, float)
+    n = max(1, int(np.ceil(np.max(np.abs(target - start)) / max_step_kpa - 1e-9)))
+    iterations, seconds = 0, 0.0
+    for i in range(1, n + 1):
+        res = model.solve(start + (target - start) * (i / n))
+        iterations += res.iterations
+        seconds += res.seconds
+    res.iterations, res.seconds = iterations, seconds
+    return res

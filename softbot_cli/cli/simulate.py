@@ -41,7 +41,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Solve the static equilibrium for the given chamber pressures and print the tip."""
         from ..mesh import export_vtu, resolve_mesh
-        from ..models import make_model, mechanics_for
+        from ..models import make_model, mechanics_for, solve_ramped
         from .. import linsolve
 
         p = parse_pressures(pressure, 3 * modules, max_pressure)
@@ -60,7 +60,7 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--frames: spacing must be in 0.5 … 55 mm, got {frames}")
         mech, source = mechanics_for(model.value, modules, young, material.value, not no_gravity)
         sim = make_model(model.value, m, mech, frame_spacing=frames, solver=solver_name)
-        res = sim.solve(p)
+        res = solve_ramped(sim, p)
         out = {
             "model": model.value, "modules": modules, "material": material.value,
             "young_kpa": mech.young_kpa, "young_source": source, "pressure_kpa": p.tolist(),
