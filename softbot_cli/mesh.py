@@ -425,7 +425,8 @@ def _split_prisms(bottom: NDArray[np.int64], top: NDArray[np.int64]) -> NDArray[
     ])
 
 
-def _quad_split(a_b, b_b, a_t, b_t, a_lt_b):  # type: ignore[no-untyped-def]
+def _quad_split(a_b: NDArray[np.int64], b_b: NDArray[np.int64], a_t: NDArray[np.int64], b_t: NDArray[np.int64],
+                a_lt_b: NDArray[np.bool_]) -> NDArray[np.int64]:
     """Triangles of lateral quads over edges a→b (oriented: normal = (b−a) × ẑ), with the diagonal
     through the smaller index: a_b–b_t when a < b, else b_b–a_t."""
     t1 = np.where(a_lt_b[:, None], np.stack([a_b, b_b, b_t], 1), np.stack([a_b, b_b, a_t], 1))
