@@ -4,7 +4,7 @@
 # The sketch itself is built for the board with the Arduino IDE / arduino-cli (board: Arduino Due
 # (Native USB Port)): arduino-cli compile --fqbn arduino:sam:arduino_due_x softbot_pb
 CXX ?= g++
-CXXFLAGS ?= -std=c++11 -O1 -g -Wall -Wextra -Werror -pedantic
+CXXFLAGS ?= -std=c++11 -O1 -Wall -Wextra -Werror -pedantic
 BUILD ?= build
 SKETCH := softbot_pb
 SOURCES := host_test/arduino_stub.cpp host_test/test_main.cpp $(SKETCH)/protocol.cpp $(SKETCH)/outputs.cpp

@@ -32,12 +32,17 @@ class SerialLink:
     def __init__(self, port: str, baud: int, timeout_s: float):
         import serial  # pyserial: imported only by the hardware modules
 
-        self._serial_mod = serial
+        try:
+            import termios  # POSIX: tcflush on a vanished pty raises termios.error, not OSError
+
+            self._errors: tuple[type[BaseException], ...] = (serial.SerialException, OSError, termios.error)
+        except ImportError:  # pragma: no cover - Windows
+            self._errors = (serial.SerialException, OSError)
         self.port = port
         self.timeout_s = timeout_s
         try:
             self._ser: Any = serial.Serial(port, baudrate=baud, timeout=timeout_s, write_timeout=timeout_s)
-        except (serial.SerialException, OSError, ValueError) as e:
+        except (*self._errors, ValueError) as e:
             raise LinkLost(f"cannot open {port}: {e}") from None
         self.closed = False
 
@@ -46,8 +51,8 @@ class SerialLink:
         try:
             self._ser.write(data)
             self._ser.flush()
-        except (self._serial_mod.SerialException, OSError) as e:
-            raise LinkLost(f"{self.port}: write failed ({e})") from None
+        except self._errors as e:
+            raise LinkLost(f"{self.port}: port lost (write failed: {e})") from None
 
     def read_until(self, terminator: bytes, timeout_s: float | None = None, max_bytes: int = 4096) -> bytes:
         """Bytes up to and including `terminator`; LinkTimeout if it does not come in time."""
@@ -67,7 +72,7 @@ class SerialLink:
                     return bytes(buf)
                 if len(buf) >= max_bytes:
                     raise LinkTimeout(f"{self.port}: reply longer than {max_bytes} bytes", bytes(buf))
-        except (self._serial_mod.SerialException, OSError) as e:
+        except self._errors as e:
             raise LinkLost(f"{self.port}: port lost ({e})") from None
 
     def flush_input(self) -> None:
@@ -75,21 +80,21 @@ class SerialLink:
         self._check_open()
         try:
             self._ser.reset_input_buffer()
-        except (self._serial_mod.SerialException, OSError) as e:
+        except self._errors as e:
             raise LinkLost(f"{self.port}: port lost ({e})") from None
 
     def set_baud(self, baud: int) -> None:
         self._check_open()
         try:
             self._ser.baudrate = baud
-        except (self._serial_mod.SerialException, OSError, ValueError) as e:
+        except (*self._errors, ValueError) as e:
             raise LinkLost(f"{self.port}: cannot set {baud} baud ({e})") from None
 
     def send_break(self, duration_s: float = 0.25) -> None:
         self._check_open()
         try:
             self._ser.send_break(duration_s)
-        except (self._serial_mod.SerialException, OSError) as e:
+        except self._errors as e:
             raise LinkLost(f"{self.port}: cannot send break ({e})") from None
 
     def close(self) -> None:
