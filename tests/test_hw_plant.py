@@ -71,7 +71,7 @@ def test_measurements_follow_the_physics_through_the_registration() -> None:
             assert m.middle is None and m.events == []
         assert m.t == pytest.approx(18 * 0.02)
         d = plant.describe()
-        assert d["plant"] == "hardware" and d["board"]["firmware"] == "1.0.0" and d["emulated"]
+        assert d["kind"] == d["plant"] == "hardware" and d["board"]["firmware"] == "1.0.0" and d["emulated"]
         assert d["tracker"]["tools"]["tip"] == {"handle": "0A", "port": 1, "channel": 0}
         assert d["rig"]["board"]["max_kpa"] == 250.0 and d["rig"]["registration"] == REG
     finally:
@@ -150,8 +150,8 @@ def test_every_fault_ends_in_runtime_fault_and_a_vent(fault: str, capsys: pytest
     assert capsys.readouterr().err == ""  # the fault message already said it; close() does not repeat
 
 
-def test_a_host_stall_trips_the_board_watchdog() -> None:
-    plant = make()
+def test_without_keepalive_a_host_stall_trips_the_board_watchdog() -> None:
+    plant = make(safety={"max_step_gap_s": 0.0})
     try:
         plant.start()
         plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
@@ -162,13 +162,45 @@ def test_a_host_stall_trips_the_board_watchdog() -> None:
         plant.close()
     assert any(v.reason == "watchdog" and v.had_pressure for v in plant.emulator.board.vents)  # type: ignore[union-attr]
 
-    plant = make(safety={"fault_on_watchdog": False})
+    plant = make(safety={"max_step_gap_s": 0.0, "fault_on_watchdog": False})
     try:
         plant.start()
         plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
         time.sleep(0.15)
         m = plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
         assert m.events[0]["event"] == "board_watchdog"
+    finally:
+        plant.close()
+
+
+def test_keepalive_bridges_a_slow_step_but_not_a_stalled_host() -> None:
+    plant = make(safety={"max_step_gap_s": 1.0})
+    try:
+        plant.start()
+        plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
+        time.sleep(0.35)  # a slow controller step: 3.5 x watchdog_ms
+        m = plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
+        assert m.events == [] and m.applied_kpa[0] == 50.0
+        assert plant.keepalive_sent >= 5
+        emu = plant.emulator
+        assert emu is not None and not [v for v in emu.board.vents if v.reason == "watchdog"]
+        plant.vent()
+        time.sleep(0.1)
+        n = len(emu.board.sent_pressures())
+        time.sleep(0.1)
+        assert len(emu.board.sent_pressures()) == n  # after a vent nothing is re-sent
+    finally:
+        plant.close()
+
+    plant = make(safety={"max_step_gap_s": 0.1})
+    try:
+        plant.start()
+        plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
+        time.sleep(0.4)  # the host "hangs" longer than max_step_gap_s + watchdog_ms
+        emu = plant.emulator
+        assert emu is not None and any(v.reason == "watchdog" and v.had_pressure for v in emu.board.vents)
+        with pytest.raises(RuntimeFault, match="longer than safety.max_step_gap_s = 0.1 s"):
+            plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
     finally:
         plant.close()
 

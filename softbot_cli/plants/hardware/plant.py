@@ -6,7 +6,11 @@ Safety, in the order it acts:
   (rate_limit_kpa_per_s · dt) from the previous set-point; then quantised to 0.1 kPa towards the
   previous value, so neither bound is ever exceeded, not even by rounding;
 - the client refuses to send anything above max_kpa, and the firmware clamps too (`L` command);
-- the firmware watchdog vents when no valid `P` arrives for board.watchdog_ms;
+- the firmware watchdog vents when no valid `P` arrives for board.watchdog_ms. A slow controller
+  step does not trip it: a keep-alive thread re-sends the last set-points every watchdog_ms / 4,
+  but only up to safety.max_step_gap_s after the last step (then it stops, the watchdog vents and
+  the next step faults), and never after a vent. If the process dies or the USB link is cut, the
+  keep-alive dies with it and the firmware vents within watchdog_ms;
 - any fault (port lost, too many bad replies, tracker tool missing longer than
   safety.tracker_missing_timeout_s, board watchdog trip) vents, releases the ports and raises
   RuntimeFault naming the fault; `close()` (the run loop's `finally:`) vents again, idempotently.
@@ -16,6 +20,7 @@ from __future__ import annotations
 
 import math
 import sys
+import threading
 import time
 from typing import Any
 
@@ -80,6 +85,17 @@ class HardwarePlant:
         self._closed = False
         self._vent_reported = False
         self.speed = rig.emulator.speed if rig.board.port == EMULATED else 1.0
+        # keep-alive state (shared with its thread; board transactions hold _lock)
+        self._lock = threading.Lock()
+        self._ka_thread: threading.Thread | None = None
+        self._ka_stop = threading.Event()
+        self._ka_values: NDArray[np.float64] | None = None  # what to re-send (None: nothing, e.g. vented)
+        self._ka_error: str | None = None
+        self._ka_gap: float | None = None
+        self._pending_trip = False
+        self._last_step_wall = 0.0
+        self._last_cmd_wall = 0.0
+        self.keepalive_sent = 0
 
     # ------------------------------------------------------------------ Plant
     def start(self) -> Measurement:
@@ -102,6 +118,7 @@ class HardwarePlant:
         self.last_sent = np.zeros(self.n_pairs)
         self._last_seen = {role: 0.0 for role in self.roles}
         tip, middle, events = self._positions(frame)
+        self._start_keepalive()
         return Measurement(0.0, tip, np.zeros(self.n_pairs), middle, events=events)
 
     def step(self, command_kpa: NDArray[np.float64], dt: float) -> Measurement:
@@ -111,18 +128,27 @@ class HardwarePlant:
         if cmd.shape != (self.n_pairs,) or not np.all(np.isfinite(cmd)) or not (dt > 0 and math.isfinite(dt)):
             self._fault(f"hardware plant: invalid step (command shape {cmd.shape}, expected ({self.n_pairs},), "
                         f"finite values, dt > 0; got dt={dt})")
+        problem = self._keepalive_problem()
+        if problem:
+            self._fault(problem)
         wall0 = time.monotonic()
         ramp = self.rig.safety.ramp_s
         ceiling = self.rig.board.max_kpa * (min(1.0, (self.t + dt) / ramp) if ramp > 0 else 1.0)
         target = limit_setpoints(cmd, self.last_sent, dt, ceiling, self.rig.board.rate_limit_kpa_per_s)
         values = np.concatenate([target, np.zeros(self.rig.board.n_channels - self.n_pairs)])
         events: list[dict[str, Any]] = []
-        try:
-            applied = self.board.set_pressures(values)
-        except BoardFault as e:
-            self._fault(str(e))
+        error = None
+        with self._lock:
+            try:
+                applied = self.board.set_pressures(values)
+                self._ka_values, self._last_cmd_wall = values, time.monotonic()
+            except BoardFault as e:
+                error = str(e)
+            tripped, self._pending_trip = self._pending_trip, False
+        if error is not None:
+            self._fault(error)
         self.last_sent = target
-        if applied.watchdog_tripped:
+        if applied.watchdog_tripped or tripped:
             text = (f"pressure board watchdog vented the chambers: no command for "
                     f"{self.rig.board.watchdog_ms} ms (host too slow?)")
             if self.rig.safety.fault_on_watchdog:
@@ -136,6 +162,7 @@ class HardwarePlant:
         frame = self._read_frame()
         self.t += dt
         tip, middle, ev = self._positions(frame)
+        self._last_step_wall = time.monotonic()
         return Measurement(self.t, tip, np.asarray(applied.applied_kpa[: self.n_pairs], dtype=float), middle,
                            events=events + ev)
 
@@ -143,12 +170,14 @@ class HardwarePlant:
         """All set-points to zero now (X). RuntimeFault if the board does not confirm."""
         if self.board is None:
             raise RuntimeFault("pressure board: not connected, cannot vent (the board watchdog vents on its own)")
-        self.board.consecutive_bad = 0  # a vent always gets its full set of attempts
-        try:
-            self.board.vent()
-        except BoardFault as e:
-            self.vent_confirmed = False
-            raise RuntimeFault(f"could not confirm vent: {e}; {self._watchdog_note()}") from None
+        with self._lock:
+            self._ka_values = None  # the keep-alive must never re-pressurise after a vent
+            self.board.consecutive_bad = 0  # a vent always gets its full set of attempts
+            try:
+                self.board.vent()
+            except BoardFault as e:
+                self.vent_confirmed = False
+                raise RuntimeFault(f"could not confirm vent: {e}; {self._watchdog_note()}") from None
         self.vent_confirmed = True
         self.last_sent = np.zeros(self.n_pairs)
 
@@ -166,6 +195,7 @@ class HardwarePlant:
 
     def describe(self) -> dict[str, Any]:
         d: dict[str, Any] = {
+            "kind": "hardware",
             "plant": "hardware",
             "rig_file": self.rig_path,
             "n_modules": self.n_modules,
@@ -281,8 +311,53 @@ class HardwarePlant:
     def _watchdog_note(self) -> str:
         return f"the board watchdog vents within {self.rig.board.watchdog_ms} ms of the last command"
 
+    def _start_keepalive(self) -> None:
+        gap = self.rig.safety.max_step_gap_s
+        if gap <= 0:
+            return
+        period = max(0.01, self.rig.board.watchdog_ms / 4000.0)
+        self._last_step_wall = time.monotonic()
+        self._ka_thread = threading.Thread(target=self._keepalive, args=(period, gap), name="softbot-keepalive",
+                                           daemon=True)
+        self._ka_thread.start()
+
+    def _keepalive(self, period: float, gap: float) -> None:
+        while not self._ka_stop.wait(period):
+            with self._lock:
+                if self.board is None or self._ka_values is None:
+                    continue
+                now = time.monotonic()
+                if now - self._last_step_wall > gap:
+                    self._ka_gap = now - self._last_step_wall
+                    return  # stop refreshing: the firmware watchdog vents
+                if now - self._last_cmd_wall < period:
+                    continue
+                try:
+                    applied = self.board.set_pressures(self._ka_values)
+                except BoardFault as e:
+                    self._ka_error = str(e)
+                    return
+                self._last_cmd_wall = now
+                self.keepalive_sent += 1
+                self._pending_trip = self._pending_trip or applied.watchdog_tripped
+
+    def _keepalive_problem(self) -> str | None:
+        if self._ka_error is not None:
+            return f"{self._ka_error} (during keep-alive between steps)"
+        if self._ka_gap is not None:
+            return (f"host paused {self._ka_gap:.1f} s between steps, longer than safety.max_step_gap_s = "
+                    f"{self.rig.safety.max_step_gap_s:g} s: keep-alive stopped, the board watchdog vented")
+        return None
+
+    def _stop_keepalive(self) -> None:
+        self._ka_stop.set()
+        if self._ka_thread is not None and self._ka_thread is not threading.current_thread():
+            self._ka_thread.join(timeout=10.0)
+        self._ka_thread = None
+
     def _shutdown(self) -> None:
         """Best-effort vent, TSTOP and port release (never raises)."""
+        self._stop_keepalive()
         if self.board is not None:
             try:
                 self.vent()

@@ -85,9 +85,14 @@ class SafetyConfig:
     tracker_missing_timeout_s: float = 0.5  # plant time a tool may stay missing
     ramp_s: float = 2.0  # after start, the pressure ceiling rises from 0 to max_kpa over this
     fault_on_watchdog: bool = True  # a board watchdog trip during a run is a fault (else an event)
+    # Keep-alive: while the host computes the next step, the plant re-sends the last set-points
+    # every watchdog_ms / 4, for at most this long after a step; then it stops, the firmware
+    # watchdog vents and the next step faults. 0 = no keep-alive (steps must come within watchdog_ms).
+    max_step_gap_s: float = 10.0
 
     def __post_init__(self) -> None:
         check(0 <= self.max_bad_replies <= 100, "max_bad_replies", "must be between 0 and 100")
+        check(0.0 <= self.max_step_gap_s <= 3600.0, "max_step_gap_s", "must be between 0 and 3600 s")
         check(self.tracker_missing_timeout_s >= 0.0, "tracker_missing_timeout_s", "must be >= 0")
         check(self.ramp_s >= 0.0, "ramp_s", "must be >= 0")
 
