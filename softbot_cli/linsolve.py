@@ -7,6 +7,7 @@ SuperLU with the ordering that measured fastest on our meshes.
 
 from __future__ import annotations
 
+import weakref
 from typing import Callable
 
 import numpy as np
@@ -56,6 +57,9 @@ def factorize(K: sp.csr_matrix, name: str = "auto") -> Solve:
         def solve(b: np.ndarray) -> np.ndarray:
             return solver.solve(Kc, np.asarray(b, dtype=float))
 
+        # PyPardisoSolver has no destructor: without this, every factorisation's MKL memory leaks
+        # (measured: >10 GB after one calibration on the default mesh).
+        weakref.finalize(solve, solver.free_memory, True)
         return solve
     perm = "COLAMD" if name == "superlu-colamd" else SUPERLU_ORDERING
     lu = spla.splu(sp.csc_matrix(K), permc_spec=perm, options={"SymmetricMode": True})
