@@ -334,8 +334,8 @@ def test_hw_check_bad_rig_file_exits_2_naming_the_key(tmp_path: Path, patch: dic
 def test_hw_check_fault_exits_1(tmp_path: Path) -> None:
     p = tmp_path / "rig.yaml"
     p.write_text(yaml.safe_dump(fast_rig(emulator={"faults": ["tracker.missing"]})))
-    r = runner.invoke(app, ["hw", "check", "--rig", str(p), "--frames", "1"])
-    assert r.exit_code == 0 and "tip #" in r.stdout and "missing" in r.stdout  # check reports, it does not judge a pose
+    r = runner.invoke(app, ["hw", "check", "--rig", str(p), "--frames", "2"])
+    assert r.exit_code == 1 and "tracker: tip tool not tracked in any of 2 frames (missing)" in r.stderr
     p.write_text(yaml.safe_dump(fast_rig(emulator={"faults": ["board.garbled"]})))
     r = runner.invoke(app, ["hw", "check", "--rig", str(p), "--json"])
     assert r.exit_code == 1

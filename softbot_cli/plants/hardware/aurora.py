@@ -40,6 +40,8 @@ PORT_PARTIALLY_OUT_OF_VOLUME = 0x80
 
 BAUD_CODES = {9600: "0", 14400: "1", 19200: "2", 38400: "3", 57600: "4", 115200: "5", 921600: "6", 230400: "A"}
 RESET_BAUD = 9600
+SLOW_COMMANDS = ("INIT", "PINIT", "PENA", "TSTART", "TSTOP")  # may take seconds on a real system
+SLOW_TIMEOUT_S = 3.0
 
 ERROR_TEXT = {
     0x01: "invalid command",
@@ -420,11 +422,12 @@ class AuroraClient:
     def _command_parsed(self, command, args, parse, retries=None):  # type: ignore[no-untyped-def]
         line = command_bytes(command, args)
         attempts = 1 + (self.retries if retries is None else retries)
+        timeout = max(self.link.timeout_s, SLOW_TIMEOUT_S) if command in SLOW_COMMANDS else self.link.timeout_s
         for _ in range(attempts):
             try:
                 self.link.flush_input()
                 self.link.write(line)
-                raw = self.link.read_until(b"\r")
+                raw = self.link.read_until(b"\r", timeout_s=timeout)
             except LinkLost as e:
                 raise TrackerFault(f"{self.name}: {e}") from None
             except LinkTimeout as e:

@@ -405,6 +405,11 @@ def check_rig(rig: RigConfig, *, rig_path: str = "", n_modules: int | None = Non
             time.sleep(period)
         desc = plant.describe()
         plant.vent()
+        for role in plant.tools:
+            states = [s[role]["state"] for s in samples]
+            if "ok" not in states or all(s[role].get("out_of_volume") for s in samples):
+                raise RuntimeFault(f"tracker: {role} tool not tracked in any of {frames} frames "
+                                   f"({', '.join(sorted(set(states)))}); pressures vented")
     finally:
         plant.close()
     assert plant.board_info is not None

@@ -34,6 +34,8 @@ class BoardConfig:
     def __post_init__(self) -> None:
         check(bool(self.port), "port", "must name a serial device or 'emulated'")
         check(self.baud > 0, "baud", "must be positive")
+        # opening the Due's native USB port at 1200 baud is the bootloader's "erase flash" signal
+        check(self.baud != 1200, "baud", "1200 baud erases the Arduino Due's firmware; use e.g. 115200")
         check(0.005 <= self.timeout_s <= 10.0, "timeout_s", "must be between 0.005 and 10 s")
         check(0 <= self.retries <= 10, "retries", "must be between 0 and 10")
         check(1 <= self.n_channels <= 8, "n_channels", "must be between 1 and 8 (firmware limit)")
