@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import importlib
 import sys
 
@@ -30,6 +31,33 @@ for _name in COMMAND_MODULES:
     _mod.register(app)
 
 
+def _guarded(callback):
+    """Wrap a command so user mistakes and runtime faults end as one line on stderr and exit 2 / 1,
+    also under typer's CliRunner (which bypasses main())."""
+
+    @functools.wraps(callback)
+    def wrapper(*args, **kwargs):
+        try:
+            return callback(*args, **kwargs)
+        except SoftbotError as e:
+            typer.echo(f"softbot: error: {e}", err=True)
+            raise typer.Exit(e.exit_code) from None
+
+    return wrapper
+
+
+def _guard_all(t: typer.Typer) -> None:
+    for cmd in t.registered_commands:
+        if cmd.callback is not None and not getattr(cmd.callback, "__wrapped__", None):
+            cmd.callback = _guarded(cmd.callback)
+    for group in t.registered_groups:
+        if group.typer_instance is not None:
+            _guard_all(group.typer_instance)
+
+
+_guard_all(app)
+
+
 def main() -> None:
     """Run the app; user mistakes and runtime faults become one line on stderr, never a traceback."""
     try:
@@ -40,3 +68,7 @@ def main() -> None:
     except KeyboardInterrupt:
         typer.echo("softbot: interrupted", err=True)
         sys.exit(130)
+
+
+if __name__ == "__main__":
+    main()
