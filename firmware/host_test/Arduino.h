@@ -12,6 +12,7 @@ const uint32_t DAC0 = 66;
 const uint32_t DAC1 = 67;
 
 unsigned long millis();
+void delay(unsigned long ms);
 void analogWriteResolution(int bits);
 void analogWrite(uint32_t pin, uint32_t value);
 void watchdogEnable(uint32_t timeout_ms);
@@ -43,6 +44,7 @@ extern int dac_resolution;
 extern uint32_t dac_value[2];  // last analogWrite to DAC0, DAC1
 extern uint32_t watchdog_timeout_ms;
 extern unsigned long watchdog_resets;
+extern unsigned long delayed_ms;  // total of delay() calls (the clock does not move)
 }  // namespace stub
 
 #endif

@@ -11,9 +11,11 @@ int dac_resolution = 8;
 uint32_t dac_value[2] = {0, 0};
 uint32_t watchdog_timeout_ms = 0;
 unsigned long watchdog_resets = 0;
+unsigned long delayed_ms = 0;
 }  // namespace stub
 
 unsigned long millis() { return stub::now_ms; }
+void delay(unsigned long ms) { stub::delayed_ms += ms; }
 void analogWriteResolution(int bits) { stub::dac_resolution = bits; }
 void analogWrite(uint32_t pin, uint32_t value) {
   if (pin == DAC0) stub::dac_value[0] = value;

@@ -118,6 +118,7 @@ static void test_boot() {
     }
   }
   CHECK(seq_zero, "MCP4728 zeroed with internal reference, EEPROM included");
+  CHECK(stub::delayed_ms >= 50 && stub::delayed_ms < SOFTBOT_HW_WATCHDOG_MS, "waits out the EEPROM write, within the watchdog");
   std::vector<uint32_t> codes = driven_codes();
   for (size_t i = 0; i < codes.size(); ++i) CHECK(codes[i] == 0, "channel %zu zero at boot", i);
   unsigned long before = stub::watchdog_resets;

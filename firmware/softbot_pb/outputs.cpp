@@ -50,6 +50,7 @@ void outputs_begin() {
   Wire.begin();
   Wire.setClock(SOFTBOT_I2C_CLOCK_HZ);
   mcp4728_zero_with_eeprom();
+  delay(60);  // EEPROM write cycle (max 50 ms) before the first Fast Write
 }
 
 void outputs_write(const uint16_t* counts, uint8_t n) {

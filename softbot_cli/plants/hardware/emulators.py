@@ -537,12 +537,20 @@ class RigEmulator:
         tools = [_make_tool("tip", rig.tracker.tip, 0x0A, 1)]
         if n_modules == 2 and rig.tracker.middle is not None:
             tools.append(_make_tool("middle", rig.tracker.middle, 0x0B, 2))
-        self.tracker = AuroraEmulator(t0, np.random.default_rng([em.seed, 2]), tools, self.board, physics, 3 * n_modules, rig.registration_matrix,
-                                      em.sample_hz, em.noise_mm, em.speed)
+        try:
+            self.tracker = self._make_tracker(t0, em, tools, physics, n_modules, rig)
+        except BaseException:
+            self.board.stop()  # release the board's pty if the tracker (its physics) cannot be set up
+            raise
         self.started = False
         self.stopped = False
         for spec in em.faults:
             self.inject(*parse_fault(spec))
+
+    def _make_tracker(self, t0: float, em: Any, tools: list[_Tool], physics: Physics, n_modules: int,
+                      rig: Any) -> AuroraEmulator:
+        return AuroraEmulator(t0, np.random.default_rng([em.seed, 2]), tools, self.board, physics, 3 * n_modules,
+                              rig.registration_matrix, em.sample_hz, em.noise_mm, em.speed)
 
     @property
     def board_port(self) -> str:
