@@ -404,7 +404,7 @@ class AuroraClient:
         """TSTOP and back to 9600 baud (so the next session starts without a reset); best effort."""
         try:
             if self.tracking:
-                self.command("TSTOP", retries=0)
+                self.command("TSTOP", retries=0, timeout_s=self.link.timeout_s)
                 self.tracking = False
             if self.info.baud != RESET_BAUD:
                 self.command("COMM", "00000", retries=0)
@@ -416,13 +416,16 @@ class AuroraClient:
         self.link.close()
 
     # -- machinery
-    def command(self, command: str, args: str = "", retries: int | None = None) -> str:
-        return self._command_parsed(command, args, lambda body: body, retries)
+    def command(self, command: str, args: str = "", retries: int | None = None, timeout_s: float | None = None) -> str:
+        return self._command_parsed(command, args, lambda body: body, retries, timeout_s)
 
-    def _command_parsed(self, command, args, parse, retries=None):  # type: ignore[no-untyped-def]
+    def _command_parsed(self, command, args, parse, retries=None, timeout_s=None):  # type: ignore[no-untyped-def]
         line = command_bytes(command, args)
         attempts = 1 + (self.retries if retries is None else retries)
-        timeout = max(self.link.timeout_s, SLOW_TIMEOUT_S) if command in SLOW_COMMANDS else self.link.timeout_s
+        timeout = timeout_s
+        if timeout is None:
+            slow = command in SLOW_COMMANDS
+            timeout = max(self.link.timeout_s, SLOW_TIMEOUT_S) if slow else self.link.timeout_s
         for _ in range(attempts):
             try:
                 self.link.flush_input()
