@@ -373,3 +373,13 @@ def test_hw_emulate_rejects_an_unknown_fault() -> None:
     r = runner.invoke(app, ["hw", "emulate", "--rig", str(ROOT / "experiments" / "rig-emulated.yaml"),
                             "--fault", "board.melt", "--json"])
     assert r.exit_code == 2 and "unknown fault 'board.melt'" in json.loads(r.stdout)["error"]
+
+
+def test_a_failing_emulator_physics_is_a_one_line_runtime_fault() -> None:
+    def broken(p: np.ndarray) -> Any:
+        raise FloatingPointError("solver diverged")
+
+    plant = HardwarePlant(from_dict(RigConfig, fast_rig()), 1, physics=broken)
+    with pytest.raises(RuntimeFault, match="emulator physics failed at rest: FloatingPointError: solver diverged"):
+        plant.start()
+    plant.close()

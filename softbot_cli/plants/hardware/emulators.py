@@ -43,6 +43,7 @@ from .aurora import (
     matrix_to_quaternion,
     reply_bytes,
 )
+from ...errors import RuntimeFault
 from .crc import crc16_hex
 from .firmware_model import FirmwareModel
 
@@ -100,12 +101,16 @@ def linear_physics(n_modules: int, gain_mm_per_kpa: float = 0.08, elongation_mm_
 
 
 def resolve_physics(kind: str, n_modules: int) -> tuple[Physics, str]:
-    """('auto' | 'linear', n) -> (physics, description)."""
+    """('auto' | 'linear', n) -> (physics, description). RuntimeFault if the auto physics fails to build."""
     if kind == "auto":
         plants = importlib.import_module("softbot_cli.plants")
         factory = getattr(plants, "emulator_physics", None)
         if factory is not None:
-            return factory(n_modules), "softbot_cli.plants.emulator_physics"
+            name = "softbot_cli.plants.emulator_physics"
+            try:
+                return factory(n_modules), name
+            except Exception as e:
+                raise RuntimeFault(f"emulator physics {name}({n_modules}) failed: {type(e).__name__}: {e}") from None
     return linear_physics(n_modules), "linear stand-in (0.08 mm/kPa bending, 0.01 mm/kPa elongation)"
 
 
@@ -341,7 +346,11 @@ class AuroraEmulator(_PtyDevice):
         self.physics_errors: list[str] = []
         self._next_sample = 0.0
         self._quat = matrix_to_quaternion(self.reg[:3, :3].T)
-        self._publish(self.physics(self.board.chamber()[: self.n_pairs]))
+        try:
+            self._publish(self.physics(self.board.chamber()[: self.n_pairs]))
+        except Exception as e:
+            self._close_pty()
+            raise RuntimeFault(f"emulator physics failed at rest: {type(e).__name__}: {e}") from None
         self._sample()
         self._physics_thread = threading.Thread(target=self._physics_loop, name="softbot-emu-physics", daemon=True)
 
