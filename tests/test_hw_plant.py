@@ -167,8 +167,9 @@ def test_without_keepalive_a_host_stall_trips_the_board_watchdog() -> None:
         plant.start()
         plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
         time.sleep(0.15)
-        m = plant.step(np.array([50.0, 0.0, 0.0]), 0.01)
+        m = plant.step(np.array([50.0, 0.0, 0.0]), 0.002)
         assert m.events[0]["event"] == "board_watchdog"
+        assert m.applied_kpa[0] == 10.0  # back up from 0 at the rate limit (5000 kPa/s * 2 ms), not a 50 kPa jump
     finally:
         plant.close()
 

@@ -134,7 +134,10 @@ class HardwarePlant:
         wall0 = time.monotonic()
         ramp = self.rig.safety.ramp_s
         ceiling = self.rig.board.max_kpa * (min(1.0, (self.t + dt) / ramp) if ramp > 0 else 1.0)
-        target = limit_setpoints(cmd, self.last_sent, dt, ceiling, self.rig.board.rate_limit_kpa_per_s)
+        base = self.last_sent
+        if self._last_cmd_wall and wall0 - self._last_cmd_wall >= self.rig.board.watchdog_ms / 1000.0:
+            base = np.zeros(self.n_pairs)  # the firmware watchdog has vented: ramp up again from 0
+        target = limit_setpoints(cmd, base, dt, ceiling, self.rig.board.rate_limit_kpa_per_s)
         values = np.concatenate([target, np.zeros(self.rig.board.n_channels - self.n_pairs)])
         events: list[dict[str, Any]] = []
         error = None
