@@ -376,11 +376,9 @@ class HardwarePlant:
     def _fault(self, message: str) -> Any:
         """Vent and release everything, then raise RuntimeFault(message)."""
         self._shutdown()
-        if self.vent_confirmed is False:
+        if self.vent_confirmed is False:  # (a confirmed vent is the normal case: the caller says so)
             self._vent_reported = True
             message += f" (vent not confirmed: {self._watchdog_note()})"
-        elif self.vent_confirmed:
-            message += " (pressures vented)"
         raise RuntimeFault(message)
 
 
