@@ -285,7 +285,9 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model=No
     summary = RunSummary(str(path), exp.experiment, opts.loop, str(plant_desc.get("kind")), k + 1,
                          time.perf_counter() - t_start, interrupted, fault, traj, unreachable_steps, points)
     if fault is not None:
-        raise RuntimeFault(f"{fault} (pressures vented; log {path} closed)")
+        vented = getattr(plant, "vent_confirmed", True)
+        state = "pressures vented" if vented else "vent not confirmed by the plant"
+        raise RuntimeFault(f"{fault} ({state}; log {path} closed)")
     return summary
 
 
