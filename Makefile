@@ -15,7 +15,7 @@ install-test: $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[test]'
 
 demo: install
-	$(BIN)/softbot simulate --modules 1 --model full --pressure 200,0,0
+	$(BIN)/softbot run exp2 --closed-loop
 
 test: install-test
 	$(BIN)/python -m pytest -q
