@@ -878,9 +878,12 @@ def report(paths: Sequence[str | Path], out: str | Path | None = None, figures: 
 
 
 def report_directory(path: Path, out: Path | None, figures: bool = True) -> dict[str, Any]:
-    """Hook for sweep reports (`softbot report SWEEP_DIR`): to be written with `softbot sweep`.
-    It should return the same kind of dict as `report_logs` (tables, figures, warnings)."""
-    raise UserError(f"{path}: is a directory; sweep reports are not available yet (give .mcap run logs)")
+    """`softbot report SWEEP_DIR`: the sweep's table and error-vs-parameter plots, written by
+    `sweep_report.report_sweep` into SWEEP_DIR/report/ (or `out`); the same kind of dict as
+    `report_logs` (tables, figures, warnings; the table is tables.sweep)."""
+    from .sweep_report import report_sweep
+
+    return report_sweep(path, out, figures)
 
 
 def report_logs(paths: Sequence[Path], out: Path | None = None, figures: bool = True) -> dict[str, Any]:
