@@ -39,7 +39,7 @@ class RunOptions:
     seed: int = 0
     out: Path | None = None
     force: bool = False
-    mesh: str = "default"  # the controller model's mesh
+    mesh: str | None = None  # the controller model's mesh (None: the mesh its calibration was made on)
     progress: bool = True
     log_dir: Path = Path("logs")
     command: list[str] = field(default_factory=lambda: list(sys.argv))
@@ -60,11 +60,14 @@ class RunSummary:
     points: list[dict[str, Any]] | None = None
 
 
-def controller_model(n_modules: int, mesh: str = "default"):
-    """The controller's model (SPEC §6): reduced, linear material, calibrated E, nominal geometry."""
+def controller_model(n_modules: int, mesh: str | None = None):
+    """The controller's model (SPEC §6): reduced, linear material, calibrated E, nominal geometry,
+    on the mesh the calibration was made on unless `mesh` says otherwise (E depends on the mesh)."""
     from .reduced.model import ReducedModel
 
     E, source = calibrated_young(n_modules, FULL_YOUNG_KPA)
+    if mesh is None:
+        mesh = str(((load_calibration(n_modules) or {}).get("settings") or {}).get("mesh", "default"))
     model = ReducedModel(resolve_mesh(n_modules, mesh), MechanicsConfig(material="linear", young_kpa=E))
     return model, source
 
@@ -168,7 +171,7 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model=No
         "calibration": {"young_kpa": model.system.young_kpa, "source": young_source,
                         **{k: v for k, v in calib.items() if k in ("errors_after_mm", "settings", "created")}},
         "model": {"kind": "reduced", "material": model.config.material, "young_kpa": model.system.young_kpa,
-                  "mesh": opts.mesh, "nodes": model.mesh.n_nodes, "frames": len(model.frame_z)},
+                  "mesh": opts.mesh or "calibration", "nodes": model.mesh.n_nodes, "frames": len(model.frame_z)},
         "steps": total,
     }
     if opts.out is not None:

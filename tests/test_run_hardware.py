@@ -35,7 +35,7 @@ def tiny_exp1(tmp_path: Path, hold: int = 4) -> Path:
 def test_run_against_the_emulated_rig_writes_a_log_like_a_virtual_run(tmp_path):
     out = tmp_path / "hw.mcap"
     r = CliRunner().invoke(app, ["run", "exp1", "--plant", "hardware", "--rig", str(fast_rig(tmp_path)),
-                                 "--config", str(tiny_exp1(tmp_path)), "--mesh", "coarse", "--out", str(out),
+                                 "--config", str(tiny_exp1(tmp_path)), "--mesh", "coarse", "--model-mesh", "coarse", "--out", str(out),
                                  "--closed-loop", "--json"])
     assert r.exit_code == 0, r.output
     log = read_log(out)
@@ -51,7 +51,7 @@ def test_injected_fault_vents_closes_the_log_and_exits_1(tmp_path):
     out = tmp_path / "fault.mcap"
     rig = fast_rig(tmp_path, faults=["tracker.missing:2.0"])
     r = CliRunner().invoke(app, ["run", "exp1", "--plant", "hardware", "--rig", str(rig),
-                                 "--config", str(tiny_exp1(tmp_path, hold=40)), "--mesh", "coarse",
+                                 "--config", str(tiny_exp1(tmp_path, hold=40)), "--mesh", "coarse", "--model-mesh", "coarse",
                                  "--out", str(out), "--closed-loop"])
     assert r.exit_code == 1, r.output
     assert "missing" in r.output and "Traceback" not in r.output

@@ -131,7 +131,7 @@ def _wait_for_steps(path: Path, proc: subprocess.Popen, n: int, timeout: float =
 
 
 def _spawn(tmp_path: Path, out: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "softbot_cli.cli.main", "run", "exp1", "--plant", "reduced", "--mesh", "coarse",
+    cmd = [sys.executable, "-m", "softbot_cli.cli.main", "run", "exp1", "--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse",
            "--config", str(_tiny_config(tmp_path)), "--out", str(out), "--no-progress", "--closed-loop"]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=Path(__file__).resolve().parent.parent)
@@ -186,7 +186,7 @@ def test_cli_rejects_bad_experiment_files(tmp_path):
     bad.write_text(yaml.safe_dump(cfg))
     r = runner.invoke(app, ["run", "exp2", "--config", str(bad), "--plant", "reduced"])
     assert r.exit_code == 2 and "lapz" in r.output
-    r = runner.invoke(app, ["run", "exp2", "--trajectory", "C99", "--plant", "reduced", "--mesh", "coarse"])
+    r = runner.invoke(app, ["run", "exp2", "--trajectory", "C99", "--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse"])
     assert r.exit_code == 2 and "C99" in r.output
     r = runner.invoke(app, ["run", "exp2", "--plant", "hardware"])
     assert r.exit_code == 2 and "--rig" in r.output

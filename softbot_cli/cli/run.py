@@ -38,7 +38,8 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int, typer.Option("--seed", help="Seed of the tracker noise.")] = 0,
         out: Annotated[Optional[Path], typer.Option("--out", help="Log file (default: a new file in logs/).")] = None,
         force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
-        mesh: Annotated[str, typer.Option("--mesh", help="Mesh preset of the controller model and the simulated plant.")] = "default",
+        mesh: Annotated[Optional[str], typer.Option("--mesh", help="Mesh of the simulated plant (default: the rig file's, 'default').")] = None,
+        model_mesh: Annotated[Optional[str], typer.Option("--model-mesh", help="Mesh of the controller's reduced model (default: the mesh of its calibration).")] = None,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
@@ -61,7 +62,7 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--rig: {rig}: no such file")
         p = make_plant(plant.value, n_modules, seed, rig, mesh=mesh)
         opts = RunOptions(loop=loop, trajectory=trajectory, laps=laps, seed=seed, out=out, force=force,
-                          mesh=mesh, progress=not no_progress and not as_json)
+                          mesh=model_mesh, progress=not no_progress and not as_json)
         summary = run_experiment(exp, p, opts)
         emit(asdict(summary), as_json, _human)
         if summary.interrupted:
