@@ -294,7 +294,7 @@ def sweep_from_dict(data: dict[str, Any], source: Path, out: str | Path | None =
         raise UserError(f"{where}: base.rig: {e}") from None
     experiment = experiment_to_dict(exp)
     rig_doc = to_dict(rig)
-    _check_base_run(base, experiment, where, "base")
+    _check_base_run(base, experiment, where, "base.trajectory")
 
     docs = {"protocol": experiment["protocol"], "controller": experiment["controller"], "plant": rig_doc,
             "base": {k: getattr(base, k) for k in BASE_SWEEPABLE}}
@@ -399,6 +399,7 @@ class RunSpec:
     trajectory: str | None
     laps: int | None
     mesh: str  # controller model mesh
+    young_kpa: float  # the controller model's E (the calibration, resolved where the sweep starts)
     log: str  # where the log goes (absolute), or its file name when ship_log
     ship_log: bool = False  # write the log in a temporary folder and return its bytes
     command: tuple[str, ...] = ()  # recorded in the log's /meta
@@ -407,7 +408,8 @@ class RunSpec:
     def hash(self) -> str:
         """Digest of what the run computes (not where its log goes): equal hashes, equal runs."""
         data = {"experiment": self.experiment, "plant_kind": self.plant_kind, "plant": self.plant, "loop": self.loop,
-                "trajectory": self.trajectory, "laps": self.laps, "mesh": self.mesh, "seed": self.seed}
+                "trajectory": self.trajectory, "laps": self.laps, "mesh": self.mesh, "young_kpa": self.young_kpa,
+                "seed": self.seed}
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -464,25 +466,43 @@ def _spec(sweep: Sweep, index: int, rid: str, params: dict[str, Any], out: Path,
     for a in sweep.axes:
         if a.path[0] != "base":
             _assign(docs[str(a.path[0])], a.path[1:], copy.deepcopy(params[a.key]))
+    # The calibration (calibration/*.yaml of the checkout) is read here, not on a cluster node that
+    # may not have it: the controller's E and, for the reduced plant, the plant's default E.
+    modules = experiment["protocol"].get("modules", 1)
+    young = _calibrated_young(modules if modules in (1, 2) else 1)
+    if base.plant == "reduced" and plant.get("young_kpa") is None:
+        plant["young_kpa"] = young
     return RunSpec(index=index, id=rid, params=params, seed=run_seed(sweep.seed, index), experiment=experiment,
                    plant_kind=base.plant, plant=plant, loop=base.loop, trajectory=base.trajectory, laps=base.laps,
-                   mesh=base.mesh, log=str(out / f"{rid}.mcap"),
+                   mesh=base.mesh, young_kpa=young, log=str(out / f"{rid}.mcap"),
                    command=tuple(command) or ("softbot", "sweep", str(sweep.source), "--run", rid))
+
+
+def _calibrated_young(n_modules: int) -> float:
+    from .calibrate import calibrated_young
+    from .models import FULL_YOUNG_KPA
+
+    return float(calibrated_young(n_modules, FULL_YOUNG_KPA)[0])
 
 
 # --------------------------------------------------------------------------------------------
 # the worker: one run, a pure function of its spec
 # --------------------------------------------------------------------------------------------
 
-_MODELS: dict[tuple[int, str], Any] = {}  # controller models of this worker process (reset every run)
+_MODELS: dict[tuple[int, str, float], Any] = {}  # controller models of this worker process (reset every run)
 
 
-def _controller_model(n_modules: int, mesh: str) -> Any:
-    key = (n_modules, mesh)
+def _controller_model(n_modules: int, mesh: str, young_kpa: float) -> Any:
+    """`softbot run`'s controller model (runner.controller_model), with the spec's E when this
+    process reads another calibration (or none); built once per process and kept."""
+    key = (n_modules, mesh, young_kpa)
     if key not in _MODELS:
         from .runner import controller_model
 
-        _MODELS[key] = controller_model(n_modules, mesh)[0]
+        model = controller_model(n_modules, mesh)[0]
+        if model.system.young_kpa != young_kpa:
+            model = type(model)(model.mesh, replace(model.config, young_kpa=young_kpa))
+        _MODELS[key] = model
     return _MODELS[key]
 
 
@@ -518,7 +538,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             log = Path(tmp.name) / log.name
         n_modules = exp.protocol.modules
         plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig)  # type: ignore[arg-type]
-        model = _controller_model(n_modules, spec.mesh)
+        model = _controller_model(n_modules, spec.mesh, spec.young_kpa)
         opts = RunOptions(loop=spec.loop or exp.controller.loop, trajectory=spec.trajectory, laps=spec.laps,
                           seed=spec.seed, out=log, force=True, mesh=spec.mesh, progress=False,
                           command=list(spec.command))
