@@ -1,4 +1,12 @@
-"""The full FEM model: every mesh node free (but the clamp), fiber springs, solved in x."""
+"""The full FEM model: every mesh node free (but the clamp), fiber springs, solved in x.
+
+Fast path: one compiled pass assembles the nodal forces and the CSR tangent (fem.assembly.
+CompiledAssembly); `evaluate_reference` keeps the numpy kernels for the tests. Newton reuses the
+factorisation of the tangent (solve.modified_newton: the exact tangent of the last equilibrium —
+the one `linearization()` factorised — starts the next solve; it is refreshed when a step
+contracts the residual by less than 4×), and the sparse solver keeps its symbolic analysis for
+the fixed pattern (linsolve.SparseSolver).
+"""
 
 from __future__ import annotations
 
@@ -10,10 +18,10 @@ from numpy.typing import NDArray
 
 from . import KPA, linsolve
 from .effectors import observers
-from .fem.assembly import Assembler
+from .fem.assembly import Assembler, CompiledAssembly
 from .fem.system import ForceSystem, MechanicsConfig
 from .mesh import TetMesh
-from .solve import newton
+from .solve import modified_newton
 
 
 @dataclass
@@ -28,6 +36,16 @@ class StaticResult:
     seconds: float
 
 
+@dataclass
+class _Factor:
+    """Exact tangent K at a state (for the pressures it was assembled with) and its factorisation."""
+
+    x: NDArray[np.float64]
+    pressures_kpa: NDArray[np.float64]
+    K: object
+    solve: object
+
+
 class FullModel:
     """Static equilibrium Σ g(x) = 0 on the free dofs, warm-started from the last solution."""
 
@@ -36,20 +54,58 @@ class FullModel:
         self.config = config
         self.system = ForceSystem(mesh, config, fibers=True)
         self.assembler = Assembler(mesh.n_nodes, mesh.fixed, self.system.conns)
+        self.compiled = CompiledAssembly(self.assembler, self.system)
         self.observers = observers(mesh)
         self.solver = linsolve.resolve(solver)
+        self.sparse = linsolve.SparseSolver(self.solver)
         self.x = mesh.nodes.copy()
         self.factorizations = 0
+        self._factor: _Factor | None = None
+        self._load_basis = None
+        self.last_newton = None
+        self.timings: dict[str, float] = {"elements": 0.0, "factorization": 0.0, "linear_solve": 0.0}
 
+    # --- residual and tangent ------------------------------------------------------------------
     def evaluate(self, x: NDArray[np.float64]):
+        """(r, K): force imbalance r = −g on the free dofs and the exact CSR tangent at x."""
+        t0 = time.perf_counter()
+        g, K = self.compiled.assemble(x, True)
+        self.timings["elements"] += time.perf_counter() - t0
+        return -(g - self.system.weights).ravel()[self.assembler.free], K
+
+    def evaluate_reference(self, x: NDArray[np.float64]):
+        """evaluate() by the reference numpy kernels and bincount assembly (for the tests)."""
         loc = self.system.local(x)
         g = self.assembler.vector([f for f, _ in loc]) - self.system.weights
         K = self.assembler.matrix([k for _, k in loc])
         return -g.ravel()[self.assembler.free], K
 
-    def _step(self, K, r):
+    def residual(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        t0 = time.perf_counter()
+        g, _ = self.compiled.assemble(x, False)
+        self.timings["elements"] += time.perf_counter() - t0
+        return -(g - self.system.weights).ravel()[self.assembler.free]
+
+    def tangent(self, x: NDArray[np.float64]) -> _Factor:
+        f = self._factor
+        p = self.system.pressures_kpa
+        if f is not None and f.x is x and np.array_equal(f.pressures_kpa, p):
+            return f
+        t0 = time.perf_counter()
+        g, K = self.compiled.assemble(x, True)
+        t1 = time.perf_counter()
+        solve = self.sparse.factorize(K)
+        self.timings["elements"] += t1 - t0
+        self.timings["factorization"] += time.perf_counter() - t1
         self.factorizations += 1
-        return linsolve.factorize(K, self.solver)(r)
+        self._factor = _Factor(x, p.copy(), K, solve)
+        return self._factor
+
+    def _step(self, f: _Factor, r):
+        t0 = time.perf_counter()
+        d = f.solve(r)
+        self.timings["linear_solve"] += time.perf_counter() - t0
+        return d
 
     def _retract(self, x, d):
         out = x.copy().ravel()
@@ -57,8 +113,14 @@ class FullModel:
         return out.reshape(-1, 3)
 
     def tolerance(self) -> float:
-        """rtol · ‖external load at rest‖₂ on the free dofs."""
-        load = self.system.external_load(self.mesh.nodes).ravel()[self.assembler.free]
+        """rtol · ‖external load at rest‖₂ on the free dofs (linear in the pressures: the per-pair
+        loads at rest are computed once)."""
+        if self._load_basis is None:
+            free = self.assembler.free
+            Ha = self.system.pair_volume_gradients(self.mesh.nodes).reshape(self.mesh.n_pairs, -1)[:, free]
+            self._load_basis = (Ha * KPA, self.system.weights.ravel()[free])
+        per_pair, weights = self._load_basis
+        load = self.system.pressures_kpa @ per_pair + weights
         return self.config.rtol * max(float(np.linalg.norm(load)), 1e-12)
 
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
@@ -66,7 +128,9 @@ class FullModel:
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         x0 = self.x if warm_start else self.mesh.nodes.copy()
         tol = self.tolerance()
-        res = newton(x0, self.evaluate, self._step, self._retract, tol, self.config.max_iterations)
+        res = modified_newton(x0, self.residual, self.tangent, self._step, self._retract, tol,
+                              self.config.max_iterations, tangent0=self._factor)
+        self.last_newton = res
         self.x = res.state
         mid = self.observers.get("middle")
         return StaticResult(res.state, self.observers["tip"](res.state), mid(res.state) if mid else None,
@@ -77,14 +141,17 @@ class FullModel:
 
     def linearization(self):
         """W_ea = H_e K⁻¹ H_aᵀ, W_aa = H_a K⁻¹ H_aᵀ at the current equilibrium (mm/kPa, mm³/kPa),
-        with K the full tangent on the free dofs: the same quantities the reduced model gives."""
+        with K the exact full tangent on the free dofs: the same quantities the reduced model gives."""
         from .reduced.model import Linearization
 
-        _, K = self.evaluate(self.x)
-        solve = linsolve.factorize(K, self.solver)
+        f = self.tangent(self.x)
         free = self.assembler.free
         Ha = self.system.pair_volume_gradients(self.x).reshape(self.mesh.n_pairs, -1)[:, free]
-        sol = np.column_stack([solve(h) for h in Ha])  # K⁻¹ H_aᵀ
+        t0 = time.perf_counter()
+        sol = f.solve(np.ascontiguousarray(Ha.T))  # K⁻¹ H_aᵀ
+        sol = sol.reshape(len(free), -1)
+        self.timings["linear_solve"] += time.perf_counter() - t0
+
         def eff(key):
             H = self.observers[key].matrix(self.mesh.n_nodes)[:, free]
             return np.asarray(H @ sol) * KPA

@@ -1,13 +1,20 @@
-"""Sparse direct solvers for the full FEM, chosen by measurement (see README, 'Linear solver').
+"""Sparse direct solvers for the full FEM, chosen by measurement (`softbot bench` reports which).
 
-Backends: 'superlu' (SciPy, always available; column ordering configurable) and 'pardiso'
-(Intel MKL PARDISO through pypardiso, when installed). `auto` picks pardiso if importable, else
-SuperLU with the ordering that measured fastest on our meshes.
+Backends:
+- 'pardiso' — Intel MKL PARDISO (through the MKL runtime pypardiso loads). The tangent is
+  symmetric (every field derives from a potential: the corotational force is the gradient of the
+  fixed-corotated energy, pressure is p·∂V/∂x, springs and gravity are conservative), so the
+  default is the symmetric-indefinite mode (mtype −2, upper triangle: half the factor). The
+  symbolic analysis (ordering) runs once per sparsity pattern; every later factorisation is
+  numeric only (phase 22). 'pardiso-lu' keeps the unsymmetric mode (mtype 11) for comparison.
+- 'superlu' — SciPy SuperLU (always available), MMD on AᵀA+A with symmetric mode;
+  'superlu-colamd' — COLAMD ordering. SuperLU redoes the ordering at every factorisation.
+`auto` picks pardiso when MKL is importable, else SuperLU.
 """
 
 from __future__ import annotations
 
-import weakref
+import ctypes
 from typing import Callable
 
 import numpy as np
@@ -16,7 +23,8 @@ import scipy.sparse.linalg as spla
 
 Solve = Callable[[np.ndarray], np.ndarray]
 
-SUPERLU_ORDERING = "MMD_AT_PLUS_A"  # measured fastest for our symmetric FEM patterns
+SUPERLU_ORDERING = "MMD_AT_PLUS_A"  # measured faster than COLAMD for our symmetric FEM patterns
+BACKENDS = ("superlu", "superlu-colamd", "pardiso", "pardiso-lu")
 
 
 def _have_pardiso() -> bool:
@@ -30,37 +38,118 @@ def _have_pardiso() -> bool:
 def available() -> list[str]:
     out = ["superlu", "superlu-colamd"]
     if _have_pardiso():
-        out.append("pardiso")
+        out += ["pardiso", "pardiso-lu"]
     return out
 
 
 def resolve(name: str) -> str:
     if name == "auto":
         return "pardiso" if _have_pardiso() else "superlu"
-    if name not in ("superlu", "superlu-colamd", "pardiso"):
-        raise ValueError(f"unknown linear solver {name!r}")
-    if name == "pardiso" and not _have_pardiso():
-        raise ValueError("linear solver 'pardiso' needs the pypardiso package")
+    if name not in BACKENDS:
+        raise ValueError(f"unknown linear solver {name!r} (choose auto, {', '.join(BACKENDS)})")
+    if name.startswith("pardiso") and not _have_pardiso():
+        raise ValueError(f"linear solver {name!r} needs the pypardiso package")
     return name
 
 
-def factorize(K: sp.csr_matrix, name: str = "auto") -> Solve:
-    """Factorise K once; return a function that solves K u = b."""
-    name = resolve(name)
-    if name == "pardiso":
+class StaleFactorization(RuntimeError):
+    """A solve was asked of a factorisation that the solver has since replaced."""
+
+
+class _Pardiso:
+    """One PARDISO handle for matrices of a fixed pattern: analysis once, then numeric factorisations."""
+
+    def __init__(self, symmetric: bool):
         import pypardiso
 
-        solver = pypardiso.PyPardisoSolver(mtype=11)
-        Kc = sp.csr_matrix(K)
-        solver.factorize(Kc)
+        self._ps = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
+        self.symmetric = symmetric
+        self._pattern = None  # (indptr, indices) of the analysed pattern, 1-based int32
+        self._key = None
+        self._upper = None
+        self.generation = 0
+
+    def _call(self, phase: int, data: np.ndarray, b: np.ndarray) -> np.ndarray:
+        ps = self._ps
+        ia, ja = self._pattern
+        x = np.zeros_like(b)
+        err = ctypes.c_int32(0)
+        i32 = ctypes.POINTER(ctypes.c_int32)
+        f64 = ctypes.POINTER(ctypes.c_double)
+        ps._mkl_pardiso(ps.pt.ctypes.data_as(ctypes.POINTER(ps._pt_type[0])), ctypes.byref(ctypes.c_int32(1)),
+                        ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(ps.mtype)),
+                        ctypes.byref(ctypes.c_int32(phase)), ctypes.byref(ctypes.c_int32(len(ia) - 1)),
+                        data.ctypes.data_as(f64), ia.ctypes.data_as(i32), ja.ctypes.data_as(i32),
+                        ps.perm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
+                        ps.iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(0)),
+                        b.ctypes.data_as(f64), x.ctypes.data_as(f64), ctypes.byref(err))
+        if err.value != 0:
+            raise np.linalg.LinAlgError(f"PARDISO error {err.value} (phase {phase})")
+        return x
+
+    def factorize(self, K: sp.csr_matrix) -> Solve:
+        K = sp.csr_matrix(K)
+        if not K.has_sorted_indices:
+            K.sort_indices()
+        key = (K.indptr, K.indices)
+        if self._pattern is None or self._key is not key and not (
+                np.array_equal(self._key[0], key[0]) and np.array_equal(self._key[1], key[1])):
+            self._key = key
+            if self.symmetric:
+                rows = np.repeat(np.arange(K.shape[0]), np.diff(K.indptr))
+                upper = np.flatnonzero(K.indices >= rows)
+                U = sp.csr_matrix((K.data[upper], K.indices[upper],
+                                   np.concatenate([[0], np.cumsum(np.bincount(rows[upper], minlength=K.shape[0]))])),
+                                  shape=K.shape)
+                self._upper = upper
+                self._pattern = ((U.indptr + 1).astype(np.int32), (U.indices + 1).astype(np.int32))
+            else:
+                self._upper = None
+                self._pattern = ((K.indptr + 1).astype(np.int32), (K.indices + 1).astype(np.int32))
+            data = self._data(K)
+            self._call(11, data, np.zeros(K.shape[0]))
+        data = self._data(K)
+        self._call(22, data, np.zeros(K.shape[0]))
+        self.generation += 1
+        gen = self.generation
 
         def solve(b: np.ndarray) -> np.ndarray:
-            return solver.solve(Kc, np.asarray(b, dtype=float))
+            if gen != self.generation:
+                raise StaleFactorization("this PARDISO factorisation was replaced by a newer one")
+            bb = np.asfortranarray(np.asarray(b, dtype=np.float64))
+            return np.ascontiguousarray(self._call(33, data, bb))
 
-        # PyPardisoSolver has no destructor: without this, every factorisation's MKL memory leaks
-        # (measured: >10 GB after one calibration on the default mesh).
-        weakref.finalize(solve, solver.free_memory, True)
         return solve
-    perm = "COLAMD" if name == "superlu-colamd" else SUPERLU_ORDERING
-    lu = spla.splu(sp.csc_matrix(K), permc_spec=perm, options={"SymmetricMode": True})
-    return lu.solve
+
+    def _data(self, K: sp.csr_matrix) -> np.ndarray:
+        return np.ascontiguousarray(K.data[self._upper] if self._upper is not None else K.data)
+
+    def __del__(self):  # release PARDISO's memory
+        try:
+            if self._pattern is not None:
+                self._call(-1, np.zeros(1), np.zeros(len(self._pattern[0]) - 1))
+        except Exception:
+            pass
+
+
+class SparseSolver:
+    """Repeated factorisations of matrices with one sparsity pattern (the FEM tangent).
+
+    `factorize(K)` returns a solve function; with PARDISO the symbolic analysis is reused and only
+    the newest factorisation stays valid (an older solve function raises StaleFactorization)."""
+
+    def __init__(self, name: str = "auto"):
+        self.name = resolve(name)
+        self._pardiso = _Pardiso(symmetric=self.name == "pardiso") if self.name.startswith("pardiso") else None
+
+    def factorize(self, K: sp.csr_matrix) -> Solve:
+        if self._pardiso is not None:
+            return self._pardiso.factorize(K)
+        perm = "COLAMD" if self.name == "superlu-colamd" else SUPERLU_ORDERING
+        lu = spla.splu(sp.csc_matrix(K), permc_spec=perm, options={"SymmetricMode": True})
+        return lu.solve
+
+
+def factorize(K: sp.csr_matrix, name: str = "auto") -> Solve:
+    """Factorise K once; return a function that solves K u = b (a fresh solver each call)."""
+    return SparseSolver(name).factorize(K)

@@ -60,3 +60,64 @@ class Assembler:
                             for c, b in zip(self.conns, blocks)])
         data = np.bincount(self.scatter, weights=w, minlength=self.nnz + 1)[: self.nnz]
         return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_free, self.n_free))
+
+
+class CompiledAssembly:
+    """One-pass assembly of a ForceSystem with the compiled kernels (fem/kernels.py).
+
+    The tetrahedra (the bulk of the work) are computed and scattered straight into the CSR data of
+    the fixed pattern, colour by colour without races; fiber springs and pressure triangles (few)
+    use the reference kernels and a compiled serial scatter. Same result as
+    `Assembler.vector/matrix` over `ForceSystem.local` to round-off (tests/test_perf_equivalence.py).
+    """
+
+    def __init__(self, assembler: Assembler, system) -> None:  # system: fem.system.ForceSystem
+        from . import kernels
+
+        self.assembler = assembler
+        self.system = system
+        self._kernels = kernels
+        sizes = [len(c) * (3 * c.shape[1]) ** 2 for c in assembler.conns]
+        offsets = np.concatenate([[0], np.cumsum(sizes)])
+        self.scatter = []
+        self.dofs = []
+        for i, c in enumerate(assembler.conns):
+            m = 3 * c.shape[1]
+            s = assembler.scatter[offsets[i]:offsets[i + 1]].reshape(len(c), m, m)
+            self.scatter.append(np.ascontiguousarray(np.where(s >= assembler.nnz, -1, s)).astype(np.int64))
+            self.dofs.append(np.ascontiguousarray(element_dofs(c)).astype(np.int64))
+        tets = assembler.conns[0]
+        self.tets = np.ascontiguousarray(tets, dtype=np.int64)
+        self.color_ptr, self.color_elems = kernels.greedy_coloring(self.tets, assembler.n_dofs // 3)
+
+    def assemble(self, x: NDArray[np.float64], with_tangent: bool = True):
+        """(g, K): nodal generalised forces g (N, 3) of every field (weights not included) and the
+        free-dof CSR tangent (None without tangent)."""
+        kn = self._kernels
+        sysm = self.system
+        a = self.assembler
+        g = np.zeros(a.n_dofs)
+        data = np.zeros(a.nnz) if with_tangent else np.zeros(0)
+        mat = sysm.material
+        code = kn.MATERIAL_COROTATIONAL if sysm.config.material == "linear" else kn.MATERIAL_NEOHOOKEAN
+        from .tet import lame
+
+        mu, lam = lame(mat.young, sysm.config.poisson)
+        xc = np.ascontiguousarray(x, dtype=np.float64)
+        bad = kn.tet_assemble(code, xc, self.tets, sysm.rest.grad, sysm.rest.volume, mu, lam, self.color_ptr,
+                              self.color_elems, self.dofs[0], self.scatter[0], g, data, with_tangent)
+        if bad:
+            from ..errors import ConvergenceError
+
+            raise ConvergenceError("Neo-Hookean element inverted (det F ≤ 0)")
+        fields = []
+        if sysm.springs is not None:
+            fields.append(sysm.springs.force(xc[sysm.mesh.fibers], with_tangent))
+        fields.append(sysm.pressure.force(xc[sysm.triangles], with_tangent))
+        for i, (f, k) in enumerate(fields, start=1):
+            E = len(f)
+            fk = np.ascontiguousarray(f.reshape(E, -1))
+            kk = np.ascontiguousarray(k) if k is not None else np.zeros((1, 1, 1))
+            kn.scatter_blocks(kk, self.scatter[i], self.dofs[i], fk, g, data, with_tangent)
+        K = (sp.csr_matrix((data, a.indices, a.indptr), shape=(a.n_free, a.n_free)) if with_tangent else None)
+        return g.reshape(-1, 3), K

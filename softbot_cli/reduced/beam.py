@@ -232,9 +232,33 @@ def _geometric_blocks(seg: _Segments, k: IntArray, s: FloatArray, r: FloatArray,
         τ_b = s R_{k+1} y: dτ_b = −[τ_b]^ b + s R_{k+1} dy
     where D(φ, v) = ∂(J(φ) v)/∂φ (see _jacobian_derivative), J_r = I − αΦ + βΦ², J_l = I + αΦ + βΦ².
     """
-    n = k.shape[0]
     pf = _point_frames(seg, k, s, r)
     B = _velocity_map(seg, k, s, pf)
+    d_omega = np.concatenate([_eye(k.shape[0]) - B, B], axis=1)  # ∂ω_b/∂(a, b), (3, 6, N)
+    m = _cross(pf.u, f)
+    dm = _cross(f, _cross(pf.u, d_omega))
+    return _geometric_tail(seg, k, s, pf, B, m, dm)
+
+
+def _geometric_blocks_grouped(seg: _Segments, k: IntArray, s: FloatArray, M: FloatArray) -> FloatArray:
+    """_geometric_blocks for rigid groups of points sharing (k, s): with M_γ = Σ_{n∈γ} u_n f_nᵀ
+    (3, 3, G) the group's moment is m = Σ u × f = vee(Mᵀ − M) and Σ [f]^[u]^ = M − tr(M) I, which
+    is all the point sums need (dm = Σ [f]^[u]^ ω_b)."""
+    pf = _point_frames(seg, k, s, np.zeros((3, k.shape[0])))
+    B = _velocity_map(seg, k, s, pf)
+    d_omega = np.concatenate([_eye(k.shape[0]) - B, B], axis=1)
+    m = np.stack([M[1, 2] - M[2, 1], M[2, 0] - M[0, 2], M[0, 1] - M[1, 0]])
+    FU = M.copy()
+    tr = M[0, 0] + M[1, 1] + M[2, 2]
+    idx = np.arange(3)
+    FU[idx, idx] -= tr
+    return _geometric_tail(seg, k, s, pf, B, m, _matmul(FU, d_omega))
+
+
+def _geometric_tail(seg: _Segments, k: IntArray, s: FloatArray, pf: _PointFrames, B: FloatArray,
+                    m: FloatArray, dm: FloatArray) -> FloatArray:
+    """The chain rule of _geometric_blocks from the moment m (3, N) and its derivative dm (3, 6, N)
+    at fixed forces on."""
     Mk = _take(seg.M, k)
     phi_k = _take(seg.phi, k)
     theta_k = _take(seg.theta, k)
@@ -244,10 +268,7 @@ def _geometric_blocks(seg: _Segments, k: IntArray, s: FloatArray, r: FloatArray,
     Jl_inv = np.ascontiguousarray(left_jacobian_inv(seg.phi.T).transpose(1, 2, 0))
     Jl_inv_k = _take(Jl_inv, k)
 
-    d_omega = np.concatenate([_eye(n) - B, B], axis=1)  # ∂ω_b/∂(a, b), (3, 6, N)
     d_phi = np.concatenate([-Mk, Mk], axis=1)  # ∂φ/∂(a, b)
-    m = _cross(pf.u, f)
-    dm = _cross(f, _cross(pf.u, d_omega))
     v = _matvec(RkT, m)
     dm_a = dm.copy()
     dm_a[:, 0:3] += _hat(m)

@@ -3,9 +3,18 @@
 The mesh nodes follow rigid beam cross-sections, x = A(q). Forces and tangents are computed on the
 full tetrahedral mesh by the same force fields as the full model (no fiber springs: the rigid
 sections already prevent ballooning) and projected: τ = Jᵀ g, K_r = Jᵀ K J + G(g), where
-G = ∂(J(q)ᵀ g)/∂q at fixed g is the geometric term of the nonlinear mapping (kept so the Newton
-tangent is exact, which the calibration's implicit derivative needs). Equilibrium τ(q) = 0 is
-solved by Newton in the small space q.
+G = ∂(J(q)ᵀ g)/∂q at fixed g is the geometric term of the nonlinear mapping (kept so the tangent
+is exact, which the linearisation W_ea and the calibration's implicit derivative need).
+Equilibrium τ(q) = 0 is solved by Newton in the small space q.
+
+Fast path (projection.py, fem/kernels.py): the element kernels project forces and tangents
+straight onto the rigid node groups (one per mesh layer), so neither J nor the 3N × 3N K is ever
+formed; `evaluate_reference` keeps the direct formulation (J, sparse K, Jᵀ K J) for the tests.
+Between control steps only the pressures change: the cavity terms are stored per actuator pair
+(the pressure load is linear in p), so the residual and tangent at the previous equilibrium under
+new pressures cost no element pass. Newton reuses that exact tangent (modified Newton with the
+refresh rule of solve.modified_newton) and the exact tangent at the solution is computed once,
+lazily, when `linearization()` or `tip_sensitivity_to_young()` asks for it.
 """
 
 from __future__ import annotations
@@ -20,12 +29,16 @@ from numpy.typing import NDArray
 from .. import KPA
 from ..effectors import observers
 from ..errors import ConvergenceError
+from ..fem import kernels
 from ..fem.assembly import Assembler
+from ..fem.gravity import STANDARD_GRAVITY
 from ..fem.system import ForceSystem, MechanicsConfig
+from ..fem.tet import lame
 from ..full import StaticResult
 from ..mesh import TetMesh
-from ..solve import newton
+from ..solve import modified_newton, newton
 from .beam import BeamMapping, BeamState
+from .projection import GroupFrames, RigidGroups
 
 
 @dataclass
@@ -39,6 +52,35 @@ class Linearization:
     W_aa: NDArray[np.float64]  # (n_pairs, n_pairs) mm³/kPa: H_a K_r⁻¹ H_aᵀ
 
 
+@dataclass
+class _Evaluation:
+    """Everything the element passes produced at one state (pressure-independent parts)."""
+
+    state: BeamState
+    frames: GroupFrames
+    F_el: NDArray[np.float64]  # (G, 3) elastic group forces
+    M_el: NDArray[np.float64]  # (G, 3, 3)
+    F_v: NDArray[np.float64]  # (n_pairs, G, 3) ∂V_k/∂x per group
+    M_v: NDArray[np.float64]  # (n_pairs, G, 3, 3)
+    F_w: NDArray[np.float64]  # (G, 3) gravity
+    M_w: NDArray[np.float64]
+    K_el: NDArray[np.float64] | None = None  # (P, 6, 6) elastic pair blocks
+    K_v: NDArray[np.float64] | None = None  # (n_pairs, P, 6, 6) volume Hessians per pair
+
+
+@dataclass
+class _Tangent:
+    """Exact reduced tangent at a state for given pressures, with its LU factorisation."""
+
+    state: BeamState
+    pressures_kpa: NDArray[np.float64]
+    T: NDArray[np.float64]
+    lu: tuple
+
+    def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
+        return sla.lu_solve(self.lu, b, check_finite=False)
+
+
 class ReducedModel:
     def __init__(self, mesh: TetMesh, config: MechanicsConfig = MechanicsConfig(),
                  frame_spacing: float | None = None):
@@ -48,92 +90,218 @@ class ReducedModel:
         self.frame_z = geom.frame_z()
         self.system = ForceSystem(mesh, config, fibers=False)
         self.beam = BeamMapping(mesh.nodes, self.frame_z)
-        self.assembler = Assembler(mesh.n_nodes, np.zeros(0, dtype=np.int64), self.system.conns)
         self.observers = observers(mesh)
         self._He = {k: o.matrix(mesh.n_nodes) for k, o in self.observers.items()}
         self.state: BeamState = self.beam.rest_state()
-        self._last = None  # (state, g, K, J, T) of the last evaluation at the solution
+        self.groups = RigidGroups(self.beam, mesh.tets, self.system.triangles, self.system.masses)
+        self._tets = np.ascontiguousarray(mesh.tets, dtype=np.int64)
+        self._tris = np.ascontiguousarray(self.system.triangles, dtype=np.int64)
+        self._tri_pair = np.ascontiguousarray(self.system.tri_pair, dtype=np.int64)
+        self._tri_eff = np.ascontiguousarray(self.system.efficiency[self.system.tri_pair], dtype=np.float64)
+        d = np.asarray(config.gravity_direction, float)
+        self._gvec = (STANDARD_GRAVITY * d / np.linalg.norm(d)) if config.gravity else np.zeros(3)
+        self._material_code = (kernels.MATERIAL_COROTATIONAL if config.material == "linear"
+                               else kernels.MATERIAL_NEOHOOKEAN)
+        self._eval: _Evaluation | None = None  # element passes at the last evaluated state
+        self._tangent: _Tangent | None = None  # exact tangent (and LU) at the last state it was asked
+        self._load_basis: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self._assembler: Assembler | None = None  # reference path only
+        self.last_newton = None
+        self.timings: dict[str, float] = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
 
     @property
     def n_dofs(self) -> int:
         return self.beam.n_dofs
 
-    # --- residual and tangent in q ---------------------------------------------------------
-    def _nodal(self, state: BeamState):
-        x = self.beam.positions(state)
-        loc = self.system.local(x)
-        g = self.assembler.vector([f for f, _ in loc]) - self.system.weights
-        K = self.assembler.matrix([k for _, k in loc])
-        return x, g, K
+    # --- element passes (fast path) ------------------------------------------------------------
+    def _element_pass(self, state: BeamState, with_tangent: bool) -> _Evaluation:
+        ev = self._eval
+        if ev is not None and ev.state is state and (ev.K_el is not None or not with_tangent):
+            return ev
+        t0 = time.perf_counter()
+        grp = self.groups
+        fr = grp.frames(state) if ev is None or ev.state is not state else ev.frames
+        G, P, C = grp.n_groups, grp.n_pairs, grp.n_chunks
+        n_pairs = self.mesh.n_pairs
+        F = np.zeros((C, G, 3))
+        M = np.zeros((C, G, 3, 3))
+        K = np.zeros((C, P, 6, 6)) if with_tangent else np.zeros((1, 1, 6, 6))
+        rest = self.system.rest
+        mu, lam = lame(self.system.material.young, self.config.poisson)
+        loc, nloc, gid, pair = grp.tet_tables
+        bad = kernels.project_tets(self._material_code, fr.x, fr.u, self._tets, rest.grad, rest.volume, mu, lam,
+                                   loc, nloc, gid, pair, C, with_tangent, F, M, K)
+        if bad:
+            raise ConvergenceError(f"{bad} Neo-Hookean element(s) inverted (det F ≤ 0)")
+        Fv = np.zeros((n_pairs, G, 3))
+        Mv = np.zeros((n_pairs, G, 3, 3))
+        Kv = np.zeros((n_pairs, P, 6, 6)) if with_tangent else np.zeros((1, 1, 6, 6))
+        loc, nloc, gid, pair = grp.tri_tables
+        kernels.project_triangles(fr.x, fr.u, self._tris, self._tri_pair, self._tri_eff, loc, nloc, gid, pair,
+                                  with_tangent, Fv, Mv, Kv)
+        Fw, Mw = grp.gravity(fr, self._gvec)
+        ev = _Evaluation(state, fr, F.sum(axis=0), M.sum(axis=0), Fv, Mv, Fw, Mw,
+                         K.sum(axis=0) if with_tangent else None, Kv if with_tangent else None)
+        self._eval = ev
+        self.timings["elements"] += time.perf_counter() - t0
+        return ev
+
+    def _pressures(self) -> NDArray[np.float64]:
+        return self.system.pressures_kpa * KPA  # N/mm²
+
+    def _group_loads(self, ev: _Evaluation) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        p = self._pressures()
+        F = ev.F_el + ev.F_w - np.tensordot(p, ev.F_v, axes=1)
+        M = ev.M_el + ev.M_w - np.tensordot(p, ev.M_v, axes=1)
+        return F, M
+
+    def residual(self, state: BeamState) -> NDArray[np.float64]:
+        """r = −Jᵀ g at `state` for the current pressures."""
+        ev = self._element_pass(state, False)
+        t0 = time.perf_counter()
+        F, M = self._group_loads(ev)
+        r = -self.groups.generalized(ev.frames, F, M)
+        self.timings["projection"] += time.perf_counter() - t0
+        return r
+
+    def tangent(self, state: BeamState) -> _Tangent:
+        """Exact K_r = Jᵀ K J + G at `state` for the current pressures, factorised."""
+        tg = self._tangent
+        p = self.system.pressures_kpa
+        if tg is not None and tg.state is state and np.array_equal(tg.pressures_kpa, p):
+            return tg
+        ev = self._element_pass(state, True)
+        t0 = time.perf_counter()
+        pk = self._pressures()
+        Kp = ev.K_el - np.tensordot(pk, ev.K_v, axes=1)
+        F, M = self._group_loads(ev)
+        T = self.groups.stiffness(ev.frames, Kp) + self.groups.geometric(state, M)
+        t1 = time.perf_counter()
+        self.timings["projection"] += t1 - t0
+        lu = sla.lu_factor(T, check_finite=False)
+        self.timings["linear_solve"] += time.perf_counter() - t1
+        self._tangent = _Tangent(state, p.copy(), T, lu)
+        return self._tangent
 
     def evaluate(self, state: BeamState):
-        x, g, K = self._nodal(state)
+        """(r, T): residual r = −Jᵀ g and exact tangent T = ∂(Jᵀ g)/∂q at `state` (dense)."""
+        return self.residual(state), self.tangent(state).T
+
+    def _step(self, tg: _Tangent, r: NDArray[np.float64]) -> NDArray[np.float64]:
+        t0 = time.perf_counter()
+        d = tg.solve(r)
+        if not np.all(np.isfinite(d)):
+            d = np.linalg.lstsq(tg.T, r, rcond=None)[0]
+        self.timings["linear_solve"] += time.perf_counter() - t0
+        return d
+
+    # --- reference formulation (J and the sparse 3N × 3N tangent), for tests -----------------------
+    def evaluate_reference(self, state: BeamState):
+        """(r, T) by the direct formulation: x = A(q), nodal g and sparse K assembled from the
+        reference numpy kernels, r = −Jᵀ g, T = Jᵀ K J + G(g)."""
+        if self._assembler is None:
+            self._assembler = Assembler(self.mesh.n_nodes, np.zeros(0, dtype=np.int64), self.system.conns)
+        x = self.beam.positions(state)
+        loc = self.system.local(x)
+        g = self._assembler.vector([f for f, _ in loc]) - self.system.weights
+        K = self._assembler.matrix([k for _, k in loc])
         J = self.beam.jacobian(state)
         r = -(J.T @ g.ravel())
-        T = (J.T @ (K @ J)).toarray() if hasattr(J, "toarray") else J.T @ (K @ J)
+        T = (J.T @ (K @ J)).toarray()
         T += self.beam.geometric_stiffness(state, g)
-        self._last = (state, x, g, J, T)
         return r, T
 
-    @staticmethod
-    def _step(T, r):
-        try:
-            return sla.solve(T, r, assume_a="sym")
-        except (sla.LinAlgError, ValueError):
-            return np.linalg.lstsq(T, r, rcond=None)[0]
-
-    def tolerance(self) -> float:
-        """rtol · ‖Jᵀ load at rest‖₂: the full model's tolerance semantics, in the reduced space."""
-        rest = self.beam.rest_state()
-        load = self.system.external_load(self.mesh.nodes).ravel()
-        return self.config.rtol * max(float(np.linalg.norm(self.beam.jacobian(rest).T @ load)), 1e-12)
-
-    def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+    def solve_reference(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        """solve() with the reference formulation and plain Newton (for the equivalence tests)."""
         t0 = time.perf_counter()
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         start = self.state if warm_start else self.beam.rest_state()
         tol = self.tolerance()
-        res = newton(start, self.evaluate, self._step, self.beam.retract, tol, self.config.max_iterations)
+
+        def step(T, r):
+            return np.linalg.solve(T, r)
+
+        res = newton(start, self.evaluate_reference, step, self.beam.retract, tol, self.config.max_iterations)
         self.state = res.state
         x = self.beam.positions(res.state)
         mid = self.observers.get("middle")
         return StaticResult(x, self.observers["tip"](x), mid(x) if mid else None, res.iterations,
                             res.residual, tol, res.converged, time.perf_counter() - t0)
 
+    # --- statics -------------------------------------------------------------------------------
+    def tolerance(self) -> float:
+        """rtol · ‖Jᵀ load at rest‖₂: the full model's tolerance semantics, in the reduced space.
+        The load is linear in the pressures, so its projections per pair are computed once."""
+        if self._load_basis is None:
+            J = self.beam.jacobian(self.beam.rest_state())
+            Ha = self.system.pair_volume_gradients(self.mesh.nodes).reshape(self.mesh.n_pairs, -1)
+            self._load_basis = (np.asarray(J.T @ Ha.T).T * KPA, np.asarray(J.T @ self.system.weights.ravel()))
+        per_pair, weights = self._load_basis
+        load = self.system.pressures_kpa @ per_pair + weights
+        return self.config.rtol * max(float(np.linalg.norm(load)), 1e-12)
+
+    def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        t0 = time.perf_counter()
+        self.system.set_pressures(np.asarray(pressures_kpa, float))
+        start = self.state if warm_start else self.beam.rest_state()
+        tol = self.tolerance()
+        tangent0 = None
+        if self._eval is not None and self._eval.state is start and self._eval.K_el is not None:
+            tangent0 = self.tangent(start)  # exact at the start under the new pressures: no element pass
+        res = modified_newton(start, self.residual, self.tangent, self._step, self.beam.retract, tol,
+                              self.config.max_iterations, tangent0=tangent0)
+        self.last_newton = res
+        self.state = res.state
+        x = self._eval.frames.x if self._eval is not None and self._eval.state is res.state else \
+            self.beam.positions(res.state)
+        mid = self.observers.get("middle")
+        return StaticResult(x.copy(), self.observers["tip"](x), mid(x) if mid else None, res.iterations,
+                            res.residual, tol, res.converged, time.perf_counter() - t0)
+
     def reset(self) -> None:
         self.state = self.beam.rest_state()
 
-    # --- sensitivities -------------------------------------------------------------------
-    def _at_solution(self):
-        if self._last is None or self._last[0] is not self.state:
-            self.evaluate(self.state)
-        return self._last
+    # --- sensitivities -------------------------------------------------------------------------
+    def _effector_rows(self, key: str, frames: GroupFrames) -> NDArray[np.float64]:
+        obs = self.observers[key]
+        n = len(obs.nodes)
+        return self.groups.point_rows(frames, obs.nodes, np.full(n, 1.0 / n))
 
     def linearization(self) -> Linearization:
         """W_ea = H_e K_r⁻¹ H_aᵀ and W_aa = H_a K_r⁻¹ H_aᵀ at the current equilibrium (SPEC §6)."""
-        state, x, g, J, T = self._at_solution()
-        Ha = self.system.pair_volume_gradients(x).reshape(self.mesh.n_pairs, -1)  # mm²
-        HaJ = np.asarray((J.T @ Ha.T)).T  # (n_pairs, n_q)
-        sol = self._step(T, HaJ.T)  # K_r⁻¹ (H_a J)ᵀ, per N/mm²
-        def eff(key):
-            return np.asarray(self._He[key] @ (J @ sol)) * KPA  # mm / kPa
+        state = self.state
+        tg = self.tangent(state)
+        ev = self._eval
+        fr = ev.frames
+        t0 = time.perf_counter()
+        HaJ = np.stack([self.groups.generalized(fr, ev.F_v[k], ev.M_v[k]) for k in range(self.mesh.n_pairs)])
+        t1 = time.perf_counter()
+        sol = tg.solve(HaJ.T)  # K_r⁻¹ (H_a J)ᵀ, per N/mm²
+        t2 = time.perf_counter()
         W_aa = HaJ @ sol * KPA
+        x = fr.x
+        tip = self.observers["tip"](x)
+        W_tip = self._effector_rows("tip", fr) @ sol * KPA
         mid = self.observers.get("middle")
-        return Linearization(self.observers["tip"](x), mid(x) if mid else None, eff("tip"),
-                             eff("middle") if mid else None, 0.5 * (W_aa + W_aa.T))
+        W_mid = self._effector_rows("middle", fr) @ sol * KPA if mid else None
+        self.timings["projection"] += (t1 - t0) + (time.perf_counter() - t2)
+        self.timings["linear_solve"] += t2 - t1
+        return Linearization(tip, mid(x) if mid else None, W_tip, W_mid, 0.5 * (W_aa + W_aa.T))
 
     def tip_sensitivity_to_young(self) -> NDArray[np.float64]:
         """d tip / d E (mm per kPa) at the current equilibrium, by implicit differentiation:
         τ(q, E) = Jᵀ g = 0 ⇒ dq/dE = −K_r⁻¹ Jᵀ ∂g/∂E, with ∂g/∂E = g_elastic / E."""
-        state, x, g, J, T = self._at_solution()
-        f_el = self.assembler.vector([self.system.elastic_local(x)] + [None] * (len(self.system.conns) - 1))
-        dg_dE = f_el.ravel() / self.system.young_kpa
-        dq = -self._step(T, J.T @ dg_dE)
-        return np.asarray(self._He["tip"] @ (J @ dq)).ravel()
+        state = self.state
+        tg = self.tangent(state)
+        ev = self._eval
+        dtau_dE = self.groups.generalized(ev.frames, ev.F_el, ev.M_el) / self.system.young_kpa
+        dq = -tg.solve(dtau_dE)
+        return self._effector_rows("tip", ev.frames) @ dq
 
     def set_young(self, young_kpa: float) -> None:
         self.system.set_young(young_kpa)
-        self._last = None
+        self._eval = None
+        self._tangent = None
 
 
 def check_converged(result: StaticResult) -> StaticResult:
