@@ -24,13 +24,14 @@ CALIBRATION_DIR = Path(__file__).resolve().parent.parent / "calibration"
 
 
 def calibration_cases(n_modules: int) -> dict[str, np.ndarray]:
-    """The paper's three static tests (kPa per pair). Two modules: the same pattern in each module."""
-    base = {
-        "elongation_all_pairs_100kpa": [100.0, 100.0, 100.0],
-        "one_pair_200kpa": [200.0, 0.0, 0.0],
-        "two_pairs_150kpa": [150.0, 150.0, 0.0],
-    }
-    return {k: np.tile(np.asarray(v), n_modules) for k, v in base.items()}
+    """The paper's three static tests (kPa per pair), read literally for two modules too: 100 kPa in
+    every pair; 200 kPa in one pair (pair 0); 150 kPa in two pairs (pairs 0 and 1), the others at 0.
+    (The same pattern in both modules would bend a two-module robot past 180°.)"""
+    n = 3 * n_modules
+    one, two = np.zeros(n), np.zeros(n)
+    one[0] = 200.0
+    two[:2] = 150.0
+    return {"elongation_all_pairs_100kpa": np.full(n, 100.0), "one_pair_200kpa": one, "two_pairs_150kpa": two}
 
 
 @dataclass
