@@ -614,7 +614,8 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
-def run_local(specs: Sequence[RunSpec], workers: int, env: dict[str, str], on_result: OnResult) -> None:
+def run_local(specs: Sequence[RunSpec], workers: int, env: dict[str, str], on_result: OnResult,
+              say: Callable[[str], None] = lambda text: None) -> None:
     """Run `specs` on a spawn-context process pool, at most `workers` at a time; `on_result` is
     called in this process for each run as it ends. KeyboardInterrupt propagates after the runs in
     flight were given INTERRUPT_GRACE_S to end (and recorded)."""
@@ -649,6 +650,8 @@ def run_local(specs: Sequence[RunSpec], workers: int, env: dict[str, str], on_re
                             result = failed_result(spec, f"{type(e).__name__}: {e}")
                         on_result(spec, result)
                     if broken and not inflight:
+                        say(f"a worker process died; {len(queue)} run(s) left for a fresh pool "
+                            f"(runs in flight when it died get {MAX_ATTEMPTS} tries)")
                         break  # a fresh pool for the rest
             except KeyboardInterrupt as e:
                 _stop_local(pool, inflight, on_result, isinstance(e, _SigTerm))
@@ -708,7 +711,9 @@ def run_ray(specs: Sequence[RunSpec], workers: int | None, threads: int, env: di
             if address is not None:
                 ray.init(address=address, **kw)
             else:
-                ray.init(num_cpus=(workers or os.cpu_count() or 1) * threads, include_dashboard=False, **kw)
+                # address="local": always a new instance, never a cluster found in RAY_ADDRESS or
+                # /tmp/ray/ray_current_cluster (possibly stale)
+                ray.init(address="local", num_cpus=(workers or os.cpu_count() or 1) * threads, include_dashboard=False, **kw)
         except Exception as e:  # Ray raises ConnectionError, RuntimeError, ValueError, … here
             where = f"the Ray cluster at {address}" if address else "a local Ray instance"
             raise RuntimeFault(f"ray: cannot start or reach {where}: {_one_line(str(e)) or type(e).__name__}") from None
@@ -920,6 +925,33 @@ def run_sweep(sweep: Sweep, backend: Literal["local", "ray"] = "local", workers:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"{out}: cannot create the sweep folder ({e.strerror})") from None
+    with _folder_lock(out):
+        return _run_locked(sweep, specs, backend, n_workers, n_threads, env, address, force, progress, ship_code)
+
+
+@contextmanager
+def _folder_lock(out: Path) -> Iterator[None]:
+    """One sweep at a time per folder (an flock on out/.lock, released when the process ends)."""
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        yield
+        return
+    with open(out / ".lock", "a+") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            raise UserError(f"{out}: another sweep is running in this folder") from None
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _run_locked(sweep: Sweep, specs: list[RunSpec], backend: str, n_workers: int | None, n_threads: int,
+                env: dict[str, str], address: str | None, force: bool, progress: bool, ship_code: bool) -> dict[str, Any]:
+    on_cluster = backend == "ray" and address is not None
+    out = sweep.out
     old = read_index(out)
     entries: dict[str, dict[str, Any]] = {}
     todo: list[RunSpec] = []
@@ -957,7 +989,7 @@ def run_sweep(sweep: Sweep, backend: Literal["local", "ray"] = "local", workers:
     try:
         with _sigterm_as_interrupt():
             if todo and backend == "local":
-                run_local(todo, n_workers or 1, env, on_result)
+                run_local(todo, n_workers or 1, env, on_result, lambda text: prog.say(f"sweep {sweep.name}: {text}"))
             elif todo:
                 run_ray(todo, n_workers, n_threads, env, on_result, address=address, ship_code=ship_code)
     except KeyboardInterrupt:

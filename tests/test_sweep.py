@@ -330,3 +330,16 @@ def test_ray_is_imported_only_by_the_ray_backend():
     code = ("import sys, softbot_cli.sweep, softbot_cli.sweep_report, softbot_cli.cli.main; "
             "print('ray' in sys.modules)")
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip() == "False"
+
+
+def test_one_sweep_at_a_time_per_folder(tmp_path):
+    import fcntl
+
+    path = write_sweep(tmp_path, KP)
+    out = tmp_path / "out"
+    out.mkdir()
+    with open(out / ".lock", "a+") as f:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)  # as a running sweep holds it
+        r = sweep_cli(str(path), "--out", str(out))
+    assert r.exit_code == 2 and "another sweep is running" in r.stderr
+    assert not (out / "index.yaml").exists()
