@@ -21,7 +21,7 @@ Definitions (all in mm):
   beside our maximum over all holds.
 
 Layout: `report(paths, out)` dispatches — log files go to `report_logs`; a directory goes to
-`report_directory`, the hook for sweep reports (not built yet). `report_logs` = read → analyse
+`report_directory`, sweep reports (softbot_cli.sweep_report). `report_logs` = read → analyse
 (`RunData`, `tracking_rows`, `exp1_rows`) → figures (`figures_for`) → `write_markdown` /
 `write_html`. Figures use matplotlib's object API on the Agg canvas (no screen, no pyplot state).
 """

@@ -239,7 +239,7 @@ def _foreign_mcap(path: Path) -> None:
 @pytest.mark.parametrize(
     "kind, message",
     [("empty", "empty file"), ("text", "not an MCAP file"), ("foreign", "without softbot topics"),
-     ("header-only", "without softbot topics"), ("missing", "no such file"), ("dir", "sweep reports are not available")],
+     ("header-only", "without softbot topics"), ("missing", "no such file"), ("dir", "no index.yaml")],
 )
 def test_bad_inputs_exit_2_with_one_line(tmp_path: Path, kind: str, message: str) -> None:
     p = tmp_path / f"{kind}.mcap"
