@@ -71,7 +71,9 @@ def newton(state: Any, evaluate: Callable[[Any], tuple[np.ndarray, Any]],
 def modified_newton(state: Any, residual: Callable[[Any], np.ndarray], tangent: Callable[[Any], Any],
                     step: Callable[[Any, np.ndarray], np.ndarray], retract: Callable[[Any, np.ndarray], Any],
                     tol: float, max_iterations: int = 60, raise_on_failure: bool = True,
-                    tangent0: Any = None, refresh_ratio: float = 0.25) -> NewtonResult:
+                    tangent0: Any = None, refresh_ratio: float = 0.25,
+                    secant: Callable[[Any, np.ndarray, np.ndarray, np.ndarray], Any] | None = None,
+                    tangent_cost: float | None = None, eager_tangent: bool = False) -> NewtonResult:
     """Newton with tangent (factorisation) reuse: `residual(state) -> r` is cheap, `tangent(state)`
     (the exact tangent, or its factorisation, at a state) is the expensive part and is refreshed
     only when needed. `tangent0` is a tangent valid near the start (e.g. of the previous solve).
@@ -81,7 +83,27 @@ def modified_newton(state: Any, residual: Callable[[Any], np.ndarray], tangent: 
     the new state (so a slow linear phase never lasts). A reused tangent whose step does not
     decrease ‖r‖ is refreshed at the current state and the step retried. With a fresh tangent the
     iteration is plain Newton with the backtracking line search of `newton`.
+    With `tangent_cost` (a tangent evaluation's cost in residual evaluations) the refresh is
+    instead decided by cost: refresh when the steps still needed at the observed contraction,
+    log(tol/‖r‖)/log(ratio), exceed tangent_cost + 1.
+    `eager_tangent`: when the last contraction predicts that the next (reused-tangent) step
+    converges, evaluate the tangent at the trial together with its residual (for a caller that
+    needs the tangent at the solution anyway and whose `tangent(state)` also caches the
+    residual there); if the step does not converge, that fresh tangent is used.
+    `secant(T, d, r_old, r_new) -> T'` (optional) updates a reused tangent after each accepted step
+    d (a Broyden update: T' d = T d + r_old − r_new, for cheap dense tangents), which turns the
+    linear phase of modified Newton superlinear without new tangent evaluations.
     The result's `tangent` is the last tangent used (not necessarily at the returned state)."""
+    def want_refresh(n_new: float, n_old: float) -> bool:
+        if n_new <= tol:
+            return False
+        ratio = n_new / n_old
+        if tangent_cost is None:
+            return ratio > refresh_ratio
+        if ratio >= 1.0:
+            return True
+        return np.log(tol / n_new) / np.log(max(ratio, 1e-12)) > tangent_cost + 1.0
+
     r = residual(state)
     history = [float(np.linalg.norm(r))]
     T, fresh = (tangent0, False) if tangent0 is not None else (tangent(state), True)
@@ -94,16 +116,24 @@ def modified_newton(state: Any, residual: Callable[[Any], np.ndarray], tangent: 
         d = step(T, r)
         if not fresh:
             trial = retract(state, d)
+            T_trial = None
             try:
+                if eager_tangent and len(history) >= 2 and rn * rn / history[-2] <= tol:
+                    T_trial = tangent(trial)
+                    refreshes += 1
                 r_t = residual(trial)
                 n_t = float(np.linalg.norm(r_t))
             except ConvergenceError:
                 n_t = np.inf
             if np.isfinite(n_t) and n_t <= (1.0 - 1e-4) * rn:
+                if T_trial is not None:
+                    T, fresh = T_trial, True
+                elif secant is not None:
+                    T = secant(T, d, r, r_t)
                 state, r = trial, r_t
                 history.append(n_t)
                 it += 1
-                if n_t > refresh_ratio * rn and n_t > tol:
+                if T_trial is None and want_refresh(n_t, rn):
                     T, fresh = tangent(state), True
                     refreshes += 1
                 continue
@@ -120,19 +150,21 @@ def modified_newton(state: Any, residual: Callable[[Any], np.ndarray], tangent: 
                 continue
             n_t = float(np.linalg.norm(r_t))
             if np.isfinite(n_t) and n_t <= (1.0 - 1e-4 * alpha) * rn:
-                accepted = (trial, r_t, n_t)
+                accepted = (trial, r_t, n_t, alpha)
                 break
             if np.isfinite(n_t):
-                fallback = (trial, r_t, n_t)
+                fallback = (trial, r_t, n_t, alpha)
             alpha *= 0.5
         if accepted is None:
             if fallback is None:
                 break
             accepted = fallback
-        state, r, n_new = accepted
+        if secant is not None:
+            T = secant(T, accepted[3] * d, r, accepted[1])
+        state, r, n_new, _ = accepted
         history.append(n_new)
         it += 1
-        if n_new > refresh_ratio * rn and n_new > tol:
+        if want_refresh(n_new, rn):
             T, fresh = tangent(state), True
             refreshes += 1
         else:

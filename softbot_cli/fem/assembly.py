@@ -66,7 +66,9 @@ class CompiledAssembly:
     """One-pass assembly of a ForceSystem with the compiled kernels (fem/kernels.py).
 
     The tetrahedra (the bulk of the work) are computed and scattered straight into the CSR data of
-    the fixed pattern, colour by colour without races; fiber springs and pressure triangles (few)
+    the fixed pattern: the mesh is cut along z into one chunk per thread, the chunks' interior
+    elements run in parallel without races and the few elements on the cuts follow serially (one
+    parallel region per assembly). Fiber springs and pressure triangles (few)
     use the reference kernels and a compiled serial scatter. Same result as
     `Assembler.vector/matrix` over `ForceSystem.local` to round-off (tests/test_perf_equivalence.py).
     """
@@ -86,9 +88,13 @@ class CompiledAssembly:
             s = assembler.scatter[offsets[i]:offsets[i + 1]].reshape(len(c), m, m)
             self.scatter.append(np.ascontiguousarray(np.where(s >= assembler.nnz, -1, s)).astype(np.int64))
             self.dofs.append(np.ascontiguousarray(element_dofs(c)).astype(np.int64))
+        import numba
+
         tets = assembler.conns[0]
         self.tets = np.ascontiguousarray(tets, dtype=np.int64)
-        self.color_ptr, self.color_elems = kernels.greedy_coloring(self.tets, assembler.n_dofs // 3)
+        zc = system.mesh.nodes[self.tets, 2].mean(axis=1)
+        self.chunk_ptr, self.chunk_elems, self.boundary = kernels.partition_chunks(
+            self.tets, zc, max(1, numba.config.NUMBA_NUM_THREADS), assembler.n_dofs // 3)
 
     def assemble(self, x: NDArray[np.float64], with_tangent: bool = True):
         """(g, K): nodal generalised forces g (N, 3) of every field (weights not included) and the
@@ -104,8 +110,8 @@ class CompiledAssembly:
 
         mu, lam = lame(mat.young, sysm.config.poisson)
         xc = np.ascontiguousarray(x, dtype=np.float64)
-        bad = kn.tet_assemble(code, xc, self.tets, sysm.rest.grad, sysm.rest.volume, mu, lam, self.color_ptr,
-                              self.color_elems, self.dofs[0], self.scatter[0], g, data, with_tangent)
+        bad = kn.tet_assemble(code, xc, self.tets, sysm.rest.grad, sysm.rest.volume, mu, lam, self.chunk_ptr,
+                              self.chunk_elems, self.boundary, self.dofs[0], self.scatter[0], g, data, with_tangent)
         if bad:
             from ..errors import ConvergenceError
 

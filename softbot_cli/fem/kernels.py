@@ -17,8 +17,10 @@ Both materials are written as a first Piola stress P(F) and its directional deri
 
 The element tangent is then K[(a,i),(b,k)] = V (dP[e_k ∇N_bᵀ] ∇N_a)_i.
 
-Polar decomposition: Higham's Newton iteration X ← ½(γX + γ⁻¹X⁻ᵀ), γ = |det X|^(−1/3), from
-X = F, stopped when the update is below 1e-9 (the error is then ~1e-18: quadratic convergence);
+Polar decomposition: Higham's Newton iteration X ← ½(γX + γ⁻¹X⁻ᵀ) from X = F (γ = |det X|^(−1/3)
+on the first step when det F is far from 1), stopped when the update is below 1e-6 in the sum of
+absolute entries (quadratic convergence: the error is then ~½·1e-12, and the element forces
+agree with the SVD reference to ≲ 1e-12 relative);
 det F ≤ 0 (an inverted element) falls back to the SVD with the reflection fix of the reference.
 """
 
@@ -29,6 +31,9 @@ from numba import njit, prange
 
 MATERIAL_COROTATIONAL = 0
 MATERIAL_NEOHOOKEAN = 1
+# LLVM may contract to FMA and reassociate sums (≈1e-16 relative changes); no nnan/ninf, so the
+# det F ≤ 0 and non-finite checks keep their meaning.
+FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 
 
 # --- 3×3 helpers (scratch arrays passed in: no allocation inside element loops) ------------------
@@ -77,7 +82,7 @@ def polar3(F, R, X, C):
         c7 = x2 * x3 - x0 * x5
         c8 = x0 * x4 - x1 * x3
         d = x0 * c0 + x1 * c1 + x2 * c2
-        if it == 0:  # determinant scaling once: the iterate then has det ≈ 1
+        if it == 0 and abs(d - 1.0) > 0.2:  # determinant scaling once, for large volume change
             g = np.cbrt(d)
             a = 0.5 / g
             b = 0.5 * g / d
@@ -96,7 +101,7 @@ def polar3(F, R, X, C):
         diff = (abs(y0 - x0) + abs(y1 - x1) + abs(y2 - x2) + abs(y3 - x3) + abs(y4 - x4)
                 + abs(y5 - x5) + abs(y6 - x6) + abs(y7 - x7) + abs(y8 - x8))
         x0, x1, x2, x3, x4, x5, x6, x7, x8 = y0, y1, y2, y3, y4, y5, y6, y7, y8
-        if diff <= 1e-7 and it > 0:  # quadratic convergence: the error is now ≲ 1e-14
+        if diff <= 1e-6:  # quadratic convergence: the error of X is now ~½ diff² ≲ 1e-12
             break
     R[0, 0], R[0, 1], R[0, 2] = x0, x1, x2
     R[1, 0], R[1, 1], R[1, 2] = x3, x4, x5
@@ -120,24 +125,25 @@ def _polar_svd(F, R):
 @njit(cache=True, inline="always")
 def inv3(A, Ainv):
     cofactor3(A, Ainv)  # cofactor (transposed below)
-    d = det3(A)
+    d = 1.0 / det3(A)
     for i in range(3):
         for j in range(i + 1, 3):
             t = Ainv[i, j]
-            Ainv[i, j] = Ainv[j, i] / d
-            Ainv[j, i] = t / d
-        Ainv[i, i] = Ainv[i, i] / d
+            Ainv[i, j] = Ainv[j, i] * d
+            Ainv[j, i] = t * d
+        Ainv[i, i] = Ainv[i, i] * d
 
 
 # --- material state and tangent operator ---------------------------------------------------------
 
 
 @njit(cache=True, inline="always")
-def material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C):
+def material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C, with_tangent=True):
     """Stress P(F) and the per-element data its tangent needs. Returns False when the element is
     inverted (corotational: handled by the SVD branch; Neo-Hookean: det F ≤ 0 is an error).
 
-    corotational: R (polar rotation), S = RᵀF, sig0 = σ(S − I), Ainv = (tr S I − S)⁻¹.
+    corotational: R (polar rotation), S = RᵀF, sig0 = σ(S − I), Ainv = (tr S I − S)⁻¹ (only
+    with_tangent).
     Neo-Hookean: R ← F⁻ᵀ, S[0,0] ← ln J (only those are needed)."""
     if material == MATERIAL_COROTATIONAL:
         ok = polar3(F, R, X, C)
@@ -149,12 +155,13 @@ def material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C):
             for j in range(3):
                 sig0[i, j] = mu * (S[i, j] + S[j, i])
             sig0[i, i] += lam * tr - 2.0 * mu
-        trS = S[0, 0] + S[1, 1] + S[2, 2]
-        for i in range(3):
-            for j in range(3):
-                X[i, j] = -S[i, j]
-            X[i, i] += trS
-        inv3(X, Ainv)
+        if with_tangent:
+            trS = S[0, 0] + S[1, 1] + S[2, 2]
+            for i in range(3):
+                for j in range(3):
+                    X[i, j] = -S[i, j]
+                X[i, i] += trS
+            inv3(X, Ainv)
         for i in range(3):
             for j in range(3):
                 P[i, j] = R[i, 0] * sig0[0, j] + R[i, 1] * sig0[1, j] + R[i, 2] * sig0[2, j]
@@ -228,7 +235,7 @@ def material_tangent(material, mu, lam, R, S, sig0, Ainv, dF, dP, X, Y):
 
 @njit(cache=True, inline="always")
 def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0, Ainv, X, C, dF, dP,
-                 fe, Ke, with_tangent):
+                 fe, Ke, with_tangent, Xc, Lf, Rf):
     """Force fe (4, 3) and, if asked, tangent Ke (12, 12) of tet e. Returns the state status."""
     for a in range(4):
         n = tets[e, a]
@@ -238,7 +245,7 @@ def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0,
         for j in range(3):
             F[i, j] = (xe[0, i] * grad[e, 0, j] + xe[1, i] * grad[e, 1, j] + xe[2, i] * grad[e, 2, j]
                        + xe[3, i] * grad[e, 3, j])
-    ok = material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C)
+    ok = material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C, with_tangent)
     if material == MATERIAL_NEOHOOKEAN and not ok:
         return False
     V = vol[e]
@@ -246,6 +253,24 @@ def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0,
         for i in range(3):
             fe[a, i] = V * (P[i, 0] * grad[e, a, 0] + P[i, 1] * grad[e, a, 1] + P[i, 2] * grad[e, a, 2])
     if not with_tangent:
+        return True
+    if material == MATERIAL_COROTATIONAL:
+        # columns dF = e_k ∇N_bᵀ: in the rotated frame X = r_k ∇N_bᵀ (r_k: row k of R)
+        for b in range(4):
+            g0, g1, g2 = grad[e, b, 0], grad[e, b, 1], grad[e, b, 2]
+            for k in range(3):
+                col = 3 * b + k
+                r0, r1, r2 = R[k, 0], R[k, 1], R[k, 2]
+                Xc[0, col], Xc[1, col], Xc[2, col] = r0 * g0, r0 * g1, r0 * g2
+                Xc[3, col], Xc[4, col], Xc[5, col] = r1 * g0, r1 * g1, r1 * g2
+                Xc[6, col], Xc[7, col], Xc[8, col] = r2 * g0, r2 * g1, r2 * g2
+        _column_features(S, sig0, Ainv, mu, lam, 12, Xc, Lf, Rf)
+        for ci in range(12):
+            l0, l1, l2, l3, l4 = V * Lf[0, ci], V * Lf[1, ci], V * Lf[2, ci], V * Lf[3, ci], V * Lf[4, ci]
+            l5, l6, l7, l8, l9 = V * Lf[5, ci], V * Lf[6, ci], V * Lf[7, ci], V * Lf[8, ci], V * Lf[9, ci]
+            for cj in range(12):
+                Ke[ci, cj] = (l0 * Rf[0, cj] + l1 * Rf[1, cj] + l2 * Rf[2, cj] + l3 * Rf[3, cj] + l4 * Rf[4, cj]
+                              + l5 * Rf[5, cj] + l6 * Rf[6, cj] + l7 * Rf[7, cj] + l8 * Rf[8, cj] + l9 * Rf[9, cj])
         return True
     for b in range(4):
         for k in range(3):
@@ -273,9 +298,10 @@ def tet_forces_tangents(material, x, tets, grad, vol, mu, lam, f_out, K_out, wit
         F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
         sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
         dF = np.empty((3, 3)); dP = np.empty((3, 3)); fe = np.empty((4, 3)); Ke = np.empty((12, 12))
+        Xc = np.empty((9, 12)); Lf = np.empty((10, 12)); Rf = np.empty((10, 12))
         for e in range(c * M // nchunk, (c + 1) * M // nchunk):
             ok = _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0, Ainv, X, C,
-                              dF, dP, fe, Ke, with_tangent)
+                              dF, dP, fe, Ke, with_tangent, Xc, Lf, Rf)
             if not ok:
                 bad[e] = 1
                 continue
@@ -289,44 +315,76 @@ def tet_forces_tangents(material, x, tets, grad, vol, mu, lam, f_out, K_out, wit
     return bad.sum()
 
 
-@njit(cache=True, parallel=True)
-def tet_assemble(material, x, tets, grad, vol, mu, lam, color_ptr, color_elems, dof_scatter, K_scatter,
+@njit(cache=True, fastmath=FASTMATH)
+def _assemble_one(material, x, tets, grad, vol, mu, lam, e, dof_scatter, K_scatter, g_out, K_data, with_tangent,
+                  xe, F, P, R, S, sig0, Ainv, X, C, dF, dP, fe, Ke, Xc, Lf, Rf):
+    ok = _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0, Ainv, X, C, dF, dP,
+                      fe, Ke, with_tangent, Xc, Lf, Rf)
+    if not ok:
+        return False
+    for a in range(4):
+        for i in range(3):
+            g_out[dof_scatter[e, 3 * a + i]] += fe[a, i]
+    if with_tangent:
+        for p in range(12):
+            for q in range(12):
+                s = K_scatter[e, p, q]
+                if s >= 0:
+                    K_data[s] += Ke[p, q]
+    return True
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def tet_assemble(material, x, tets, grad, vol, mu, lam, chunk_ptr, chunk_elems, boundary, dof_scatter, K_scatter,
                  g_out, K_data, with_tangent):
     """Full-model assembly in one pass: nodal forces g_out (3N,) += Σ f_e and CSR data
-    K_data[K_scatter[e, p, q]] += K_e[p, q] (slot −1: a fixed dof, dropped). Elements are processed
-    colour by colour (no two elements of a colour share a node), so the scatter has no races.
+    K_data[K_scatter[e, p, q]] += K_e[p, q] (slot −1: a fixed dof, dropped). The elements of
+    chunk c (chunk_elems[chunk_ptr[c]:chunk_ptr[c + 1]]) touch no node of another chunk, so the
+    chunks run in parallel without races; the `boundary` elements between chunks follow serially.
     Returns the number of inverted elements."""
-    bad = 0
-    n_colors = color_ptr.shape[0] - 1
-    for col in range(n_colors):
-        lo = color_ptr[col]
-        hi = color_ptr[col + 1]
-        nchunk = 16
-        nb = np.zeros(nchunk, dtype=np.int64)
-        for c in prange(nchunk):
-            xe = np.empty((4, 3))
-            F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
-            sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
-            dF = np.empty((3, 3)); dP = np.empty((3, 3)); fe = np.empty((4, 3)); Ke = np.empty((12, 12))
-            n = hi - lo
-            for idx in range(lo + c * n // nchunk, lo + (c + 1) * n // nchunk):
-                e = color_elems[idx]
-                ok = _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0, Ainv, X,
-                                  C, dF, dP, fe, Ke, with_tangent)
-                if not ok:
+    n_chunks = chunk_ptr.shape[0] - 1
+    nb = np.zeros(n_chunks + 1, dtype=np.int64)
+    for c in prange(n_chunks + 1):
+        xe = np.empty((4, 3))
+        F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
+        sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
+        dF = np.empty((3, 3)); dP = np.empty((3, 3)); fe = np.empty((4, 3)); Ke = np.empty((12, 12))
+        Xc = np.empty((9, 12)); Lf = np.empty((10, 12)); Rf = np.empty((10, 12))
+        if c < n_chunks:
+            for idx in range(chunk_ptr[c], chunk_ptr[c + 1]):
+                if not _assemble_one(material, x, tets, grad, vol, mu, lam, chunk_elems[idx], dof_scatter,
+                                     K_scatter, g_out, K_data, with_tangent, xe, F, P, R, S, sig0, Ainv, X, C,
+                                     dF, dP, fe, Ke, Xc, Lf, Rf):
                     nb[c] += 1
-                    continue
-                for a in range(4):
-                    for i in range(3):
-                        g_out[dof_scatter[e, 3 * a + i]] += fe[a, i]
-                if with_tangent:
-                    for p in range(12):
-                        for q in range(12):
-                            s = K_scatter[e, p, q]
-                            if s >= 0:
-                                K_data[s] += Ke[p, q]
-        bad += nb.sum()
-    return bad
+    xe = np.empty((4, 3))
+    F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
+    sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
+    dF = np.empty((3, 3)); dP = np.empty((3, 3)); fe = np.empty((4, 3)); Ke = np.empty((12, 12))
+    Xc = np.empty((9, 12)); Lf = np.empty((10, 12)); Rf = np.empty((10, 12))
+    for idx in range(boundary.shape[0]):
+        if not _assemble_one(material, x, tets, grad, vol, mu, lam, boundary[idx], dof_scatter, K_scatter, g_out,
+                             K_data, with_tangent, xe, F, P, R, S, sig0, Ainv, X, C, dF, dP, fe, Ke, Xc, Lf, Rf):
+            nb[n_chunks] += 1
+    return nb.sum()
+
+
+def partition_chunks(conn: np.ndarray, key: np.ndarray, n_chunks: int, n_nodes: int):
+    """Split elements (ordered by `key`, e.g. the centroid height) into n_chunks contiguous chunks
+    and keep in each only the elements none of whose nodes another chunk touches.
+    Returns (chunk_ptr (n_chunks + 1,), chunk elements, boundary elements)."""
+    M = len(conn)
+    order = np.argsort(key, kind="stable")
+    chunk = np.empty(M, dtype=np.int64)
+    chunk[order] = np.arange(M) * n_chunks // max(M, 1)
+    lo = np.full(n_nodes, n_chunks, dtype=np.int64)
+    hi = np.full(n_nodes, -1, dtype=np.int64)
+    for a in range(conn.shape[1]):
+        np.minimum.at(lo, conn[:, a], chunk)
+        np.maximum.at(hi, conn[:, a], chunk)
+    interior = np.all((lo[conn] == chunk[:, None]) & (hi[conn] == chunk[:, None]), axis=1)
+    elems = order[interior[order]]
+    ptr = np.concatenate([[0], np.cumsum(np.bincount(chunk[elems], minlength=n_chunks))]).astype(np.int64)
+    return ptr, elems.astype(np.int64), order[~interior[order]].astype(np.int64)
 
 
 @njit(cache=True)
@@ -346,47 +404,6 @@ def scatter_blocks(blocks, scatter, dofs, f, g_out, K_data, with_tangent):
                         K_data[s] += blocks[e, p, q]
 
 
-def greedy_coloring(conn: np.ndarray, n_nodes: int) -> tuple[np.ndarray, np.ndarray]:
-    """Colour elements so that no two elements of one colour share a node.
-    Returns (color_ptr (n_colors + 1,), elements ordered by colour)."""
-    colors = _greedy_coloring(np.ascontiguousarray(conn, dtype=np.int64), n_nodes)
-    order = np.argsort(colors, kind="stable")
-    counts = np.bincount(colors)
-    ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    return ptr, order.astype(np.int64)
-
-
-@njit(cache=True)
-def _greedy_coloring(conn, n_nodes):
-    M = conn.shape[0]
-    k = conn.shape[1]
-    colors = np.empty(M, dtype=np.int64)
-    # node_mask[n] = bit set of colours already used at node n (up to 63 colours; overflow → ext)
-    used = np.zeros((n_nodes, 2), dtype=np.uint64)
-    for e in range(M):
-        m0 = np.uint64(0)
-        m1 = np.uint64(0)
-        for a in range(k):
-            m0 |= used[conn[e, a], 0]
-            m1 |= used[conn[e, a], 1]
-        c = 0
-        while c < 128:
-            if c < 64:
-                if not (m0 >> np.uint64(c)) & np.uint64(1):
-                    break
-            else:
-                if not (m1 >> np.uint64(c - 64)) & np.uint64(1):
-                    break
-            c += 1
-        colors[e] = c
-        for a in range(k):
-            if c < 64:
-                used[conn[e, a], 0] |= np.uint64(1) << np.uint64(c)
-            else:
-                used[conn[e, a], 1] |= np.uint64(1) << np.uint64(c - 64)
-    return colors
-
-
 # --- reduced model: element forces and tangents projected onto rigid node groups ------------------
 #
 # The beam mapping moves every node n of a group γ (the nodes sharing one barycentric frame, i.e.
@@ -402,13 +419,14 @@ def _greedy_coloring(conn, n_nodes):
 # tangent never forms the 3N × 3N matrix.
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
 def project_tets(material, x, u, tets, grad, vol, mu, lam, loc, nloc, gid, pair, n_chunks, with_tangent,
                  F_out, M_out, K_out):
     """Accumulate per chunk c: F_out[c, γ] (3), M_out[c, γ] (3×3) and, if with_tangent,
     K_out[c, p] (6×6) of every ordered group pair p. loc (M, 4): local group of each node;
-    nloc (M,): groups of the element; gid (M, 4): global group of each local group;
-    pair (M, 4, 4): global pair index of local groups (i, j). Returns the number of inverted
+    nloc (M,): groups of the element; gid (M, 4): global group of each local group (ascending);
+    pair (M, 4, 4): global pair index of local groups (i, j). Consecutive elements with the same
+    groups (a layer) are summed locally and flushed once. Returns the number of inverted
     elements (Neo-Hookean: the caller raises)."""
     M = tets.shape[0]
     nb = np.zeros(n_chunks, dtype=np.int64)
@@ -418,7 +436,24 @@ def project_tets(material, x, u, tets, grad, vol, mu, lam, loc, nloc, gid, pair,
         sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
         Gl = np.empty((4, 3)); Ul = np.empty((4, 3, 3))
         DF = np.empty((24, 3, 3)); DP = np.empty((24, 3, 3))
-        for e in range(c * M // n_chunks, (c + 1) * M // n_chunks):
+        Xc = np.empty((9, 24)); Lf = np.empty((10, 24)); Rf = np.empty((10, 24))
+        Kacc = np.zeros((24, 24)); Facc = np.zeros((4, 3)); Macc = np.zeros((4, 3, 3))
+        cur = -1  # element whose groups the accumulators hold
+        e0 = c * M // n_chunks
+        e1 = (c + 1) * M // n_chunks
+        for e in range(e0, e1 + 1):
+            # flush the accumulators when the group signature changes (and at the end)
+            if cur >= 0:
+                same = e < e1 and nloc[e] == nloc[cur]
+                if same:
+                    for g in range(nloc[cur]):
+                        if gid[e, g] != gid[cur, g]:
+                            same = False
+                if not same:
+                    _flush(c, cur, nloc, gid, pair, Kacc, Facc, Macc, F_out, M_out, K_out, with_tangent)
+                    cur = -1
+            if e == e1:
+                break
             for a in range(4):
                 n = tets[e, a]
                 for i in range(3):
@@ -427,10 +462,12 @@ def project_tets(material, x, u, tets, grad, vol, mu, lam, loc, nloc, gid, pair,
                 for j in range(3):
                     F[i, j] = (xe[0, i] * grad[e, 0, j] + xe[1, i] * grad[e, 1, j]
                                + xe[2, i] * grad[e, 2, j] + xe[3, i] * grad[e, 3, j])
-            ok = material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C)
+            ok = material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C, with_tangent)
             if material == MATERIAL_NEOHOOKEAN and not ok:
                 nb[c] += 1
                 continue
+            if cur < 0:
+                cur = e
             V = vol[e]
             ng = nloc[e]
             for g in range(ng):
@@ -447,23 +484,31 @@ def project_tets(material, x, u, tets, grad, vol, mu, lam, loc, nloc, gid, pair,
                     for i in range(3):
                         Ul[g, i, j] += u[n, i] * gj
             for g in range(ng):
-                gg = gid[e, g]
                 for i in range(3):
-                    F_out[c, gg, i] += V * (P[i, 0] * Gl[g, 0] + P[i, 1] * Gl[g, 1] + P[i, 2] * Gl[g, 2])
+                    Facc[g, i] += V * (P[i, 0] * Gl[g, 0] + P[i, 1] * Gl[g, 1] + P[i, 2] * Gl[g, 2])
                 for i in range(3):
                     for k in range(3):
-                        M_out[c, gg, i, k] += V * (Ul[g, i, 0] * P[k, 0] + Ul[g, i, 1] * P[k, 1]
-                                                   + Ul[g, i, 2] * P[k, 2])
+                        Macc[g, i, k] += V * (Ul[g, i, 0] * P[k, 0] + Ul[g, i, 1] * P[k, 1] + Ul[g, i, 2] * P[k, 2])
             if not with_tangent:
                 continue
             ncol = 6 * ng
+            if material == MATERIAL_COROTATIONAL:
+                _corot_features(R, S, sig0, Ainv, mu, lam, Gl, Ul, ng, Xc, Lf, Rf)
+                for ci in range(ncol):
+                    l0, l1, l2, l3, l4 = V * Lf[0, ci], V * Lf[1, ci], V * Lf[2, ci], V * Lf[3, ci], V * Lf[4, ci]
+                    l5, l6, l7, l8, l9 = V * Lf[5, ci], V * Lf[6, ci], V * Lf[7, ci], V * Lf[8, ci], V * Lf[9, ci]
+                    for cj in range(ncol):  # (measured: the full block with register sums beats a triangle)
+                        Kacc[ci, cj] += (l0 * Rf[0, cj] + l1 * Rf[1, cj] + l2 * Rf[2, cj] + l3 * Rf[3, cj]
+                                         + l4 * Rf[4, cj] + l5 * Rf[5, cj] + l6 * Rf[6, cj] + l7 * Rf[7, cj]
+                                         + l8 * Rf[8, cj] + l9 * Rf[9, cj])
+                continue
             for g in range(ng):
                 for cc in range(3):
                     D = DF[6 * g + cc]
                     for i in range(3):
                         for j in range(3):
                             D[i, j] = Gl[g, j] if i == cc else 0.0
-                    # [e_c]^ U: rows of [e_0]^ = (0,0,0),(0,0,−1),(0,1,0); etc.
+                    # [e_c]^ U: e_c × (column of U)
                     D = DF[6 * g + 3 + cc]
                     i1 = (cc + 1) % 3
                     i2 = (cc + 2) % 3
@@ -474,20 +519,157 @@ def project_tets(material, x, u, tets, grad, vol, mu, lam, loc, nloc, gid, pair,
             for col in range(ncol):
                 material_tangent(material, mu, lam, R, S, sig0, Ainv, DF[col], DP[col], X, C)
             for ci in range(ncol):
-                gi = ci // 6
-                ri = ci % 6
-                for cj in range(ci, ncol):
-                    gj = cj // 6
-                    rj = cj % 6
+                for cj in range(ncol):
                     v = 0.0
                     for i in range(3):
                         for j in range(3):
                             v += DF[ci, i, j] * DP[cj, i, j]
-                    v *= V
-                    K_out[c, pair[e, gi, gj], ri, rj] += v
-                    if cj != ci:
-                        K_out[c, pair[e, gj, gi], rj, ri] += v
+                    Kacc[ci, cj] += v * V
     return nb.sum()
+
+
+@njit(cache=True)
+def _flush(c, e, nloc, gid, pair, Kacc, Facc, Macc, F_out, M_out, K_out, with_tangent):
+    """Add the accumulated group forces and twist block of elements with the groups of element e
+    into the chunk's outputs; reset the accumulators."""
+    ng = nloc[e]
+    for g in range(ng):
+        gg = gid[e, g]
+        for i in range(3):
+            F_out[c, gg, i] += Facc[g, i]
+            Facc[g, i] = 0.0
+            for k in range(3):
+                M_out[c, gg, i, k] += Macc[g, i, k]
+                Macc[g, i, k] = 0.0
+    if not with_tangent:
+        return
+    for gi in range(ng):
+        for gj in range(ng):
+            p = pair[e, gi, gj]
+            for ri in range(6):
+                a = 6 * gi + ri
+                for rj in range(6):
+                    b = 6 * gj + rj
+                    K_out[c, p, ri, rj] += Kacc[a, b]
+    for a in range(6 * ng):
+        for b in range(6 * ng):
+            Kacc[a, b] = 0.0
+
+
+@njit(cache=True, inline="always")
+def _corot_features(R, S, sig0, Ainv, mu, lam, Gl, Ul, ng, Xc, Lf, Rf):
+    """Left/right features of the 6·ng twist columns of a corotational element, so that
+    K_ij / V = Σ_k Lf[k, i] Rf[k, j]  (= ⟨X_i, Rᵀ dP[dF_j]⟩).
+
+    In the rotated frame X = Rᵀ dF (v column c: r_c G_γᵀ, ω column c: [r_c]^ Rᵀ U_γ with r_c the
+    row c of R) and Rᵀ dP = [w]^σ₀ + σ(X − [w]^S), so
+        ⟨X_i, Rᵀ dP_j⟩ = 2μ ⟨E_i, E_j⟩ + λ t_i t_j + h_i · w_j,
+    E = sym X, t = tr X, w = A⁻¹ vee(X − Xᵀ), h = vee(Xσ₀ − σ₀Xᵀ) − vee(σ(X)S − Sσ(X)):
+    Lf = (√2μ E, √λ t, h), Rf = (√2μ E, √λ t, w) with E's off-diagonals weighted by √2.
+    Xc (9, 24): the columns X, row-major entries; column loops are branch-free (vectorisable)."""
+    for g in range(ng):
+        # Ũ = Rᵀ U
+        u00 = R[0, 0] * Ul[g, 0, 0] + R[1, 0] * Ul[g, 1, 0] + R[2, 0] * Ul[g, 2, 0]
+        u01 = R[0, 0] * Ul[g, 0, 1] + R[1, 0] * Ul[g, 1, 1] + R[2, 0] * Ul[g, 2, 1]
+        u02 = R[0, 0] * Ul[g, 0, 2] + R[1, 0] * Ul[g, 1, 2] + R[2, 0] * Ul[g, 2, 2]
+        u10 = R[0, 1] * Ul[g, 0, 0] + R[1, 1] * Ul[g, 1, 0] + R[2, 1] * Ul[g, 2, 0]
+        u11 = R[0, 1] * Ul[g, 0, 1] + R[1, 1] * Ul[g, 1, 1] + R[2, 1] * Ul[g, 2, 1]
+        u12 = R[0, 1] * Ul[g, 0, 2] + R[1, 1] * Ul[g, 1, 2] + R[2, 1] * Ul[g, 2, 2]
+        u20 = R[0, 2] * Ul[g, 0, 0] + R[1, 2] * Ul[g, 1, 0] + R[2, 2] * Ul[g, 2, 0]
+        u21 = R[0, 2] * Ul[g, 0, 1] + R[1, 2] * Ul[g, 1, 1] + R[2, 2] * Ul[g, 2, 1]
+        u22 = R[0, 2] * Ul[g, 0, 2] + R[1, 2] * Ul[g, 1, 2] + R[2, 2] * Ul[g, 2, 2]
+        g0, g1, g2 = Gl[g, 0], Gl[g, 1], Gl[g, 2]
+        for cc in range(3):
+            r0, r1, r2 = R[cc, 0], R[cc, 1], R[cc, 2]
+            col = 6 * g + cc  # X = r gᵀ
+            Xc[0, col], Xc[1, col], Xc[2, col] = r0 * g0, r0 * g1, r0 * g2
+            Xc[3, col], Xc[4, col], Xc[5, col] = r1 * g0, r1 * g1, r1 * g2
+            Xc[6, col], Xc[7, col], Xc[8, col] = r2 * g0, r2 * g1, r2 * g2
+            col += 3  # X = [r]^ Ũ: column j = r × Ũ[:, j]
+            Xc[0, col] = r1 * u20 - r2 * u10
+            Xc[3, col] = r2 * u00 - r0 * u20
+            Xc[6, col] = r0 * u10 - r1 * u00
+            Xc[1, col] = r1 * u21 - r2 * u11
+            Xc[4, col] = r2 * u01 - r0 * u21
+            Xc[7, col] = r0 * u11 - r1 * u01
+            Xc[2, col] = r1 * u22 - r2 * u12
+            Xc[5, col] = r2 * u02 - r0 * u22
+            Xc[8, col] = r0 * u12 - r1 * u02
+    _column_features(S, sig0, Ainv, mu, lam, 6 * ng, Xc, Lf, Rf)
+
+
+@njit(cache=True, inline="always")
+def _column_features(S, sig0, Ainv, mu, lam, ncol, Xc, Lf, Rf):
+    """Features (Lf, Rf) of rotated-frame columns X = Xc[:, col] (see _corot_features)."""
+    a = np.sqrt(2.0 * mu)
+    b = np.sqrt(2.0) * a
+    sl = np.sqrt(lam)
+    m2 = 2.0 * mu
+    q00, q01, q02, q10, q11, q12, q20, q21, q22 = (sig0[0, 0], sig0[0, 1], sig0[0, 2], sig0[1, 0], sig0[1, 1],
+                                                   sig0[1, 2], sig0[2, 0], sig0[2, 1], sig0[2, 2])
+    p00, p01, p02, p10, p11, p12, p20, p21, p22 = (S[0, 0], S[0, 1], S[0, 2], S[1, 0], S[1, 1], S[1, 2],
+                                                   S[2, 0], S[2, 1], S[2, 2])
+    i00, i01, i02, i10, i11, i12, i20, i21, i22 = (Ainv[0, 0], Ainv[0, 1], Ainv[0, 2], Ainv[1, 0], Ainv[1, 1],
+                                                   Ainv[1, 2], Ainv[2, 0], Ainv[2, 1], Ainv[2, 2])
+    for col in range(ncol):
+        x00, x01, x02 = Xc[0, col], Xc[1, col], Xc[2, col]
+        x10, x11, x12 = Xc[3, col], Xc[4, col], Xc[5, col]
+        x20, x21, x22 = Xc[6, col], Xc[7, col], Xc[8, col]
+        e01 = 0.5 * (x01 + x10)
+        e02 = 0.5 * (x02 + x20)
+        e12 = 0.5 * (x12 + x21)
+        t = x00 + x11 + x22
+        v0 = a * x00
+        v1 = a * x11
+        v2 = a * x22
+        v3 = b * e01
+        v4 = b * e02
+        v5 = b * e12
+        v6 = sl * t
+        Lf[0, col] = v0
+        Lf[1, col] = v1
+        Lf[2, col] = v2
+        Lf[3, col] = v3
+        Lf[4, col] = v4
+        Lf[5, col] = v5
+        Lf[6, col] = v6
+        Rf[0, col] = v0
+        Rf[1, col] = v1
+        Rf[2, col] = v2
+        Rf[3, col] = v3
+        Rf[4, col] = v4
+        Rf[5, col] = v5
+        Rf[6, col] = v6
+        n0 = x21 - x12
+        n1 = x02 - x20
+        n2 = x10 - x01
+        Rf[7, col] = i00 * n0 + i01 * n1 + i02 * n2
+        Rf[8, col] = i10 * n0 + i11 * n1 + i12 * n2
+        Rf[9, col] = i20 * n0 + i21 * n1 + i22 * n2
+        # Z = X σ₀ (off-diagonal entries)
+        z01 = x00 * q01 + x01 * q11 + x02 * q21
+        z02 = x00 * q02 + x01 * q12 + x02 * q22
+        z10 = x10 * q00 + x11 * q10 + x12 * q20
+        z12 = x10 * q02 + x11 * q12 + x12 * q22
+        z20 = x20 * q00 + x21 * q10 + x22 * q20
+        z21 = x20 * q01 + x21 * q11 + x22 * q21
+        # σ(X) (symmetric) and Y = σ(X) S (off-diagonal entries)
+        lt = lam * t
+        s00 = m2 * x00 + lt
+        s11 = m2 * x11 + lt
+        s22 = m2 * x22 + lt
+        s01 = m2 * e01
+        s02 = m2 * e02
+        s12 = m2 * e12
+        y01 = s00 * p01 + s01 * p11 + s02 * p21
+        y02 = s00 * p02 + s01 * p12 + s02 * p22
+        y10 = s01 * p00 + s11 * p10 + s12 * p20
+        y12 = s01 * p02 + s11 * p12 + s12 * p22
+        y20 = s02 * p00 + s12 * p10 + s22 * p20
+        y21 = s02 * p01 + s12 * p11 + s22 * p21
+        Lf[7, col] = (z21 - z12) - (y21 - y12)
+        Lf[8, col] = (z02 - z20) - (y02 - y20)
+        Lf[9, col] = (z10 - z01) - (y10 - y01)
 
 
 @njit(cache=True)

@@ -38,6 +38,7 @@ from ..full import StaticResult
 from ..mesh import TetMesh
 from ..solve import modified_newton, newton
 from .beam import BeamMapping, BeamState
+from .rotations import log_so3
 from .projection import GroupFrames, RigidGroups
 
 
@@ -107,7 +108,11 @@ class ReducedModel:
         self._load_basis: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._assembler: Assembler | None = None  # reference path only
         self.last_newton = None
+        self.predictor = True  # second-order predictor from the previous solve (see _predict)
+        self.tangent_cost = 4.0  # a tangent pass costs ~4 residual passes (measured, default mesh)
+        self._history = None
         self.timings: dict[str, float] = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
+        self.passes = {"force": 0, "tangent": 0}  # element passes (residual only / with tangent)
 
     @property
     def n_dofs(self) -> int:
@@ -144,6 +149,7 @@ class ReducedModel:
                          K.sum(axis=0) if with_tangent else None, Kv if with_tangent else None)
         self._eval = ev
         self.timings["elements"] += time.perf_counter() - t0
+        self.passes["tangent" if with_tangent else "force"] += 1
         return ev
 
     def _pressures(self) -> NDArray[np.float64]:
@@ -186,6 +192,18 @@ class ReducedModel:
     def evaluate(self, state: BeamState):
         """(r, T): residual r = −Jᵀ g and exact tangent T = ∂(Jᵀ g)/∂q at `state` (dense)."""
         return self.residual(state), self.tangent(state).T
+
+    def _secant(self, tg: _Tangent, d, r_old, r_new) -> _Tangent:
+        """Broyden update of a reused tangent (τ = −r): T' = T + ((r_old − r_new) − T d) dᵀ/dᵀd.
+        The result belongs to no state, so it is never mistaken for the exact tangent."""
+        t0 = time.perf_counter()
+        dd = float(d @ d)
+        if dd <= 0.0:
+            return tg
+        T = tg.T + np.outer((r_old - r_new) - tg.T @ d, d / dd)
+        out = _Tangent(None, tg.pressures_kpa, T, sla.lu_factor(T, check_finite=False))
+        self.timings["linear_solve"] += time.perf_counter() - t0
+        return out
 
     def _step(self, tg: _Tangent, r: NDArray[np.float64]) -> NDArray[np.float64]:
         t0 = time.perf_counter()
@@ -248,8 +266,14 @@ class ReducedModel:
         tangent0 = None
         if self._eval is not None and self._eval.state is start and self._eval.K_el is not None:
             tangent0 = self.tangent(start)  # exact at the start under the new pressures: no element pass
+        q0, d1 = start, None
+        if tangent0 is not None and self.predictor:
+            start, d1 = self._predict(start, tangent0)
         res = modified_newton(start, self.residual, self.tangent, self._step, self.beam.retract, tol,
-                              self.config.max_iterations, tangent0=tangent0)
+                              self.config.max_iterations, tangent0=tangent0, secant=self._secant,
+                              tangent_cost=self.tangent_cost, eager_tangent=False)
+        if d1 is not None:
+            self._remember(q0, d1, res.state)
         self.last_newton = res
         self.state = res.state
         x = self._eval.frames.x if self._eval is not None and self._eval.state is res.state else \
@@ -260,6 +284,37 @@ class ReducedModel:
 
     def reset(self) -> None:
         self.state = self.beam.rest_state()
+        self._history = None
+
+    # --- second-order predictor --------------------------------------------------------------------
+    def _increment(self, a: BeamState, b: BeamState) -> NDArray[np.float64]:
+        """δq with retract(a, δq) = b (translations and spatial rotation vectors of frames 1…)."""
+        dt = b.t[1:] - a.t[1:]
+        dth = log_so3(b.R[1:] @ np.swapaxes(a.R[1:], -1, -2))
+        return np.concatenate([dt, dth], axis=1).ravel()
+
+    def _predict(self, q0: BeamState, tangent0: _Tangent):
+        """Start Newton at q0 ⊕ (d1 + s² e): d1 the exact Newton step at q0 (no element pass) and
+        e the nonlinear remainder (solution − first step) of the previous solve, scaled by the
+        squared ratio of the first steps (along a smooth trajectory the remainder repeats).
+        Returns (start, d1); the start is q0 when there is no usable history."""
+        r0 = self.residual(q0)
+        d1 = tangent0.solve(r0)
+        h = self._history
+        if h is None:
+            return q0, d1
+        d1_prev, e_prev = h
+        n_prev = float(np.linalg.norm(d1_prev))
+        if n_prev == 0.0:
+            return q0, d1
+        cos = float(d1 @ d1_prev) / max(float(np.linalg.norm(d1)) * n_prev, 1e-300)
+        if cos < 0.5:  # the pressures turned: the old remainder says nothing
+            return q0, d1
+        scale = min(float(np.linalg.norm(d1)) / n_prev, 2.0)
+        return self.beam.retract(q0, d1 + scale * scale * e_prev), d1
+
+    def _remember(self, q0: BeamState, d1: NDArray[np.float64], q: BeamState) -> None:
+        self._history = (d1, self._increment(q0, q) - d1)
 
     # --- sensitivities -------------------------------------------------------------------------
     def _effector_rows(self, key: str, frames: GroupFrames) -> NDArray[np.float64]:

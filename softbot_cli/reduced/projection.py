@@ -86,6 +86,14 @@ def _element_tables(conn: IntArray, group_of_node: IntArray, pair_index: dict[tu
         loc[:, a] = np.where(first, nloc, loc[rows, prev])
         gid[rows[first], nloc[first]] = g[first, a]
         nloc += first
+    # canonical order: local groups by ascending global group (so a layer's elements share tables)
+    big = np.iinfo(np.int64).max
+    key = np.where(np.arange(m)[None, :] < nloc[:, None], gid, big)
+    order = np.argsort(key, axis=1, kind="stable")
+    rank = np.argsort(order, axis=1)
+    gid = np.take_along_axis(key, order, axis=1)
+    gid = np.where(gid == big, 0, gid)
+    loc = np.take_along_axis(rank, loc, axis=1)
     # ordered pairs (γ_i, γ_j) of every element's local groups
     gi = np.repeat(gid[:, :, None], m, axis=2)
     gj = np.repeat(gid[:, None, :], m, axis=1)
