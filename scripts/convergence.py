@@ -2,13 +2,24 @@
 
 Tip displacement for 200 kPa in pair 0 of a one-module robot, reached in load steps 50/100/150/200
 kPa (warm-started Newton: a single 200 kPa step from rest needs many iterations because of the stiff
-fiber springs), linear (corotational) material, E = 100 kPa, ν = 0.45, fibers 100 N/mm, gravity on,
+fiber springs), linear (corotational) material, E = 100 kPa, ν = 0.45, fibers 100 N/mm per segment (see Fibers below), gravity on,
 for the mesh presets coarse, default and fine. Prints a markdown table: nodes, tets, Newton
 iterations per load step, wall time, tip displacement and its relative difference from the finest
-preset run, ‖u − u_ref‖ / ‖u_ref‖ (u = tip − rest tip).
+preset run, ‖u − u_ref‖ / ‖u_ref‖ (u = tip − rest tip); also the small-load limit, the tip
+sensitivity to the pair's pressure at rest (the W_ea column of FullModel.linearization()), which
+separates the discretisation error from the large-deflection nonlinearity.
 
     .venv/bin/python scripts/convergence.py [--presets coarse,default,fine] [--modules 1]
-        [--pressure 200] [--steps 4] [--pair 0] [--solver auto] [--json FILE]
+        [--pressure 200] [--steps 4] [--pair 0] [--solver auto] [--fibers per-segment|per-length]
+        [--json FILE]
+
+Fibers. The model's fiber stiffness is per spring segment (100 N/mm). A chamber loop of n segments
+in layers dz apart then has the hoop line stiffness k_line = k · 2 sin(π/n) / dz (N/mm²: hoop
+tension per unit axial length per unit strain), which depends on the mesh: 20.0 N/mm² on coarse
+(n = 6, dz = 5 mm), 20.7 on default (12, 2.5 mm), 27.8 on fine (18, 1.25 mm). So with
+`--fibers per-segment` (the model as it is) the presets differ in their fibers as well as in their
+discretisation. `--fibers per-length` instead gives every preset the default preset's k_line
+(k = k_line · dz / (2 sin(π/n)) per segment), which isolates the discretisation error.
 """
 
 from __future__ import annotations
@@ -27,44 +38,75 @@ from softbot_cli.geometry import RobotGeometry
 from softbot_cli.mesh import build_mesh
 
 
-def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int, solver: str) -> dict:
+def fiber_loop(mesh) -> tuple[int, float]:
+    """(segments per chamber loop, layer spacing in mm) at the middle of module 1's chambers."""
+    g = mesh.geometry
+    mid = mesh.nodes[mesh.fibers].mean(axis=1)
+    planes = np.unique(np.round(mid[:, 2], 9))
+    z0, z1 = g.chamber_z_range(0)
+    i = int(np.argmin(np.abs(planes - 0.5 * (z0 + z1))))
+    on_plane = np.abs(mid[:, 2] - planes[i]) < 1e-9
+    return int(on_plane.sum()) // g.chambers_per_module, float(planes[i + 1] - planes[i])
+
+
+def line_stiffness(k_segment: float, n: int, dz: float) -> float:
+    return k_segment * 2 * np.sin(np.pi / n) / dz
+
+
+def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int, solver: str,
+               fibers: str) -> dict:
     geom = RobotGeometry(n_modules=modules)
     t0 = time.perf_counter()
     mesh = build_mesh(geom, preset)
     t_mesh = time.perf_counter() - t0
-    model = FullModel(mesh, MechanicsConfig(material="linear", gravity=True), solver=solver)
+    k = MechanicsConfig().fiber_stiffness_n_per_mm
+    n, dz = fiber_loop(mesh)
+    if fibers == "per-length":
+        k_line = line_stiffness(k, *fiber_loop(build_mesh(geom, "default")))
+        k = k_line * dz / (2 * np.sin(np.pi / n))
+    model = FullModel(mesh, MechanicsConfig(material="linear", gravity=True, fiber_stiffness_n_per_mm=k), solver=solver)
     rest_tip = np.array([0.0, 0.0, geom.tip_z])
+    # small-load limit: tip sensitivity at rest (no nonlinearity, only the discretisation)
+    w_rest = model.linearization().W_ea[:, pair]
     iterations, residuals = [], []
     t1 = time.perf_counter()
-    for k in range(1, steps + 1):
+    for step in range(1, steps + 1):
         p = np.zeros(mesh.n_pairs)
-        p[pair] = pressure * k / steps
+        p[pair] = pressure * step / steps
         res = model.solve(p)
         iterations.append(res.iterations)
         residuals.append(res.residual / res.tolerance)
         print(f"  {preset}: {p[pair]:.0f} kPa, {res.iterations} iterations, {res.seconds:.1f} s", file=sys.stderr, flush=True)
     seconds = time.perf_counter() - t1
     u = res.tip - rest_tip
-    return {"preset": preset, "nodes": mesh.n_nodes, "tets": len(mesh.tets), "dofs_free": model.assembler.n_free,
+    return {"preset": preset, "fiber_segment_n_per_mm": k, "fiber_line_n_per_mm2": line_stiffness(k, n, dz),
+            "loop_segments": n, "layer_mm": dz, "nodes": mesh.n_nodes, "tets": len(mesh.tets), "dofs_free": model.assembler.n_free,
             "iterations": iterations, "residual_over_tol": residuals, "mesh_seconds": t_mesh,
-            "solve_seconds": seconds, "factorizations": model.factorizations, "tip": res.tip.tolist(),
+            "solve_seconds": seconds, "W_ea_rest_mm_per_kpa": w_rest.tolist(), "factorizations": model.factorizations, "tip": res.tip.tolist(),
             "displacement": u.tolist(), "bend_angle_deg": float(np.degrees(np.arctan2(u[1], u[0])) % 360)}
 
 
 def table(rows: list[dict], pressure: float, pair: int) -> str:
     ref = np.asarray(rows[-1]["displacement"])
+    w_ref = np.asarray(rows[-1]["W_ea_rest_mm_per_kpa"])
     lines = [
         f"| preset | nodes | tets | Newton iterations ({'/'.join('%g' % (pressure * (i + 1) / len(rows[0]['iterations'])) for i in range(len(rows[0]['iterations'])))} kPa) "
-        f"| solve time (s) | tip − rest (mm) | ‖u‖ (mm) | rel. diff. vs {rows[-1]['preset']} |",
-        "|---|---:|---:|---|---:|---|---:|---:|",
+        f"| solve time (s) | fiber k per segment (N/mm); k_line (N/mm²) "
+        f"| tip − rest (mm) | ‖u‖ (mm) | rel. diff. vs {rows[-1]['preset']} "
+        f"| ‖W_ea‖ at rest (mm/kPa) | rel. diff. vs {rows[-1]['preset']} |",
+        "|---|---:|---:|---|---:|---|---|---:|---:|---:|---:|",
     ]
     for r in rows:
         u = np.asarray(r["displacement"])
         rel = float(np.linalg.norm(u - ref) / np.linalg.norm(ref))
         r["relative_difference_vs_ref"] = rel
+        w = np.asarray(r["W_ea_rest_mm_per_kpa"])
+        w_rel = float(np.linalg.norm(w - w_ref) / np.linalg.norm(w_ref))
+        r["W_ea_relative_difference_vs_ref"] = w_rel
         lines.append(
             f"| {r['preset']} | {r['nodes']} | {r['tets']} | {' + '.join(map(str, r['iterations']))} = {sum(r['iterations'])} "
-            f"| {r['solve_seconds']:.1f} | [{u[0]:.3f}, {u[1]:.3f}, {u[2]:.3f}] | {np.linalg.norm(u):.3f} | {100 * rel:.2f} % |")
+            f"| {r['solve_seconds']:.1f} | {r['fiber_segment_n_per_mm']:.1f}; {r['fiber_line_n_per_mm2']:.1f} | [{u[0]:.3f}, {u[1]:.3f}, {u[2]:.3f}] | {np.linalg.norm(u):.3f} | {100 * rel:.2f} % "
+            f"| {np.linalg.norm(w):.5f} | {100 * w_rel:.2f} % |")
     return "\n".join(lines)
 
 
@@ -76,12 +118,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=4, help="equal load steps up to --pressure")
     ap.add_argument("--pair", type=int, default=0)
     ap.add_argument("--solver", default="auto", help="linear solver: auto, superlu, superlu-colamd, pardiso")
+    ap.add_argument("--fibers", choices=("per-segment", "per-length"), default="per-segment",
+                    help="per-segment: 100 N/mm on every mesh (the model); per-length: default's hoop line stiffness")
     ap.add_argument("--json", default=None, help="also write the raw results to this file")
     args = ap.parse_args(argv)
-    rows = [run_preset(p, args.modules, args.pressure, args.steps, args.pair, args.solver) for p in args.presets.split(",")]
+    rows = [run_preset(p, args.modules, args.pressure, args.steps, args.pair, args.solver, args.fibers) for p in args.presets.split(",")]
     print(f"Full FEM, {args.modules} module(s), {args.pressure:g} kPa in pair {args.pair} "
           f"(load steps of {args.pressure / args.steps:g} kPa), linear material, E = 100 kPa, ν = 0.45, "
-          f"fibers 100 N/mm, gravity on, rtol 1e-6, solver {args.solver}; "
+          f"fibers {args.fibers} (see the docstring), gravity on, rtol 1e-6, solver {args.solver}; "
           f"{platform.processor() or platform.machine()}, Python {platform.python_version()}.\n")
     print(table(rows, args.pressure, args.pair))
     if args.json:
