@@ -1,0 +1,115 @@
+"""`softbot bench`: the paper's Table II (full vs reduced model speed) and the mesh-scaling study."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from .common import emit
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def bench(
+        modules: Annotated[int, typer.Option("--modules", help="1 or 2 modules (C40 / C80).")] = 1,
+        steps: Annotated[Optional[int], typer.Option("--steps", help="Control steps of 0.1 s (default 1000; --scaling: 100).")] = None,
+        mesh: Annotated[str, typer.Option("--mesh", help="Preset (coarse, default, fine), preset spec or mesh file.")] = "default",
+        repeat: Annotated[int, typer.Option("--repeat", help="Runs of each model (mean ± std over runs).")] = 1,
+        scaling: Annotated[bool, typer.Option("--scaling", help="Both models over several meshes; fitted cost exponents and a plot.")] = False,
+        scaling_mesh: Annotated[Optional[list[str]], typer.Option("--scaling-mesh", help="A mesh of the scaling study (repeatable; default: 4 meshes, ~10x in elements).")] = None,
+        plot: Annotated[Path, typer.Option("--plot", help="Scaling plot (PNG).")] = Path("bench-scaling.png"),
+        solver: Annotated[str, typer.Option("--solver", help="Full model sparse solver: auto (fastest by measurement), pardiso, pardiso-lu, superlu, superlu-colamd.")] = "auto",
+        threads: Annotated[Optional[int], typer.Option("--threads", help="Threads of the compiled kernels (default: all cores).")] = None,
+        quiet: Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")] = False,
+        as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+    ) -> None:
+        """Time open-loop inverse control (C40; two modules C80) on the full and the reduced model."""
+        from .. import linsolve
+        from ..bench import SCALING_MESHES, bench as run_bench, scaling as run_scaling
+        from ..errors import UserError
+
+        if modules not in (1, 2):
+            raise UserError(f"--modules must be 1 or 2, got {modules}")
+        if steps is not None and steps < 1:
+            raise UserError(f"--steps must be >= 1, got {steps}")
+        if repeat < 1:
+            raise UserError(f"--repeat must be >= 1, got {repeat}")
+        if solver != "auto":
+            try:
+                linsolve.resolve(solver)
+            except ValueError as e:
+                raise UserError(f"--solver: {e}") from None
+        if plot.suffix.lower() != ".png":
+            raise UserError(f"--plot: expected a .png file name, got {plot}")
+        if threads is not None:
+            import numba
+
+            if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
+                raise UserError(f"--threads must be in 1 … {numba.config.NUMBA_NUM_THREADS}, got {threads}")
+            numba.set_num_threads(threads)
+        progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+        if scaling:
+            meshes = tuple(scaling_mesh) if scaling_mesh else SCALING_MESHES
+            if len(meshes) < 2:
+                raise UserError("--scaling needs at least two meshes to fit an exponent")
+            result = run_scaling(modules, steps or 100, meshes, solver, plot, progress)
+            emit(result, as_json, _human_scaling)
+        else:
+            result = run_bench(modules, steps or 1000, mesh, repeat, solver, progress)
+            emit(result, as_json, _human)
+
+
+def _pm(mean: float, std: float | None, fmt: str = "{:.2f}") -> str:
+    return fmt.format(mean) + ("" if std is None else " ± " + fmt.format(std))
+
+
+def _human(r: dict) -> str:
+    p = r["paper"]
+    full, red = r["models"]["full"], r["models"]["reduced"]
+    mesh = r["mesh"]
+    lines = [f"softbot bench: {r['modules']} module(s), {r['scenario']['trajectory']} open loop, {r['steps']} steps "
+             f"x {r['repeat']} run(s); mesh '{mesh['spec']}' ({mesh['nodes']} nodes, {mesh['tetrahedra']} tets; "
+             f"full {mesh['full_dofs']} dofs, reduced {mesh['reduced_dofs']} dofs); rtol {r['rtol']:g}",
+             "",
+             f"{'':<10}{'seconds':>20}{'steps/s':>20}{'paper s':>12}{'paper steps/s':>15}",
+             f"{'full':<10}{_pm(full['seconds'], full['seconds_std']):>20}{_pm(full['fps'], full['fps_std']):>20}"
+             f"{p['full']['seconds']:>12.2f}{p['full']['fps']:>15.2f}",
+             f"{'reduced':<10}{_pm(red['seconds'], red['seconds_std']):>20}{_pm(red['fps'], red['fps_std']):>20}"
+             f"{p['reduced']['seconds']:>12.2f}{p['reduced']['fps']:>15.2f}",
+             f"{'speedup':<10}{'':>20}{_pm(r['speedup']['mean'], r['speedup']['std']):>20}{'':>12}{p['speedup']:>15.2f}",
+             "(paper: 1000 steps; its seconds scale with the step count)",
+             "",
+             f"per step [ms]{'force+stiff':>13}{'projection':>12}{'lin. solve':>12}{'QP':>8}{'other':>8}"
+             f"{'median':>9}{'p99':>9}{'Newton it.':>12}{'tangents':>10}"]
+    for name, m in (("full", full), ("reduced", red)):
+        b = m["breakdown_ms_per_step"]
+        lines.append(f"{name:<13}{b['force_stiffness']:>13.2f}{b['projection']:>12.2f}{b['linear_solve']:>12.2f}"
+                     f"{b['qp']:>8.2f}{b['other']:>8.2f}{m['step_ms']['median']:>9.2f}{m['step_ms']['p99']:>9.2f}"
+                     f"{m['newton_iterations']['mean']:>12.2f}{m['tangent_evaluations_per_step']:>10.2f}")
+    c = r["control_step"]
+    mc = r["machine"]
+    lines += ["",
+              f"control step (reduced: linearization + QP + solve): median {c['median_ms']:.2f} ms, p99 {c['p99_ms']:.2f} ms",
+              f"full model solver: {r['solver']} (measured: {full['solver_selection_ms'] or 'not measured'})",
+              f"machine: {mc['cpu']}, {mc['logical_cores']} logical cores, {mc['numba_threads']} kernel threads "
+              f"({mc['numba_threading_layer']}); numpy {mc['numpy']}, scipy {mc['scipy']}, numba {mc['numba']}; "
+              f"load average {mc['load_average_before']} -> {mc['load_average']}"]
+    return "\n".join(lines)
+
+
+def _human_scaling(r: dict) -> str:
+    lines = [f"softbot bench --scaling: {r['modules']} module(s), {r['steps']} steps per mesh, "
+             f"elements span {r['element_span']:.1f}x",
+             f"{'mesh':<48}{'tets':>8}{'full ms/step':>14}{'reduced ms/step':>17}{'speedup':>9}"]
+    for m in r["meshes"]:
+        lines.append(f"{m['mesh']:<48}{m['tetrahedra']:>8}{m['full']['step_ms_mean']:>14.2f}"
+                     f"{m['reduced']['step_ms_mean']:>17.2f}{m['speedup']:>9.1f}")
+    f = r["fit"]
+    lines.append(f"cost exponent (time per step ~ tets^b): full b = {f['full']['exponent']:.3f} (R² {f['full']['r2']:.3f}), "
+                 f"reduced b = {f['reduced']['exponent']:.3f} (R² {f['reduced']['r2']:.3f})")
+    if r.get("plot"):
+        lines.append(f"plot: {r['plot']}")
+    return "\n".join(lines)

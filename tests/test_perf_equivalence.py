@@ -1,0 +1,292 @@
+"""The fast paths equal the reference formulation.
+
+Compiled element kernels (fem/kernels.py) against the numpy kernels; the full model's one-pass
+assembly against Assembler.vector/matrix; the reduced model's projection onto rigid node groups
+against J, the sparse 3N × 3N K and Jᵀ K J + G; statics, linearisations and the calibration
+derivative against the same quantities computed from the reference path. Everything to 1e-10
+relative (max |a − b| / max |b|) unless a solver tolerance is involved, where the bound is stated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from softbot_cli import KPA, linsolve
+from softbot_cli.errors import ConvergenceError
+from softbot_cli.fem import kernels
+from softbot_cli.fem.corotational import Corotational
+from softbot_cli.fem.neohookean import NeoHookean
+from softbot_cli.fem.system import MechanicsConfig
+from softbot_cli.fem.tet import lame, tet_rest
+from softbot_cli.full import FullModel
+from softbot_cli.mesh import resolve_mesh
+from softbot_cli.reduced.model import ReducedModel
+from softbot_cli.reduced.rotations import exp_so3
+from softbot_cli.solve import modified_newton, newton
+
+from fem_fixtures import box_mesh
+
+E, NU = 0.1, 0.45
+MATERIALS = {"linear": (Corotational, kernels.MATERIAL_COROTATIONAL),
+             "neohookean": (NeoHookean, kernels.MATERIAL_NEOHOOKEAN)}
+
+
+def rel(a, b) -> float:
+    a = a.toarray() if sp.issparse(a) else np.asarray(a)
+    b = b.toarray() if sp.issparse(b) else np.asarray(b)
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    return resolve_mesh(1, "coarse")
+
+
+def bent_state(model: ReducedModel, scale: float = 1.0):
+    """A deformed beam state: bending, twist and stretch growing along the robot."""
+    rng = np.random.default_rng(3)
+    dq = np.zeros(model.n_dofs)
+    for j in range(model.n_dofs // 6):
+        dq[6 * j: 6 * j + 3] = scale * np.array([0.1 * j, -0.05 * j, 0.02 * j]) + 0.01 * rng.normal(size=3)
+        dq[6 * j + 3: 6 * j + 6] = scale * np.array([0.015 * j, 0.01 * j, 0.004 * j]) + 0.002 * rng.normal(size=3)
+    return model.beam.retract(model.beam.rest_state(), dq)
+
+
+# --- element kernels -----------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("material", list(MATERIALS))
+def test_element_kernels_match_the_numpy_reference(material):
+    X, tets = box_mesh(3, 2.0, jitter=0.15)
+    rng = np.random.default_rng(4)
+    x = (X + 0.1 * rng.normal(size=X.shape)) @ exp_so3(np.array([0.9, -1.7, 0.4])).T  # strain + rotation
+    rest = tet_rest(X, tets)
+    cls, code = MATERIALS[material]
+    f_ref, K_ref = cls(rest, E, NU).force(x[tets])
+    f = np.zeros_like(f_ref)
+    K = np.zeros_like(K_ref)
+    mu, lam = lame(E, NU)
+    assert kernels.tet_forces_tangents(code, x, tets, rest.grad, rest.volume, mu, lam, f, K, True) == 0
+    assert rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
+
+
+def test_corotational_kernel_handles_inverted_elements_like_the_reference():
+    X, tets = box_mesh(2, 2.0, jitter=0.1)
+    x = X.copy()
+    x[:, 2] *= -1.0  # every element inverted: the polar factor needs the reflection fix
+    x = (x + 0.05 * np.random.default_rng(8).normal(size=x.shape)) @ exp_so3(np.array([0.3, 0.2, -0.5])).T
+    rest = tet_rest(X, tets)
+    f_ref, K_ref = Corotational(rest, E, NU).force(x[tets])
+    f = np.zeros_like(f_ref)
+    K = np.zeros_like(K_ref)
+    mu, lam = lame(E, NU)
+    kernels.tet_forces_tangents(kernels.MATERIAL_COROTATIONAL, x, tets, rest.grad, rest.volume, mu, lam, f, K, True)
+    assert rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
+
+
+def test_neohookean_kernel_reports_inverted_elements():
+    X, tets = box_mesh(2, 2.0)
+    x = X.copy()
+    x[:, 2] *= -1.0
+    rest = tet_rest(X, tets)
+    f = np.zeros((len(tets), 4, 3))
+    K = np.zeros((len(tets), 12, 12))
+    mu, lam = lame(E, NU)
+    assert kernels.tet_forces_tangents(kernels.MATERIAL_NEOHOOKEAN, x, tets, rest.grad, rest.volume, mu, lam,
+                                       f, K, True) == len(tets)
+
+
+# --- full model -------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("material", list(MATERIALS))
+def test_full_assembly_matches_the_reference(coarse, material):
+    model = FullModel(coarse, MechanicsConfig(material=material))
+    model.system.set_pressures(np.array([150.0, 40.0, 0.0]))
+    x = coarse.nodes + 0.05 * np.random.default_rng(5).normal(size=coarse.nodes.shape)
+    r, K = model.evaluate(x)
+    r_ref, K_ref = model.evaluate_reference(x)
+    assert rel(r, r_ref) < 1e-10 and rel(K, K_ref) < 1e-10
+    assert rel(model.residual(x), r_ref) < 1e-10
+    assert abs(K - K.T).max() < 1e-12 * abs(K).max()  # every field is a potential: symmetric tangent
+
+
+def test_full_solve_with_factorisation_reuse_matches_plain_newton_on_the_reference(coarse):
+    cfg = MechanicsConfig(rtol=1e-11)
+    p = np.array([60.0, 0.0, 20.0])
+    fast = FullModel(coarse, cfg)
+    res = fast.solve(p)
+    assert res.converged and fast.last_newton.tangents < res.iterations  # factorisations were reused
+    ref = FullModel(coarse, cfg, solver="superlu")
+    ref.system.set_pressures(p)
+
+    def step(K, r):
+        return linsolve.factorize(K, "superlu")(r)
+
+    out = newton(coarse.nodes.copy(), ref.evaluate_reference, step, ref._retract, ref.tolerance())
+    tip_ref = ref.observers["tip"](out.state)
+    disp = np.linalg.norm(tip_ref - [0, 0, coarse.geometry.tip_z])
+    assert np.linalg.norm(res.tip - tip_ref) < 1e-8 * disp
+
+
+def test_full_linearization_matches_a_reference_solve(coarse):
+    model = FullModel(coarse, MechanicsConfig())
+    model.solve(np.array([40.0, 0.0, 0.0]))
+    lin = model.linearization()
+    _, K = model.evaluate_reference(model.x)
+    free = model.assembler.free
+    Ha = model.system.pair_volume_gradients(model.x).reshape(3, -1)[:, free]
+    sol = linsolve.factorize(K, "superlu")(np.ascontiguousarray(Ha.T))
+    H = model.observers["tip"].matrix(coarse.n_nodes)[:, free]
+    assert rel(lin.W_ea, np.asarray(H @ sol) * KPA) < 1e-9
+    W_aa = Ha @ sol * KPA
+    assert rel(lin.W_aa, 0.5 * (W_aa + W_aa.T)) < 1e-9
+
+
+# --- reduced model ------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("material", list(MATERIALS))
+def test_reduced_evaluate_matches_j_transpose_k_j(coarse, material):
+    model = ReducedModel(coarse, MechanicsConfig(material=material))
+    model.system.set_pressures(np.array([150.0, 40.0, 0.0]))
+    state = bent_state(model)
+    r, T = model.evaluate(state)
+    r_ref, T_ref = model.evaluate_reference(state)
+    assert rel(r, r_ref) < 1e-10 and rel(T, T_ref) < 1e-10
+    # pressure-only change: recombined from the stored per-pair cavity terms, no element pass
+    passes = dict(model.passes)
+    model.system.set_pressures(np.array([0.0, 90.0, 30.0]))
+    r2, T2 = model.evaluate(state)
+    assert model.passes == passes
+    r2_ref, T2_ref = model.evaluate_reference(state)
+    assert rel(r2, r2_ref) < 1e-10 and rel(T2, T2_ref) < 1e-10
+
+
+def test_reduced_projection_on_an_unlayered_mesh(coarse):
+    """Nodes off the layer planes: every node its own group, elements spanning 4 groups."""
+    rng = np.random.default_rng(6)
+    z = coarse.nodes[:, 2]
+    free = (z > 0.5) & (z < coarse.geometry.tip_z - 0.5)
+    nodes = coarse.nodes.copy()
+    nodes[free, 2] += rng.uniform(-0.05, 0.05, free.sum())
+    mesh = dataclasses.replace(coarse, nodes=nodes)
+    model = ReducedModel(mesh, MechanicsConfig())
+    assert model.groups.n_groups > 0.5 * mesh.n_nodes and model.groups.tet_tables[1].max() == 4
+    model.system.set_pressures(np.array([100.0, 0.0, 50.0]))
+    state = bent_state(model)
+    r, T = model.evaluate(state)
+    r_ref, T_ref = model.evaluate_reference(state)
+    assert rel(r, r_ref) < 1e-10 and rel(T, T_ref) < 1e-10
+
+
+def test_reduced_tangent_is_the_derivative_of_the_residual(coarse):
+    model = ReducedModel(coarse, MechanicsConfig())
+    model.system.set_pressures(np.array([120.0, 0.0, 30.0]))
+    state = bent_state(model, 0.5)
+    T = model.tangent(state).T
+    h = 1e-6
+    fd = np.empty_like(T)
+    for j in range(model.n_dofs):
+        e = np.zeros(model.n_dofs)
+        e[j] = h
+        fd[:, j] = -(model.residual(model.beam.retract(state, e)) - model.residual(model.beam.retract(state, -e))) / (2 * h)
+    assert rel(T, fd) < 1e-6
+
+
+def test_reduced_statics_linearization_and_young_derivative_match_the_reference(coarse):
+    cfg = MechanicsConfig(rtol=1e-11)
+    p = np.array([150.0, 30.0, 0.0])
+    fast = ReducedModel(coarse, cfg)
+    res = fast.solve(p)
+    ref = ReducedModel(coarse, cfg)
+    res_ref = ref.solve_reference(p)
+    disp = np.linalg.norm(res_ref.tip - [0, 0, coarse.geometry.tip_z])
+    assert np.linalg.norm(res.tip - res_ref.tip) < 1e-10 * disp
+
+    # W_ea, W_aa and dtip/dE at the fast solution, from the reference tangent and J
+    lin = fast.linearization()
+    dtip = fast.tip_sensitivity_to_young()
+    state = fast.state
+    _, T = fast.evaluate_reference(state)
+    J = fast.beam.jacobian(state)
+    x = fast.beam.positions(state)
+    Ha = fast.system.pair_volume_gradients(x).reshape(3, -1)
+    HaJ = np.asarray(J.T @ Ha.T).T
+    sol = np.linalg.solve(T, HaJ.T)
+    He = fast.observers["tip"].matrix(coarse.n_nodes)
+    assert rel(lin.W_ea, np.asarray(He @ (J @ sol)) * KPA) < 1e-10
+    W_aa = HaJ @ sol * KPA
+    assert rel(lin.W_aa, 0.5 * (W_aa + W_aa.T)) < 1e-10
+    loc = fast.system.elastic_local(x)
+    f_el = np.bincount((3 * coarse.tets[:, :, None] + np.arange(3)).ravel(), weights=loc.ravel(),
+                       minlength=coarse.n_dofs)
+    dq = -np.linalg.solve(T, J.T @ (f_el / fast.system.young_kpa))
+    assert rel(dtip, np.asarray(He @ (J @ dq)).ravel()) < 1e-10
+
+
+def test_reduced_warm_started_steps_track_the_reference(coarse):
+    """A few control-like steps (predictor, reused tangents, Broyden) land where plain Newton on
+    the reference formulation lands."""
+    cfg = MechanicsConfig(rtol=1e-10)
+    fast, ref = ReducedModel(coarse, cfg), ReducedModel(coarse, cfg)
+    for p in ([20.0, 0.0, 0.0], [30.0, 5.0, 0.0], [38.0, 12.0, 0.0], [44.0, 20.0, 0.0], [30.0, 30.0, 10.0]):
+        fast.linearization()
+        res = fast.solve(np.array(p))
+        res_ref = ref.solve_reference(np.array(p))
+        assert res.converged
+        assert np.linalg.norm(res.tip - res_ref.tip) < 1e-8
+
+
+# --- solvers --------------------------------------------------------------------------------------------
+
+
+def test_sparse_backends_solve_the_fem_tangent(coarse):
+    model = FullModel(coarse, MechanicsConfig())
+    model.system.set_pressures(np.array([100.0, 0.0, 0.0]))
+    _, K = model.evaluate(coarse.nodes)
+    b = np.random.default_rng(7).normal(size=K.shape[0])
+    for name in linsolve.available():
+        solver = linsolve.SparseSolver(name)
+        solve = solver.factorize(K)
+        x = solve(b)
+        assert np.linalg.norm(K @ x - b) < 1e-9 * np.linalg.norm(b), name
+        X = solve(np.column_stack([b, 2 * b]))
+        assert np.abs(X[:, 1] - 2 * x).max() < 1e-8 * np.abs(x).max(), name
+        if name.startswith("pardiso"):  # symbolic analysis reused; an old factorisation is refused
+            solve2 = solver.factorize(K * 2.0)
+            assert np.abs(solve2(b) - 0.5 * x).max() < 1e-8 * np.abs(x).max()
+            with pytest.raises(linsolve.StaleFactorization):
+                solve(b)
+
+
+def test_modified_newton_reuses_updates_and_refreshes_tangents():
+    """F(u) = u + 0.3 u³ − c (componentwise): converges; tangent evaluations counted."""
+    c = np.array([1.0, -2.0, 0.5])
+    calls = {"tangent": 0}
+
+    def residual(u):
+        return -(u + 0.3 * u ** 3 - c)
+
+    def tangent(u):
+        calls["tangent"] += 1
+        return np.diag(1.0 + 0.9 * u ** 2)
+
+    def secant(T, d, r_old, r_new):
+        return T + np.outer((r_old - r_new) - T @ d, d / (d @ d))
+
+    def step(T, r):
+        return np.linalg.solve(T, r)
+
+    u0 = np.zeros(3)
+    res = modified_newton(u0, residual, tangent, step, lambda u, d: u + d, 1e-12, tangent0=np.eye(3),
+                          secant=secant, tangent_cost=4.0)
+    assert res.converged and np.abs(residual(res.state)).max() < 1e-12
+    assert res.tangents == calls["tangent"] < res.iterations
+    with pytest.raises(ConvergenceError):
+        modified_newton(u0, residual, tangent, step, lambda u, d: u + d, 1e-12, max_iterations=1,
+                        tangent0=np.eye(3))
