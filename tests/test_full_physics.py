@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from softbot_cli.fem.gravity import STANDARD_GRAVITY
 from softbot_cli.fem.system import MechanicsConfig
@@ -49,6 +50,19 @@ def solve(model: FullModel, pressures) -> np.ndarray:
 
 def fresh(mesh, config: MechanicsConfig = NO_GRAVITY) -> FullModel:
     return FullModel(mesh, config)
+
+
+def rotated_state(mesh, x: np.ndarray, deg: float) -> np.ndarray:
+    """x rotated by `deg` about the robot axis, as a state of the same mesh: node i's position goes
+    to the node at R·X_i (the generated mesh is D3-symmetric; a warm start, nothing more — Newton
+    still has to bring the residual of the new load below tolerance)."""
+    t = np.radians(deg)
+    R = np.array([[np.cos(t), -np.sin(t), 0.0], [np.sin(t), np.cos(t), 0.0], [0.0, 0.0, 1.0]])
+    dist, image = cKDTree(mesh.nodes).query(mesh.nodes @ R.T)
+    assert dist.max() < 1e-9  # the node set is symmetric
+    out = np.empty_like(x)
+    out[image] = x @ R.T
+    return out
 
 
 def unit(n: int, k: int, value: float = 1.0) -> np.ndarray:
@@ -114,23 +128,26 @@ def small(mesh1):
 
 
 def test_each_pair_bends_the_tip_away_from_itself(mesh1, ladder):
+    """Pair 0 from rest; pairs 1 and 2 warm-started from pair 0's equilibrium rotated by 120°·k
+    (cheap when the answer is that rotation, which is what D3 symmetry predicts; a mislabelled
+    pair or cavity would send Newton elsewhere)."""
     g = mesh1.geometry
     tips = {0: ladder[50.0][0]}
     model = fresh(mesh1)
     for k in (1, 2):
-        model.reset()
+        model.x = rotated_state(mesh1, ladder[50.0][1], 120.0 * k)
         tips[k] = solve(model, unit(3, k, 50.0))
     for k, u in tips.items():
         assert angle_between_deg(direction_deg(u), g.pair_bend_direction_deg(k)) < 2.0, (k, direction_deg(u))
-        assert np.hypot(u[0], u[1]) > 3.0  # a real bend (measured 6.4 mm at 50 kPa)
+        assert np.hypot(u[0], u[1]) > 3.0  # a real bend (measured 5.3 mm at 50 kPa)
     # D3 symmetry of the design: the three pairs bend equally far
     mags = [np.linalg.norm(tips[k]) for k in range(3)]
     np.testing.assert_allclose(mags, mags[0], rtol=1e-6)
 
 
 def test_second_module_pairs_bend_the_tip_the_same_ways(mesh2):
-    """Pair 3 by a nonlinear solve (10 kPa); pairs 0–5 by the small-pressure tip directions, the
-    columns of W_ea at rest (one factorisation instead of six nonlinear two-module solves)."""
+    """Pair 3 by a nonlinear solve from rest (10 kPa), pairs 4 and 5 warm-started from its rotated
+    equilibrium; and pairs 0–5 in the small-pressure limit, the columns of W_ea at rest."""
     g = mesh2.geometry
     model = fresh(mesh2)
     W = model.linearization().W_ea  # fresh model: rest state, zero pressure
@@ -139,12 +156,18 @@ def test_second_module_pairs_bend_the_tip_the_same_ways(mesh2):
         assert angle_between_deg(direction_deg(W[:, k]), g.pair_bend_direction_deg(k)) < 2.0, (k, direction_deg(W[:, k]))
     # module 1's bend also tilts module 2 (longer lever): its pairs move the tip more than module 2's
     assert np.all(np.hypot(W[0, 3:], W[1, 3:]) < np.hypot(W[0, :3], W[1, :3]))
-    u = solve(model, unit(6, 3, 10.0))
-    assert angle_between_deg(direction_deg(u), g.pair_bend_direction_deg(3)) < 2.0, direction_deg(u)
-    assert np.hypot(u[0], u[1]) > 0.5  # measured 1.36 mm
-    # module 2's chambers load module 1 with nothing but internal forces: the middle hardly moves
-    mid = model.observers["middle"](model.x) - np.array([0.0, 0.0, g.middle_z])
-    assert np.linalg.norm(mid) < 0.01 * np.linalg.norm(u)
+    u3 = solve(model, unit(6, 3, 10.0))
+    x3 = model.x.copy()
+    for k in (3, 4, 5):
+        if k > 3:
+            model.x = rotated_state(mesh2, x3, 120.0 * (k - 3))
+        u = solve(model, unit(6, k, 10.0))
+        assert angle_between_deg(direction_deg(u), g.pair_bend_direction_deg(k)) < 2.0, (k, direction_deg(u))
+        assert np.hypot(u[0], u[1]) > 0.5  # measured 1.36 mm
+        np.testing.assert_allclose(np.linalg.norm(u), np.linalg.norm(u3), rtol=1e-6)
+        # module 2's chambers load module 1 with nothing but internal forces: the middle hardly moves
+        mid = model.observers["middle"](model.x) - np.array([0.0, 0.0, g.middle_z])
+        assert np.linalg.norm(mid) < 0.01 * np.linalg.norm(u)
 
 
 def test_equal_pressure_in_all_pairs_elongates_without_bending(mesh1):
@@ -237,16 +260,18 @@ def test_without_fibers_the_chamber_walls_balloon(mesh1, ladder):
 
 
 def test_neo_hookean_agrees_with_linear_at_small_pressure_and_not_at_large(mesh1, small, ladder):
+    """Neo-Hookean at 2 kPa from rest; at 50 and 100 kPa warm-started from the linear material's
+    equilibrium (a few Newton iterations instead of a load ladder)."""
     model = fresh(mesh1, MechanicsConfig(gravity=False, material="neohookean", rtol=1e-9))
-    nh2 = solve(model, unit(3, 0, 2.0))
-    model.reset()
-    nh50 = solve(model, unit(3, 0, 50.0))
-    nh100 = solve(model, unit(3, 0, 100.0))
+    nh = {2.0: solve(model, unit(3, 0, 2.0))}
+    for p in (50.0, 100.0):
+        model.x = ladder[p][1].copy()
+        nh[p] = solve(model, unit(3, 0, p))
 
     def rel(a, b):
         return np.linalg.norm(a - b) / np.linalg.norm(b)
 
-    d2, d50, d100 = rel(nh2, small["a"]), rel(nh50, ladder[50.0][0]), rel(nh100, ladder[100.0][0])
+    d2, d50, d100 = rel(nh[2.0], small["a"]), rel(nh[50.0], ladder[50.0][0]), rel(nh[100.0], ladder[100.0][0])
     assert d2 < 0.01, d2  # measured 0.13 %: same small-strain limit (same E, ν)
     assert d50 > 0.015, d50  # measured 3.3 %
     assert d100 > 0.04 and d100 > 1.5 * d50, (d50, d100)  # measured 6.6 %: grows with the load

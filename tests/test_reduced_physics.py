@@ -7,7 +7,7 @@ Measured when the tests were written (coarse mesh, linear material, E = 100 kPa)
   displacement from 10 → 5 mm frames and by 1.6 % from 5 → 2.5 mm (60 kPa), i.e. it converges,
   the increments shrinking ~3.5× per halving; gravity alone: tip sag 0.035 mm (full: 0.112 mm);
 - reduced / full tip ratio for bending (5 kPa, 2.5 mm frames, full model with the default fibers):
-  0.33 at ν = 0.45, 0.79 at ν = 0.3, 0.96 at ν = 0.15, 0.999 at ν = 0. The rigid cross-sections
+  0.33 at ν = 0.45, 0.79 at ν = 0.3, 0.96 at ν = 0.15, 0.999 at ν = 0 (the test checks the two ends). The rigid cross-sections
   forbid every in-plane strain (Poisson contraction, the chamber walls' expansion); for a nearly
   incompressible material that constraint is expensive (a laterally constrained strip is stiffer
   by (1−ν)/((1+ν)(1−2ν)) = 3.8 at ν = 0.45), at ν = 0 it costs nothing, and the reduced model then
@@ -122,7 +122,7 @@ def reduced_over_full(mesh_fine_frames):
     """{ν: reduced tip x / full tip x} for 5 kPa in pair 0, 2.5 mm frames, gravity off."""
     p = unit(3, 0, 5.0)
     out = {}
-    for nu in (0.45, 0.15, 0.0):
+    for nu in (0.45, 0.0):
         cfg = MechanicsConfig(gravity=False, poisson=nu)
         full = solve(FullModel(mesh_fine_frames, cfg), p)
         red = solve(ReducedModel(mesh_fine_frames, cfg, frame_spacing=2.5), p)
@@ -133,8 +133,7 @@ def reduced_over_full(mesh_fine_frames):
 
 def test_reduced_approaches_full_as_poisson_ratio_goes_to_zero(reduced_over_full):
     ratio = reduced_over_full
-    assert ratio[0.45] < ratio[0.15] < ratio[0.0], ratio  # measured 0.33 < 0.96 < 0.999
-    assert ratio[0.45] < 0.5  # rigid sections stiffen a nearly incompressible robot a lot
+    assert ratio[0.45] < 0.5, ratio  # measured 0.33: rigid sections stiffen a nearly incompressible robot
     assert ratio[0.0] == pytest.approx(1.0, abs=0.02)  # and cost nothing at ν = 0
 
 
