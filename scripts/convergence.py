@@ -1,8 +1,10 @@
 """Mesh convergence study of the full FEM model (not run by the tests).
 
 Tip displacement for 200 kPa in pair 0 of a one-module robot, reached in load steps 50/100/150/200
-kPa (warm-started Newton: a single 200 kPa step from rest needs many iterations because of the stiff
-fiber springs), linear (corotational) material, E = 100 kPa, ν = 0.45, fibers 100 N/mm per segment (see Fibers below), gravity on,
+kPa (warm-started Newton; measured on coarse with the linear material a single 200 kPa step from
+rest also converges, in 29 iterations against 56 for the four steps, but the Neo-Hookean material
+does not converge in one step), linear (corotational) material, E = 100 kPa, ν = 0.45, fibers
+100 N/mm per segment (see Fibers below), gravity on,
 for the mesh presets coarse, default and fine. Prints a markdown table: nodes, tets, Newton
 iterations per load step, wall time, tip displacement and its relative difference from the finest
 preset run, ‖u − u_ref‖ / ‖u_ref‖ (u = tip − rest tip); also the small-load limit, the tip
@@ -11,7 +13,11 @@ separates the discretisation error from the large-deflection nonlinearity.
 
     .venv/bin/python scripts/convergence.py [--presets coarse,default,fine] [--modules 1]
         [--pressure 200] [--steps 4] [--pair 0] [--solver auto] [--fibers per-segment|per-length]
-        [--json FILE]
+        [--linear-only] [--json FILE]
+
+A preset is a name (coarse, default, fine) or a custom resolution MAX_AREA:CIRCLE_SEGMENTS:DZ
+(mm², count, mm; min_angle 28°), e.g. 0.25:12:1.5 = default's section with fine's layers.
+`--linear-only` computes only the small-load column (one factorisation per mesh).
 
 Fibers. The model's fiber stiffness is per spring segment (100 N/mm). A chamber loop of n segments
 in layers dz apart then has the hoop line stiffness k_line = k · 2 sin(π/n) / dz (N/mm²: hoop
@@ -35,7 +41,14 @@ import numpy as np
 from softbot_cli.fem.system import MechanicsConfig
 from softbot_cli.full import FullModel
 from softbot_cli.geometry import RobotGeometry
-from softbot_cli.mesh import build_mesh
+from softbot_cli.mesh import PRESETS, MeshPreset, build_mesh
+
+
+def parse_preset(name: str) -> str | MeshPreset:
+    if name in PRESETS:
+        return name
+    area, segments, dz = name.split(":")
+    return MeshPreset(max_area=float(area), min_angle=28.0, circle_segments=int(segments), dz=float(dz))
 
 
 def fiber_loop(mesh) -> tuple[int, float]:
@@ -54,10 +67,10 @@ def line_stiffness(k_segment: float, n: int, dz: float) -> float:
 
 
 def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int, solver: str,
-               fibers: str) -> dict:
+               fibers: str, linear_only: bool = False) -> dict:
     geom = RobotGeometry(n_modules=modules)
     t0 = time.perf_counter()
-    mesh = build_mesh(geom, preset)
+    mesh = build_mesh(geom, parse_preset(preset))
     t_mesh = time.perf_counter() - t0
     k = MechanicsConfig().fiber_stiffness_n_per_mm
     n, dz = fiber_loop(mesh)
@@ -70,7 +83,7 @@ def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int
     w_rest = model.linearization().W_ea[:, pair]
     iterations, residuals = [], []
     t1 = time.perf_counter()
-    for step in range(1, steps + 1):
+    for step in range(1, 0 if linear_only else steps + 1):
         p = np.zeros(mesh.n_pairs)
         p[pair] = pressure * step / steps
         res = model.solve(p)
@@ -78,35 +91,44 @@ def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int
         residuals.append(res.residual / res.tolerance)
         print(f"  {preset}: {p[pair]:.0f} kPa, {res.iterations} iterations, {res.seconds:.1f} s", file=sys.stderr, flush=True)
     seconds = time.perf_counter() - t1
-    u = res.tip - rest_tip
+    tip = res.tip if iterations else rest_tip
+    u = tip - rest_tip
     return {"preset": preset, "fiber_segment_n_per_mm": k, "fiber_line_n_per_mm2": line_stiffness(k, n, dz),
             "loop_segments": n, "layer_mm": dz, "nodes": mesh.n_nodes, "tets": len(mesh.tets), "dofs_free": model.assembler.n_free,
             "iterations": iterations, "residual_over_tol": residuals, "mesh_seconds": t_mesh,
-            "solve_seconds": seconds, "W_ea_rest_mm_per_kpa": w_rest.tolist(), "factorizations": model.factorizations, "tip": res.tip.tolist(),
+            "solve_seconds": seconds, "W_ea_rest_mm_per_kpa": w_rest.tolist(), "factorizations": model.factorizations, "tip": tip.tolist(),
             "displacement": u.tolist(), "bend_angle_deg": float(np.degrees(np.arctan2(u[1], u[0])) % 360)}
 
 
-def table(rows: list[dict], pressure: float, pair: int) -> str:
+def table(rows: list[dict], pressure: float, linear_only: bool = False) -> str:
+    """Markdown table; relative differences are against the last row."""
     ref = np.asarray(rows[-1]["displacement"])
     w_ref = np.asarray(rows[-1]["W_ea_rest_mm_per_kpa"])
-    lines = [
-        f"| preset | nodes | tets | Newton iterations ({'/'.join('%g' % (pressure * (i + 1) / len(rows[0]['iterations'])) for i in range(len(rows[0]['iterations'])))} kPa) "
-        f"| solve time (s) | fiber k per segment (N/mm); k_line (N/mm²) "
-        f"| tip − rest (mm) | ‖u‖ (mm) | rel. diff. vs {rows[-1]['preset']} "
-        f"| ‖W_ea‖ at rest (mm/kPa) | rel. diff. vs {rows[-1]['preset']} |",
-        "|---|---:|---:|---|---:|---|---|---:|---:|---:|---:|",
-    ]
+    vs = rows[-1]["preset"]
+    head = "| preset | nodes | tets | loop segments; layer (mm) | fiber k/segment (N/mm); k_line (N/mm²) "
+    rule = "|---|---:|---:|---|---|"
+    if not linear_only:
+        n_steps = len(rows[0]["iterations"])
+        steps = "/".join(f"{pressure * (i + 1) / n_steps:g}" for i in range(n_steps))
+        head += f"| Newton iterations ({steps} kPa) | solve time (s) | tip − rest (mm) | ‖u‖ (mm) | rel. diff. vs {vs} "
+        rule += "---|---:|---|---:|---:|"
+    head += f"| ‖W_ea‖ at rest (mm/kPa) | rel. diff. vs {vs} |"
+    rule += "---:|---:|"
+    lines = [head, rule]
     for r in rows:
         u = np.asarray(r["displacement"])
-        rel = float(np.linalg.norm(u - ref) / np.linalg.norm(ref))
-        r["relative_difference_vs_ref"] = rel
         w = np.asarray(r["W_ea_rest_mm_per_kpa"])
         w_rel = float(np.linalg.norm(w - w_ref) / np.linalg.norm(w_ref))
         r["W_ea_relative_difference_vs_ref"] = w_rel
-        lines.append(
-            f"| {r['preset']} | {r['nodes']} | {r['tets']} | {' + '.join(map(str, r['iterations']))} = {sum(r['iterations'])} "
-            f"| {r['solve_seconds']:.1f} | {r['fiber_segment_n_per_mm']:.1f}; {r['fiber_line_n_per_mm2']:.1f} | [{u[0]:.3f}, {u[1]:.3f}, {u[2]:.3f}] | {np.linalg.norm(u):.3f} | {100 * rel:.2f} % "
-            f"| {np.linalg.norm(w):.5f} | {100 * w_rel:.2f} % |")
+        line = (f"| {r['preset']} | {r['nodes']} | {r['tets']} | {r['loop_segments']}; {r['layer_mm']:g} "
+                f"| {r['fiber_segment_n_per_mm']:.1f}; {r['fiber_line_n_per_mm2']:.1f} ")
+        if not linear_only:
+            rel = float(np.linalg.norm(u - ref) / np.linalg.norm(ref))
+            r["relative_difference_vs_ref"] = rel
+            line += (f"| {' + '.join(map(str, r['iterations']))} = {sum(r['iterations'])} | {r['solve_seconds']:.1f} "
+                     f"| [{u[0]:.3f}, {u[1]:.3f}, {u[2]:.3f}] | {np.linalg.norm(u):.3f} | {100 * rel:.2f} % ")
+        line += f"| {np.linalg.norm(w):.5f} | {100 * w_rel:.2f} % |"
+        lines.append(line)
     return "\n".join(lines)
 
 
@@ -120,14 +142,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--solver", default="auto", help="linear solver: auto, superlu, superlu-colamd, pardiso")
     ap.add_argument("--fibers", choices=("per-segment", "per-length"), default="per-segment",
                     help="per-segment: 100 N/mm on every mesh (the model); per-length: default's hoop line stiffness")
+    ap.add_argument("--linear-only", action="store_true", help="only the small-load W_ea at rest")
     ap.add_argument("--json", default=None, help="also write the raw results to this file")
     args = ap.parse_args(argv)
-    rows = [run_preset(p, args.modules, args.pressure, args.steps, args.pair, args.solver, args.fibers) for p in args.presets.split(",")]
-    print(f"Full FEM, {args.modules} module(s), {args.pressure:g} kPa in pair {args.pair} "
-          f"(load steps of {args.pressure / args.steps:g} kPa), linear material, E = 100 kPa, ν = 0.45, "
+    rows = [run_preset(p, args.modules, args.pressure, args.steps, args.pair, args.solver, args.fibers,
+                       args.linear_only) for p in args.presets.split(",")]
+    load = (f"small-load limit only (W_ea at rest, pair {args.pair})" if args.linear_only else
+            f"{args.pressure:g} kPa in pair {args.pair} (load steps of {args.pressure / args.steps:g} kPa)")
+    print(f"Full FEM, {args.modules} module(s), {load}, linear material, E = 100 kPa, ν = 0.45, "
           f"fibers {args.fibers} (see the docstring), gravity on, rtol 1e-6, solver {args.solver}; "
           f"{platform.processor() or platform.machine()}, Python {platform.python_version()}.\n")
-    print(table(rows, args.pressure, args.pair))
+    print(table(rows, args.pressure, args.linear_only))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
