@@ -3,9 +3,10 @@
 Fast path: one compiled pass assembles the nodal forces and the CSR tangent (fem.assembly.
 CompiledAssembly); `evaluate_reference` keeps the numpy kernels for the tests. Newton reuses the
 factorisation of the tangent (solve.modified_newton: the exact tangent of the last equilibrium —
-the one `linearization()` factorised — starts the next solve; it is refreshed when a step
-contracts the residual by less than 4×), and the sparse solver keeps its symbolic analysis for
-the fixed pattern (linsolve.SparseSolver).
+the one `linearization()` factorised — starts the next solve; it is refreshed when the steps
+still needed at the observed contraction would cost more than a factorisation, measured as it
+runs), a second-order predictor starts each warm solve (solve.RemainderPredictor), and the sparse
+solver keeps its symbolic analysis for the fixed pattern (linsolve.SparseSolver).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from .effectors import observers
 from .fem.assembly import Assembler, CompiledAssembly
 from .fem.system import ForceSystem, MechanicsConfig
 from .mesh import TetMesh
-from .solve import modified_newton
+from .solve import CostModel, RemainderPredictor, modified_newton
 
 
 @dataclass
@@ -63,6 +64,10 @@ class FullModel:
         self._factor: _Factor | None = None
         self._load_basis = None
         self.last_newton = None
+        self._linearized = False  # linearization() was used: evaluate the tangent eagerly at the solution
+        self.predictor = True  # second-order predictor from the previous solve (solve.RemainderPredictor)
+        self._predictor = RemainderPredictor()
+        self._cost = CostModel(initial=8.0)  # factorisation / (residual + solve), measured as it runs
         self.timings: dict[str, float] = {"elements": 0.0, "factorization": 0.0, "linear_solve": 0.0}
 
     # --- residual and tangent ------------------------------------------------------------------
@@ -83,7 +88,9 @@ class FullModel:
     def residual(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         t0 = time.perf_counter()
         g, _ = self.compiled.assemble(x, False)
-        self.timings["elements"] += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        self.timings["elements"] += dt
+        self._cost.add_residual(dt)
         return -(g - self.system.weights).ravel()[self.assembler.free]
 
     def tangent(self, x: NDArray[np.float64]) -> _Factor:
@@ -97,6 +104,7 @@ class FullModel:
         solve = self.sparse.factorize(K)
         self.timings["elements"] += t1 - t0
         self.timings["factorization"] += time.perf_counter() - t1
+        self._cost.add_tangent(time.perf_counter() - t0)
         self.factorizations += 1
         self._factor = _Factor(x, p.copy(), K, solve)
         return self._factor
@@ -104,7 +112,9 @@ class FullModel:
     def _step(self, f: _Factor, r):
         t0 = time.perf_counter()
         d = f.solve(r)
-        self.timings["linear_solve"] += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        self.timings["linear_solve"] += dt
+        self._cost.add_solve(dt)
         return d
 
     def _retract(self, x, d):
@@ -128,8 +138,15 @@ class FullModel:
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         x0 = self.x if warm_start else self.mesh.nodes.copy()
         tol = self.tolerance()
-        res = modified_newton(x0, self.residual, self.tangent, self._step, self._retract, tol,
-                              self.config.max_iterations, tangent0=self._factor)
+        start, d1, f0 = x0, None, self._factor
+        if warm_start and f0 is not None and self.predictor:
+            d1 = self._step(f0, self.residual(x0))  # Newton step with the last equilibrium's factors
+            start = self._retract(x0, self._predictor.increment(d1))
+        res = modified_newton(start, self.residual, self.tangent, self._step, self._retract, tol,
+                              self.config.max_iterations, tangent0=f0, tangent_cost=self._cost.ratio,
+                              eager_tangent=self._linearized)
+        if d1 is not None:
+            self._predictor.remember(d1, (res.state - x0).ravel()[self.assembler.free])
         self.last_newton = res
         self.x = res.state
         mid = self.observers.get("middle")
@@ -138,12 +155,14 @@ class FullModel:
 
     def reset(self) -> None:
         self.x = self.mesh.nodes.copy()
+        self._predictor.reset()
 
     def linearization(self):
         """W_ea = H_e K⁻¹ H_aᵀ, W_aa = H_a K⁻¹ H_aᵀ at the current equilibrium (mm/kPa, mm³/kPa),
         with K the exact full tangent on the free dofs: the same quantities the reduced model gives."""
         from .reduced.model import Linearization
 
+        self._linearized = True
         f = self.tangent(self.x)
         free = self.assembler.free
         Ha = self.system.pair_volume_gradients(self.x).reshape(self.mesh.n_pairs, -1)[:, free]

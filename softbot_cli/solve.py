@@ -176,3 +176,59 @@ def modified_newton(state: Any, residual: Callable[[Any], np.ndarray], tangent: 
             f"Newton did not converge: residual {history[-1]:.3e} > tolerance {tol:.3e} "
             f"after {len(history) - 1} iterations")
     return result
+
+
+class RemainderPredictor:
+    """Second-order predictor for a sequence of nearby static solves (control steps).
+
+    Each solve starts at the previous solution with a first Newton step d1 (cheap: the tangent of
+    the previous solution is already factorised); the rest of the way, e = δ_total − d1, is the
+    second-order remainder. Along a smooth trajectory consecutive remainders are alike, so the
+    next solve starts at d1 + s² e_prev with s = |d1|/|d1_prev| (when d1 still points within 60°
+    of d1_prev; otherwise at d1). Convergence is still decided by the exact residual."""
+
+    def __init__(self) -> None:
+        self.history: tuple[np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        self.history = None
+
+    def increment(self, d1: np.ndarray) -> np.ndarray:
+        h = self.history
+        if h is None:
+            return d1
+        d1_prev, e_prev = h
+        n, n_prev = float(np.linalg.norm(d1)), float(np.linalg.norm(d1_prev))
+        if n == 0.0 or n_prev == 0.0 or float(d1 @ d1_prev) < 0.5 * n * n_prev:
+            return d1
+        s = min(n / n_prev, 2.0)
+        return d1 + (s * s) * e_prev
+
+    def remember(self, d1: np.ndarray, total: np.ndarray) -> None:
+        self.history = (d1.copy(), total - d1)
+
+
+class CostModel:
+    """Running estimate of `tangent_cost` for modified_newton: the time of one tangent evaluation
+    (assembly + factorisation) over one residual evaluation plus solve, from the model's timers."""
+
+    def __init__(self, initial: float) -> None:
+        self.tangent_s: float | None = None
+        self.residual_s: float | None = None
+        self.solve_s = 0.0
+        self.initial = initial
+
+    def add_tangent(self, seconds: float) -> None:
+        self.tangent_s = seconds if self.tangent_s is None else 0.8 * self.tangent_s + 0.2 * seconds
+
+    def add_residual(self, seconds: float) -> None:
+        self.residual_s = seconds if self.residual_s is None else 0.8 * self.residual_s + 0.2 * seconds
+
+    def add_solve(self, seconds: float) -> None:
+        self.solve_s = 0.8 * self.solve_s + 0.2 * seconds if self.solve_s else seconds
+
+    @property
+    def ratio(self) -> float:
+        if self.tangent_s is None or not self.residual_s:
+            return self.initial
+        return float(np.clip(self.tangent_s / (self.residual_s + self.solve_s), 1.0, 50.0))

@@ -9,7 +9,11 @@ walls: measured on the robot, Newton then converges only linearly (ratio ≈ 0.5
 from 50 kPa on. The default `"consistent"` tangent adds the rotation derivative
 δR = R [w]^, w = (tr(S) I − S)⁻¹ vee(Rᵀ δF − δFᵀ R), giving
 K_ac = R (K0_ac + Q_a A⁻¹ [∇N_c]^) Rᵀ, Q_a = −[(K0 u)_a]^ + Σ_b K0_ab [Rᵀ x_b]^, A = tr(S) I − S.
-It is not symmetric in general (the corotational force is not a potential force).
+With K0 the isotropic small-strain stiffness, f_a = V R σ(RᵀF − I) ∇N_a (σ(E) = μ(E + Eᵀ) +
+λ tr(E) I): the force is the gradient of the 'fixed corotated' energy V (μ‖F − R‖² +
+λ/2 tr(RᵀF − I)²), so this consistent tangent is symmetric (to round-off; checked in
+tests/test_perf_equivalence.py). This numpy kernel is the reference; fem/kernels.py computes
+the same force and tangent compiled, through P(F) and dP[dF].
 """
 
 from __future__ import annotations

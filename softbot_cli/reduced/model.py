@@ -23,7 +23,6 @@ import time
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from .. import KPA
@@ -36,7 +35,7 @@ from ..fem.system import ForceSystem, MechanicsConfig
 from ..fem.tet import lame
 from ..full import StaticResult
 from ..mesh import TetMesh
-from ..solve import modified_newton, newton
+from ..solve import CostModel, RemainderPredictor, modified_newton, newton
 from .beam import BeamMapping, BeamState
 from .rotations import log_so3
 from .projection import GroupFrames, RigidGroups
@@ -71,15 +70,17 @@ class _Evaluation:
 
 @dataclass
 class _Tangent:
-    """Exact reduced tangent at a state for given pressures, with its LU factorisation."""
+    """Exact reduced tangent at a state for given pressures (dense, n_q ≤ a few hundred).
 
-    state: BeamState
+    Solved with numpy's LAPACK each time (LU + solve ≈ 25 µs for n_q = 60): measured, scipy's
+    lu_solve through a multi-threaded OpenBLAS takes 3–8 ms per call on small systems."""
+
+    state: BeamState | None
     pressures_kpa: NDArray[np.float64]
     T: NDArray[np.float64]
-    lu: tuple
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
-        return sla.lu_solve(self.lu, b, check_finite=False)
+        return np.linalg.solve(self.T, b)
 
 
 class ReducedModel:
@@ -108,9 +109,10 @@ class ReducedModel:
         self._load_basis: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self._assembler: Assembler | None = None  # reference path only
         self.last_newton = None
-        self.predictor = True  # second-order predictor from the previous solve (see _predict)
-        self.tangent_cost = 4.0  # a tangent pass costs ~4 residual passes (measured, default mesh)
-        self._history = None
+        self._linearized = False  # linearization() was used: evaluate the tangent eagerly at the solution
+        self.predictor = True  # second-order predictor from the previous solve (solve.RemainderPredictor)
+        self._predictor = RemainderPredictor()
+        self._cost = CostModel(initial=4.0)  # tangent pass / residual pass, measured as it runs
         self.timings: dict[str, float] = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
         self.passes = {"force": 0, "tangent": 0}  # element passes (residual only / with tangent)
 
@@ -182,11 +184,8 @@ class ReducedModel:
         Kp = ev.K_el - np.tensordot(pk, ev.K_v, axes=1)
         F, M = self._group_loads(ev)
         T = self.groups.stiffness(ev.frames, Kp) + self.groups.geometric(state, M)
-        t1 = time.perf_counter()
-        self.timings["projection"] += t1 - t0
-        lu = sla.lu_factor(T, check_finite=False)
-        self.timings["linear_solve"] += time.perf_counter() - t1
-        self._tangent = _Tangent(state, p.copy(), T, lu)
+        self.timings["projection"] += time.perf_counter() - t0
+        self._tangent = _Tangent(state, p.copy(), T)
         return self._tangent
 
     def evaluate(self, state: BeamState):
@@ -201,13 +200,15 @@ class ReducedModel:
         if dd <= 0.0:
             return tg
         T = tg.T + np.outer((r_old - r_new) - tg.T @ d, d / dd)
-        out = _Tangent(None, tg.pressures_kpa, T, sla.lu_factor(T, check_finite=False))
         self.timings["linear_solve"] += time.perf_counter() - t0
-        return out
+        return _Tangent(None, tg.pressures_kpa, T)
 
     def _step(self, tg: _Tangent, r: NDArray[np.float64]) -> NDArray[np.float64]:
         t0 = time.perf_counter()
-        d = tg.solve(r)
+        try:
+            d = tg.solve(r)
+        except np.linalg.LinAlgError:
+            d = np.full_like(r, np.nan)
         if not np.all(np.isfinite(d)):
             d = np.linalg.lstsq(tg.T, r, rcond=None)[0]
         self.timings["linear_solve"] += time.perf_counter() - t0
@@ -267,13 +268,14 @@ class ReducedModel:
         if self._eval is not None and self._eval.state is start and self._eval.K_el is not None:
             tangent0 = self.tangent(start)  # exact at the start under the new pressures: no element pass
         q0, d1 = start, None
-        if tangent0 is not None and self.predictor:
-            start, d1 = self._predict(start, tangent0)
-        res = modified_newton(start, self.residual, self.tangent, self._step, self.beam.retract, tol,
+        if tangent0 is not None and self.predictor:  # the exact first step costs no element pass
+            d1 = tangent0.solve(self.residual(q0))
+            start = self.beam.retract(q0, self._predictor.increment(d1))
+        res = modified_newton(start, self._timed_residual, self._timed_tangent, self._step, self.beam.retract, tol,
                               self.config.max_iterations, tangent0=tangent0, secant=self._secant,
-                              tangent_cost=self.tangent_cost, eager_tangent=False)
+                              tangent_cost=self._cost.ratio, eager_tangent=self._linearized)
         if d1 is not None:
-            self._remember(q0, d1, res.state)
+            self._predictor.remember(d1, self._increment(q0, res.state))
         self.last_newton = res
         self.state = res.state
         x = self._eval.frames.x if self._eval is not None and self._eval.state is res.state else \
@@ -284,7 +286,23 @@ class ReducedModel:
 
     def reset(self) -> None:
         self.state = self.beam.rest_state()
-        self._history = None
+        self._predictor.reset()
+
+    def _timed_residual(self, state: BeamState) -> NDArray[np.float64]:
+        n = self.passes["force"]
+        t0 = time.perf_counter()
+        r = self.residual(state)
+        if self.passes["force"] > n:
+            self._cost.add_residual(time.perf_counter() - t0)
+        return r
+
+    def _timed_tangent(self, state: BeamState) -> _Tangent:
+        n = self.passes["tangent"]
+        t0 = time.perf_counter()
+        tg = self.tangent(state)
+        if self.passes["tangent"] > n:
+            self._cost.add_tangent(time.perf_counter() - t0)
+        return tg
 
     # --- second-order predictor --------------------------------------------------------------------
     def _increment(self, a: BeamState, b: BeamState) -> NDArray[np.float64]:
@@ -292,29 +310,6 @@ class ReducedModel:
         dt = b.t[1:] - a.t[1:]
         dth = log_so3(b.R[1:] @ np.swapaxes(a.R[1:], -1, -2))
         return np.concatenate([dt, dth], axis=1).ravel()
-
-    def _predict(self, q0: BeamState, tangent0: _Tangent):
-        """Start Newton at q0 ⊕ (d1 + s² e): d1 the exact Newton step at q0 (no element pass) and
-        e the nonlinear remainder (solution − first step) of the previous solve, scaled by the
-        squared ratio of the first steps (along a smooth trajectory the remainder repeats).
-        Returns (start, d1); the start is q0 when there is no usable history."""
-        r0 = self.residual(q0)
-        d1 = tangent0.solve(r0)
-        h = self._history
-        if h is None:
-            return q0, d1
-        d1_prev, e_prev = h
-        n_prev = float(np.linalg.norm(d1_prev))
-        if n_prev == 0.0:
-            return q0, d1
-        cos = float(d1 @ d1_prev) / max(float(np.linalg.norm(d1)) * n_prev, 1e-300)
-        if cos < 0.5:  # the pressures turned: the old remainder says nothing
-            return q0, d1
-        scale = min(float(np.linalg.norm(d1)) / n_prev, 2.0)
-        return self.beam.retract(q0, d1 + scale * scale * e_prev), d1
-
-    def _remember(self, q0: BeamState, d1: NDArray[np.float64], q: BeamState) -> None:
-        self._history = (d1, self._increment(q0, q) - d1)
 
     # --- sensitivities -------------------------------------------------------------------------
     def _effector_rows(self, key: str, frames: GroupFrames) -> NDArray[np.float64]:
@@ -324,6 +319,7 @@ class ReducedModel:
 
     def linearization(self) -> Linearization:
         """W_ea = H_e K_r⁻¹ H_aᵀ and W_aa = H_a K_r⁻¹ H_aᵀ at the current equilibrium (SPEC §6)."""
+        self._linearized = True
         state = self.state
         tg = self.tangent(state)
         ev = self._eval
