@@ -2,7 +2,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo test install install-test clean
+.PHONY: demo demo-virtual test install install-test clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -14,7 +14,13 @@ install: $(BIN)/python
 install-test: $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[test]'
 
+# The main job, sized to finish in minutes: Exp 2, closed loop, C40, one lap, on the fast `reduced`
+# rig. The paper-scale run (all trajectories, 10 laps, full-FEM virtual rig) is `make demo-virtual`:
+# hours at the current speed of the full FEM (see README, Performance).
 demo: install
+	$(BIN)/softbot run exp2 --closed-loop --trajectory C40 --laps 1 --plant reduced
+
+demo-virtual: install
 	$(BIN)/softbot run exp2 --closed-loop
 
 test: install-test
