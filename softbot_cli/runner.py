@@ -119,6 +119,14 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, old)
 
 
+def _protocol_as_run(exp: ExperimentFile, laps: int | None) -> dict[str, Any]:
+    """The protocol as it runs: the --laps override replaces the file's laps / repetitions."""
+    proto = experiment_to_dict(exp)["protocol"]
+    if laps is not None:
+        proto["repetitions" if isinstance(exp.protocol, Exp1Config) else "laps"] = laps
+    return proto
+
+
 def _xyz(t: float, step: int, p: np.ndarray) -> dict[str, Any]:
     return {"t": t, "step": step, "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
 
@@ -165,7 +173,7 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model=No
         "command": opts.command,
         "experiment": exp.experiment, "loop": opts.loop, "plant": plant_desc, "n_modules": n_modules,
         "seed": opts.seed, "dt": dt, "trajectory": opts.trajectory, "laps": opts.laps,
-        "protocol": experiment_to_dict(exp)["protocol"],
+        "protocol": _protocol_as_run(exp, opts.laps),
         "controller": {"loop": opts.loop, "kp": list(exp.controller.gains.kp), "ki": list(exp.controller.gains.ki),
                        **to_dict(exp.controller)},
         "calibration": {"young_kpa": model.system.young_kpa, "source": young_source,
