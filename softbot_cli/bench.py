@@ -161,6 +161,7 @@ class RunStats:
     tangents: np.ndarray  # (N,) tangent evaluations (factorisations) inside Newton per step
     tip_error_mm: np.ndarray  # (N,) |model tip − target|
     unconverged: int
+    cpu_seconds: float  # process CPU time of the run (all threads): a load-independent cross-check
 
 
 def scenario(n_modules: int, steps: int):
@@ -196,6 +197,7 @@ def run_open_loop(model, ys: np.ndarray, qp_settings, progress: Progress | None 
     unconverged = 0
     t_report = time.perf_counter()
     t_run = time.perf_counter()
+    cpu0 = time.process_time()
     for k in range(n):
         t0 = time.perf_counter()
         lin = model.linearization()
@@ -215,6 +217,7 @@ def run_open_loop(model, ys: np.ndarray, qp_settings, progress: Progress | None 
         if progress and (time.perf_counter() - t_report > 2.0 or k == n - 1):
             t_report = time.perf_counter()
             progress(f"  {label}: step {k + 1}/{n}, {(k + 1) / (t_report - t_run):.2f} steps/s")
+    cpu = time.process_time() - cpu0
     seconds = float(step_s.sum())
     tm = dict(model.timings)
     parts = {
@@ -224,7 +227,7 @@ def run_open_loop(model, ys: np.ndarray, qp_settings, progress: Progress | None 
         "qp": qp_s,
     }
     parts["other"] = max(seconds - sum(parts.values()), 0.0)
-    return RunStats(seconds, step_s, parts, its, tans, err, unconverged)
+    return RunStats(seconds, step_s, parts, its, tans, err, unconverged, cpu)
 
 
 def _summary(runs: list[RunStats], steps: int) -> dict[str, Any]:
@@ -238,6 +241,7 @@ def _summary(runs: list[RunStats], steps: int) -> dict[str, Any]:
     std = (lambda a: float(np.std(a, ddof=1)) if len(a) > 1 else None)
     return {
         "seconds": float(secs.mean()), "seconds_std": std(secs), "seconds_runs": secs.round(4).tolist(),
+        "cpu_seconds": float(np.mean([r.cpu_seconds for r in runs])),
         "fps": float(fps.mean()), "fps_std": std(fps), "fps_runs": fps.round(4).tolist(),
         "step_ms": {"mean": 1e3 * float(all_steps.mean()), "median": 1e3 * float(np.median(all_steps)),
                     "p99": 1e3 * float(np.percentile(all_steps, 99)), "max": 1e3 * float(all_steps.max())},

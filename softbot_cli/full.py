@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 
 from . import KPA, linsolve
 from .effectors import observers
+from .errors import ConvergenceError
 from .fem.assembly import Assembler, CompiledAssembly
 from .fem.system import ForceSystem, MechanicsConfig
 from .mesh import TetMesh
@@ -140,8 +141,16 @@ class FullModel:
         tol = self.tolerance()
         start, d1, f0 = x0, None, self._factor
         if warm_start and f0 is not None and self.predictor:
-            d1 = self._step(f0, self.residual(x0))  # Newton step with the last equilibrium's factors
-            start = self._retract(x0, self._predictor.increment(d1))
+            r0 = self.residual(x0)
+            d1 = self._step(f0, r0)  # Newton step with the last equilibrium's factors
+            inc = self._predictor.increment(d1)
+            if inc is not d1:  # a remainder was added: keep it only if its residual beats r0
+                trial = self._retract(x0, inc)
+                try:
+                    if np.linalg.norm(self.residual(trial)) < np.linalg.norm(r0):
+                        start = trial
+                except ConvergenceError:
+                    pass
         res = modified_newton(start, self.residual, self.tangent, self._step, self._retract, tol,
                               self.config.max_iterations, tangent0=f0, tangent_cost=self._cost.ratio,
                               eager_tangent=self._linearized)

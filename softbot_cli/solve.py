@@ -185,7 +185,9 @@ class RemainderPredictor:
     the previous solution is already factorised); the rest of the way, e = δ_total − d1, is the
     second-order remainder. Along a smooth trajectory consecutive remainders are alike, so the
     next solve starts at d1 + s² e_prev with s = |d1|/|d1_prev| (when d1 still points within 60°
-    of d1_prev; otherwise at d1). Convergence is still decided by the exact residual."""
+    of d1_prev; otherwise at d1; the added term is capped at |d1|/2). `increment` returns d1 itself
+    when it adds nothing; callers keep the prediction only if its residual beats the plain step's
+    start. Convergence is still decided by the exact residual."""
 
     def __init__(self) -> None:
         self.history: tuple[np.ndarray, np.ndarray] | None = None
@@ -202,7 +204,11 @@ class RemainderPredictor:
         if n == 0.0 or n_prev == 0.0 or float(d1 @ d1_prev) < 0.5 * n * n_prev:
             return d1
         s = min(n / n_prev, 2.0)
-        return d1 + (s * s) * e_prev
+        e = (s * s) * e_prev
+        ne = float(np.linalg.norm(e))
+        if ne > 0.5 * n:  # a second-order term should be small against the first-order step
+            e *= 0.5 * n / ne
+        return d1 + e
 
     def remember(self, d1: np.ndarray, total: np.ndarray) -> None:
         self.history = (d1.copy(), total - d1)

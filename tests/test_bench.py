@@ -16,7 +16,7 @@ from softbot_cli.cli.main import app, main
 
 runner = CliRunner()
 
-MODEL_FIELDS = {"seconds", "seconds_std", "seconds_runs", "fps", "fps_std", "fps_runs", "step_ms",
+MODEL_FIELDS = {"seconds", "seconds_std", "seconds_runs", "cpu_seconds", "fps", "fps_std", "fps_runs", "step_ms",
                 "breakdown_ms_per_step", "breakdown_share", "newton_iterations", "tangent_evaluations_per_step",
                 "unconverged_steps", "tip_error_mm", "young_kpa", "young_source", "dofs"}
 BREAKDOWN = {"force_stiffness", "projection", "linear_solve", "qp", "other"}

@@ -70,17 +70,19 @@ class _Evaluation:
 
 @dataclass
 class _Tangent:
-    """Exact reduced tangent at a state for given pressures (dense, n_q ≤ a few hundred).
-
-    Solved with numpy's LAPACK each time (LU + solve ≈ 25 µs for n_q = 60): measured, scipy's
-    lu_solve through a multi-threaded OpenBLAS takes 3–8 ms per call on small systems."""
+    """Exact reduced tangent at a state for given pressures (dense, n_q ≤ a few hundred), with its
+    LU factorisation made on first use (compiled: fem.kernels.lu_factor_dense — numpy/scipy
+    LAPACK through a threaded OpenBLAS measured 3–100 ms per small solve inside the loop)."""
 
     state: BeamState | None
     pressures_kpa: NDArray[np.float64]
     T: NDArray[np.float64]
+    _lu: tuple | None = None
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
-        return np.linalg.solve(self.T, b)
+        if self._lu is None:
+            self._lu = kernels.lu_factor_dense(self.T)
+        return kernels.lu_solve_dense(self._lu[0], self._lu[1], np.ascontiguousarray(b, dtype=np.float64))
 
 
 class ReducedModel:
@@ -196,19 +198,13 @@ class ReducedModel:
         """Broyden update of a reused tangent (τ = −r): T' = T + ((r_old − r_new) − T d) dᵀ/dᵀd.
         The result belongs to no state, so it is never mistaken for the exact tangent."""
         t0 = time.perf_counter()
-        dd = float(d @ d)
-        if dd <= 0.0:
-            return tg
-        T = tg.T + np.outer((r_old - r_new) - tg.T @ d, d / dd)
+        T = kernels.broyden_update(tg.T, np.ascontiguousarray(d), np.ascontiguousarray(r_old - r_new))
         self.timings["linear_solve"] += time.perf_counter() - t0
         return _Tangent(None, tg.pressures_kpa, T)
 
     def _step(self, tg: _Tangent, r: NDArray[np.float64]) -> NDArray[np.float64]:
         t0 = time.perf_counter()
-        try:
-            d = tg.solve(r)
-        except np.linalg.LinAlgError:
-            d = np.full_like(r, np.nan)
+        d = tg.solve(r)
         if not np.all(np.isfinite(d)):
             d = np.linalg.lstsq(tg.T, r, rcond=None)[0]
         self.timings["linear_solve"] += time.perf_counter() - t0
@@ -269,8 +265,20 @@ class ReducedModel:
             tangent0 = self.tangent(start)  # exact at the start under the new pressures: no element pass
         q0, d1 = start, None
         if tangent0 is not None and self.predictor:  # the exact first step costs no element pass
-            d1 = tangent0.solve(self.residual(q0))
-            start = self.beam.retract(q0, self._predictor.increment(d1))
+            r0 = self.residual(q0)
+            d1 = tangent0.solve(r0)
+            inc = self._predictor.increment(d1)
+            if inc is not d1:  # a remainder was added: keep it only if it beats the plain step
+                ev0 = self._eval
+                trial = self.beam.retract(q0, inc)
+                try:
+                    ok = np.linalg.norm(self._timed_residual(trial)) < np.linalg.norm(r0)
+                except ConvergenceError:
+                    ok = False
+                if ok:
+                    start = trial
+                else:  # start at q0: modified_newton's own first step d1 has its safeguards
+                    self._eval = ev0
         res = modified_newton(start, self._timed_residual, self._timed_tangent, self._step, self.beam.retract, tol,
                               self.config.max_iterations, tangent0=tangent0, secant=self._secant,
                               tangent_cost=self._cost.ratio, eager_tangent=self._linearized)
