@@ -198,10 +198,6 @@ def test_small_loads_superpose_to_within_the_measured_nonlinearity(small):
 # --- no load, gravity -------------------------------------------------------------------------
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "FullModel.tolerance() is rtol·max(‖load‖, 1e-12) = 1e-18 N with no pressure and no gravity, "
-    "below the ~1e-14 N round-off of the internal forces at rest: Newton raises ConvergenceError "
-    "(the tip does stay at rest to 1e-14 mm)"))
 def test_no_pressure_no_gravity_stays_at_rest(mesh1):
     model = FullModel(mesh1, MechanicsConfig(gravity=False, max_iterations=1))
     res = model.solve(np.zeros(3))

@@ -64,9 +64,6 @@ def mesh_fine_frames():
 # --- rest ---------------------------------------------------------------------------------
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "ReducedModel.tolerance() is rtol·max(‖Jᵀ load‖, 1e-12) = 1e-18 with no pressure and no gravity, "
-    "below the ~1e-14 round-off of the generalised forces at rest: Newton raises ConvergenceError"))
 def test_no_pressure_no_gravity_stays_at_rest(mesh):
     model = ReducedModel(mesh, MechanicsConfig(gravity=False, max_iterations=1))
     res = model.solve(np.zeros(3))
