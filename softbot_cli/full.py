@@ -132,7 +132,9 @@ class FullModel:
             self._load_basis = (Ha * KPA, self.system.weights.ravel()[free])
         per_pair, weights = self._load_basis
         load = self.system.pressures_kpa @ per_pair + weights
-        return self.config.rtol * max(float(np.linalg.norm(load)), 1e-12)
+        # floor: the load of 1 kPa in every pair, so an unloaded solve has a reachable tolerance
+        floor = float(np.linalg.norm(per_pair.sum(axis=0)))
+        return self.config.rtol * max(float(np.linalg.norm(load)), floor)
 
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
         t0 = time.perf_counter()

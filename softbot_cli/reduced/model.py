@@ -253,7 +253,9 @@ class ReducedModel:
             self._load_basis = (np.asarray(J.T @ Ha.T).T * KPA, np.asarray(J.T @ self.system.weights.ravel()))
         per_pair, weights = self._load_basis
         load = self.system.pressures_kpa @ per_pair + weights
-        return self.config.rtol * max(float(np.linalg.norm(load)), 1e-12)
+        # floor: the load of 1 kPa in every pair, so an unloaded solve has a reachable tolerance
+        floor = float(np.linalg.norm(per_pair.sum(axis=0)))
+        return self.config.rtol * max(float(np.linalg.norm(load)), floor)
 
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
         t0 = time.perf_counter()
