@@ -13,7 +13,7 @@ Those numbers are the frozen defaults in `VirtualRigConfig` and `experiments/rig
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
@@ -21,7 +21,6 @@ from numpy.typing import NDArray
 
 from ..config import check, to_dict
 from ..fem.system import MechanicsConfig
-from ..geometry import RobotGeometry
 from .base import Measurement
 
 
@@ -145,7 +144,3 @@ class SimulatedPlant:
                 "nodes": self.mesh.n_nodes, "tetrahedra": int(len(self.mesh.tets)),
                 "young_kpa": self.model.system.young_kpa, "young_source": self.young_source,
                 "model": "full FEM" if self.kind == "virtual" else "reduced FEM", **to_dict(self.config)}
-
-
-def with_overrides(config: VirtualRigConfig, **kw: Any) -> VirtualRigConfig:
-    return replace(config, **{k: v for k, v in kw.items() if v is not None})
