@@ -51,7 +51,7 @@ def test_injected_fault_vents_closes_the_log_and_exits_1(tmp_path):
     out = tmp_path / "fault.mcap"
     rig = fast_rig(tmp_path, faults=["tracker.missing:2.0"])
     r = CliRunner().invoke(app, ["run", "exp1", "--plant", "hardware", "--rig", str(rig),
-                                 "--config", str(tiny_exp1(tmp_path, hold=40)), "--mesh", "coarse", "--model-mesh", "coarse",
+                                 "--config", str(tiny_exp1(tmp_path, hold=400)), "--mesh", "coarse", "--model-mesh", "coarse",
                                  "--out", str(out), "--closed-loop"])
     assert r.exit_code == 1, r.output
     assert "missing" in r.output and "Traceback" not in r.output
@@ -70,7 +70,7 @@ def test_fault_during_a_run_is_vented_on_the_board(tmp_path):
     from softbot_cli.runner import RunOptions, run_experiment
 
     plant = make_hardware_plant(str(fast_rig(tmp_path, faults=["tracker.missing:2.0"])), 1)
-    exp = load_experiment(tiny_exp1(tmp_path, hold=40), "exp1")
+    exp = load_experiment(tiny_exp1(tmp_path, hold=400), "exp1")
     with pytest.raises(RuntimeFault, match="missing"):
         run_experiment(exp, plant, RunOptions(out=tmp_path / "f.mcap", progress=False, mesh="coarse"))
     board = plant.emulator.board
