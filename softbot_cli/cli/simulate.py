@@ -55,9 +55,13 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--solver: {e}") from None
         if export is not None and export.suffix.lower() != ".vtu":
             raise UserError(f"--export: expected a .vtu file name, got {export}")
-        m = resolve_mesh(modules, mesh)
         if frames is not None and not (0.5 <= frames <= 55.0):
             raise UserError(f"--frames: spacing must be in 0.5 … 55 mm, got {frames}")
+        from ..geometry import RobotGeometry
+
+        # the mesh gets a layer plane at every beam frame (so the reduced model's J has full rank)
+        geom = RobotGeometry(n_modules=modules) if frames is None else RobotGeometry(n_modules=modules, frame_spacing=frames)
+        m = resolve_mesh(modules, mesh, geom)
         mech, source = mechanics_for(model.value, modules, young, material.value, not no_gravity)
         sim = make_model(model.value, m, mech, frame_spacing=frames, solver=solver_name)
         res = solve_ramped(sim, p)
