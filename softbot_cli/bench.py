@@ -240,7 +240,7 @@ def _summary(runs: list[RunStats], steps: int) -> dict[str, Any]:
     err = np.concatenate([r.tip_error_mm for r in runs])
     std = (lambda a: float(np.std(a, ddof=1)) if len(a) > 1 else None)
     return {
-        "seconds": float(secs.mean()), "seconds_std": std(secs), "seconds_runs": secs.round(4).tolist(),
+        "seconds": float(secs.mean()), "seconds_std": std(secs), "seconds_runs": secs.round(6).tolist(),
         "cpu_seconds": float(np.mean([r.cpu_seconds for r in runs])),
         "fps": float(fps.mean()), "fps_std": std(fps), "fps_runs": fps.round(4).tolist(),
         "step_ms": {"mean": 1e3 * float(all_steps.mean()), "median": 1e3 * float(np.median(all_steps)),
@@ -279,8 +279,9 @@ def _models(n_modules: int, mesh, solver: str, progress: Progress | None):
 
 
 def bench(n_modules: int = 1, steps: int = 1000, mesh: str = "default", repeat: int = 1,
-          solver: str = "auto", progress: Progress | None = None) -> dict[str, Any]:
-    """Table II: both models on one mesh; every field of the JSON output."""
+          solver: str = "auto", progress: Progress | None = None, hyper: bool = False) -> dict[str, Any]:
+    """Table II: both models on one mesh; every field of the JSON output. `hyper` adds the
+    hyper-reduced model (reduced/hyper.py) as a third row — an addition, not the default."""
     from .mesh import get_preset, is_preset, resolve_mesh
 
     t_start = time.perf_counter()
@@ -289,13 +290,35 @@ def bench(n_modules: int = 1, steps: int = 1000, mesh: str = "default", repeat: 
     exp, traj, ys = scenario(n_modules, steps)
     full, reduced, info, mech = _models(n_modules, m, solver, progress)
     results: dict[str, list[RunStats]] = {"full": [], "reduced": []}
+    runs = [("reduced", reduced), ("full", full)]
+    if hyper:
+        from .reduced.hyper import HyperReducedModel, compare_to_plain
+
+        if progress:
+            progress("hyper-reduced model: training (plain-model equilibria, NNLS weights)")
+        hm = HyperReducedModel(m, reduced.config)
+        red = hm.reduction
+        tips = compare_to_plain(reduced, hm)
+        info["hyper"] = {"young_kpa": info["reduced"]["young_kpa"], "young_source": info["reduced"]["young_source"],
+                         "dofs": info["reduced"]["dofs"], "elements": int(len(red.elements)),
+                         "elements_total": red.n_elements_total, "candidates": red.n_candidates,
+                         "training_states": red.n_training_states, "fit_relative_residual": red.relative_residual,
+                         "training_seconds": red.info.get("training_seconds", red.seconds),
+                         "tip_difference_to_plain_mm": tips, "within_0_1_mm": bool(max(tips.values()) <= 0.1)}
+        results["hyper"] = []
+        runs.append(("hyper", hm))
     for r in range(repeat):
-        for kind, model in (("reduced", reduced), ("full", full)):
+        for kind, model in runs:
             if progress:
                 progress(f"{kind} model, run {r + 1}/{repeat}, {steps} steps")
             results[kind].append(run_open_loop(model, ys, exp.controller.qp, progress, kind))
     out_models = {k: {**_summary(v, steps), **info[k]} for k, v in results.items()}
     sp_runs = np.array([rf.seconds / rr.seconds for rf, rr in zip(results["full"], results["reduced"])])
+    extra = {}
+    if hyper:
+        sh = np.array([rf.seconds / rh.seconds for rf, rh in zip(results["full"], results["hyper"])])
+        extra["speedup_hyper"] = {"mean": float(sh.mean()), "std": float(np.std(sh, ddof=1)) if repeat > 1 else None,
+                                  "runs": sh.round(3).tolist()}
     red = out_models["reduced"]
     control = {
         "what": "one control step on the reduced model: linearization + QP + solve (the PI update, "
@@ -323,6 +346,7 @@ def bench(n_modules: int = 1, steps: int = 1000, mesh: str = "default", repeat: 
         "solver": info["full"]["solver"],
         "wall_seconds": time.perf_counter() - t_start,
         "command": " ".join(["softbot"] + sys.argv[1:]) if sys.argv and sys.argv[0].endswith("softbot") else None,
+        **extra,
     }
 
 
