@@ -25,9 +25,10 @@ import os
 import platform
 import sys
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -161,6 +162,7 @@ class RunStats:
     tangents: np.ndarray  # (N,) tangent evaluations (factorisations) inside Newton per step
     tip_error_mm: np.ndarray  # (N,) |model tip − target|
     unconverged: int
+    load_step_retries: int  # solves that fell back to load steps
     cpu_seconds: float  # process CPU time of the run (all threads): a load-independent cross-check
 
 
@@ -185,6 +187,7 @@ def run_open_loop(model, ys: np.ndarray, qp_settings, progress: Progress | None 
 
     n = len(ys)
     model.reset()
+    retries0 = getattr(model, "load_step_retries", 0)
     lam = np.zeros(model.mesh.n_pairs)
     model.solve(lam)
     for k in model.timings:
@@ -227,7 +230,8 @@ def run_open_loop(model, ys: np.ndarray, qp_settings, progress: Progress | None 
         "qp": qp_s,
     }
     parts["other"] = max(seconds - sum(parts.values()), 0.0)
-    return RunStats(seconds, step_s, parts, its, tans, err, unconverged, cpu)
+    retries = getattr(model, "load_step_retries", 0) - retries0
+    return RunStats(seconds, step_s, parts, its, tans, err, unconverged, retries, cpu)
 
 
 def _summary(runs: list[RunStats], steps: int) -> dict[str, Any]:
@@ -250,6 +254,7 @@ def _summary(runs: list[RunStats], steps: int) -> dict[str, Any]:
         "newton_iterations": {"mean": float(its.mean()), "max": int(its.max()), "total_per_run": int(its.sum() / len(runs))},
         "tangent_evaluations_per_step": float(tans.mean()),
         "unconverged_steps": int(sum(r.unconverged for r in runs)),
+        "load_step_retries": int(sum(r.load_step_retries for r in runs)),
         "tip_error_mm": {"median": float(np.median(err)), "max": float(err.max())},
     }
 
@@ -273,7 +278,7 @@ def _models(n_modules: int, mesh, solver: str, progress: Progress | None):
     info = {"full": {"young_kpa": mech_full.young_kpa, "young_source": src_full, "solver": full.solver,
                      "solver_selection_ms": selection, "dofs": int(full.assembler.n_free)},
             "reduced": {"young_kpa": mech_red.young_kpa, "young_source": src_red, "dofs": int(reduced.n_dofs),
-                        "frames": int(len(reduced.frame_z)), "node_groups": int(reduced.groups.n_groups),
+                        "frames": len(reduced.frame_z), "node_groups": int(reduced.groups.n_groups),
                         "group_pairs": int(reduced.groups.n_pairs)}}
     return full, reduced, info, mech_full
 
@@ -300,7 +305,7 @@ def bench(n_modules: int = 1, steps: int = 1000, mesh: str = "default", repeat: 
         red = hm.reduction
         tips = compare_to_plain(reduced, hm)
         info["hyper"] = {"young_kpa": info["reduced"]["young_kpa"], "young_source": info["reduced"]["young_source"],
-                         "dofs": info["reduced"]["dofs"], "elements": int(len(red.elements)),
+                         "dofs": info["reduced"]["dofs"], "elements": len(red.elements),
                          "elements_total": red.n_elements_total, "candidates": red.n_candidates,
                          "training_states": red.n_training_states, "fit_relative_residual": red.relative_residual,
                          "training_seconds": red.info.get("training_seconds", red.seconds),
@@ -332,7 +337,7 @@ def bench(n_modules: int = 1, steps: int = 1000, mesh: str = "default", repeat: 
         "scenario": {"experiment": exp.experiment, "trajectory": traj, "dt_s": exp.protocol.dt,
                      "lead_in_steps": exp.protocol.lead_in_steps, "loop": "open", "qp": _qp_dict(exp.controller.qp)},
         "mesh": {"spec": mesh, "preset": None if preset is None else vars(preset), "nodes": int(m.n_nodes),
-                 "tetrahedra": int(len(m.tets)), "full_dofs": info["full"]["dofs"],
+                 "tetrahedra": len(m.tets), "full_dofs": info["full"]["dofs"],
                  "reduced_dofs": info["reduced"]["dofs"]},
         "rtol": mech.rtol, "material": mech.material,
         "models": out_models,
@@ -395,9 +400,9 @@ def scaling(n_modules: int = 1, steps: int = 100, meshes: tuple[str, ...] = SCAL
         m = resolve_mesh(n_modules, spec)
         if progress:
             progress(f"mesh {spec}: {m.n_nodes} nodes, {len(m.tets)} tetrahedra")
-        exp, traj, ys = scenario(n_modules, steps)
-        full, reduced, info, mech = _models(n_modules, m, solver, progress)
-        row: dict[str, Any] = {"mesh": spec, "nodes": int(m.n_nodes), "tetrahedra": int(len(m.tets))}
+        exp, _, ys = scenario(n_modules, steps)
+        full, reduced, info, _ = _models(n_modules, m, solver, progress)
+        row: dict[str, Any] = {"mesh": spec, "nodes": int(m.n_nodes), "tetrahedra": len(m.tets)}
         for kind, model in (("reduced", reduced), ("full", full)):
             st = run_open_loop(model, ys, exp.controller.qp, progress, f"{spec} {kind}")
             s = _summary([st], steps)

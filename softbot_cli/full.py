@@ -23,7 +23,7 @@ from .errors import ConvergenceError
 from .fem.assembly import Assembler, CompiledAssembly
 from .fem.system import ForceSystem, MechanicsConfig
 from .mesh import TetMesh
-from .solve import CostModel, RemainderPredictor, modified_newton
+from .solve import CostModel, RemainderPredictor, modified_newton, solve_in_load_steps
 
 
 @dataclass
@@ -70,6 +70,7 @@ class FullModel:
         self._predictor = RemainderPredictor()
         self._cost = CostModel(initial=8.0)  # factorisation / (residual + solve), measured as it runs
         self.timings: dict[str, float] = {"elements": 0.0, "factorization": 0.0, "linear_solve": 0.0}
+        self.load_step_retries = 0  # solves that needed the load-step fallback
 
     # --- residual and tangent ------------------------------------------------------------------
     def evaluate(self, x: NDArray[np.float64]):
@@ -100,7 +101,7 @@ class FullModel:
         if f is not None and f.x is x and np.array_equal(f.pressures_kpa, p):
             return f
         t0 = time.perf_counter()
-        g, K = self.compiled.assemble(x, True)
+        _, K = self.compiled.assemble(x, True)
         t1 = time.perf_counter()
         solve = self.sparse.factorize(K)
         self.timings["elements"] += t1 - t0
@@ -137,6 +138,22 @@ class FullModel:
         return self.config.rtol * max(float(np.linalg.norm(load)), floor)
 
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        """Equilibrium at `pressures_kpa`, warm-started from the last one (or from rest); if Newton
+        fails, the pressure change is retried in load steps (solve.solve_in_load_steps)."""
+        p_new = np.asarray(pressures_kpa, float)
+        p_old = self.system.pressures_kpa.copy() if warm_start else np.zeros_like(p_new)
+        x_old = self.x if warm_start else self.mesh.nodes.copy()
+        try:
+            return self._solve_once(p_new, warm_start)
+        except ConvergenceError:
+            def restore() -> None:
+                self.x = x_old
+                self.system.set_pressures(p_old)
+            res, n = solve_in_load_steps(lambda p: self._solve_once(p, True), restore, p_old, p_new)
+            self.load_step_retries += 1
+            return res
+
+    def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
         t0 = time.perf_counter()
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         x0 = self.x if warm_start else self.mesh.nodes.copy()

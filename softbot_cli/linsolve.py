@@ -16,7 +16,7 @@ Backends:
 from __future__ import annotations
 
 import ctypes
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -141,8 +141,8 @@ class _Pardiso:
         try:
             if self._pattern is not None:
                 self._call(-1, np.zeros(1), np.zeros(len(self._pattern[0]) - 1))
-        except Exception:
-            pass
+        except (np.linalg.LinAlgError, OSError, AttributeError, TypeError, ImportError):  # at shutdown
+            return
 
 
 class SparseSolver:

@@ -9,8 +9,9 @@ Converged when ‖r‖₂ ≤ tol; a line-search step is accepted when ‖r‖ d
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -238,3 +239,29 @@ class CostModel:
         if self.tangent_s is None or not self.residual_s:
             return self.initial
         return float(np.clip(self.tangent_s / (self.residual_s + self.solve_s), 1.0, 50.0))
+
+
+def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callable[[], None],
+                        p_old: np.ndarray, p_new: np.ndarray, splits: tuple[int, ...] = (2, 4, 8, 16)):
+    """Continuation fallback for a failed static solve: retry the pressure change p_old → p_new in
+    n equal load steps (n = 2, 4, 8, 16), each warm-started, after `restore()` puts the model back
+    at the last equilibrium. Returns (result of the last load step with iterations and seconds
+    summed, n); raises the last ConvergenceError when every split fails. Measured need: with the
+    two-module QP's ±40 kPa swings the reduced tangent at the old equilibrium can be nearly
+    singular (cond ~1e9: a 2·10⁴ mm Newton step), which no line search repairs; 4 load steps do."""
+    error: ConvergenceError | None = None
+    for n in splits:
+        restore()
+        iterations, seconds = 0, 0.0
+        try:
+            for i in range(1, n + 1):
+                res = solve_once(p_old + (p_new - p_old) * (i / n))
+                iterations += res.iterations
+                seconds += res.seconds
+        except ConvergenceError as e:
+            error = e
+            continue
+        res.iterations, res.seconds = iterations, seconds
+        return res, n
+    assert error is not None
+    raise error

@@ -18,7 +18,7 @@ runner = CliRunner()
 
 MODEL_FIELDS = {"seconds", "seconds_std", "seconds_runs", "cpu_seconds", "fps", "fps_std", "fps_runs", "step_ms",
                 "breakdown_ms_per_step", "breakdown_share", "newton_iterations", "tangent_evaluations_per_step",
-                "unconverged_steps", "tip_error_mm", "young_kpa", "young_source", "dofs"}
+                "unconverged_steps", "load_step_retries", "tip_error_mm", "young_kpa", "young_source", "dofs"}
 BREAKDOWN = {"force_stiffness", "projection", "linear_solve", "qp", "other"}
 
 
@@ -102,7 +102,7 @@ def test_scenario_is_the_experiments_lead_in_then_laps() -> None:
     assert name == "C40" and ys.shape == (250, 3)
     assert np.allclose(ys[0], exp.protocol.home)  # the lead-in starts at home
     assert np.allclose(ys[20], [20.0, 0.0, 55.0]) and np.allclose(ys[120], ys[20])  # C40 laps of 100 steps
-    exp2, name2, ys2 = scenario(2, 30)
+    _, name2, ys2 = scenario(2, 30)
     assert name2 == "C80" and np.allclose(ys2[20], [40.0, 0.0, 110.0])
 
 

@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.sparse as sp
+from fem_fixtures import box_mesh
 
 from softbot_cli import KPA, linsolve
 from softbot_cli.errors import ConvergenceError
@@ -27,8 +28,6 @@ from softbot_cli.mesh import resolve_mesh
 from softbot_cli.reduced.model import ReducedModel
 from softbot_cli.reduced.rotations import exp_so3
 from softbot_cli.solve import modified_newton, newton
-
-from fem_fixtures import box_mesh
 
 E, NU = 0.1, 0.45
 MATERIALS = {"linear": (Corotational, kernels.MATERIAL_COROTATIONAL),
@@ -242,6 +241,21 @@ def test_reduced_warm_started_steps_track_the_reference(coarse):
         assert np.linalg.norm(res.tip - res_ref.tip) < 1e-8
 
 
+@pytest.mark.parametrize("kind, budget", [("reduced", 4), ("full", 16)])
+def test_failed_newton_falls_back_to_load_steps(coarse, kind, budget):
+    """A 200 kPa jump from rest with a small iteration budget fails in one step (the full model
+    needs 27 iterations, the reduced 8); the pressure change is then retried in load steps and
+    lands on the same equilibrium."""
+    cls = ReducedModel if kind == "reduced" else FullModel
+    tight = cls(coarse, MechanicsConfig(max_iterations=budget))
+    res = tight.solve(np.array([200.0, 0.0, 0.0]))
+    assert res.converged and tight.load_step_retries == 1
+    ref = cls(coarse, MechanicsConfig())
+    for p in (50.0, 100.0, 150.0, 200.0):
+        res_ref = ref.solve(np.array([p, 0.0, 0.0]))
+    assert np.linalg.norm(res.tip - res_ref.tip) < 1e-4
+
+
 # --- solvers --------------------------------------------------------------------------------------------
 
 
@@ -290,3 +304,28 @@ def test_modified_newton_reuses_updates_and_refreshes_tangents():
     with pytest.raises(ConvergenceError):
         modified_newton(u0, residual, tangent, step, lambda u, d: u + d, 1e-12, max_iterations=1,
                         tangent0=np.eye(3))
+
+
+# --- hyper-reduced extra mode -------------------------------------------------------------------------
+
+
+def test_hyper_reduced_model_keeps_the_calibration_tips_within_0_1_mm(coarse):
+    from softbot_cli.reduced.hyper import HyperReducedModel, compare_to_plain
+
+    cfg = MechanicsConfig()
+    plain = ReducedModel(coarse, cfg)
+    hyper = HyperReducedModel(coarse, cfg)
+    red = hyper.reduction
+    assert len(red.elements) < 0.25 * len(coarse.tets) and np.all(red.weights > 0)
+    assert red.relative_residual < 1e-3
+    diffs = compare_to_plain(plain, hyper)
+    assert set(diffs) == {"elongation_all_pairs_100kpa", "one_pair_200kpa", "two_pairs_150kpa"}
+    assert max(diffs.values()) < 0.1, diffs
+    # its tangent is the exact derivative of its own residual
+    hyper.system.set_pressures(np.array([120.0, 0.0, 30.0]))
+    state = bent_state(hyper, 0.5)
+    T = hyper.tangent(state).T
+    e = np.zeros(hyper.n_dofs)
+    e[-2] = 1e-6
+    col = -(hyper.residual(hyper.beam.retract(state, e)) - hyper.residual(hyper.beam.retract(state, -e))) / 2e-6
+    assert np.abs(T[:, -2] - col).max() < 1e-6 * np.abs(col).max()

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Optional
+from typing import Annotated
 
 import typer
 
@@ -15,20 +15,23 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def bench(
         modules: Annotated[int, typer.Option("--modules", help="1 or 2 modules (C40 / C80).")] = 1,
-        steps: Annotated[Optional[int], typer.Option("--steps", help="Control steps of 0.1 s (default 1000; --scaling: 100).")] = None,
+        steps: Annotated[int | None, typer.Option("--steps", help="Control steps of 0.1 s (default 1000; --scaling: 100).")] = None,
         mesh: Annotated[str, typer.Option("--mesh", help="Preset (coarse, default, fine), preset spec or mesh file.")] = "default",
         repeat: Annotated[int, typer.Option("--repeat", help="Runs of each model (mean ± std over runs).")] = 1,
         scaling: Annotated[bool, typer.Option("--scaling", help="Both models over several meshes; fitted cost exponents and a plot.")] = False,
-        scaling_mesh: Annotated[Optional[list[str]], typer.Option("--scaling-mesh", help="A mesh of the scaling study (repeatable; default: 4 meshes, ~10x in elements).")] = None,
+        scaling_mesh: Annotated[list[str] | None, typer.Option("--scaling-mesh", help="A mesh of the scaling study (repeatable; default: 4 meshes, ~10x in elements).")] = None,
         plot: Annotated[Path, typer.Option("--plot", help="Scaling plot (PNG).")] = Path("bench-scaling.png"),
         solver: Annotated[str, typer.Option("--solver", help="Full model sparse solver: auto (fastest by measurement), pardiso, pardiso-lu, superlu, superlu-colamd.")] = "auto",
-        threads: Annotated[Optional[int], typer.Option("--threads", help="Threads of the compiled kernels (default: all cores).")] = None,
+        threads: Annotated[int | None, typer.Option("--threads", help="Threads of the compiled kernels (default: all cores).")] = None,
+        hyper: Annotated[bool, typer.Option("--hyper", help="Also time the hyper-reduced model (an extra row; trains first).")] = False,
         quiet: Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
         """Time open-loop inverse control (C40; two modules C80) on the full and the reduced model."""
         from .. import linsolve
-        from ..bench import SCALING_MESHES, bench as run_bench, scaling as run_scaling
+        from ..bench import SCALING_MESHES
+        from ..bench import bench as run_bench
+        from ..bench import scaling as run_scaling
         from ..errors import UserError
 
         if modules not in (1, 2):
@@ -58,7 +61,7 @@ def register(app: typer.Typer) -> None:
             result = run_scaling(modules, steps or 100, meshes, solver, plot, progress)
             emit(result, as_json, _human_scaling)
         else:
-            result = run_bench(modules, steps or 1000, mesh, repeat, solver, progress)
+            result = run_bench(modules, steps or 1000, mesh, repeat, solver, progress, hyper=hyper)
             emit(result, as_json, _human)
 
 
@@ -66,25 +69,33 @@ def _pm(mean: float, std: float | None, fmt: str = "{:.2f}") -> str:
     return fmt.format(mean) + ("" if std is None else " ± " + fmt.format(std))
 
 
+def _row(name: str, m: dict, paper: dict | None) -> str:
+    line = f"{name:<10}{_pm(m['seconds'], m['seconds_std']):>20}{_pm(m['fps'], m['fps_std']):>20}"
+    if paper is not None:
+        line += f"{paper['seconds']:>12.2f}{paper['fps']:>15.2f}"
+    return line
+
+
 def _human(r: dict) -> str:
     p = r["paper"]
-    full, red = r["models"]["full"], r["models"]["reduced"]
+    models = r["models"]
     mesh = r["mesh"]
-    lines = [f"softbot bench: {r['modules']} module(s), {r['scenario']['trajectory']} open loop, {r['steps']} steps "
-             f"x {r['repeat']} run(s); mesh '{mesh['spec']}' ({mesh['nodes']} nodes, {mesh['tetrahedra']} tets; "
-             f"full {mesh['full_dofs']} dofs, reduced {mesh['reduced_dofs']} dofs); rtol {r['rtol']:g}",
-             "",
-             f"{'':<10}{'seconds':>20}{'steps/s':>20}{'paper s':>12}{'paper steps/s':>15}",
-             f"{'full':<10}{_pm(full['seconds'], full['seconds_std']):>20}{_pm(full['fps'], full['fps_std']):>20}"
-             f"{p['full']['seconds']:>12.2f}{p['full']['fps']:>15.2f}",
-             f"{'reduced':<10}{_pm(red['seconds'], red['seconds_std']):>20}{_pm(red['fps'], red['fps_std']):>20}"
-             f"{p['reduced']['seconds']:>12.2f}{p['reduced']['fps']:>15.2f}",
-             f"{'speedup':<10}{'':>20}{_pm(r['speedup']['mean'], r['speedup']['std']):>20}{'':>12}{p['speedup']:>15.2f}",
-             "(paper: 1000 steps; its seconds scale with the step count)",
-             "",
-             f"per step [ms]{'force+stiff':>13}{'projection':>12}{'lin. solve':>12}{'QP':>8}{'other':>8}"
-             f"{'median':>9}{'p99':>9}{'Newton it.':>12}{'tangents':>10}"]
-    for name, m in (("full", full), ("reduced", red)):
+    head = (f"softbot bench: {r['modules']} module(s), {r['scenario']['trajectory']} open loop, {r['steps']} steps "
+            f"x {r['repeat']} run(s); mesh '{mesh['spec']}' ({mesh['nodes']} nodes, {mesh['tetrahedra']} tets; "
+            f"full {mesh['full_dofs']} dofs, reduced {mesh['reduced_dofs']} dofs); rtol {r['rtol']:g}")
+    lines = [head, "", f"{'':<10}{'seconds':>20}{'steps/s':>20}{'paper s':>12}{'paper steps/s':>15}",
+             _row("full", models["full"], p["full"]), _row("reduced", models["reduced"], p["reduced"])]
+    sp = r["speedup"]
+    lines.append(f"{'speedup':<10}{'':>20}{_pm(sp['mean'], sp['std']):>20}{'':>12}{p['speedup']:>15.2f}")
+    if "hyper" in models:
+        h = models["hyper"]
+        lines.append(_row("hyper", h, None) + (
+            f"   (extra mode: {h['elements']} of {h['elements_total']} tets, speedup {r['speedup_hyper']['mean']:.1f}, "
+            f"calibration tips within {max(h['tip_difference_to_plain_mm'].values()):.3g} mm of the plain model)"))
+    lines += ["(paper: 1000 steps; its seconds scale with the step count)", "",
+              (f"per step [ms]{'force+stiff':>13}{'projection':>12}{'lin. solve':>12}{'QP':>8}{'other':>8}"
+               f"{'median':>9}{'p99':>9}{'Newton it.':>12}{'tangents':>10}")]
+    for name, m in models.items():
         b = m["breakdown_ms_per_step"]
         lines.append(f"{name:<13}{b['force_stiffness']:>13.2f}{b['projection']:>12.2f}{b['linear_solve']:>12.2f}"
                      f"{b['qp']:>8.2f}{b['other']:>8.2f}{m['step_ms']['median']:>9.2f}{m['step_ms']['p99']:>9.2f}"
@@ -93,17 +104,17 @@ def _human(r: dict) -> str:
     mc = r["machine"]
     lines += ["",
               f"control step (reduced: linearization + QP + solve): median {c['median_ms']:.2f} ms, p99 {c['p99_ms']:.2f} ms",
-              f"full model solver: {r['solver']} (measured: {full['solver_selection_ms'] or 'not measured'})",
-              f"machine: {mc['cpu']}, {mc['logical_cores']} logical cores, {mc['numba_threads']} kernel threads "
-              f"({mc['numba_threading_layer']}); numpy {mc['numpy']}, scipy {mc['scipy']}, numba {mc['numba']}; "
-              f"load average {mc['load_average_before']} -> {mc['load_average']}"]
+              f"full model solver: {r['solver']} (measured: {models['full']['solver_selection_ms'] or 'not measured'})",
+              (f"machine: {mc['cpu']}, {mc['logical_cores']} logical cores, {mc['numba_threads']} kernel threads "
+               f"({mc['numba_threading_layer']}); numpy {mc['numpy']}, scipy {mc['scipy']}, numba {mc['numba']}; "
+               f"load average {mc['load_average_before']} -> {mc['load_average']}")]
     return "\n".join(lines)
 
 
 def _human_scaling(r: dict) -> str:
-    lines = [f"softbot bench --scaling: {r['modules']} module(s), {r['steps']} steps per mesh, "
-             f"elements span {r['element_span']:.1f}x",
-             f"{'mesh':<48}{'tets':>8}{'full ms/step':>14}{'reduced ms/step':>17}{'speedup':>9}"]
+    head = (f"softbot bench --scaling: {r['modules']} module(s), {r['steps']} steps per mesh, "
+            f"elements span {r['element_span']:.1f}x")
+    lines = [head, f"{'mesh':<48}{'tets':>8}{'full ms/step':>14}{'reduced ms/step':>17}{'speedup':>9}"]
     for m in r["meshes"]:
         lines.append(f"{m['mesh']:<48}{m['tetrahedra']:>8}{m['full']['step_ms_mean']:>14.2f}"
                      f"{m['reduced']['step_ms_mean']:>17.2f}{m['speedup']:>9.1f}")

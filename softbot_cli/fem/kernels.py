@@ -146,7 +146,7 @@ def material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C, with_tangent
     with_tangent).
     Neo-Hookean: R ← F⁻ᵀ, S[0,0] ← ln J (only those are needed)."""
     if material == MATERIAL_COROTATIONAL:
-        ok = polar3(F, R, X, C)
+        polar3(F, R, X, C)  # inverted elements: the SVD branch with the reference's reflection fix
         for i in range(3):
             for j in range(3):
                 S[i, j] = R[0, i] * F[0, j] + R[1, i] * F[1, j] + R[2, i] * F[2, j]
@@ -828,3 +828,47 @@ def broyden_update(T, d, dr):
         for j in range(n):
             out[i, j] += s * d[j]
     return out
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def element_group_wrenches(material, x, u, tets, grad, vol, mu, lam, loc, nloc, F_out, M_out):
+    """Per element and local group γ: V P G_γ (F_out (M, 4, 3)) and V U_γ Pᵀ (M_out (M, 4, 3, 3)),
+    the element's share of project_tets' group forces (for hyper-reduction training).
+    Returns the number of inverted elements."""
+    M = tets.shape[0]
+    bad = np.zeros(M, dtype=np.int64)
+    for e in prange(M):
+        F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
+        sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
+        for i in range(3):
+            for j in range(3):
+                s = 0.0
+                for a in range(4):
+                    s += x[tets[e, a], i] * grad[e, a, j]
+                F[i, j] = s
+        ok = material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C, False)
+        if material == MATERIAL_NEOHOOKEAN and not ok:
+            bad[e] = 1
+            continue
+        V = vol[e]
+        for g in range(4):
+            for i in range(3):
+                F_out[e, g, i] = 0.0
+                for k in range(3):
+                    M_out[e, g, i, k] = 0.0
+        for a in range(4):
+            g = loc[e, a]
+            n = tets[e, a]
+            # f_a = V P ∇N_a; M += u_a f_aᵀ
+            f0 = V * (P[0, 0] * grad[e, a, 0] + P[0, 1] * grad[e, a, 1] + P[0, 2] * grad[e, a, 2])
+            f1 = V * (P[1, 0] * grad[e, a, 0] + P[1, 1] * grad[e, a, 1] + P[1, 2] * grad[e, a, 2])
+            f2 = V * (P[2, 0] * grad[e, a, 0] + P[2, 1] * grad[e, a, 1] + P[2, 2] * grad[e, a, 2])
+            F_out[e, g, 0] += f0
+            F_out[e, g, 1] += f1
+            F_out[e, g, 2] += f2
+            for i in range(3):
+                ui = u[n, i]
+                M_out[e, g, i, 0] += ui * f0
+                M_out[e, g, i, 1] += ui * f1
+                M_out[e, g, i, 2] += ui * f2
+    return bad.sum()

@@ -35,10 +35,10 @@ from ..fem.system import ForceSystem, MechanicsConfig
 from ..fem.tet import lame
 from ..full import StaticResult
 from ..mesh import TetMesh
-from ..solve import CostModel, RemainderPredictor, modified_newton, newton
+from ..solve import CostModel, RemainderPredictor, modified_newton, newton, solve_in_load_steps
 from .beam import BeamMapping, BeamState
-from .rotations import log_so3
 from .projection import GroupFrames, RigidGroups
+from .rotations import log_so3
 
 
 @dataclass
@@ -66,6 +66,20 @@ class _Evaluation:
     M_w: NDArray[np.float64]
     K_el: NDArray[np.float64] | None = None  # (P, 6, 6) elastic pair blocks
     K_v: NDArray[np.float64] | None = None  # (n_pairs, P, 6, 6) volume Hessians per pair
+
+
+@dataclass(frozen=True)
+class _ElementSet:
+    tets: NDArray[np.int64]  # (E, 4)
+    grad: NDArray[np.float64]  # (E, 4, 3)
+    volume: NDArray[np.float64]  # (E,) rest volume × weight
+    tables: tuple  # (loc, nloc, gid, pair) of projection.RigidGroups
+
+    def subset(self, index: NDArray[np.int64], weights: NDArray[np.float64]) -> _ElementSet:
+        loc, nloc, gid, pair = self.tables
+        return _ElementSet(np.ascontiguousarray(self.tets[index]), np.ascontiguousarray(self.grad[index]),
+                           np.ascontiguousarray(self.volume[index] * weights),
+                           tuple(np.ascontiguousarray(t[index]) for t in (loc, nloc, gid, pair)))
 
 
 @dataclass
@@ -98,7 +112,11 @@ class ReducedModel:
         self._He = {k: o.matrix(mesh.n_nodes) for k, o in self.observers.items()}
         self.state: BeamState = self.beam.rest_state()
         self.groups = RigidGroups(self.beam, mesh.tets, self.system.triangles, self.system.masses)
-        self._tets = np.ascontiguousarray(mesh.tets, dtype=np.int64)
+        rest = self.system.rest
+        # the elements the element passes run over (all of them; a hyper-reduced model keeps a
+        # weighted subset): connectivity, rest gradients, (weighted) volumes, group tables
+        self._elements = _ElementSet(np.ascontiguousarray(mesh.tets, dtype=np.int64), rest.grad, rest.volume,
+                                     self.groups.tet_tables)
         self._tris = np.ascontiguousarray(self.system.triangles, dtype=np.int64)
         self._tri_pair = np.ascontiguousarray(self.system.tri_pair, dtype=np.int64)
         self._tri_eff = np.ascontiguousarray(self.system.efficiency[self.system.tri_pair], dtype=np.float64)
@@ -117,6 +135,7 @@ class ReducedModel:
         self._cost = CostModel(initial=4.0)  # tangent pass / residual pass, measured as it runs
         self.timings: dict[str, float] = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
         self.passes = {"force": 0, "tangent": 0}  # element passes (residual only / with tangent)
+        self.load_step_retries = 0  # solves that needed the load-step fallback
 
     @property
     def n_dofs(self) -> int:
@@ -135,10 +154,10 @@ class ReducedModel:
         F = np.zeros((C, G, 3))
         M = np.zeros((C, G, 3, 3))
         K = np.zeros((C, P, 6, 6)) if with_tangent else np.zeros((1, 1, 6, 6))
-        rest = self.system.rest
         mu, lam = lame(self.system.material.young, self.config.poisson)
-        loc, nloc, gid, pair = grp.tet_tables
-        bad = kernels.project_tets(self._material_code, fr.x, fr.u, self._tets, rest.grad, rest.volume, mu, lam,
+        el = self._elements
+        loc, nloc, gid, pair = el.tables
+        bad = kernels.project_tets(self._material_code, fr.x, fr.u, el.tets, el.grad, el.volume, mu, lam,
                                    loc, nloc, gid, pair, C, with_tangent, F, M, K)
         if bad:
             raise ConvergenceError(f"{bad} Neo-Hookean element(s) inverted (det F ≤ 0)")
@@ -184,7 +203,7 @@ class ReducedModel:
         t0 = time.perf_counter()
         pk = self._pressures()
         Kp = ev.K_el - np.tensordot(pk, ev.K_v, axes=1)
-        F, M = self._group_loads(ev)
+        _, M = self._group_loads(ev)
         T = self.groups.stiffness(ev.frames, Kp) + self.groups.geometric(state, M)
         self.timings["projection"] += time.perf_counter() - t0
         self._tangent = _Tangent(state, p.copy(), T)
@@ -258,6 +277,22 @@ class ReducedModel:
         return self.config.rtol * max(float(np.linalg.norm(load)), floor)
 
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        """Equilibrium at `pressures_kpa`, warm-started from the last one (or from rest); if Newton
+        fails, the pressure change is retried in load steps (solve.solve_in_load_steps)."""
+        p_new = np.asarray(pressures_kpa, float)
+        p_old = self.system.pressures_kpa.copy() if warm_start else np.zeros_like(p_new)
+        s_old = self.state if warm_start else self.beam.rest_state()
+        try:
+            return self._solve_once(p_new, warm_start)
+        except ConvergenceError:
+            def restore() -> None:
+                self.state = s_old
+                self.system.set_pressures(p_old)
+            res, n = solve_in_load_steps(lambda p: self._solve_once(p, True), restore, p_old, p_new)
+            self.load_step_retries += 1
+            return res
+
+    def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
         t0 = time.perf_counter()
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         start = self.state if warm_start else self.beam.rest_state()

@@ -31,7 +31,14 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
-from .beam import BeamMapping, BeamState, _geometric_blocks_grouped, _point_frames, _segments, _velocity_map
+from .beam import (
+    BeamMapping,
+    BeamState,
+    _geometric_blocks_grouped,
+    _point_frames,
+    _segments,
+    _velocity_map,
+)
 from .rotations import exp_so3
 
 FloatArray = NDArray[np.float64]
