@@ -215,6 +215,45 @@ class RemainderPredictor:
         self.history = (d1.copy(), total - d1)
 
 
+class TrajectoryPredictor:
+    """Start guess for the next of a sequence of static solves along a smooth pressure path (control
+    steps): polynomial extrapolation of the last solutions in the step index, x ≈ 2x₁ − x₂ or
+    3x₁ − 3x₂ + x₃ (x₁ the newest). The same extrapolation applied to the pressures is the test of
+    whether the path is smooth enough: the order is used only if it predicts the new pressures to
+    within `trust` of the pressure change (the best order wins); otherwise the guess is None (start
+    at the last solution). Measured on the virtual rig (Neo-Hookean, C40): from the last solution
+    Newton takes 6–7 iterations per step (its first steps overshoot 2x and are damped); from the
+    quadratic extrapolation 2–3. Convergence is still decided by the exact residual."""
+
+    COEFFS = ((2.0, -1.0), (3.0, -3.0, 1.0))
+
+    def __init__(self, trust: float = 0.3) -> None:
+        self.trust = trust
+        self.history: list[tuple[np.ndarray, np.ndarray]] = []  # (pressures, solution), newest first
+
+    def reset(self) -> None:
+        self.history = []
+
+    def predict(self, pressures: np.ndarray) -> np.ndarray | None:
+        h = self.history
+        if not h:
+            return None
+        change = float(np.linalg.norm(pressures - h[0][0]))
+        best, best_err = None, self.trust * change
+        for c in self.COEFFS:
+            if len(h) < len(c):
+                break
+            err = float(np.linalg.norm(pressures - sum(ci * p for ci, (p, _) in zip(c, h))))
+            if err <= best_err:
+                best, best_err = c, err
+        if best is None or change == 0.0:
+            return None
+        return sum(ci * x for ci, (_, x) in zip(best, h))
+
+    def remember(self, pressures: np.ndarray, solution: np.ndarray) -> None:
+        self.history = [(pressures.copy(), solution.copy())] + self.history[:len(self.COEFFS[-1]) - 1]
+
+
 class CostModel:
     """Running estimate of `tangent_cost` for modified_newton: the time of one tangent evaluation
     (assembly + factorisation) over one residual evaluation plus solve, from the model's timers."""
@@ -265,3 +304,4 @@ def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callab
         return res, n
     assert error is not None
     raise error
+

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The paper's campaign as independent runs (one trajectory and loop each), on WORKERS parallel
+# single-threaded workers (on 2 cores, two single-threaded runs give ~1.7x the throughput of one
+# run with two threads: measured 0.51 vs 0.44 s per virtual-rig step). A run whose log exists is
+# skipped, so an interrupted campaign resumes. Usage:
+#   scripts/campaign-jobs.sh [PLANT] [WORKERS] [OUT_DIR] [EXPERIMENTS...]
+#   defaults: virtual 2 logs/virtual exp2 exp1 exp3 (all laps of the protocols)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+plant=${1:-virtual}; workers=${2:-2}; out=${3:-logs/$plant}; shift $(( $# < 3 ? $# : 3 ))
+exps=("$@"); [ ${#exps[@]} -eq 0 ] && exps=(exp2 exp1 exp3)
+mkdir -p "$out"
+jobs=()
+for exp in "${exps[@]}"; do
+  case $exp in
+    exp1) trajs=(all) ;;
+    exp2) trajs=(C30 C40 R20 R30) ;;
+    exp3) trajs=(C80 R60) ;;
+  esac
+  for t in "${trajs[@]}"; do
+    for loop in open closed; do jobs+=("$exp $t $loop"); done
+  done
+done
+run_one() {
+  set -euo pipefail
+  exp=$1; t=$2; loop=$3; plant=$4; out=$5
+  stem="$exp-$loop"; tflag=()
+  [ "$t" != all ] && { stem="$exp-$t-$loop"; tflag=(--trajectory "$t"); }
+  f="$out/$stem.mcap"
+  [ -f "$f" ] && { echo "skip $f (exists)"; return 0; }
+  start=$(date +%s)
+  NUMBA_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/softbot run "$exp" --"$loop"-loop \
+    --plant "$plant" "${tflag[@]}" --out "$f" --no-progress --json > "$out/$stem.json" 2> "$out/$stem.err" \
+    && echo "$stem: $(( $(date +%s) - start )) s" >> "$out/times.txt" \
+    || echo "$stem: FAILED after $(( $(date +%s) - start )) s" >> "$out/times.txt"
+}
+export -f run_one
+printf '%s\n' "${jobs[@]}" | xargs -P "$workers" -L 1 bash -c 'run_one $0 $1 $2 '"$plant $out"
