@@ -234,21 +234,23 @@ class TrajectoryPredictor:
     def reset(self) -> None:
         self.history = []
 
-    def predict(self, pressures: np.ndarray) -> np.ndarray | None:
+    def order(self, pressures: np.ndarray) -> int:
+        """Extrapolation order to use for `pressures` (1 linear, 2 quadratic; 0: none)."""
         h = self.history
-        if not h:
-            return None
-        change = float(np.linalg.norm(pressures - h[0][0]))
-        best, best_err = None, self.trust * change
-        for c in self.COEFFS:
-            if len(h) < len(c):
+        change = float(np.linalg.norm(pressures - h[0][0])) if h else 0.0
+        best, best_err = 0, self.trust * change
+        for k, c in enumerate(self.COEFFS, start=1):
+            if len(h) < len(c) or change == 0.0:
                 break
             err = float(np.linalg.norm(pressures - sum(ci * p for ci, (p, _) in zip(c, h))))
             if err <= best_err:
-                best, best_err = c, err
-        if best is None or change == 0.0:
-            return None
-        return sum(ci * x for ci, (_, x) in zip(best, h))
+                best, best_err = k, err
+        return best
+
+    def predict(self, pressures: np.ndarray) -> np.ndarray | None:
+        """The extrapolated solution (vectors in a linear space), or None."""
+        k = self.order(pressures)
+        return sum(ci * x for ci, (_, x) in zip(self.COEFFS[k - 1], self.history)) if k else None
 
     def remember(self, pressures: np.ndarray, solution: np.ndarray) -> None:
         self.history = [(pressures.copy(), solution.copy())] + self.history[:len(self.COEFFS[-1]) - 1]

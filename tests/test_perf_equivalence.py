@@ -329,3 +329,51 @@ def test_hyper_reduced_model_keeps_the_calibration_tips_within_0_1_mm(coarse):
     e[-2] = 1e-6
     col = -(hyper.residual(hyper.beam.retract(state, e)) - hyper.residual(hyper.beam.retract(state, -e))) / 2e-6
     assert np.abs(T[:, -2] - col).max() < 1e-6 * np.abs(col).max()
+
+
+# --- extrapolated starts along a pressure path -----------------------------------------------------
+
+
+def test_trajectory_predictor_extrapolates_smooth_paths_and_declines_jumps():
+    from softbot_cli.solve import TrajectoryPredictor
+
+    pred = TrajectoryPredictor()
+    path = lambda s: np.array([s, s * s, 1.0])  # noqa: E731  (a quadratic path in the step index)
+    assert pred.predict(path(0.0)) is None  # no history
+    for s in range(3):
+        pred.remember(path(float(s)), 10.0 * path(float(s)))
+    assert pred.order(path(3.0)) == 2
+    assert np.allclose(pred.predict(path(3.0)), 10.0 * path(3.0))  # exact on a quadratic path
+    assert pred.order(np.array([2.0, 4.0, 1.0])) == 0  # no change since the last solve
+    assert pred.predict(np.array([-5.0, 0.0, 1.0])) is None  # a jump no extrapolation predicts
+    pred.reset()
+    assert pred.predict(path(3.0)) is None
+
+
+def _smooth_path(n: int) -> list[np.ndarray]:
+    t = np.arange(1, n + 1) * 0.1
+    return [np.array([40.0 + 20.0 * np.sin(2.0 * s), 40.0 + 20.0 * np.cos(2.0 * s), 20.0]) for s in t]
+
+
+@pytest.mark.parametrize("kind", ["full", "reduced"])
+def test_extrapolated_starts_save_iterations_and_land_on_the_same_equilibria(coarse, kind):
+    cfg = MechanicsConfig(material="neohookean", rtol=1e-10)
+    models = {}
+    for on in (True, False):
+        m = FullModel(coarse, cfg) if kind == "full" else ReducedModel(coarse, cfg)
+        if kind == "full":
+            m.predictor = on
+        else:
+            m.extrapolate = on
+        m.solve(np.array([40.0, 60.0, 20.0]))
+        models[on] = m
+    iterations = {True: 0, False: 0}
+    for p in _smooth_path(8):
+        tips = {}
+        for on, m in models.items():
+            res = m.solve(p)
+            assert res.converged
+            iterations[on] += res.iterations
+            tips[on] = res.tip
+        assert np.linalg.norm(tips[True] - tips[False]) < 1e-6
+    assert iterations[True] < iterations[False]

@@ -35,7 +35,7 @@ from ..fem.system import ForceSystem, MechanicsConfig
 from ..fem.tet import lame
 from ..full import StaticResult
 from ..mesh import TetMesh
-from ..solve import CostModel, RemainderPredictor, modified_newton, newton, solve_in_load_steps
+from ..solve import CostModel, RemainderPredictor, TrajectoryPredictor, modified_newton, newton, solve_in_load_steps
 from .beam import BeamMapping, BeamState
 from .projection import GroupFrames, RigidGroups
 from .rotations import log_so3
@@ -132,6 +132,8 @@ class ReducedModel:
         self._linearized = False  # linearization() was used: evaluate the tangent eagerly at the solution
         self.predictor = True  # second-order predictor from the previous solve (solve.RemainderPredictor)
         self._predictor = RemainderPredictor()
+        self._trajectory = TrajectoryPredictor()  # extrapolated start (solve.TrajectoryPredictor)
+        self.extrapolate = True
         self._cost = CostModel(initial=4.0)  # tangent pass / residual pass, measured as it runs
         self.timings: dict[str, float] = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
         self.passes = {"force": 0, "tangent": 0}  # element passes (residual only / with tangent)
@@ -301,7 +303,24 @@ class ReducedModel:
         if self._eval is not None and self._eval.state is start and self._eval.K_el is not None:
             tangent0 = self.tangent(start)  # exact at the start under the new pressures: no element pass
         q0, d1 = start, None
-        if tangent0 is not None and self.predictor:  # the exact first step costs no element pass
+        # without the exact tangent at the start (a plant, not a controller that linearises at every
+        # solution, whose exact first step below is better): start at the extrapolation of the last
+        # solutions if it beats the last one (measured, C40 pressures: 3.5 -> 1.4 iterations per step)
+        guess = None
+        if warm_start and self.extrapolate and tangent0 is None:
+            guess = self._extrapolated(self.system.pressures_kpa)
+        if guess is not None:
+            n0 = np.linalg.norm(self.residual(q0))
+            ev0 = self._eval
+            try:
+                ok = np.linalg.norm(self._timed_residual(guess)) < n0
+            except ConvergenceError:
+                ok = False
+            if ok:
+                start = guess
+            else:
+                self._eval = ev0
+        if start is q0 and tangent0 is not None and self.predictor:  # the exact first step costs no element pass
             r0 = self.residual(q0)
             d1 = tangent0.solve(r0)
             inc = self._predictor.increment(d1)
@@ -321,6 +340,7 @@ class ReducedModel:
                               tangent_cost=self._cost.ratio, eager_tangent=self._linearized)
         if d1 is not None:
             self._predictor.remember(d1, self._increment(q0, res.state))
+        self._trajectory.remember(self.system.pressures_kpa, res.state)
         self.last_newton = res
         self.state = res.state
         x = self._eval.frames.x if self._eval is not None and self._eval.state is res.state else \
@@ -332,6 +352,7 @@ class ReducedModel:
     def reset(self) -> None:
         self.state = self.beam.rest_state()
         self._predictor.reset()
+        self._trajectory.reset()
 
     def _timed_residual(self, state: BeamState) -> NDArray[np.float64]:
         n = self.passes["force"]
@@ -348,6 +369,16 @@ class ReducedModel:
         if self.passes["tangent"] > n:
             self._cost.add_tangent(time.perf_counter() - t0)
         return tg
+
+    def _extrapolated(self, pressures: NDArray[np.float64]) -> BeamState | None:
+        """TrajectoryPredictor's extrapolation on the frames: q₁ ⊕ δ₁ (linear) or q₁ ⊕ (2δ₁ − δ₂)
+        (quadratic), δ_k the increments between the last solutions."""
+        k = self._trajectory.order(pressures)
+        if not k:
+            return None
+        h = [q for _, q in self._trajectory.history]
+        d1 = self._increment(h[1], h[0])
+        return self.beam.retract(h[0], d1 if k == 1 else 2.0 * d1 - self._increment(h[2], h[1]))
 
     # --- second-order predictor --------------------------------------------------------------------
     def _increment(self, a: BeamState, b: BeamState) -> NDArray[np.float64]:
