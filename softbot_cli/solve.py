@@ -216,44 +216,63 @@ class RemainderPredictor:
 
 
 class TrajectoryPredictor:
-    """Start guess for the next of a sequence of static solves along a smooth pressure path (control
-    steps): polynomial extrapolation of the last solutions in the step index, x ≈ 2x₁ − x₂ or
-    3x₁ − 3x₂ + x₃ (x₁ the newest). The same extrapolation applied to the pressures is the test of
-    whether the path is smooth enough: the order is used only if it predicts the new pressures to
-    within `trust` of the pressure change (the best order wins); otherwise the guess is None (start
-    at the last solution). Measured on the virtual rig (Neo-Hookean, C40): from the last solution
-    Newton takes 6–7 iterations per step (its first steps overshoot 2x and are damped); from the
-    quadratic extrapolation 2–3. Convergence is still decided by the exact residual."""
+    """Start guess for the next of a sequence of static solves along a pressure path (control
+    steps): an affine combination x ≈ Σ w_j x_j (Σ w_j = 1) of the last solutions x_0 (newest),
+    x_1, …, chosen so that the same combination of their pressures predicts the new pressures to
+    within `trust` of the pressure change:
+    - polynomial extrapolation in the step index, w = (2, −1) or (3, −3, 1), on smooth paths;
+    - else the secant plane through the last m + 1 solutions (m = 1, 2; deeper planes, up to 6,
+      made worse starts: 8.4 iterations per step against 7.0):
+      x_0 + Σ c_j (x_j − x_0) with c the least-squares fit of the pressure change by the
+      pressure differences, |c|₁ ≤ 3 (no far extrapolation) — this follows noisy closed-loop
+      commands, where no polynomial does.
+    Otherwise None (start at the last solution). Measured on the virtual rig (Neo-Hookean, C40):
+    from the last solution Newton takes 6–7 iterations per step (its first steps overshoot 2x
+    and are damped), from the quadratic extrapolation 2–3; on closed-loop commands (tracker noise
+    through the PI gains) 7.5 from the last solution, 7.9 polynomial only, 7.0 with the secants.
+    Convergence is still decided by the exact residual."""
 
     COEFFS = ((2.0, -1.0), (3.0, -3.0, 1.0))
 
-    def __init__(self, trust: float = 0.3) -> None:
-        self.trust = trust
+    def __init__(self, trust: float = 0.3, depth: int = 3) -> None:
+        self.trust, self.depth = trust, depth
         self.history: list[tuple[np.ndarray, np.ndarray]] = []  # (pressures, solution), newest first
 
     def reset(self) -> None:
         self.history = []
 
-    def order(self, pressures: np.ndarray) -> int:
-        """Extrapolation order to use for `pressures` (1 linear, 2 quadratic; 0: none)."""
+    def weights(self, pressures: np.ndarray) -> np.ndarray | None:
+        """Affine weights over `history` for `pressures`, or None."""
         h = self.history
-        change = float(np.linalg.norm(pressures - h[0][0])) if h else 0.0
-        best, best_err = 0, self.trust * change
-        for k, c in enumerate(self.COEFFS, start=1):
-            if len(h) < len(c) or change == 0.0:
+        if not h:
+            return None
+        dp = pressures - h[0][0]
+        bound = self.trust * float(np.linalg.norm(dp))
+        if bound == 0.0:
+            return None
+        best, best_err = None, bound
+        for c in self.COEFFS:
+            if len(h) < len(c):
                 break
             err = float(np.linalg.norm(pressures - sum(ci * p for ci, (p, _) in zip(c, h))))
             if err <= best_err:
-                best, best_err = k, err
-        return best
+                best, best_err = np.array(c), err
+        if best is not None:
+            return best
+        for m in range(1, len(h)):
+            D = np.stack([p - h[0][0] for p, _ in h[1:m + 1]], axis=1)
+            c = np.linalg.lstsq(D, dp, rcond=None)[0]
+            if float(np.linalg.norm(D @ c - dp)) <= bound and float(np.abs(c).sum()) <= 3.0:
+                return np.concatenate([[1.0 - c.sum()], c])
+        return None
 
     def predict(self, pressures: np.ndarray) -> np.ndarray | None:
-        """The extrapolated solution (vectors in a linear space), or None."""
-        k = self.order(pressures)
-        return sum(ci * x for ci, (_, x) in zip(self.COEFFS[k - 1], self.history)) if k else None
+        """The combined solution (vectors in a linear space), or None."""
+        w = self.weights(pressures)
+        return sum(wi * x for wi, (_, x) in zip(w, self.history)) if w is not None else None
 
     def remember(self, pressures: np.ndarray, solution: np.ndarray) -> None:
-        self.history = [(pressures.copy(), solution.copy())] + self.history[:len(self.COEFFS[-1]) - 1]
+        self.history = [(pressures.copy(), solution.copy())] + self.history[:self.depth - 1]
 
 
 class CostModel:

@@ -342,12 +342,27 @@ def test_trajectory_predictor_extrapolates_smooth_paths_and_declines_jumps():
     assert pred.predict(path(0.0)) is None  # no history
     for s in range(3):
         pred.remember(path(float(s)), 10.0 * path(float(s)))
-    assert pred.order(path(3.0)) == 2
+    assert np.allclose(pred.weights(path(3.0)), [3.0, -3.0, 1.0])
     assert np.allclose(pred.predict(path(3.0)), 10.0 * path(3.0))  # exact on a quadratic path
-    assert pred.order(np.array([2.0, 4.0, 1.0])) == 0  # no change since the last solve
+    assert pred.weights(np.array([2.0, 4.0, 1.0])) is None  # no change since the last solve
     assert pred.predict(np.array([-5.0, 0.0, 1.0])) is None  # a jump no extrapolation predicts
     pred.reset()
     assert pred.predict(path(3.0)) is None
+
+
+def test_trajectory_predictor_follows_noisy_paths_by_secant_planes():
+    from softbot_cli.solve import TrajectoryPredictor
+
+    rng = np.random.default_rng(0)
+    A = rng.normal(size=(5, 3))  # a linear response x = A p: secant planes reproduce it exactly
+    pred = TrajectoryPredictor()
+    ps = [np.array([50.0, 50.0, 50.0]) + rng.normal(scale=3.0, size=3) for _ in range(4)]
+    for p in ps:
+        pred.remember(p, A @ p)
+    new = ps[-1] + 0.5 * (ps[-2] - ps[-1]) + 0.3 * (ps[-3] - ps[-1])  # not on any polynomial
+    w = pred.weights(new)
+    assert w is not None and abs(w.sum() - 1.0) < 1e-12 and len(w) == 3 and not np.allclose(w, pred.COEFFS[1])
+    assert np.allclose(pred.predict(new), A @ new)
 
 
 def _smooth_path(n: int) -> list[np.ndarray]:

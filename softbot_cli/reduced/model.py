@@ -371,14 +371,13 @@ class ReducedModel:
         return tg
 
     def _extrapolated(self, pressures: NDArray[np.float64]) -> BeamState | None:
-        """TrajectoryPredictor's extrapolation on the frames: q₁ ⊕ δ₁ (linear) or q₁ ⊕ (2δ₁ − δ₂)
-        (quadratic), δ_k the increments between the last solutions."""
-        k = self._trajectory.order(pressures)
-        if not k:
+        """TrajectoryPredictor's affine combination on the frames: q_0 ⊕ Σ_j w_j δ_j, δ_j the
+        increment from the newest solution q_0 to q_j."""
+        w = self._trajectory.weights(pressures)
+        if w is None:
             return None
         h = [q for _, q in self._trajectory.history]
-        d1 = self._increment(h[1], h[0])
-        return self.beam.retract(h[0], d1 if k == 1 else 2.0 * d1 - self._increment(h[2], h[1]))
+        return self.beam.retract(h[0], sum(wj * self._increment(h[0], q) for wj, q in zip(w[1:], h[1:])))
 
     # --- second-order predictor --------------------------------------------------------------------
     def _increment(self, a: BeamState, b: BeamState) -> NDArray[np.float64]:
