@@ -14,11 +14,11 @@ install: $(BIN)/python
 install-test: $(BIN)/python
 	$(BIN)/python -m pip install -q -e '.[test]'
 
-# The main job, sized to finish in minutes: Exp 2, closed loop, C40, one lap, on the fast `reduced`
-# rig. The paper-scale run (all trajectories, 10 laps, full-FEM virtual rig) is `make demo-virtual`:
-# hours at the current speed of the full FEM (see README, Performance).
+# The main job, sized to finish in minutes: Exp 2, closed loop, C40, one lap, on the full-FEM virtual
+# rig (~2-3 min). The paper-scale run (all four trajectories, 10 laps) is `make demo-virtual`
+# (about two hours on 2 cores, see README, Performance).
 demo: install
-	$(BIN)/softbot run exp2 --closed-loop --trajectory C40 --laps 1 --plant reduced
+	$(BIN)/softbot run exp2 --closed-loop --trajectory C40 --laps 1
 
 demo-virtual: install
 	$(BIN)/softbot run exp2 --closed-loop

@@ -2,7 +2,8 @@
 # The paper's campaign as independent runs (one trajectory and loop each), on WORKERS parallel
 # single-threaded workers (on 2 cores, two single-threaded runs give ~1.7x the throughput of one
 # run with two threads: measured 0.51 vs 0.44 s per virtual-rig step). A run whose log exists is
-# skipped, so an interrupted campaign resumes. Usage:
+# skipped, so an interrupted campaign resumes (a log without its JSON summary, i.e. a run cut
+# short, is renamed *.incomplete-DATE and rerun). Usage:
 #   scripts/campaign-jobs.sh [PLANT] [WORKERS] [OUT_DIR] [EXPERIMENTS...]
 #   defaults: virtual 2 logs/virtual exp2 exp1 exp3 (all laps of the protocols)
 set -euo pipefail
@@ -27,7 +28,11 @@ run_one() {
   stem="$exp-$loop"; tflag=()
   [ "$t" != all ] && { stem="$exp-$t-$loop"; tflag=(--trajectory "$t"); }
   f="$out/$stem.mcap"
-  [ -f "$f" ] && { echo "skip $f (exists)"; return 0; }
+  if [ -f "$f" ]; then
+    # a finished run has its JSON summary; a log without one was cut short: keep it aside, rerun
+    [ -s "$out/$stem.json" ] && { echo "skip $f (done)"; return 0; }
+    mv "$f" "$f.incomplete-$(date +%Y%m%d-%H%M%S)"
+  fi
   start=$(date +%s)
   NUMBA_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/softbot run "$exp" --"$loop"-loop \
     --plant "$plant" "${tflag[@]}" --out "$f" --no-progress --json > "$out/$stem.json" 2> "$out/$stem.err" \
