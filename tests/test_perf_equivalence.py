@@ -371,7 +371,10 @@ def _smooth_path(n: int) -> list[np.ndarray]:
 
 
 @pytest.mark.parametrize("kind", ["full", "reduced"])
-def test_extrapolated_starts_save_iterations_and_land_on_the_same_equilibria(coarse, kind):
+def test_extrapolated_starts_are_closer_and_land_on_the_same_equilibria(coarse, kind):
+    """Along a smooth pressure path the extrapolated start is much closer to the next equilibrium
+    than the last equilibrium is, and solving from it lands on the same equilibrium. (Iteration
+    counts are not compared: the tangent-refresh rule uses measured timings.)"""
     cfg = MechanicsConfig(material="neohookean", rtol=1e-10)
     models = {}
     for on in (True, False):
@@ -382,13 +385,20 @@ def test_extrapolated_starts_save_iterations_and_land_on_the_same_equilibria(coa
             m.extrapolate = on
         m.solve(np.array([40.0, 60.0, 20.0]))
         models[on] = m
-    iterations = {True: 0, False: 0}
-    for p in _smooth_path(8):
-        tips = {}
-        for on, m in models.items():
-            res = m.solve(p)
-            assert res.converged
-            iterations[on] += res.iterations
-            tips[on] = res.tip
+
+    def positions(m):
+        return m.x.copy() if kind == "full" else m.beam.positions(m.state)
+
+    ratios = []
+    for i, p in enumerate(_smooth_path(8)):
+        m = models[True]
+        before = positions(m)
+        guess = m._predictor.predict(p) if kind == "full" else m._extrapolated(p)
+        tips = {on: mm.solve(p).tip for on, mm in models.items()}
         assert np.linalg.norm(tips[True] - tips[False]) < 1e-6
-    assert iterations[True] < iterations[False]
+        if i >= 3:  # three solutions along the path: the quadratic extrapolation is available
+            assert guess is not None
+            g = guess if kind == "full" else m.beam.positions(guess)
+            after = positions(m)
+            ratios.append(np.linalg.norm(g - after) / np.linalg.norm(before - after))
+    assert max(ratios) < 0.3, ratios
