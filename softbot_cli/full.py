@@ -5,8 +5,8 @@ CompiledAssembly); `evaluate_reference` keeps the numpy kernels for the tests. N
 factorisation of the tangent (solve.modified_newton: the exact tangent of the last equilibrium —
 the one `linearization()` factorised — starts the next solve; it is refreshed when the steps
 still needed at the observed contraction would cost more than a factorisation, measured as it
-runs), each warm solve starts at an extrapolation of the last solutions (solve.TrajectoryPredictor: 2-3
-Newton iterations per control step instead of 6-7 on the virtual rig), and the sparse
+runs), each warm solve starts at an extrapolation of the last solutions (solve.TrajectoryPredictor;
+measured on the virtual rig's C40 pressures: 886 -> 443 ms per step), and the sparse
 solver keeps its symbolic analysis for the fixed pattern (linsolve.SparseSolver).
 """
 
