@@ -3,7 +3,7 @@
 # single-threaded workers (on 2 cores, two single-threaded runs give ~1.7x the throughput of one
 # run with two threads: measured 0.51 vs 0.44 s per virtual-rig step). A run whose log exists is
 # skipped, so an interrupted campaign resumes (a log without its JSON summary, i.e. a run cut
-# short, is renamed *.incomplete-DATE and rerun). Usage:
+# short or interrupted, is renamed *.incomplete-DATE and rerun). Usage:
 #   scripts/campaign-jobs.sh [PLANT] [WORKERS] [OUT_DIR] [EXPERIMENTS...]
 #   defaults: virtual 2 logs/virtual exp2 exp1 exp3 (all laps of the protocols)
 set -euo pipefail
@@ -29,8 +29,9 @@ run_one() {
   [ "$t" != all ] && { stem="$exp-$t-$loop"; tflag=(--trajectory "$t"); }
   f="$out/$stem.mcap"
   if [ -f "$f" ]; then
-    # a finished run has its JSON summary; a log without one was cut short: keep it aside, rerun
-    [ -s "$out/$stem.json" ] && { echo "skip $f (done)"; return 0; }
+    # a finished run has its JSON summary with "interrupted": false; any other log was cut short
+    # (killed, or stopped by SIGTERM / Ctrl-C): keep it aside and rerun
+    grep -q '"interrupted": false' "$out/$stem.json" 2>/dev/null && { echo "skip $f (done)"; return 0; }
     mv "$f" "$f.incomplete-$(date +%Y%m%d-%H%M%S)"
   fi
   start=$(date +%s)
