@@ -24,7 +24,7 @@ from .errors import ConvergenceError
 from .fem.assembly import Assembler, CompiledAssembly
 from .fem.system import ForceSystem, MechanicsConfig
 from .mesh import TetMesh
-from .solve import CostModel, TrajectoryPredictor, modified_newton, solve_in_load_steps
+from .solve import CostModel, TrajectoryPredictor, modified_newton, solve_with_load_steps
 
 
 @dataclass
@@ -141,18 +141,7 @@ class FullModel:
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
         """Equilibrium at `pressures_kpa`, warm-started from the last one (or from rest); if Newton
         fails, the pressure change is retried in load steps (solve.solve_in_load_steps)."""
-        p_new = np.asarray(pressures_kpa, float)
-        p_old = self.system.pressures_kpa.copy() if warm_start else np.zeros_like(p_new)
-        x_old = self.x if warm_start else self.mesh.nodes.copy()
-        try:
-            return self._solve_once(p_new, warm_start)
-        except ConvergenceError:
-            def restore() -> None:
-                self.x = x_old
-                self.system.set_pressures(p_old)
-            res, n = solve_in_load_steps(lambda p: self._solve_once(p, True), restore, p_old, p_new)
-            self.load_step_retries += 1
-            return res
+        return solve_with_load_steps(self, "x", lambda: self.mesh.nodes.copy(), pressures_kpa, warm_start)
 
     def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
         t0 = time.perf_counter()

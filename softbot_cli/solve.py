@@ -326,3 +326,22 @@ def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callab
     assert error is not None
     raise error
 
+
+
+def solve_with_load_steps(model: Any, attr: str, rest: Callable[[], Any], pressures_kpa: np.ndarray,
+                          warm_start: bool):
+    """`model._solve_once(p, warm_start)`; if Newton fails, the pressure change is retried in load
+    steps (solve_in_load_steps) from the last equilibrium (`model.<attr>`, or `rest()` for a cold
+    start). Shared by the full and the reduced model's `solve`."""
+    p_new = np.asarray(pressures_kpa, float)
+    p_old = model.system.pressures_kpa.copy() if warm_start else np.zeros_like(p_new)
+    s_old = getattr(model, attr) if warm_start else rest()
+    try:
+        return model._solve_once(p_new, warm_start)
+    except ConvergenceError:
+        def restore() -> None:
+            setattr(model, attr, s_old)
+            model.system.set_pressures(p_old)
+        res, _ = solve_in_load_steps(lambda p: model._solve_once(p, True), restore, p_old, p_new)
+        model.load_step_retries += 1
+        return res

@@ -35,7 +35,7 @@ from ..fem.system import ForceSystem, MechanicsConfig
 from ..fem.tet import lame
 from ..full import StaticResult
 from ..mesh import TetMesh
-from ..solve import CostModel, RemainderPredictor, TrajectoryPredictor, modified_newton, newton, solve_in_load_steps
+from ..solve import CostModel, RemainderPredictor, TrajectoryPredictor, modified_newton, newton, solve_with_load_steps
 from .beam import BeamMapping, BeamState
 from .projection import GroupFrames, RigidGroups
 from .rotations import log_so3
@@ -281,18 +281,7 @@ class ReducedModel:
     def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
         """Equilibrium at `pressures_kpa`, warm-started from the last one (or from rest); if Newton
         fails, the pressure change is retried in load steps (solve.solve_in_load_steps)."""
-        p_new = np.asarray(pressures_kpa, float)
-        p_old = self.system.pressures_kpa.copy() if warm_start else np.zeros_like(p_new)
-        s_old = self.state if warm_start else self.beam.rest_state()
-        try:
-            return self._solve_once(p_new, warm_start)
-        except ConvergenceError:
-            def restore() -> None:
-                self.state = s_old
-                self.system.set_pressures(p_old)
-            res, n = solve_in_load_steps(lambda p: self._solve_once(p, True), restore, p_old, p_new)
-            self.load_step_retries += 1
-            return res
+        return solve_with_load_steps(self, "state", self.beam.rest_state, pressures_kpa, warm_start)
 
     def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
         t0 = time.perf_counter()
