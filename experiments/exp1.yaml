@@ -43,3 +43,4 @@ controller:
     epsilon: 0.001          # deformation-energy regularisation ε (ε' = ε·‖W_eaᵀW_ea‖/‖W_aa‖)
     epsilon_norm: fro       # norm in ε': fro | 2 | inf (inf = SoftRobots.Inverse's choice)
     unreachable_tol_mm: 0.5 # predicted residual above which a target is logged as unreachable, mm
+    damping: 0.0            # step damping ρ: + ½ρ‖W_eaᵀW_ea‖·‖λ'−λ‖² (0 = none; exp3 needs it, one module does not)

@@ -27,3 +27,6 @@ controller:
     epsilon: 0.001          # deformation-energy regularisation ε (ε' = ε·‖W_eaᵀW_ea‖/‖W_aa‖)
     epsilon_norm: fro       # norm in ε': fro | 2 | inf (inf = SoftRobots.Inverse's choice)
     unreachable_tol_mm: 0.5 # predicted residual above which a target is logged as unreachable, mm
+    damping: 0.001          # step damping ρ: + ½ρ‖W_eaᵀW_ea‖·‖λ'−λ‖² (0 = none). Six pairs, a 3D tip target:
+                            # undamped, the null-space pressures jump to a period-2 cycle at the rate
+                            # limit (inverse.py docstring); damping vanishes where pressures settle

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, Union
 
@@ -226,7 +226,20 @@ def default_experiment(name: str) -> ExperimentFile:
     """The paper's protocol `name` with the default controller (no file read)."""
     if name not in PROTOCOLS:
         raise UserError(f"unknown experiment {name!r} (valid: {', '.join(EXPERIMENTS)})")
-    return ExperimentFile(name, PROTOCOLS[name](), ControllerConfig())  # type: ignore[arg-type]
+    return ExperimentFile(name, PROTOCOLS[name](), default_controller(name))  # type: ignore[arg-type]
+
+
+#: QP step damping of the two-module experiments (inverse.QPSettings.damping): six pairs and a 3D
+#: tip target leave a null space in which the undamped QP cycles; one module needs none.
+TWO_MODULE_DAMPING = 1e-3
+
+
+def default_controller(name: str) -> ControllerConfig:
+    """The default controller of experiment `name`: the same for all, but that two-module
+    experiments damp the QP step (TWO_MODULE_DAMPING)."""
+    if PROTOCOLS[name]().modules == 2:
+        return ControllerConfig(qp=QPSettings(damping=TWO_MODULE_DAMPING))
+    return ControllerConfig()
 
 
 def experiment_from_dict(data: dict[str, Any] | None, where: str = "config",
@@ -253,6 +266,9 @@ def experiment_from_dict(data: dict[str, Any] | None, where: str = "config",
             raise UserError(f"{where}: {section}: expected a mapping, got {data[section]!r}")
     protocol = from_dict(PROTOCOLS[name], data.get("protocol"), where, prefix="protocol")
     controller = from_dict(ControllerConfig, data.get("controller"), where, prefix="controller")
+    qp = (data.get("controller") or {}).get("qp")
+    if not (isinstance(qp, dict) and "damping" in qp):  # a missing key takes this experiment's default
+        controller = replace(controller, qp=replace(controller.qp, damping=default_controller(name).qp.damping))
     return ExperimentFile(name, protocol, controller, where)  # type: ignore[arg-type]
 
 

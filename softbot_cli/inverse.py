@@ -13,6 +13,16 @@ i.e. the box QP ½ λ'ᵀ P λ' + qᵀ λ' with
 
     P = W_eaᵀ W_ea + ε' W_aa,     q = W_eaᵀ (y_free − y_u).
 
+Optional damping (`QPSettings.damping` = ρ, default 0: the formulation above exactly) adds
+½ ρ' ‖λ' − λ‖² to the objective, ρ' = ρ ‖W_eaᵀ W_ea‖ (same norm as ε'): P += ρ' I, q −= ρ' λ.
+It vanishes at a fixed point λ' = λ, so it does not move where a held target's pressures settle;
+it only shortens each step's move along directions the tip barely sees. Needed for two modules
+with a tip target (next paragraph): there the undamped QP jumps, each step, to the least-energy
+point of the *current* linearisation's null space; the null space curves, the jump overshoots,
+and the pressures settle into a period-2 cycle at the rate limit (measured on the two-module
+controller model, target held at [31, 23.5, 110] mm: pressures alternating by 14–40 kPa per pair
+for 12 steps, tip error 1.6 mm; with ρ = 1e-3 they converge, tip error 0.43 mm).
+
 Regularisation weight (SoftRobots.Inverse `computeEnergyWeight`):
 
     ε' = ε ‖W_eaᵀ W_ea‖ / ‖W_aa‖        (ε' = 0 when ‖W_aa‖ ≈ 0)
@@ -87,6 +97,8 @@ class QPSettings:
       closed-loop errors (≈ 1 mm), so flagged targets are ones the model truly cannot reach.
     epsilon_norm: matrix norm in ε' = ε‖W_eaᵀW_ea‖/‖W_aa‖: "fro" (Frobenius, default), "2"
       (spectral) or "inf" (max absolute row sum, as SoftRobots.Inverse).
+    damping: ρ of the step damping ½ρ'‖λ' − λ‖², ρ' = ρ‖W_eaᵀW_ea‖ (0: none, the SPEC's QP; see
+      the module docstring for why two modules need it).
     """
 
     p_min_kpa: float = 0.0
@@ -95,9 +107,10 @@ class QPSettings:
     epsilon: float = 1e-3
     epsilon_norm: Literal["fro", "2", "inf"] = "fro"
     unreachable_tol_mm: float = 0.5
+    damping: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("p_min_kpa", "p_max_kpa", "dp_max_kpa", "epsilon", "unreachable_tol_mm"):
+        for name in ("p_min_kpa", "p_max_kpa", "dp_max_kpa", "epsilon", "unreachable_tol_mm", "damping"):
             v = getattr(self, name)
             check(math.isfinite(v), name, f"must be a finite number, got {v!r}")
         check(self.p_min_kpa >= 0.0, "p_min_kpa",
@@ -110,6 +123,7 @@ class QPSettings:
         check(self.epsilon >= 0.0, "epsilon", f"must be >= 0, got {self.epsilon}")
         check(self.unreachable_tol_mm > 0.0, "unreachable_tol_mm",
               f"must be > 0 mm, got {self.unreachable_tol_mm}")
+        check(self.damping >= 0.0, "damping", f"must be >= 0, got {self.damping}")
 
 
 @dataclass(frozen=True)
@@ -384,9 +398,12 @@ def solve_pressures(y: Array, W_ea: Array, W_aa: Array, lam: Array, y_u: Array,
     W_aa = 0.5 * (W_aa + W_aa.T)
     y_free = y - W_ea @ lam
     eps = scaled_epsilon(W_ea, W_aa, settings.epsilon, settings.epsilon_norm)
-    P = W_ea.T @ W_ea + eps * W_aa
-    P = 0.5 * (P + P.T)
-    q = W_ea.T @ (y_free - y_u)
+    WtW = W_ea.T @ W_ea
+    P0 = WtW + eps * W_aa
+    P0 = 0.5 * (P0 + P0.T)
+    q0 = W_ea.T @ (y_free - y_u)
+    rho = settings.damping * _norm(WtW, settings.epsilon_norm)
+    P, q = (P0 + rho * np.eye(n), q0 - rho * lam) if rho > 0.0 else (P0, q0)
     pscale = max(settings.p_max_kpa, 1.0)
 
     lo, hi, lo_kind, hi_kind = pressure_box(lam, settings)
@@ -399,13 +416,13 @@ def solve_pressures(y: Array, W_ea: Array, W_aa: Array, lam: Array, y_u: Array,
 
     predicted = y_free + W_ea @ x
     residual = float(np.linalg.norm(predicted - y_u))
-    if rate_limited:
+    if rate_limited or rho > 0.0:  # reachability: the undamped problem, pressure bounds only
         plo = np.full(n, settings.p_min_kpa)
         phi = np.full(n, settings.p_max_kpa)
-        xb, _, it_b = _solve_box(P, q, plo, phi, pscale, x0=x)
+        xb, _, it_b = _solve_box(P0, q0, plo, phi, pscale, x0=x)
         iters += it_b
         bounded_residual = float(np.linalg.norm(y_free + W_ea @ xb - y_u))
-    else:  # rate bounds not binding: x also solves the pressure-bounded problem
+    else:  # rate bounds not binding, no damping: x also solves the pressure-bounded problem
         bounded_residual = residual
     return QPResult(
         pressures=x,

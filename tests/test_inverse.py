@@ -267,8 +267,59 @@ def test_bad_inputs_are_rejected():
     ({"dp_max_kpa": 0.0}, "dp_max_kpa"),
     ({"epsilon": -1e-3}, "epsilon"),
     ({"epsilon_norm": "l1"}, "epsilon_norm"),
+    ({"damping": -1e-3}, "damping"),
     ({"pmax": 200.0}, "pmax"),
 ])
 def test_settings_validation(data, key):
     with pytest.raises(UserError, match=key):
         from_dict(QPSettings, data, where="qp.yaml", prefix="controller.qp")
+
+
+def test_damping_keeps_the_fixed_point_and_matches_brute_force():
+    """½ρ'‖λ' − λ‖² vanishes at λ' = λ: from the undamped solution the damped QP stays there; from
+    elsewhere it solves the damped objective (checked against scipy) with a shorter step."""
+    W_ea, W_aa = one_module_like(6)
+    lam0 = np.full(6, 50.0)
+    y = REST + np.array([0, 0, 55.0]) + W_ea @ lam0
+    y_u = y + np.array([5.0, -3.0, 0.5])
+    wide = QPSettings(dp_max_kpa=400.0)
+    damped = QPSettings(dp_max_kpa=400.0, damping=1e-2)
+    star = solve_pressures(y, W_ea, W_aa, lam0, y_u, wide).pressures
+    y_star = y + W_ea @ (star - lam0)  # the (linear) model at the undamped solution
+    again = solve_pressures(y_star, W_ea, W_aa, star, y_u, damped).pressures
+    assert np.allclose(again, star, atol=1e-6)
+    res = solve_pressures(y, W_ea, W_aa, lam0, y_u, damped)
+    eps = scaled_epsilon(W_ea, W_aa, damped.epsilon, damped.epsilon_norm)
+    rho = 1e-2 * np.linalg.norm(W_ea.T @ W_ea)
+    f = objective(W_ea, W_aa, y, lam0, y_u, eps)
+    g = lambda x: f(x) + 0.5 * rho * (x - lam0) @ (x - lam0)  # noqa: E731
+    ref = minimize(g, lam0, jac=lambda x: f.grad(x) + rho * (x - lam0), bounds=[(0.0, 250.0)] * 6,
+                   method="L-BFGS-B", options={"ftol": 1e-15, "gtol": 1e-12, "maxiter": 10000})
+    assert g(res.pressures) <= g(ref.x) + 1e-9
+    assert np.linalg.norm(res.pressures - lam0) < np.linalg.norm(star - lam0)
+    assert not res.unreachable  # reachability is judged on the undamped problem
+
+
+def test_damping_stops_the_two_module_null_space_cycle():
+    """Two modules, a held tip target: the undamped QP + model iteration falls into a period-2
+    cycle of the null-space pressures (at the rate limit); with damping it settles."""
+    from softbot_cli.runner import controller_model
+
+    model, _ = controller_model(2, mesh="coarse")
+    target = np.array([31.0, 23.5, 110.0])
+    runs = {}
+    for rho in (0.0, 1e-3):
+        lam = np.array([14.4, 81.2, 221.6, 73.8, 96.7, 60.4])
+        model.solve(lam, warm_start=False)
+        seq, errs = [], []
+        for _ in range(12):
+            lin = model.linearization()
+            lam = solve_pressures(lin.tip, lin.W_ea, lin.W_aa, lam, target, QPSettings(damping=rho)).pressures
+            seq.append(lam)
+            errs.append(float(np.linalg.norm(model.solve(lam).tip - target)))
+        runs[rho] = (np.array(seq), np.array(errs))
+    jumps = np.linalg.norm(np.diff(runs[0.0][0], axis=0), axis=1)
+    assert np.all(jumps[-6:] > 20.0)  # still alternating by tens of kPa after 12 steps
+    jumps_d = np.linalg.norm(np.diff(runs[1e-3][0], axis=0), axis=1)
+    assert jumps_d[-1] < 0.5
+    assert runs[1e-3][1][-1] < runs[0.0][1][-6:].min()
