@@ -18,8 +18,8 @@ for exp in "${exps[@]}"; do
     exp2) trajs=(C30 C40 R20 R30) ;;
     exp3) trajs=(C80 R60) ;;
   esac
-  for t in "${trajs[@]}"; do
-    for loop in open closed; do jobs+=("$exp $t $loop"); done
+  for loop in open closed; do  # open-loop runs first: they are the faster ones
+    for t in "${trajs[@]}"; do jobs+=("$exp $t $loop"); done
   done
 done
 run_one() {
