@@ -52,31 +52,3 @@ def solve_ramped(model, pressures_kpa, max_step_kpa: float = 50.0):
         seconds += res.seconds
     res.iterations, res.seconds = iterations, seconds
     return res
-
-
-def solve_robust(model, pressures_kpa, min_step_kpa: float = 1.0):
-    """model.solve(p); if Newton fails, go back to the last equilibrium and approach p in load steps,
-    halving the step until `min_step_kpa` (then the ConvergenceError stands). Used for every solve in
-    a run, where one hard step must not end a long experiment."""
-    import numpy as np
-
-    from .errors import ConvergenceError
-
-    attr = "state" if hasattr(model, "beam") else "x"
-    saved_state, saved_p = getattr(model, attr), np.asarray(model.system.pressures_kpa, float).copy()
-    try:
-        return model.solve(pressures_kpa)
-    except ConvergenceError:
-        pass
-    step = float(np.max(np.abs(np.asarray(pressures_kpa, float) - saved_p))) / 2.0
-    while step >= min_step_kpa:
-        setattr(model, attr, saved_state)
-        model.system.set_pressures(saved_p)
-        try:
-            return solve_ramped(model, pressures_kpa, max_step_kpa=step)
-        except ConvergenceError:
-            step /= 2.0
-    setattr(model, attr, saved_state)
-    model.system.set_pressures(saved_p)
-    raise ConvergenceError(f"no equilibrium found at {np.round(pressures_kpa, 1).tolist()} kPa, "
-                           f"even in load steps of {2 * step:.2g} kPa")

@@ -27,7 +27,7 @@ from .fem.system import MechanicsConfig
 from .inverse import solve_pressures
 from .logs import LogWriter, new_log_path
 from .mesh import resolve_mesh
-from .models import FULL_YOUNG_KPA, solve_robust
+from .models import FULL_YOUNG_KPA
 from .plants.base import Plant
 
 
@@ -234,7 +234,7 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model=No
                 t_qp = time.perf_counter()
                 lam = qp.pressures
                 saturated = qp.saturated
-                sim = solve_robust(model, lam)
+                sim = model.solve(lam)
                 t_model = time.perf_counter()
                 meas = plant.step(lam, dt)
                 t_plant = time.perf_counter()

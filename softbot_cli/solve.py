@@ -302,11 +302,13 @@ class CostModel:
 
 
 def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callable[[], None],
-                        p_old: np.ndarray, p_new: np.ndarray, splits: tuple[int, ...] = (2, 4, 8, 16)):
+                        p_old: np.ndarray, p_new: np.ndarray,
+                        splits: tuple[int, ...] = (2, 4, 8, 16, 32, 64)):
     """Continuation fallback for a failed static solve: retry the pressure change p_old → p_new in
-    n equal load steps (n = 2, 4, 8, 16), each warm-started, after `restore()` puts the model back
-    at the last equilibrium. Returns (result of the last load step with iterations and seconds
-    summed, n); raises the last ConvergenceError when every split fails. Measured need: with the
+    n equal load steps (n = 2, 4, …, 64: a rate-limited control step of ≤ 40 kPa then goes down to
+    steps under 1 kPa), each warm-started, after `restore()` puts the model back at the last
+    equilibrium. Returns (result of the last load step with iterations and seconds summed, n); when
+    every split fails the model is restored and a ConvergenceError names the pressures. Measured need: with the
     two-module QP's ±40 kPa swings the reduced tangent at the old equilibrium can be nearly
     singular (cond ~1e9: a 2·10⁴ mm Newton step), which no line search repairs; 4 load steps do."""
     error: ConvergenceError | None = None
@@ -323,8 +325,9 @@ def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callab
             continue
         res.iterations, res.seconds = iterations, seconds
         return res, n
-    assert error is not None
-    raise error
+    restore()
+    raise ConvergenceError(f"no equilibrium found at {np.round(p_new, 1).tolist()} kPa, even in "
+                           f"{splits[-1]} load steps from {np.round(p_old, 1).tolist()} kPa ({error})")
 
 
 

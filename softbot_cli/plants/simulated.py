@@ -112,9 +112,7 @@ class SimulatedPlant:
         self.last_solve = None
 
     def _measure(self, events: list[dict[str, Any]] | None = None) -> Measurement:
-        from ..models import solve_robust
-
-        res = solve_robust(self.model, self.regulator.applied)
+        res = self.model.solve(self.regulator.applied)  # falls back to load steps if Newton fails
         self.last_solve = res
         tip = self.R_tilt @ res.tip
         mid = self.R_tilt @ res.middle if res.middle is not None else None
