@@ -308,9 +308,10 @@ def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callab
     n equal load steps (n = 2, 4, …, 64: a rate-limited control step of ≤ 40 kPa then goes down to
     steps under 1 kPa), each warm-started, after `restore()` puts the model back at the last
     equilibrium. Returns (result of the last load step with iterations and seconds summed, n); when
-    every split fails the model is restored and a ConvergenceError names the pressures. Measured need: with the
-    two-module QP's ±40 kPa swings the reduced tangent at the old equilibrium can be nearly
-    singular (cond ~1e9: a 2·10⁴ mm Newton step), which no line search repairs; 4 load steps do."""
+    every split fails the model is restored and a ConvergenceError names the pressures. Measured need: with
+    the undamped two-module QP's ±40 kPa swings (its null-space cycle, see inverse.py) the reduced
+    tangent at the old equilibrium can be nearly singular (cond ~1e9: a 2·10⁴ mm Newton step),
+    which no line search repairs; 4 load steps do."""
     error: ConvergenceError | None = None
     for n in splits:
         restore()
