@@ -42,13 +42,9 @@ def solve_ramped(model, pressures_kpa, max_step_kpa: float = 50.0):
     Returns the last StaticResult with iterations and seconds summed over the steps."""
     import numpy as np
 
+    from .solve import ramp
+
     start = np.asarray(model.system.pressures_kpa, float).copy()
     target = np.asarray(pressures_kpa, float)
     n = max(1, int(np.ceil(np.max(np.abs(target - start)) / max_step_kpa - 1e-9)))
-    iterations, seconds = 0, 0.0
-    for i in range(1, n + 1):
-        res = model.solve(start + (target - start) * (i / n))
-        iterations += res.iterations
-        seconds += res.seconds
-    res.iterations, res.seconds = iterations, seconds
-    return res
+    return ramp(model.solve, start, target, n)

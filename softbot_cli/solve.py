@@ -301,6 +301,18 @@ class CostModel:
         return float(np.clip(self.tangent_s / (self.residual_s + self.solve_s), 1.0, 50.0))
 
 
+def ramp(solve_once: Callable[[np.ndarray], Any], p_old: np.ndarray, p_new: np.ndarray, n: int):
+    """Solve p_old → p_new in n equal load steps, each warm-started from the last; the last
+    StaticResult with iterations and seconds summed over the steps."""
+    iterations, seconds = 0, 0.0
+    for i in range(1, n + 1):
+        res = solve_once(p_old + (p_new - p_old) * (i / n))
+        iterations += res.iterations
+        seconds += res.seconds
+    res.iterations, res.seconds = iterations, seconds
+    return res
+
+
 def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callable[[], None],
                         p_old: np.ndarray, p_new: np.ndarray,
                         splits: tuple[int, ...] = (2, 4, 8, 16, 32, 64)):
@@ -315,21 +327,13 @@ def solve_in_load_steps(solve_once: Callable[[np.ndarray], Any], restore: Callab
     error: ConvergenceError | None = None
     for n in splits:
         restore()
-        iterations, seconds = 0, 0.0
         try:
-            for i in range(1, n + 1):
-                res = solve_once(p_old + (p_new - p_old) * (i / n))
-                iterations += res.iterations
-                seconds += res.seconds
+            return ramp(solve_once, p_old, p_new, n), n
         except ConvergenceError as e:
             error = e
-            continue
-        res.iterations, res.seconds = iterations, seconds
-        return res, n
     restore()
     raise ConvergenceError(f"no equilibrium found at {np.round(p_new, 1).tolist()} kPa, even in "
                            f"{splits[-1]} load steps from {np.round(p_old, 1).tolist()} kPa ({error})")
-
 
 
 def solve_with_load_steps(model: Any, attr: str, rest: Callable[[], Any], pressures_kpa: np.ndarray,
