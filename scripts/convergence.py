@@ -16,7 +16,8 @@ separates the discretisation error from the large-deflection nonlinearity.
         [--linear-only] [--json FILE]
 
 A preset is a name (coarse, default, fine) or a custom resolution MAX_AREA:CIRCLE_SEGMENTS:DZ
-(mm², count, mm; min_angle 28°), e.g. 0.25:12:1.5 = default's section with fine's layers.
+(mm², count, mm; min_angle 28°), e.g. 0.25:12:1.5 = default's section with fine's layers, or a
+preset spec of `softbot --mesh`, e.g. default:equal_area=1 (equal-area chamber polygons).
 `--linear-only` computes only the small-load column (one factorisation per mesh).
 
 Fibers. The model's fiber stiffness is per spring segment (100 N/mm). A chamber loop of n segments
@@ -41,12 +42,12 @@ import numpy as np
 from softbot_cli.fem.system import MechanicsConfig
 from softbot_cli.full import FullModel
 from softbot_cli.geometry import RobotGeometry
-from softbot_cli.mesh import PRESETS, MeshPreset, build_mesh
+from softbot_cli.mesh import MeshPreset, build_mesh, get_preset, is_preset
 
 
 def parse_preset(name: str) -> str | MeshPreset:
-    if name in PRESETS:
-        return name
+    if is_preset(name):  # a name or a spec such as default:equal_area=1
+        return get_preset(name)
     area, segments, dz = name.split(":")
     return MeshPreset(max_area=float(area), min_angle=28.0, circle_segments=int(segments), dz=float(dz))
 

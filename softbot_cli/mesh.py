@@ -121,12 +121,17 @@ class MeshPreset:
     circle_segments: fewest segments on a full circle (chamber D_ci, fiber wall D_co, slots);
         larger circles get more so that no boundary edge exceeds h.
     dz: largest layer thickness along z (gaps between breakpoints are split uniformly).
+    equal_area: the chamber (D_ci) and fiber-wall (D_co) polygons get the area of their circles
+        (vertices at r·sqrt(θ / sin θ), θ = 2π / segments) instead of being inscribed in them, so
+        the cavity volume and the cap force p·A are exact on every mesh (off by default: the
+        presets' measured results are for inscribed polygons; docs/convergence.md §4).
     """
 
     max_area: float
     min_angle: float
     circle_segments: int
     dz: float
+    equal_area: bool = False
 
     def __post_init__(self) -> None:
         check(self.max_area > 0, "max_area", f"must be positive, got {self.max_area}")
@@ -169,9 +174,15 @@ def get_preset(preset: str | MeshPreset) -> MeshPreset:
         if not eq or key not in fields:
             raise UserError(f"mesh preset '{preset}': '{item}' is not key=value with key in {', '.join(fields)}")
         try:
-            changes[key] = int(value) if key == "circle_segments" else float(value)
+            if key == "equal_area":
+                if value.lower() not in ("0", "1", "true", "false"):
+                    raise ValueError
+                changes[key] = value.lower() in ("1", "true")
+            else:
+                changes[key] = int(value) if key == "circle_segments" else float(value)
         except ValueError:
-            raise UserError(f"mesh preset '{preset}': {key}: '{value}' is not a number") from None
+            kind = "0, 1, true or false" if key == "equal_area" else "a number"
+            raise UserError(f"mesh preset '{preset}': {key}: '{value}' is not {kind}") from None
     try:
         return dataclasses.replace(PRESETS[name], **changes)
     except ConfigValueError as e:
@@ -251,6 +262,15 @@ def _segments_for(radius: float, span: float, preset: MeshPreset, h: float) -> i
     return max(1, math.ceil(max(preset.circle_segments * span / (2 * math.pi), radius * span / h) - 1e-9))
 
 
+def _polygon_radius(radius: float, segments: int, preset: MeshPreset) -> float:
+    """Vertex radius of the polygon of a full circle: the circle's (inscribed), or with
+    `preset.equal_area` the radius whose regular polygon has the circle's area."""
+    if not preset.equal_area:
+        return radius
+    theta = 2 * math.pi / segments
+    return radius * math.sqrt(theta / math.sin(theta))
+
+
 def _sector(geom: RobotGeometry, preset: MeshPreset) -> dict[str, Any]:
     """Triangulate the 0…60° sector (chamber at 30°, half slot at 60°); return sector data."""
     r_o = geom.outer_diameter / 2
@@ -300,8 +320,8 @@ def _sector(geom: RobotGeometry, preset: MeshPreset) -> dict[str, Any]:
     n_ci = _segments_for(r_ci, 2 * math.pi, preset, h)
     n_co = _segments_for(r_co, 2 * math.pi, preset, h)
     t0 = sixty / 2
-    chamber = _arc(c_c[0], c_c[1], r_ci, t0, t0 + 2 * math.pi, n_ci)[:-1]
-    wall = _arc(c_c[0], c_c[1], r_co, t0, t0 + 2 * math.pi, n_co)[:-1]
+    chamber = _arc(c_c[0], c_c[1], _polygon_radius(r_ci, n_ci, preset), t0, t0 + 2 * math.pi, n_ci)[:-1]
+    wall = _arc(c_c[0], c_c[1], _polygon_radius(r_co, n_co, preset), t0, t0 + 2 * math.pi, n_co)[:-1]
     i_ch = n_loop + np.arange(n_ci)
     i_wall = n_loop + n_ci + np.arange(n_co)
     segs = np.concatenate([

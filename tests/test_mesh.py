@@ -544,3 +544,20 @@ def test_preset_specs_override_named_presets() -> None:
                          ("coarse:dz=x", "dz: 'x' is not a number"), ("huge:dz=1", "unknown mesh preset")]:
         with pytest.raises(UserError, match=message):
             resolve_mesh(1, bad)
+
+
+def test_equal_area_polygons_give_the_exact_cavity_volume(mesh1: M.TetMesh) -> None:
+    """`equal_area=1`: each cavity encloses π r² (z1 − z0), the cylinder's volume, on a coarse mesh
+    whose inscribed hexagons miss 17 % of it; nothing else about the mesh changes."""
+    g = mesh1.geometry
+    mesh = resolve_mesh(1, "coarse:equal_area=1")
+    r_ci = g.chamber_inner_diameter / 2
+    z0, z1 = g.chamber_z_range(0)
+    cylinder = math.pi * r_ci**2 * (z1 - z0)
+    for cav, cav_inscribed in zip(mesh.cavities, mesh1.cavities):
+        assert abs(enclosed_volume(mesh.nodes, cav.triangles) - cylinder) < 1e-9 * cylinder
+        assert enclosed_volume(mesh1.nodes, cav_inscribed.triangles) < 0.9 * cylinder
+    assert mesh.tets.shape == mesh1.tets.shape and np.array_equal(mesh.fibers, mesh1.fibers)
+    assert tet_volumes(mesh.nodes, mesh.tets).min() > 0
+    with pytest.raises(UserError, match="equal_area: 'maybe' is not 0, 1, true or false"):
+        resolve_mesh(1, "coarse:equal_area=maybe")
