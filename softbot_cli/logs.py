@@ -13,7 +13,8 @@ Layout (the contract with the run loop; fields may be added, none removed):
 - ``/pressure/command``, ``/pressure/applied``: t, step, kpa (one value per pair, kPa).
 - ``/events``: t, step, event (experiment_start, trajectory_start, lap_start, point_start, hold_end,
   tracker_missing, unreachable, fault, interrupted, experiment_end) and free fields.
-- ``/solver``: t, step, newton_iterations, residual, qp_status, saturated, unreachable, step_ms.
+- ``/solver``: t, step, newton_iterations, residual, qp_status, saturated, unreachable, step_ms, and
+  for simulated plants plant_newton_iterations.
 
 Units: mm, kPa, s. ``log_time`` = ``publish_time`` = run time in ns (round(t·1e9)). Non-finite
 floats are written as JSON ``null`` (JSON has no NaN) and read back as NaN in position arrays.
@@ -136,6 +137,7 @@ TOPIC_SCHEMAS: dict[str, dict[str, Any]] = {
             "qp_status": {"type": "string"},
             "saturated": {"type": "boolean"},
             "unreachable": {"type": "boolean"},
+            "plant_newton_iterations": {**_INT, "description": "simulated plants: Newton iterations of their solve"},
             "step_ms": {"type": "object", "additionalProperties": _NUM, "description": "wall time per stage (ms)"},
         },
         ["t", "step"],

@@ -264,6 +264,7 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model=No
                     "t": t_log, "step": k, "newton_iterations": sim.iterations, "residual": sim.residual,
                     "qp_status": qp.status, "saturated": qp.saturated, "unreachable": qp.unreachable,
                     "predicted_residual_mm": qp.residual_mm,
+                    **({"plant_newton_iterations": meas.solver["newton_iterations"]} if meas.solver else {}),
                     "step_ms": {"controller": 1e3 * (t_ctrl - ts), "qp": 1e3 * (t_qp - t_ctrl),
                                 "model": 1e3 * (t_model - t_qp), "plant": 1e3 * (t_plant - t_model)}})
                 writer.flush()

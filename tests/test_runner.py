@@ -100,6 +100,10 @@ def test_run_log_holds_everything_to_reproduce(tmp_path, model):
     events = [e["event"] for e in log.messages["/events"]]
     assert events[0] == "experiment_start" and events[-1] == "experiment_end"
     assert events.count("point_start") == 2
+    # the simulated plant's own solve per step: the target jump at step 5 makes it iterate
+    plant_iters = [m["plant_newton_iterations"] for m in log.messages["/solver"]]
+    assert all(isinstance(i, int) and i >= 0 for i in plant_iters) and max(plant_iters) > 0
+    assert plant_iters[-1] == plant.last_solve.iterations
     # never overwrite without --force
     with pytest.raises(Exception, match="exists"):
         run_experiment(exp, SimulatedPlant("reduced", 1, 7, VirtualRigConfig(mesh="coarse")),

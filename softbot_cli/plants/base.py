@@ -24,6 +24,7 @@ class Measurement:
     truth_tip: NDArray[np.float64] | None = None  # noiseless tip (virtual plants only)
     truth_middle: NDArray[np.float64] | None = None
     events: list[dict[str, Any]] = field(default_factory=list)  # e.g. {"event": "tracker_missing"}
+    solver: dict[str, Any] | None = None  # simulated plants: their static solve ({"newton_iterations": n})
 
 
 @runtime_checkable

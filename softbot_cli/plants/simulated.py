@@ -118,7 +118,9 @@ class SimulatedPlant:
         mid = self.R_tilt @ res.middle if res.middle is not None else None
         sigma = self.config.tracker_noise_mm
         noisy = lambda p: p + sigma * self.rng.standard_normal(3) if p is not None else None  # noqa: E731
-        return Measurement(self.t, noisy(tip), self.regulator.applied.copy(), noisy(mid), tip, mid, events or [])
+        solver = {"newton_iterations": int(res.iterations)}
+        return Measurement(self.t, noisy(tip), self.regulator.applied.copy(), noisy(mid), tip, mid, events or [],
+                           solver)
 
     def start(self) -> Measurement:
         self.regulator.applied[:] = 0.0
