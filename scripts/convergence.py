@@ -67,6 +67,13 @@ def line_stiffness(k_segment: float, n: int, dz: float) -> float:
     return k_segment * 2 * np.sin(np.pi / n) / dz
 
 
+def per_length_fiber_stiffness(mesh, geom: RobotGeometry) -> float:
+    """Per-segment fiber stiffness (N/mm) that gives `mesh` the default preset's hoop line stiffness."""
+    n, dz = fiber_loop(mesh)
+    k_line = line_stiffness(MechanicsConfig().fiber_stiffness_n_per_mm, *fiber_loop(build_mesh(geom, "default")))
+    return k_line * dz / (2 * np.sin(np.pi / n))
+
+
 def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int, solver: str,
                fibers: str, linear_only: bool = False) -> dict:
     geom = RobotGeometry(n_modules=modules)
@@ -76,8 +83,7 @@ def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int
     k = MechanicsConfig().fiber_stiffness_n_per_mm
     n, dz = fiber_loop(mesh)
     if fibers == "per-length":
-        k_line = line_stiffness(k, *fiber_loop(build_mesh(geom, "default")))
-        k = k_line * dz / (2 * np.sin(np.pi / n))
+        k = per_length_fiber_stiffness(mesh, geom)
     model = FullModel(mesh, MechanicsConfig(material="linear", gravity=True, fiber_stiffness_n_per_mm=k), solver=solver)
     rest_tip = np.array([0.0, 0.0, geom.tip_z])
     # small-load limit: tip sensitivity at rest (no nonlinearity, only the discretisation)

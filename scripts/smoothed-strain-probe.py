@@ -17,13 +17,12 @@ import argparse
 import time
 
 import numpy as np
-import scipy.sparse as sp
 
-from convergence import fiber_loop, line_stiffness, parse_preset
+from convergence import parse_preset, per_length_fiber_stiffness
 from softbot_cli import KPA
-from softbot_cli.fem.assembly import element_dofs
+from softbot_cli.fem.assembly import Assembler
 from softbot_cli.fem.system import MechanicsConfig
-from softbot_cli.fem.tet import lame, tet_rest
+from softbot_cli.fem.tet import isotropic_stiffness, lame, tet_rest
 from softbot_cli.full import FullModel
 from softbot_cli.geometry import RobotGeometry
 from softbot_cli.linsolve import SparseSolver, resolve
@@ -53,36 +52,18 @@ def face_cells(tets, grad, vol):
     return cells, g, np.where(two, vol[e1] + vol[e2], vol[e1]) / 4
 
 
-def small_strain_stiffness(grad, volume, mu, lam):
-    """(C, 3n, 3n) isotropic small-strain stiffness of cells with constant gradients (C, n, 3)."""
-    n = grad.shape[1]
-    K = np.einsum("mab,ik->maibk", mu * np.einsum("maj,mbj->mab", grad, grad), np.eye(3))
-    K += mu * np.einsum("mbi,mak->maibk", grad, grad) + lam * np.einsum("mai,mbk->maibk", grad, grad)
-    return (K * volume[:, None, None, None, None]).reshape(len(grad), 3 * n, 3 * n)
-
-
-def assemble(conn, blocks, free, n_dofs):
-    d = element_dofs(conn)
-    m = d.shape[1]
-    K = sp.coo_matrix((blocks.ravel(), (np.repeat(d, m, 1).ravel(), np.tile(d, (1, m)).ravel())),
-                      shape=(n_dofs, n_dofs)).tocsr()
-    return K[free][:, free]
-
-
 def probe(preset: str) -> dict:
     geom = RobotGeometry(n_modules=1)
     mesh = build_mesh(geom, parse_preset(preset))
-    n, dz = fiber_loop(mesh)
-    k_line = line_stiffness(MechanicsConfig().fiber_stiffness_n_per_mm, *fiber_loop(build_mesh(geom, "default")))
-    cfg = MechanicsConfig(material="linear", fiber_stiffness_n_per_mm=k_line * dz / (2 * np.sin(np.pi / n)))
+    cfg = MechanicsConfig(material="linear", fiber_stiffness_n_per_mm=per_length_fiber_stiffness(mesh, geom))
     model = FullModel(mesh, cfg)
     free = model.assembler.free
     _, K_model = model.compiled.assemble(mesh.nodes.copy(), True)  # at rest: tets' K0 + fiber springs
     rest = tet_rest(mesh.nodes, mesh.tets)
     mu, lam = lame(cfg.young_kpa * KPA, cfg.poisson)
-    K_p1 = assemble(mesh.tets, small_strain_stiffness(rest.grad, rest.volume, mu, lam), free, mesh.n_dofs)
+    K_p1 = Assembler(mesh.n_nodes, mesh.fixed, [mesh.tets]).matrix([isotropic_stiffness(rest.grad, rest.volume, mu, lam)])
     cells, g, V = face_cells(mesh.tets, rest.grad, rest.volume)
-    K_fs = assemble(cells, small_strain_stiffness(g, V, mu, lam), free, mesh.n_dofs)
+    K_fs = Assembler(mesh.n_nodes, mesh.fixed, [cells]).matrix([isotropic_stiffness(g, V, mu, lam)])
     H_a = model.system.pair_volume_gradients(mesh.nodes)[0].ravel()[free]
     H_e = model.observers["tip"].matrix(mesh.n_nodes)[:, free]
     out = {"preset": preset, "tets": len(mesh.tets), "cells": len(cells)}

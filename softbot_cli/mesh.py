@@ -153,6 +153,18 @@ PRESETS: dict[str, MeshPreset] = {
 }
 
 
+def _flag(text: str) -> bool:
+    flags = {"0": False, "1": True, "false": False, "true": True}
+    if text.lower() not in flags:
+        raise ValueError(text)
+    return flags[text.lower()]
+
+
+# preset-spec value parsers (and what a bad value is not) for the fields that are not floats
+_SPEC_PARSERS: dict[str, tuple[Any, str]] = {"circle_segments": (int, "a number"),
+                                             "equal_area": (_flag, "0, 1, true or false")}
+
+
 def get_preset(preset: str | MeshPreset) -> MeshPreset:
     """A MeshPreset from a MeshPreset, a preset name, or a spec 'NAME:key=value,…'.
 
@@ -173,15 +185,10 @@ def get_preset(preset: str | MeshPreset) -> MeshPreset:
         key, eq, value = (t.strip() for t in item.partition("="))
         if not eq or key not in fields:
             raise UserError(f"mesh preset '{preset}': '{item}' is not key=value with key in {', '.join(fields)}")
+        parse, kind = _SPEC_PARSERS.get(key, (float, "a number"))
         try:
-            if key == "equal_area":
-                if value.lower() not in ("0", "1", "true", "false"):
-                    raise ValueError
-                changes[key] = value.lower() in ("1", "true")
-            else:
-                changes[key] = int(value) if key == "circle_segments" else float(value)
+            changes[key] = parse(value)
         except ValueError:
-            kind = "0, 1, true or false" if key == "equal_area" else "a number"
             raise UserError(f"mesh preset '{preset}': {key}: '{value}' is not {kind}") from None
     try:
         return dataclasses.replace(PRESETS[name], **changes)

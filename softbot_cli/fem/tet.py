@@ -47,7 +47,8 @@ def lame(young: float, poisson: float) -> tuple[float, float]:
 
 def isotropic_stiffness(grad: NDArray[np.float64], volume: NDArray[np.float64], mu: float,
                         lam: float) -> NDArray[np.float64]:
-    """Small-strain element stiffness K0 (M, 12, 12), dof order (node a, component i).
+    """Small-strain stiffness K0 (M, 3n, 3n) of elements with constant gradients (M, n, 3) (n = 4 for
+    the tets), dof order (node a, component i).
 
     K0[a i, b k] = V (μ δ_ik ∇N_a·∇N_b + μ ∂_k N_a ∂_i N_b + λ ∂_i N_a ∂_k N_b).
     """
@@ -56,4 +57,5 @@ def isotropic_stiffness(grad: NDArray[np.float64], volume: NDArray[np.float64], 
     K = np.einsum("mab,ik->maibk", mu * dd, np.eye(3))
     K += mu * np.einsum("mbi,mak->maibk", grad, grad)
     K += lam * np.einsum("mai,mbk->maibk", grad, grad)
-    return (K * volume[:, None, None, None, None]).reshape(M, 12, 12)
+    n = grad.shape[1]
+    return (K * volume[:, None, None, None, None]).reshape(M, 3 * n, 3 * n)
