@@ -71,17 +71,22 @@ class Cavity:
 
     chamber: int  # global chamber index (module m: 6m … 6m+5)
     pair: int  # global pair index (module m: 3m … 3m+2)
-    triangles: NDArray[np.int64]  # (T, 3) node indices; normals (right-hand rule) point out of the cavity
+    triangles: NDArray[np.int64]  # (T, 3) node indices (T, 6 for order 2); normals (right-hand rule) out of the cavity
 
 
 @dataclass(frozen=True)
 class TetMesh:
     nodes: NDArray[np.float64]  # (N, 3) rest positions, mm
-    tets: NDArray[np.int64]  # (M, 4), positive volume
+    tets: NDArray[np.int64]  # (M, 4), positive volume; (M, 10) for order 2 (VTK 'tetra10' order)
     cavities: tuple[Cavity, ...]
     fibers: NDArray[np.int64]  # (E, 2) node pairs: fiber spring segments
     fixed: NDArray[np.int64]  # node indices held fixed (in the clamp)
     geometry: RobotGeometry
+
+    @property
+    def order(self) -> int:
+        """1 for linear tetrahedra, 2 for 10-node ones."""
+        return 2 if self.tets.shape[1] == 10 else 1
 
     @property
     def n_nodes(self) -> int:
@@ -125,6 +130,8 @@ class MeshPreset:
         (vertices at r·sqrt(θ / sin θ), θ = 2π / segments) instead of being inscribed in them, so
         the cavity volume and the cap force p·A are exact on every mesh (off by default: the
         presets' measured results are for inscribed polygons; docs/convergence.md §4).
+    order: 1 linear tetrahedra (SPEC §4), 2 quadratic 10-node tetrahedra with curved walls and
+        fiber rings at every node plane (quadratic_mesh.py; full model only; off by default).
     """
 
     max_area: float
@@ -132,12 +139,16 @@ class MeshPreset:
     circle_segments: int
     dz: float
     equal_area: bool = False
+    order: int = 1
 
     def __post_init__(self) -> None:
         check(self.max_area > 0, "max_area", f"must be positive, got {self.max_area}")
         check(0 < self.min_angle <= 34, "min_angle", f"must be in (0, 34] degrees, got {self.min_angle}")
         check(self.circle_segments >= 4, "circle_segments", f"must be at least 4, got {self.circle_segments}")
         check(self.dz > 0, "dz", f"must be positive, got {self.dz}")
+        check(self.order in (1, 2), "order", f"must be 1 or 2, got {self.order}")
+        check(not (self.order == 2 and self.equal_area), "equal_area",
+              "not with order=2 (its curved walls have the circles' areas)")
 
 
 # Tuned for the paper geometry; see the final numbers with `softbot build --mesh NAME`.
@@ -161,7 +172,7 @@ def _flag(text: str) -> bool:
 
 
 # preset-spec value parsers (and what a bad value is not) for the fields that are not floats
-_SPEC_PARSERS: dict[str, tuple[Any, str]] = {"circle_segments": (int, "a number"),
+_SPEC_PARSERS: dict[str, tuple[Any, str]] = {"circle_segments": (int, "a number"), "order": (int, "1 or 2"),
                                              "equal_area": (_flag, "0, 1, true or false")}
 
 
@@ -463,6 +474,11 @@ def _quad_split(a_b: NDArray[np.int64], b_b: NDArray[np.int64], a_t: NDArray[np.
 
 @functools.lru_cache(maxsize=16)
 def _build_cached(geometry: RobotGeometry, preset: MeshPreset) -> TetMesh:
+    if preset.order == 2:
+        from .quadratic_mesh import elevate  # noqa: PLC0415  (it imports this module)
+
+        linear = dataclasses.replace(preset, order=1)
+        return elevate(_build_cached(geometry, linear), _section_cached(geometry, linear))
     sec = _section_cached(geometry, preset)
     ns = len(sec.points)
     zs = layer_planes(geometry, preset.dz)
@@ -593,13 +609,14 @@ def export_vtu(
             raise ValueError(f"point data '{name}' has {arr.shape[0]} rows, expected {mesh.n_nodes}")
         pdata[name] = arr
     tris = [c.triangles for c in mesh.cavities]
-    tri = np.concatenate(tris) if tris else np.empty((0, 3), np.int64)
+    tri = np.concatenate(tris) if tris else np.empty((0, 3 * mesh.order), np.int64)
     ch = np.concatenate([np.full(len(c.triangles), c.chamber, np.int64) for c in mesh.cavities] or [np.empty(0, np.int64)])
     pr = np.concatenate([np.full(len(c.triangles), c.pair, np.int64) for c in mesh.cavities] or [np.empty(0, np.int64)])
     minus = np.full(len(mesh.tets), -1, np.int64)
     out = meshio.Mesh(
         points,
-        [("tetra", np.asarray(mesh.tets)), ("triangle", tri)],
+        [("tetra10", np.asarray(mesh.tets)), ("triangle6", tri)] if mesh.order == 2
+        else [("tetra", np.asarray(mesh.tets)), ("triangle", tri)],
         point_data=pdata,
         cell_data={"chamber": [minus, ch], "pair": [minus, pr]},
     )

@@ -39,11 +39,11 @@ def polar_rotation(F: NDArray[np.float64]) -> NDArray[np.float64]:
 
 
 def block_rotate(R: NDArray[np.float64], K0: NDArray[np.float64]) -> NDArray[np.float64]:
-    """R_e K0 R_eᵀ with R_e = diag(R, R, R, R): (M, 12, 12)."""
-    M = len(R)
-    K = K0.reshape(M, 4, 3, 4, 3)
+    """R_e K0 R_eᵀ with R_e = diag(R, …, R): (M, 3n, 3n)."""
+    M, m = len(R), K0.shape[1] // 3
+    K = K0.reshape(M, m, 3, m, 3)
     K = np.einsum("mij,majbk,mlk->maibl", R, K, R, optimize=True)
-    return K.reshape(M, 12, 12)
+    return K.reshape(M, 3 * m, 3 * m)
 
 
 @dataclass
@@ -58,24 +58,27 @@ class Corotational:
         self.K0 = isotropic_stiffness(self.rest.grad, self.rest.volume, mu, lam)
 
     def force(self, x_elem: NDArray[np.float64], with_stiffness: bool = True):
-        """Element forces (M, 4, 3) and, optionally, tangents (M, 12, 12)."""
-        F = deformation_gradient(x_elem, self.rest.grad)
+        """Element forces (M, n, 3) and, optionally, tangents (M, 3n, 3n); quadratic tets: the
+        corotational energy at each integration point (rows of the rest data), summed."""
+        rest = self.rest
+        x_elem = rest.expand(x_elem)
+        F = deformation_gradient(x_elem, rest.grad)
         R = polar_rotation(F)
-        M = len(R)
-        u = np.einsum("mji,maj->mai", R, x_elem) - self.rest.rest  # Rᵀ x − X
-        fl = np.einsum("mpq,mq->mp", self.K0, u.reshape(M, 12)).reshape(M, 4, 3)
+        M, n = x_elem.shape[:2]
+        u = np.einsum("mji,maj->mai", R, x_elem) - rest.rest  # Rᵀ x − X
+        fl = np.einsum("mpq,mq->mp", self.K0, u.reshape(M, 3 * n)).reshape(M, n, 3)
         f = np.einsum("mij,maj->mai", R, fl)
         if not with_stiffness:
-            return f, None
+            return rest.reduce(f), None
         if self.tangent == "approximate":
-            return f, block_rotate(R, self.K0)
+            return rest.reduce(f), rest.reduce(block_rotate(R, self.K0))
         S = np.einsum("mji,mjk->mik", R, F)
         A = np.einsum("m,ij->mij", np.trace(S, axis1=1, axis2=2), np.eye(3)) - S
         Ainv = np.linalg.inv(A)
         y = np.einsum("mji,maj->mai", R, x_elem)
-        K0 = self.K0.reshape(M, 4, 3, 4, 3)
+        K0 = self.K0.reshape(M, n, 3, n, 3)
         Q = -hat(fl) + np.einsum("maibj,mbjk->maik", K0, hat(y), optimize=True)
-        G = hat(self.rest.grad)
+        G = hat(rest.grad)
         Kb = K0 + np.einsum("maij,mjk,mckl->maicl", Q, Ainv, G, optimize=True)
         K = np.einsum("mij,majbk,mlk->maibl", R, Kb, R, optimize=True)
-        return f, K.reshape(M, 12, 12)
+        return rest.reduce(f), rest.reduce(K.reshape(M, 3 * n, 3 * n))

@@ -236,81 +236,102 @@ def material_tangent(material, mu, lam, R, S, sig0, Ainv, dF, dP, X, Y):
 @njit(cache=True, inline="always")
 def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0, Ainv, X, C, dF, dP,
                  fe, Ke, with_tangent, Xc, Lf, Rf):
-    """Force fe (4, 3) and, if asked, tangent Ke (12, 12) of tet e. Returns the state status."""
-    for a in range(4):
-        n = tets[e, a]
+    """Force fe (n, 3) and, if asked, tangent Ke (3n, 3n) of element e with n = tets.shape[1] nodes,
+    integrated over its Q = len(grad) // len(tets) quadrature points (linear tets: Q = 1; the
+    rest data of point q of element e is at row e·Q + q of grad (·, n, 3) and vol (·,): its shape
+    gradients and weight). Returns the state status."""
+    n = tets.shape[1]
+    nq = grad.shape[0] // tets.shape[0]
+    for a in range(n):
+        nd = tets[e, a]
         for i in range(3):
-            xe[a, i] = x[n, i]
-    for i in range(3):
-        for j in range(3):
-            F[i, j] = (xe[0, i] * grad[e, 0, j] + xe[1, i] * grad[e, 1, j] + xe[2, i] * grad[e, 2, j]
-                       + xe[3, i] * grad[e, 3, j])
-    ok = material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C, with_tangent)
-    if material == MATERIAL_NEOHOOKEAN and not ok:
-        return False
-    V = vol[e]
-    for a in range(4):
+            xe[a, i] = x[nd, i]
+            fe[a, i] = 0.0
+    if with_tangent:
+        for p in range(3 * n):
+            for q in range(3 * n):
+                Ke[p, q] = 0.0
+    for qp in range(nq):
+        s = e * nq + qp
         for i in range(3):
-            fe[a, i] = V * (P[i, 0] * grad[e, a, 0] + P[i, 1] * grad[e, a, 1] + P[i, 2] * grad[e, a, 2])
-    if not with_tangent:
-        return True
-    if material == MATERIAL_COROTATIONAL:
-        # columns dF = e_k ∇N_bᵀ: in the rotated frame X = r_k ∇N_bᵀ (r_k: row k of R)
-        for b in range(4):
-            g0, g1, g2 = grad[e, b, 0], grad[e, b, 1], grad[e, b, 2]
-            for k in range(3):
-                col = 3 * b + k
-                r0, r1, r2 = R[k, 0], R[k, 1], R[k, 2]
-                Xc[0, col], Xc[1, col], Xc[2, col] = r0 * g0, r0 * g1, r0 * g2
-                Xc[3, col], Xc[4, col], Xc[5, col] = r1 * g0, r1 * g1, r1 * g2
-                Xc[6, col], Xc[7, col], Xc[8, col] = r2 * g0, r2 * g1, r2 * g2
-        _column_features(S, sig0, Ainv, mu, lam, 12, Xc, Lf, Rf)
-        for ci in range(12):
-            l0, l1, l2, l3, l4 = V * Lf[0, ci], V * Lf[1, ci], V * Lf[2, ci], V * Lf[3, ci], V * Lf[4, ci]
-            l5, l6, l7, l8, l9 = V * Lf[5, ci], V * Lf[6, ci], V * Lf[7, ci], V * Lf[8, ci], V * Lf[9, ci]
-            for cj in range(12):
-                Ke[ci, cj] = (l0 * Rf[0, cj] + l1 * Rf[1, cj] + l2 * Rf[2, cj] + l3 * Rf[3, cj] + l4 * Rf[4, cj]
-                              + l5 * Rf[5, cj] + l6 * Rf[6, cj] + l7 * Rf[7, cj] + l8 * Rf[8, cj] + l9 * Rf[9, cj])
-        return True
-    for b in range(4):
-        for k in range(3):
+            for j in range(3):
+                acc = 0.0
+                for a in range(n):
+                    acc += xe[a, i] * grad[s, a, j]
+                F[i, j] = acc
+        ok = material_state(material, F, mu, lam, P, R, S, sig0, Ainv, X, C, with_tangent)
+        if material == MATERIAL_NEOHOOKEAN and not ok:
+            return False
+        V = vol[s]
+        for a in range(n):
             for i in range(3):
-                for j in range(3):
-                    dF[i, j] = grad[e, b, j] if i == k else 0.0
-            material_tangent(material, mu, lam, R, S, sig0, Ainv, dF, dP, X, C)
-            col = 3 * b + k
-            for a in range(4):
+                fe[a, i] += V * (P[i, 0] * grad[s, a, 0] + P[i, 1] * grad[s, a, 1] + P[i, 2] * grad[s, a, 2])
+        if not with_tangent:
+            continue
+        if material == MATERIAL_COROTATIONAL:
+            # columns dF = e_k ∇N_bᵀ: in the rotated frame X = r_k ∇N_bᵀ (r_k: row k of R)
+            for b in range(n):
+                g0, g1, g2 = grad[s, b, 0], grad[s, b, 1], grad[s, b, 2]
+                for k in range(3):
+                    col = 3 * b + k
+                    r0, r1, r2 = R[k, 0], R[k, 1], R[k, 2]
+                    Xc[0, col], Xc[1, col], Xc[2, col] = r0 * g0, r0 * g1, r0 * g2
+                    Xc[3, col], Xc[4, col], Xc[5, col] = r1 * g0, r1 * g1, r1 * g2
+                    Xc[6, col], Xc[7, col], Xc[8, col] = r2 * g0, r2 * g1, r2 * g2
+            _column_features(S, sig0, Ainv, mu, lam, 3 * n, Xc, Lf, Rf)
+            for ci in range(3 * n):
+                l0, l1, l2, l3, l4 = V * Lf[0, ci], V * Lf[1, ci], V * Lf[2, ci], V * Lf[3, ci], V * Lf[4, ci]
+                l5, l6, l7, l8, l9 = V * Lf[5, ci], V * Lf[6, ci], V * Lf[7, ci], V * Lf[8, ci], V * Lf[9, ci]
+                for cj in range(3 * n):
+                    Ke[ci, cj] += (l0 * Rf[0, cj] + l1 * Rf[1, cj] + l2 * Rf[2, cj] + l3 * Rf[3, cj]
+                                   + l4 * Rf[4, cj] + l5 * Rf[5, cj] + l6 * Rf[6, cj] + l7 * Rf[7, cj]
+                                   + l8 * Rf[8, cj] + l9 * Rf[9, cj])
+            continue
+        for b in range(n):
+            for k in range(3):
                 for i in range(3):
-                    Ke[3 * a + i, col] = V * (dP[i, 0] * grad[e, a, 0] + dP[i, 1] * grad[e, a, 1]
-                                              + dP[i, 2] * grad[e, a, 2])
+                    for j in range(3):
+                        dF[i, j] = grad[s, b, j] if i == k else 0.0
+                material_tangent(material, mu, lam, R, S, sig0, Ainv, dF, dP, X, C)
+                col = 3 * b + k
+                for a in range(n):
+                    for i in range(3):
+                        Ke[3 * a + i, col] += V * (dP[i, 0] * grad[s, a, 0] + dP[i, 1] * grad[s, a, 1]
+                                                   + dP[i, 2] * grad[s, a, 2])
     return True
+
+
+@njit(cache=True)
+def _element_scratch(n):
+    """Scratch arrays of _tet_element for elements of n nodes."""
+    m = 3 * n
+    return (np.empty((n, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)),
+            np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)), np.empty((3, 3)),
+            np.empty((3, 3)), np.empty((n, 3)), np.empty((m, m)), np.empty((9, m)), np.empty((10, m)),
+            np.empty((10, m)))
 
 
 @njit(cache=True, parallel=True)
 def tet_forces_tangents(material, x, tets, grad, vol, mu, lam, f_out, K_out, with_tangent):
-    """Element forces f_out (M, 4, 3) and tangents K_out (M, 12, 12) (reference layout).
+    """Element forces f_out (M, n, 3) and tangents K_out (M, 3n, 3n) (reference layout).
     Returns the number of inverted elements (Neo-Hookean: an error for the caller)."""
-    M = tets.shape[0]
+    M, n = tets.shape
     bad = np.zeros(M, dtype=np.int64)
     nchunk = 64
     for c in prange(nchunk):
-        xe = np.empty((4, 3))
-        F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
-        sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
-        dF = np.empty((3, 3)); dP = np.empty((3, 3)); fe = np.empty((4, 3)); Ke = np.empty((12, 12))
-        Xc = np.empty((9, 12)); Lf = np.empty((10, 12)); Rf = np.empty((10, 12))
+        xe, F, P, R, S, sig0, Ainv, X, C, dF, dP, fe, Ke, Xc, Lf, Rf = _element_scratch(n)
         for e in range(c * M // nchunk, (c + 1) * M // nchunk):
             ok = _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0, Ainv, X, C,
                               dF, dP, fe, Ke, with_tangent, Xc, Lf, Rf)
             if not ok:
                 bad[e] = 1
                 continue
-            for a in range(4):
+            for a in range(n):
                 for i in range(3):
                     f_out[e, a, i] = fe[a, i]
             if with_tangent:
-                for p in range(12):
-                    for q in range(12):
+                for p in range(3 * n):
+                    for q in range(3 * n):
                         K_out[e, p, q] = Ke[p, q]
     return bad.sum()
 
@@ -322,12 +343,13 @@ def _assemble_one(material, x, tets, grad, vol, mu, lam, e, dof_scatter, K_scatt
                       fe, Ke, with_tangent, Xc, Lf, Rf)
     if not ok:
         return False
-    for a in range(4):
+    n = tets.shape[1]
+    for a in range(n):
         for i in range(3):
             g_out[dof_scatter[e, 3 * a + i]] += fe[a, i]
     if with_tangent:
-        for p in range(12):
-            for q in range(12):
+        for p in range(3 * n):
+            for q in range(3 * n):
                 s = K_scatter[e, p, q]
                 if s >= 0:
                     K_data[s] += Ke[p, q]
@@ -345,22 +367,14 @@ def tet_assemble(material, x, tets, grad, vol, mu, lam, chunk_ptr, chunk_elems, 
     n_chunks = chunk_ptr.shape[0] - 1
     nb = np.zeros(n_chunks + 1, dtype=np.int64)
     for c in prange(n_chunks + 1):
-        xe = np.empty((4, 3))
-        F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
-        sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
-        dF = np.empty((3, 3)); dP = np.empty((3, 3)); fe = np.empty((4, 3)); Ke = np.empty((12, 12))
-        Xc = np.empty((9, 12)); Lf = np.empty((10, 12)); Rf = np.empty((10, 12))
+        xe, F, P, R, S, sig0, Ainv, X, C, dF, dP, fe, Ke, Xc, Lf, Rf = _element_scratch(tets.shape[1])
         if c < n_chunks:
             for idx in range(chunk_ptr[c], chunk_ptr[c + 1]):
                 if not _assemble_one(material, x, tets, grad, vol, mu, lam, chunk_elems[idx], dof_scatter,
                                      K_scatter, g_out, K_data, with_tangent, xe, F, P, R, S, sig0, Ainv, X, C,
                                      dF, dP, fe, Ke, Xc, Lf, Rf):
                     nb[c] += 1
-    xe = np.empty((4, 3))
-    F = np.empty((3, 3)); P = np.empty((3, 3)); R = np.empty((3, 3)); S = np.empty((3, 3))
-    sig0 = np.empty((3, 3)); Ainv = np.empty((3, 3)); X = np.empty((3, 3)); C = np.empty((3, 3))
-    dF = np.empty((3, 3)); dP = np.empty((3, 3)); fe = np.empty((4, 3)); Ke = np.empty((12, 12))
-    Xc = np.empty((9, 12)); Lf = np.empty((10, 12)); Rf = np.empty((10, 12))
+    xe, F, P, R, S, sig0, Ainv, X, C, dF, dP, fe, Ke, Xc, Lf, Rf = _element_scratch(tets.shape[1])
     for idx in range(boundary.shape[0]):
         if not _assemble_one(material, x, tets, grad, vol, mu, lam, boundary[idx], dof_scatter, K_scatter, g_out,
                              K_data, with_tangent, xe, F, P, R, S, sig0, Ainv, X, C, dF, dP, fe, Ke, Xc, Lf, Rf):

@@ -26,7 +26,9 @@ class NeoHookean:
         self._dd = np.einsum("maj,mbj->mab", self.rest.grad, self.rest.grad)
 
     def force(self, x_elem: NDArray[np.float64], with_stiffness: bool = True):
-        F = deformation_gradient(x_elem, self.rest.grad)
+        rest = self.rest
+        x_elem = rest.expand(x_elem)
+        F = deformation_gradient(x_elem, rest.grad)
         J = np.linalg.det(F)
         if np.any(J <= 0):
             raise ConvergenceError("Neo-Hookean element inverted (det F ≤ 0)")
@@ -34,14 +36,14 @@ class NeoHookean:
         FinvT = np.swapaxes(Finv, 1, 2)
         lnJ = np.log(J)
         P = self.mu * (F - FinvT) + (self.lam * lnJ)[:, None, None] * FinvT
-        V = self.rest.volume
-        f = np.einsum("mij,maj->mai", P, self.rest.grad) * V[:, None, None]
+        V = rest.volume
+        f = np.einsum("mij,maj->mai", P, rest.grad) * V[:, None, None]
         if not with_stiffness:
-            return f, None
-        g = np.einsum("mji,maj->mai", Finv, self.rest.grad)  # F⁻ᵀ ∇N_a
-        M = len(V)
+            return rest.reduce(f), None
+        g = np.einsum("mji,maj->mai", Finv, rest.grad)  # F⁻ᵀ ∇N_a
+        M, n = g.shape[:2]
         K = np.einsum("mab,ik->maibk", self.mu * self._dd, np.eye(3))
         K += np.einsum("m,mbi,mak->maibk", self.mu - self.lam * lnJ, g, g)
         K += self.lam * np.einsum("mai,mbk->maibk", g, g)
         K *= V[:, None, None, None, None]
-        return f, K.reshape(M, 12, 12)
+        return rest.reduce(f), rest.reduce(K.reshape(M, 3 * n, 3 * n))

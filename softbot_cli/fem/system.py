@@ -20,6 +20,7 @@ from .corotational import Corotational
 from .gravity import gravity_load, lumped_masses
 from .neohookean import NeoHookean
 from .springs import Springs
+from .quadratic import tet10_rest, tet10_volume_weights
 from .tet import tet_rest
 
 
@@ -58,7 +59,7 @@ class ForceSystem:
 
     def __post_init__(self) -> None:
         mesh, cfg = self.mesh, self.config
-        self.rest = tet_rest(mesh.nodes, mesh.tets)
+        self.rest = tet10_rest(mesh.nodes, mesh.tets) if mesh.order == 2 else tet_rest(mesh.nodes, mesh.tets)
         self.material = self._material(cfg.young_kpa)
         self.conns = [mesh.tets]
         self.springs = None
@@ -77,7 +78,10 @@ class ForceSystem:
                 raise ValueError(f"pair_efficiency has {len(cfg.pair_efficiency)} values for {mesh.n_pairs} pairs")
             eff = np.asarray(cfg.pair_efficiency, dtype=float)
         self.efficiency = eff
-        self.masses = lumped_masses(mesh.tets, self.rest.volume, mesh.n_nodes, cfg.density_kg_m3 * 1e-12)
+        rho = cfg.density_kg_m3 * 1e-12
+        # quadratic tets: the consistent nodal shares ∫ρN_a dV (negative at corners), not masses to lump
+        self.masses = (rho * tet10_volume_weights(self.rest, mesh.tets, mesh.n_nodes) if mesh.order == 2
+                       else lumped_masses(mesh.tets, self.rest.volume, mesh.n_nodes, rho))
         direction = np.asarray(cfg.gravity_direction, float)
         self.weights = (gravity_load(self.masses, direction / np.linalg.norm(direction))
                         if cfg.gravity else np.zeros((mesh.n_nodes, 3)))
@@ -134,7 +138,7 @@ class ForceSystem:
         (so that g_pressure = −Σ_k p_k H_a[k] with p in N/mm²)."""
         gl = volume_gradient(x[self.triangles]) * self.efficiency[self.tri_pair][:, None, None]
         H = np.zeros((self.mesh.n_pairs, self.mesh.n_dofs))
-        dofs = (3 * self.triangles[:, :, None] + np.arange(3)).reshape(len(self.triangles), 9)
+        dofs = (3 * self.triangles[:, :, None] + np.arange(3)).reshape(len(self.triangles), -1)
         for k in range(self.mesh.n_pairs):
             sel = self.tri_pair == k
             H[k] = np.bincount(dofs[sel].ravel(), weights=gl[sel].ravel(), minlength=self.mesh.n_dofs)

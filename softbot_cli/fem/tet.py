@@ -10,14 +10,27 @@ from numpy.typing import NDArray
 
 @dataclass(frozen=True)
 class TetRest:
-    """Rest data of all linear tetrahedra.
+    """Rest data of all tetrahedra, one row per integration point ("sub-element").
 
-    grad: (M, 4, 3) ∂N_a/∂X (constant per element); volume: (M,) mm³.
+    Linear tets (points = 1): grad (M, 4, 3) ∂N_a/∂X (constant per element), volume (M,) mm³.
+    Quadratic tets (fem/quadratic.py, points = 4): row e·4 + q is point q of element e, grad
+    (4M, 10, 3) and volume (4M,) its quadrature weight (mm³); the element is the sum of its rows.
     """
 
     grad: NDArray[np.float64]
     volume: NDArray[np.float64]
-    rest: NDArray[np.float64]  # (M, 4, 3) rest node positions
+    rest: NDArray[np.float64]  # (rows, n, 3) rest node positions of each row's element
+    points: int = 1
+
+    def expand(self, x_elem: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Element node positions (M, n, 3) -> one copy per row (rows, n, 3)."""
+        return x_elem if self.points == 1 else np.repeat(x_elem, self.points, axis=0)
+
+    def reduce(self, per_row: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Per-row forces or tangents (rows, …) -> per element (M, …): sum over the points."""
+        if self.points == 1:
+            return per_row
+        return per_row.reshape(-1, self.points, *per_row.shape[1:]).sum(axis=1)
 
 
 def tet_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
@@ -34,7 +47,7 @@ def tet_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
 
 
 def deformation_gradient(x_elem: NDArray[np.float64], grad: NDArray[np.float64]) -> NDArray[np.float64]:
-    """F = Σ_a x_a ⊗ ∂N_a/∂X, (M, 3, 3) from element node positions (M, 4, 3)."""
+    """F = Σ_a x_a ⊗ ∂N_a/∂X, (M, 3, 3) from element node positions (M, n, 3)."""
     return np.einsum("mai,maj->mij", x_elem, grad)
 
 

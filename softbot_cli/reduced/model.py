@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from .. import KPA
 from ..effectors import observers
-from ..errors import ConvergenceError
+from ..errors import ConvergenceError, UserError
 from ..fem import kernels
 from ..fem.assembly import Assembler
 from ..fem.gravity import STANDARD_GRAVITY
@@ -102,6 +102,9 @@ class _Tangent:
 class ReducedModel:
     def __init__(self, mesh: TetMesh, config: MechanicsConfig = MechanicsConfig(),
                  frame_spacing: float | None = None):
+        if mesh.order != 1:
+            raise UserError("the reduced model needs a linear-tetrahedra mesh (order=1); "
+                            "quadratic meshes are for the full model")
         geom = mesh.geometry if frame_spacing is None else replace(mesh.geometry, frame_spacing=frame_spacing)
         self.mesh = mesh
         self.config = config

@@ -1,0 +1,90 @@
+"""Quadratic (10-node) tetrahedra and 6-node triangles: shape functions, quadrature, rest data.
+
+Node order is VTK's (meshio 'tetra10' / 'triangle6'): the corners, then the mid-edge nodes of
+TET10_EDGES / TRI6_EDGES. The elements are isoparametric: mid-edge nodes on the robot's circles
+make the walls curved (quadratic_mesh.py), so the rest data are computed per quadrature point
+from the Jacobian of the element map.
+
+The rest data use the sub-element layout of fem.tet.TetRest with `points` = 4: row e·4 + q holds
+the shape-function gradients ∂N_a/∂X (10, 3) and the weight w_q det J of point q of element e,
+and the material kernels integrate f_a = Σ_q w_q det J P(F_q) ∂N_a/∂X(q). The 4-point rule
+(degree 2) is exact for the straight element's stiffness, the standard choice for this element.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .tet import TetRest
+
+TET10_EDGES = ((0, 1), (1, 2), (0, 2), (0, 3), (1, 3), (2, 3))
+TRI6_EDGES = ((0, 1), (1, 2), (2, 0))
+
+_A, _B = 0.5854101966249685, 0.1381966011250105
+TET_POINTS = np.array([[_B, _B, _B], [_A, _B, _B], [_B, _A, _B], [_B, _B, _A]])  # (ξ, η, ζ)
+TET_WEIGHTS = np.full(4, 1.0 / 24.0)  # reference volume 1/6
+
+
+def _tet10_shape(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """N (Q, 10) and ∂N/∂ξ (Q, 10, 3) at reference points p (Q, 3)."""
+    Q = len(p)
+    L = np.column_stack([1.0 - p.sum(axis=1), p])  # barycentric (Q, 4)
+    dL = np.vstack([-np.ones(3), np.eye(3)])  # ∂L_i/∂ξ (4, 3)
+    N = np.empty((Q, 10))
+    dN = np.empty((Q, 10, 3))
+    N[:, :4] = L * (2 * L - 1)
+    dN[:, :4] = (4 * L - 1)[:, :, None] * dL[None]
+    for k, (i, j) in enumerate(TET10_EDGES):
+        N[:, 4 + k] = 4 * L[:, i] * L[:, j]
+        dN[:, 4 + k] = 4 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
+    return N, dN
+
+
+TET_N, TET_DN = _tet10_shape(TET_POINTS)
+
+
+def tet10_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
+    """Rest data of 10-node tetrahedra (M, 10), sub-element layout with 4 points per element."""
+    X = nodes[tets]  # (M, 10, 3)
+    J = np.einsum("mai,qaj->mqij", X, TET_DN)  # ∂X/∂ξ at each point
+    det = np.linalg.det(J)
+    if np.any(det <= 0):
+        raise ValueError(f"{int(np.sum(np.any(det <= 0, axis=1)))} quadratic tetrahedra are inverted")
+    grad = np.einsum("qaj,mqji->mqai", TET_DN, np.linalg.inv(J))  # ∂N_a/∂X = ∂N_a/∂ξ J⁻¹
+    M = len(tets)
+    return TetRest(grad=grad.reshape(M * 4, 10, 3), volume=(det * TET_WEIGHTS).ravel(),
+                   rest=np.repeat(X, 4, axis=0), points=4)
+
+
+def tet10_volume_weights(rest: TetRest, tets: NDArray[np.int64], n_nodes: int) -> NDArray[np.float64]:
+    """∫ N_a dV per node (N,): the consistent nodal share of a uniform body load (corner nodes of a
+    straight element get −V/20, mid-edge nodes V/5; they sum to the volume)."""
+    w = np.einsum("mq,qa->ma", rest.volume.reshape(len(tets), 4), TET_N)
+    return np.bincount(tets.ravel(), weights=w.ravel(), minlength=n_nodes)
+
+
+# --- 6-node triangles (cavity surfaces) -------------------------------------------------------
+
+# Dunavant's 6-point rule of degree 4 (x · (x_ξ × x_η) is of degree 4 on a 6-node triangle):
+# barycentric (a, a, 1 − 2a) and permutations, weights for the reference area ½
+_RULE = ((0.44594849091596488632, 0.22338158967801146570), (0.09157621350977074346, 0.10995174365532186764))
+TRI_POINTS = np.array([q for a, _ in _RULE for q in ([a, a], [1 - 2 * a, a], [a, 1 - 2 * a])])  # (ξ, η)
+TRI_WEIGHTS = np.array([0.5 * w for _, w in _RULE for _ in range(3)])
+
+
+def _tri6_shape(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """N (Q, 6) and ∂N/∂(ξ, η) (Q, 6, 2) at reference points p (Q, 2)."""
+    L = np.column_stack([1.0 - p.sum(axis=1), p])
+    dL = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
+    N = np.empty((len(p), 6))
+    dN = np.empty((len(p), 6, 2))
+    N[:, :3] = L * (2 * L - 1)
+    dN[:, :3] = (4 * L - 1)[:, :, None] * dL[None]
+    for k, (i, j) in enumerate(TRI6_EDGES):
+        N[:, 3 + k] = 4 * L[:, i] * L[:, j]
+        dN[:, 3 + k] = 4 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
+    return N, dN
+
+
+TRI_N, TRI_DN = _tri6_shape(TRI_POINTS)
