@@ -127,3 +127,42 @@ def test_tip_under_small_pressure_matches_scikit_fem(mesh, skfem_solution):
     u_half = full_tip_displacement(mesh, k_fiber, p / 2)
     rel_half = np.linalg.norm(u_half - u_sk / 2) / np.linalg.norm(u_sk / 2)
     assert rel_half == pytest.approx(rel / 2, rel=0.1)
+
+
+# --- quadratic tetrahedra (MeshPreset.order = 2) ------------------------------------------------
+
+
+def test_quadratic_rest_tangent_is_the_scikit_fem_p2_stiffness():
+    """coarse:order=2 (curved 10-node tets) in skfem.MeshTet2 with ElementTetP2, its mid nodes
+    moved onto ours; scikit-fem's degree-2 rule is the same 4-point rule, so the stiffness, and
+    W_ea for one kPa per pair with the fiber springs in both, must agree to solver round-off."""
+    from skfem.mesh import MeshTet2  # noqa: PLC0415
+
+    from softbot_cli.quadratic_mesh import straight_tet10  # noqa: PLC0415
+
+    mesh = build_mesh(RobotGeometry(n_modules=1), "coarse:order=2")
+    n_corner = int(mesh.tets[:, :4].max()) + 1
+    _, _, edges = straight_tet10(mesh.nodes[:n_corner], mesh.tets[:, :4])
+    m1 = skfem.MeshTet(np.ascontiguousarray(mesh.nodes[:n_corner].T), np.ascontiguousarray(mesh.tets[:, :4].T))
+    m2 = MeshTet2.from_mesh(m1)
+    mid = edges.of(m2.edges[0], m2.edges[1])  # our mid node of each scikit-fem edge
+    doflocs = m2.doflocs.copy()
+    doflocs[:, n_corner:] = mesh.nodes[mid].T
+    m2 = MeshTet2(doflocs, m2.t)
+    basis = skfem.Basis(m2, skfem.ElementVector(skfem.ElementTetP2()), intorder=2)
+    assert basis.quadrature[0].shape[1] == 4
+    dof = np.empty((3, mesh.n_nodes), dtype=np.int64)  # scikit-fem dof of component c at our node n
+    dof[:, :n_corner] = basis.nodal_dofs
+    dof[:, mid] = basis.edge_dofs
+    np.testing.assert_allclose(basis.doflocs[:, dof[0]], mesh.nodes.T, atol=1e-12)
+    lam, mu = lame_parameters(E_KPA * KPA, NU)
+    K = linear_elasticity(lam, mu).assemble(basis) + spring_stiffness(mesh, dof, 100.0)
+    A, _, _, interior = skfem.condense(K, np.zeros(basis.N), D=dof[:, mesh.fixed].ravel())
+    H = ForceSystem(mesh, MechanicsConfig(gravity=False), fibers=False).pair_volume_gradients(mesh.nodes)
+    f = np.zeros((basis.N, mesh.n_pairs))
+    f[dof.T.ravel()] = H.reshape(mesh.n_pairs, -1).T * KPA
+    u = np.zeros((basis.N, mesh.n_pairs))
+    u[interior] = spla.splu(sp.csc_matrix(A)).solve(f[interior])
+    W_sk = u[dof.T][mesh.tip_nodes()].mean(axis=0) * 1.0  # (3, pairs), mm per kPa
+    W = FullModel(mesh, MechanicsConfig(gravity=False, fiber_stiffness_n_per_mm=100.0)).linearization().W_ea
+    np.testing.assert_allclose(W, W_sk, rtol=1e-8, atol=1e-10 * np.abs(W).max())
