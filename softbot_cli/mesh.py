@@ -585,7 +585,8 @@ def export_vtu(
     """Write the mesh for ParaView (format from the suffix; VTU intended).
 
     Points are the rest nodes, or rest + displacement (then also point data "displacement").
-    Cell blocks: "tetra" (all tets) and "triangle" (all cavity triangles, cavity after cavity).
+    Cell blocks: "tetra" (all tets) and "triangle" (all cavity triangles, cavity after cavity);
+    "tetra10" and "triangle6" for a quadratic mesh (which `load_mesh` does not read back).
     Cell data "chamber" and "pair": the cavity's global chamber and pair index on triangles, −1 on
     tets. Point data "fixed": 1 on clamped nodes. `point_data` adds further (N, …) arrays.
     UserError when the file cannot be written."""

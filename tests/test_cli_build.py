@@ -58,7 +58,7 @@ def test_build_human_table_and_export(tmp_path: Path) -> None:
     assert all(heads) and len({h.end() for h in heads}) == 1  # one aligned value column
     table = {h.group(1): line[h.end():] for h, line in zip(heads, lines)}
     mesh = build_mesh(RobotGeometry(), "coarse")
-    assert table["tetrahedra"] == str(len(mesh.tets))
+    assert table["tetrahedra"] == f"{len(mesh.tets)} (linear)"
     assert table["cavities"] == "6" and table["pairs"] == "3" and table["export"] == str(out)
     # the exported file is a mesh `build --mesh FILE` accepts with the same counts
     loaded = load_mesh(out, RobotGeometry())
@@ -106,3 +106,15 @@ def test_build_success_through_main(monkeypatch: pytest.MonkeyPatch, capsys: pyt
     code, out, err = _run_main(monkeypatch, capsys, "build", "--mesh", "coarse", "--json")
     assert code == 0 and err == ""
     assert json.loads(out)["tetrahedra"] == len(build_mesh(RobotGeometry(), "coarse").tets)
+
+
+def test_build_quadratic_mesh_and_reduced_model_refusal(monkeypatch: pytest.MonkeyPatch,
+                                                      capsys: pytest.CaptureFixture[str]) -> None:
+    data = json.loads(runner.invoke(app, ["build", "--mesh", "coarse:order=2", "--json"]).stdout)
+    linear = build_mesh(RobotGeometry(), "coarse")
+    assert data["order"] == 2 and data["tetrahedra"] == len(linear.tets) and data["nodes"] > 6 * linear.n_nodes
+    # curved walls: the solid loses the chambers' and lumen's circle segments and gains the outer wall's
+    assert abs(data["volume_mm3"] / tet_volumes(linear.nodes, linear.tets).sum() - 1) < 0.03
+    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--model", "reduced", "--mesh", "coarse:order=2",
+                               "--pressure", "100,0,0", "--json")
+    assert code == 2 and out == "" and "linear-tetrahedra mesh" in err and err.count("\n") == 1

@@ -10,6 +10,7 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
+from ..fem.quadratic import tet10_rest
 from ..mesh import PRESETS, export_vtu, get_preset, is_preset, resolve_mesh, tet_quality, tet_volumes
 from .common import JsonOpt, emit
 
@@ -19,7 +20,7 @@ def build_summary(modules: int, mesh: str, export: Path | None) -> dict[str, Any
     t0 = time.perf_counter()
     tm = resolve_mesh(modules, mesh)
     seconds = time.perf_counter() - t0
-    quality = tet_quality(tm.nodes, tm.tets)
+    quality = tet_quality(tm.nodes, tm.tets[:, :4])  # of the corner tets
     result: dict[str, Any] = {
         "modules": modules,
         "mesh": mesh,
@@ -32,7 +33,9 @@ def build_summary(modules: int, mesh: str, export: Path | None) -> dict[str, Any
         "frames": len(tm.geometry.frame_z()),
         "fibers": len(tm.fibers),
         "fixed_nodes": len(tm.fixed),
-        "volume_mm3": float(np.sum(tet_volumes(tm.nodes, tm.tets))),
+        "order": tm.order,
+        "volume_mm3": float(np.sum(tet10_rest(tm.nodes, tm.tets).volume if tm.order == 2
+                                   else tet_volumes(tm.nodes, tm.tets))),
         "quality_min": float(quality.min()),
         "quality_max": float(quality.max()),
         "seconds": seconds,
@@ -49,7 +52,7 @@ def _human(r: dict[str, Any]) -> str:
         *([("preset", ", ".join(f"{k}={v:g}" for k, v in r["preset"].items()))] if r["preset"] else []),
         ("modules", r["modules"]),
         ("nodes", r["nodes"]),
-        ("tetrahedra", r["tetrahedra"]),
+        ("tetrahedra", f"{r['tetrahedra']} ({'10-node quadratic' if r['order'] == 2 else 'linear'})"),
         ("cavities", r["cavities"]),
         ("pairs", r["pairs"]),
         ("frames", r["frames"]),
@@ -69,7 +72,7 @@ def register(app: typer.Typer) -> None:
     def build(
         modules: Annotated[int, typer.Option("--modules", help="Number of 55 mm modules (1 or 2).")] = 1,
         mesh: Annotated[
-            str, typer.Option("--mesh", help=f"Mesh preset ({', '.join(PRESETS)}), a preset with overrides (e.g. 'default:dz=1.5'), "
+            str, typer.Option("--mesh", help=f"Mesh preset ({', '.join(PRESETS)}), a preset with overrides (e.g. 'default:dz=1.5', 'coarse:order=2' for quadratic tets), "
             "or a tetrahedral mesh file meshio reads (cavity triangles tagged by cell data 'chamber').")
         ] = "default",
         export: Annotated[
