@@ -139,9 +139,15 @@ def table(rows: list[dict], pressure: float, linear_only: bool = False) -> str:
     return "\n".join(lines)
 
 
+def presets(words: list[str]) -> list[str]:
+    return [p for w in words for p in ([w] if "=" in w else w.split(","))]
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", default="coarse,default,fine")
+    ap.add_argument("--presets", nargs="+", default=["coarse,default,fine"],
+                    help="presets, comma-separated or as separate words; a spec with '=' is one word "
+                         "(e.g. --presets coarse:order=2 default:dz=1.5,order=2)")
     ap.add_argument("--modules", type=int, default=1)
     ap.add_argument("--pressure", type=float, default=200.0, help="final pressure in kPa")
     ap.add_argument("--steps", type=int, default=4, help="equal load steps up to --pressure")
@@ -153,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", default=None, help="also write the raw results to this file")
     args = ap.parse_args(argv)
     rows = [run_preset(p, args.modules, args.pressure, args.steps, args.pair, args.solver, args.fibers,
-                       args.linear_only) for p in args.presets.split(",")]
+                       args.linear_only) for p in presets(args.presets)]
     load = (f"small-load limit only (W_ea at rest, pair {args.pair})" if args.linear_only else
             f"{args.pressure:g} kPa in pair {args.pair} (load steps of {args.pressure / args.steps:g} kPa)")
     print(f"Full FEM, {args.modules} module(s), {load}, linear material, E = 100 kPa, ν = 0.45, "

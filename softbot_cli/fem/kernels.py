@@ -246,12 +246,7 @@ def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0,
         nd = tets[e, a]
         for i in range(3):
             xe[a, i] = x[nd, i]
-            fe[a, i] = 0.0
-    if with_tangent:
-        for p in range(3 * n):
-            for q in range(3 * n):
-                Ke[p, q] = 0.0
-    for qp in range(nq):
+    for qp in range(nq):  # the first point assigns fe and Ke, the others add to them
         s = e * nq + qp
         for i in range(3):
             for j in range(3):
@@ -265,7 +260,8 @@ def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0,
         V = vol[s]
         for a in range(n):
             for i in range(3):
-                fe[a, i] += V * (P[i, 0] * grad[s, a, 0] + P[i, 1] * grad[s, a, 1] + P[i, 2] * grad[s, a, 2])
+                v = V * (P[i, 0] * grad[s, a, 0] + P[i, 1] * grad[s, a, 1] + P[i, 2] * grad[s, a, 2])
+                fe[a, i] = v if qp == 0 else fe[a, i] + v
         if not with_tangent:
             continue
         if material == MATERIAL_COROTATIONAL:
@@ -283,9 +279,9 @@ def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0,
                 l0, l1, l2, l3, l4 = V * Lf[0, ci], V * Lf[1, ci], V * Lf[2, ci], V * Lf[3, ci], V * Lf[4, ci]
                 l5, l6, l7, l8, l9 = V * Lf[5, ci], V * Lf[6, ci], V * Lf[7, ci], V * Lf[8, ci], V * Lf[9, ci]
                 for cj in range(3 * n):
-                    Ke[ci, cj] += (l0 * Rf[0, cj] + l1 * Rf[1, cj] + l2 * Rf[2, cj] + l3 * Rf[3, cj]
-                                   + l4 * Rf[4, cj] + l5 * Rf[5, cj] + l6 * Rf[6, cj] + l7 * Rf[7, cj]
-                                   + l8 * Rf[8, cj] + l9 * Rf[9, cj])
+                    v = (l0 * Rf[0, cj] + l1 * Rf[1, cj] + l2 * Rf[2, cj] + l3 * Rf[3, cj] + l4 * Rf[4, cj]
+                         + l5 * Rf[5, cj] + l6 * Rf[6, cj] + l7 * Rf[7, cj] + l8 * Rf[8, cj] + l9 * Rf[9, cj])
+                    Ke[ci, cj] = v if qp == 0 else Ke[ci, cj] + v
             continue
         for b in range(n):
             for k in range(3):
@@ -296,8 +292,8 @@ def _tet_element(material, x, tets, grad, vol, mu, lam, e, xe, F, P, R, S, sig0,
                 col = 3 * b + k
                 for a in range(n):
                     for i in range(3):
-                        Ke[3 * a + i, col] += V * (dP[i, 0] * grad[s, a, 0] + dP[i, 1] * grad[s, a, 1]
-                                                   + dP[i, 2] * grad[s, a, 2])
+                        v = V * (dP[i, 0] * grad[s, a, 0] + dP[i, 1] * grad[s, a, 1] + dP[i, 2] * grad[s, a, 2])
+                        Ke[3 * a + i, col] = v if qp == 0 else Ke[3 * a + i, col] + v
     return True
 
 
