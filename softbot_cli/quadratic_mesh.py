@@ -8,8 +8,8 @@ cavity volume converges with the fourth power of the segment length instead of t
 Fibers: every fiber segment a–b of the linear mesh becomes two springs a–m–b through its mid
 node, and a ring at half height joins, in every lateral cavity triangle, the mid nodes of its two
 non-horizontal edges. So every node of the cavity wall is on a fiber ring: without the half-height
-rings the wall between two rings (now quadratic in z) balloons, and the robot bends ≈ 25 % less
-(measured on the default section). With the same stiffness per segment (100 N/mm) the ring
+rings the wall between two rings (now quadratic in z) balloons, and the robot bends ≈ 27 % less
+(measured on the default section, docs/convergence.md §5). With the same stiffness per segment (100 N/mm) the ring
 pitch halves and each ring has twice the segments: the hoop stiffness per length stays within
 cos(π/2n) of the linear mesh's.
 """
