@@ -13,11 +13,11 @@ from softbot_cli.fem import kernels
 from softbot_cli.fem.cavity import volume, volume_gradient, volume_hessian
 from softbot_cli.fem.corotational import Corotational
 from softbot_cli.fem.neohookean import NeoHookean
-from softbot_cli.fem.quadratic import TET10_EDGES, tet10_rest, tet10_volume_weights
+from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, tet10_rest, tet10_volume_weights
 from softbot_cli.fem.system import ForceSystem, MechanicsConfig
 from softbot_cli.fem.tet import lame
 from softbot_cli.full import FullModel
-from softbot_cli.geometry import RobotGeometry
+from softbot_cli.geometry import RobotGeometry, chamber_centres
 from softbot_cli.mesh import build_mesh, get_preset
 from softbot_cli.quadratic_mesh import straight_tet10
 
@@ -69,8 +69,6 @@ def test_quadratic_field_is_exact_on_straight_elements():
         G[..., 1, 1], G[..., 1, 2] = p[..., 2], p[..., 1]
         G[..., 2, 0], G[..., 2, 2] = p[..., 2], p[..., 0]
         return 0.01 * G
-
-    from softbot_cli.fem.quadratic import TET_N  # noqa: PLC0415
 
     F = np.einsum("mai,maj->mij", rest.expand((nodes + u(nodes))[tets10]), rest.grad)
     points = np.einsum("qa,mai->mqi", TET_N, nodes[tets10]).reshape(-1, 3)  # the quadrature points
@@ -182,8 +180,6 @@ def test_second_order_mesh_has_curved_exact_cavities_and_ringed_walls(robot2):
         wall = np.unique(c2.triangles[np.ptp(robot2.nodes[c2.triangles[:, :3], 2], axis=1) > 1e-9])
         assert np.isin(wall, robot2.fibers).all()  # every node of the cavity wall is on a fiber ring
     # the mid nodes of the chamber loops lie on the circle
-    from softbot_cli.geometry import chamber_centres  # noqa: PLC0415
-
     c = chamber_centres(g)[0]
     t = robot2.cavities[0].triangles
     mids = robot2.nodes[t[:, 3:]].reshape(-1, 3)

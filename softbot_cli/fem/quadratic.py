@@ -26,22 +26,24 @@ TET_POINTS = np.array([[_B, _B, _B], [_A, _B, _B], [_B, _A, _B], [_B, _B, _A]]) 
 TET_WEIGHTS = np.full(4, 1.0 / 24.0)  # reference volume 1/6
 
 
-def _tet10_shape(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """N (Q, 10) and ∂N/∂ξ (Q, 10, 3) at reference points p (Q, 3)."""
-    Q = len(p)
-    L = np.column_stack([1.0 - p.sum(axis=1), p])  # barycentric (Q, 4)
-    dL = np.vstack([-np.ones(3), np.eye(3)])  # ∂L_i/∂ξ (4, 3)
-    N = np.empty((Q, 10))
-    dN = np.empty((Q, 10, 3))
-    N[:, :4] = L * (2 * L - 1)
-    dN[:, :4] = (4 * L - 1)[:, :, None] * dL[None]
-    for k, (i, j) in enumerate(TET10_EDGES):
-        N[:, 4 + k] = 4 * L[:, i] * L[:, j]
-        dN[:, 4 + k] = 4 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
+def _p2_shape(p: NDArray[np.float64], edges) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Quadratic Lagrange shape functions of the simplex of dimension d = p.shape[1] (corners, then
+    the mid nodes of `edges`): N (Q, n) and ∂N/∂ξ (Q, n, d) at reference points p (Q, d)."""
+    Q, d = p.shape
+    L = np.column_stack([1.0 - p.sum(axis=1), p])  # barycentric (Q, d + 1)
+    dL = np.vstack([-np.ones(d), np.eye(d)])  # ∂L_i/∂ξ (d + 1, d)
+    n = d + 1 + len(edges)
+    N = np.empty((Q, n))
+    dN = np.empty((Q, n, d))
+    N[:, :d + 1] = L * (2 * L - 1)
+    dN[:, :d + 1] = (4 * L - 1)[:, :, None] * dL[None]
+    for k, (i, j) in enumerate(edges):
+        N[:, d + 1 + k] = 4 * L[:, i] * L[:, j]
+        dN[:, d + 1 + k] = 4 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
     return N, dN
 
 
-TET_N, TET_DN = _tet10_shape(TET_POINTS)
+TET_N, TET_DN = _p2_shape(TET_POINTS, TET10_EDGES)
 
 
 def tet10_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
@@ -73,18 +75,4 @@ TRI_POINTS = np.array([q for a, _ in _RULE for q in ([a, a], [1 - 2 * a, a], [a,
 TRI_WEIGHTS = np.array([0.5 * w for _, w in _RULE for _ in range(3)])
 
 
-def _tri6_shape(p: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """N (Q, 6) and ∂N/∂(ξ, η) (Q, 6, 2) at reference points p (Q, 2)."""
-    L = np.column_stack([1.0 - p.sum(axis=1), p])
-    dL = np.array([[-1.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
-    N = np.empty((len(p), 6))
-    dN = np.empty((len(p), 6, 2))
-    N[:, :3] = L * (2 * L - 1)
-    dN[:, :3] = (4 * L - 1)[:, :, None] * dL[None]
-    for k, (i, j) in enumerate(TRI6_EDGES):
-        N[:, 3 + k] = 4 * L[:, i] * L[:, j]
-        dN[:, 3 + k] = 4 * (L[:, i, None] * dL[j] + L[:, j, None] * dL[i])
-    return N, dN
-
-
-TRI_N, TRI_DN = _tri6_shape(TRI_POINTS)
+TRI_N, TRI_DN = _p2_shape(TRI_POINTS, TRI6_EDGES)

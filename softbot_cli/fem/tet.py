@@ -1,4 +1,6 @@
-"""Linear tetrahedra: rest shape-function gradients, volumes, deformation gradients."""
+"""Tetrahedra: rest shape-function gradients and volumes (per integration point), deformation gradients.
+
+Linear tets here; the 10-node ones in quadratic.py fill the same TetRest."""
 
 from __future__ import annotations
 
