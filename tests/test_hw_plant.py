@@ -225,7 +225,10 @@ def test_missing_tool_within_the_timeout_is_an_event_only() -> None:
 def test_long_randomized_run_never_exceeds_the_limit_or_the_rate() -> None:
     rng = np.random.default_rng(2024)
     dt, rate, max_kpa, ramp = 0.002, 2000.0, 250.0, 0.2
-    plant = make(board={"rate_limit_kpa_per_s": rate}, safety={"ramp_s": ramp})
+    # one P command per step: no keep-alive re-sends (a loaded machine can pause > watchdog/4 between
+    # steps; the keep-alive has its own tests) and a watchdog no such pause trips
+    plant = make(board={"rate_limit_kpa_per_s": rate, "watchdog_ms": 5000},
+                 safety={"ramp_s": ramp, "max_step_gap_s": 0.0})
     try:
         plant.start()
         cmd = np.zeros(3)
@@ -242,7 +245,7 @@ def test_long_randomized_run_never_exceeds_the_limit_or_the_rate() -> None:
     finally:
         plant.close()
     sent = plant.emulator.board.sent_pressures()  # type: ignore[union-attr]
-    assert len(sent) == 300
+    assert plant.keepalive_sent == 0 and len(sent) == 300
     values = np.array([v for _, v in sent])
     assert np.all(values[:, 3:] == 0.0)  # unused channels of the six-channel board stay vented
     assert values.max() <= max_kpa and values.min() >= 0.0

@@ -19,8 +19,8 @@ from .cavity import CavityPressure, volume, volume_gradient
 from .corotational import Corotational
 from .gravity import gravity_load, lumped_masses
 from .neohookean import NeoHookean
-from .springs import Springs
 from .quadratic import tet10_rest, tet10_volume_weights
+from .springs import Springs
 from .tet import tet_rest
 
 
