@@ -13,7 +13,7 @@ from softbot_cli.fem import kernels
 from softbot_cli.fem.cavity import volume, volume_gradient, volume_hessian
 from softbot_cli.fem.corotational import Corotational
 from softbot_cli.fem.neohookean import NeoHookean
-from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, tet10_rest, tet10_volume_weights
+from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, tet10_rest
 from softbot_cli.fem.system import ForceSystem, MechanicsConfig
 from softbot_cli.fem.tet import lame
 from softbot_cli.full import FullModel
@@ -149,12 +149,12 @@ def test_tri6_volume_gradient_and_hessian_match_finite_differences():
 def test_consistent_body_load_sums_to_the_volume():
     nodes, tets10 = curved_box()
     rest = tet10_rest(nodes, tets10)
-    w = tet10_volume_weights(rest, tets10, len(nodes))
+    w = rest.nodal_volumes(tets10, len(nodes))
     assert w.sum() == pytest.approx(rest.volume.sum(), rel=1e-12)
     Xs, ts = box_mesh(1)
     ns, t10, _ = straight_tet10(Xs, ts)
     r = tet10_rest(ns, t10[:1])
-    w1 = tet10_volume_weights(r, t10[:1], len(ns))
+    w1 = r.nodal_volumes(t10[:1], len(ns))
     V = r.volume.sum()
     np.testing.assert_allclose(w1[t10[0, :4]], -V / 20, rtol=1e-12)
     np.testing.assert_allclose(w1[t10[0, 4:]], V / 5, rtol=1e-12)

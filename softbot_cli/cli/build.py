@@ -10,8 +10,8 @@ from typing import Annotated, Any, Optional
 import numpy as np
 import typer
 
-from ..fem.quadratic import tet10_rest
-from ..mesh import PRESETS, export_vtu, get_preset, is_preset, resolve_mesh, tet_quality, tet_volumes
+from ..fem.tet import rest_data
+from ..mesh import PRESETS, export_vtu, get_preset, is_preset, resolve_mesh, tet_quality
 from .common import JsonOpt, emit
 
 
@@ -34,8 +34,7 @@ def build_summary(modules: int, mesh: str, export: Path | None) -> dict[str, Any
         "fibers": len(tm.fibers),
         "fixed_nodes": len(tm.fixed),
         "order": tm.order,
-        "volume_mm3": float(np.sum(tet10_rest(tm.nodes, tm.tets).volume if tm.order == 2
-                                   else tet_volumes(tm.nodes, tm.tets))),
+        "volume_mm3": float(np.sum(rest_data(tm.nodes, tm.tets).volume)),
         "quality_min": float(quality.min()),
         "quality_max": float(quality.max()),
         "seconds": seconds,

@@ -1,4 +1,4 @@
-"""Gravity: lumped nodal masses (a quarter of each tet's mass to each of its nodes)."""
+"""Gravity: nodal weights from the nodal masses ρ ∫ N_a dV (fem.tet.TetRest.nodal_volumes)."""
 
 from __future__ import annotations
 
@@ -6,12 +6,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 STANDARD_GRAVITY = 9810.0  # mm/s²
-
-
-def lumped_masses(tets: NDArray[np.int64], volume: NDArray[np.float64], n_nodes: int,
-                  density: float) -> NDArray[np.float64]:
-    """Nodal masses (N,) in tonnes from tet volumes (mm³) and density (t/mm³)."""
-    return np.bincount(tets.ravel(), weights=np.repeat(density * volume / 4.0, 4), minlength=n_nodes)
 
 
 def gravity_load(masses: NDArray[np.float64], direction: NDArray[np.float64],

@@ -56,14 +56,7 @@ def tet10_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
     grad = np.einsum("qaj,mqji->mqai", TET_DN, np.linalg.inv(J))  # ∂N_a/∂X = ∂N_a/∂ξ J⁻¹
     M = len(tets)
     return TetRest(grad=grad.reshape(M * 4, 10, 3), volume=(det * TET_WEIGHTS).ravel(),
-                   rest=np.repeat(X, 4, axis=0), points=4)
-
-
-def tet10_volume_weights(rest: TetRest, tets: NDArray[np.int64], n_nodes: int) -> NDArray[np.float64]:
-    """∫ N_a dV per node (N,): the consistent nodal share of a uniform body load (corner nodes of a
-    straight element get −V/20, mid-edge nodes V/5; they sum to the volume)."""
-    w = np.einsum("mq,qa->ma", rest.volume.reshape(len(tets), 4), TET_N)
-    return np.bincount(tets.ravel(), weights=w.ravel(), minlength=n_nodes)
+                   rest=np.repeat(X, 4, axis=0), shape=np.tile(TET_N, (M, 1)), points=4)
 
 
 # --- 6-node triangles (cavity surfaces) -------------------------------------------------------

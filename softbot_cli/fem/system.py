@@ -17,11 +17,10 @@ from ..config import check
 from ..mesh import TetMesh
 from .cavity import CavityPressure, volume, volume_gradient
 from .corotational import Corotational
-from .gravity import gravity_load, lumped_masses
+from .gravity import gravity_load
 from .neohookean import NeoHookean
-from .quadratic import tet10_rest, tet10_volume_weights
 from .springs import Springs
-from .tet import tet_rest
+from .tet import rest_data
 
 
 @dataclass(frozen=True)
@@ -59,7 +58,7 @@ class ForceSystem:
 
     def __post_init__(self) -> None:
         mesh, cfg = self.mesh, self.config
-        self.rest = tet10_rest(mesh.nodes, mesh.tets) if mesh.order == 2 else tet_rest(mesh.nodes, mesh.tets)
+        self.rest = rest_data(mesh.nodes, mesh.tets)
         self.material = self._material(cfg.young_kpa)
         self.conns = [mesh.tets]
         self.springs = None
@@ -78,10 +77,8 @@ class ForceSystem:
                 raise ValueError(f"pair_efficiency has {len(cfg.pair_efficiency)} values for {mesh.n_pairs} pairs")
             eff = np.asarray(cfg.pair_efficiency, dtype=float)
         self.efficiency = eff
-        rho = cfg.density_kg_m3 * 1e-12
-        # quadratic tets: the consistent nodal shares ∫ρN_a dV (negative at corners), not masses to lump
-        self.masses = (rho * tet10_volume_weights(self.rest, mesh.tets, mesh.n_nodes) if mesh.order == 2
-                       else lumped_masses(mesh.tets, self.rest.volume, mesh.n_nodes, rho))
+        # ρ ∫ N_a dV (t): lumped on linear tets; consistent, negative at the corners, on 10-node ones
+        self.masses = cfg.density_kg_m3 * 1e-12 * self.rest.nodal_volumes(mesh.tets, mesh.n_nodes)
         direction = np.asarray(cfg.gravity_direction, float)
         self.weights = (gravity_load(self.masses, direction / np.linalg.norm(direction))
                         if cfg.gravity else np.zeros((mesh.n_nodes, 3)))

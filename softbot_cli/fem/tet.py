@@ -22,11 +22,19 @@ class TetRest:
     grad: NDArray[np.float64]
     volume: NDArray[np.float64]
     rest: NDArray[np.float64]  # (rows, n, 3) rest node positions of each row's element
+    shape: NDArray[np.float64]  # (rows, n) shape-function values N_a at each row's point
     points: int = 1
 
     def expand(self, x_elem: NDArray[np.float64]) -> NDArray[np.float64]:
         """Element node positions (M, n, 3) -> one copy per row (rows, n, 3)."""
         return x_elem if self.points == 1 else np.repeat(x_elem, self.points, axis=0)
+
+    def nodal_volumes(self, tets: NDArray[np.int64], n_nodes: int) -> NDArray[np.float64]:
+        """∫ N_a dV per node (N,): the nodal share of a uniform body load. Linear tets: a quarter
+        of each tet's volume to each node (lumping); 10-node tets: −V/20 at the corners and V/5 at
+        the mid nodes of a straight element (consistent; they sum to the volume)."""
+        w = self.reduce(self.volume[:, None] * self.shape)
+        return np.bincount(tets.ravel(), weights=w.ravel(), minlength=n_nodes)
 
     def reduce(self, per_row: NDArray[np.float64]) -> NDArray[np.float64]:
         """Per-row forces or tangents (rows, …) -> per element (M, …): sum over the points."""
@@ -45,7 +53,16 @@ def tet_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
     grad = np.empty((len(tets), 4, 3))
     grad[:, 1:] = Dinv
     grad[:, 0] = -Dinv.sum(axis=1)
-    return TetRest(grad=grad, volume=det / 6.0, rest=X)
+    return TetRest(grad=grad, volume=det / 6.0, rest=X, shape=np.full((len(tets), 4), 0.25))
+
+
+def rest_data(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
+    """TetRest of linear (M, 4) or 10-node (M, 10) tetrahedra."""
+    if tets.shape[1] == 10:
+        from .quadratic import tet10_rest  # noqa: PLC0415  (it imports this module)
+
+        return tet10_rest(nodes, tets)
+    return tet_rest(nodes, tets)
 
 
 def deformation_gradient(x_elem: NDArray[np.float64], grad: NDArray[np.float64]) -> NDArray[np.float64]:
