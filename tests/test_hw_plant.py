@@ -225,8 +225,9 @@ def test_missing_tool_within_the_timeout_is_an_event_only() -> None:
 def test_long_randomized_run_never_exceeds_the_limit_or_the_rate() -> None:
     rng = np.random.default_rng(2024)
     dt, rate, max_kpa, ramp = 0.002, 2000.0, 250.0, 0.2
-    # one P command per step: no keep-alive re-sends (a loaded machine can pause > watchdog/4 between
-    # steps; the keep-alive has its own tests) and a watchdog no such pause trips
+    # one set-point per step: no keep-alive re-sends (a loaded machine can pause > watchdog/4 between
+    # steps; the keep-alive has its own tests), a watchdog no such pause trips; late replies make the
+    # client retry the same sequence number, which sent_pressures() counts once
     plant = make(board={"rate_limit_kpa_per_s": rate, "watchdog_ms": 5000},
                  safety={"ramp_s": ramp, "max_step_gap_s": 0.0})
     try:

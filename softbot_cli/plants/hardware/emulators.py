@@ -258,10 +258,17 @@ class BoardEmulator(_PtyDevice):
             return self.chamber_kpa.copy()
 
     def sent_pressures(self) -> list[tuple[float, tuple[float, ...]]]:
-        """(t, values) of every well-formed P command received, in order."""
+        """(t, values) of every well-formed P command received, in order, one per set-point: a
+        client retry (the same sequence number again, after a late reply) is not a new one."""
         with self.lock:
-            return [(c.t, c.values_kpa) for c in self.received if c.command == "P" and c.values_kpa is not None
-                    and c.reply.startswith("A ")]
+            out, last_seq = [], None
+            for c in self.received:
+                if c.command == "P" and c.values_kpa is not None and c.reply.startswith("A "):
+                    seq = c.line.split()[1]
+                    if seq != last_seq:
+                        out.append((c.t, c.values_kpa))
+                    last_seq = seq
+            return out
 
     def _handle(self, line: bytes) -> bytes | None:
         with self.lock:
