@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from .fem.quadratic import TET10_EDGES, TRI6_EDGES
+from .fem.quadratic import TET10_EDGES, TRI6_EDGES, jacobian_ratio_bound
 from .geometry import RobotGeometry, chamber_centres, slot_centres
 from .mesh import Cavity, CrossSection, TetMesh
 
@@ -91,6 +91,36 @@ def straight_tet10(nodes: NDArray[np.float64], tets: NDArray[np.int64]):
     return np.vstack([nodes, 0.5 * (nodes[ends[:, 0]] + nodes[ends[:, 1]])]), tets10, edges
 
 
+MIN_JACOBIAN_RATIO = 0.2
+
+
+def _straighten_distorted(nodes: NDArray[np.float64], tets10: NDArray[np.int64], curved: NDArray[np.int64],
+                          edges: EdgeNodes) -> int:
+    """Move curved mid nodes back to their edge's midpoint, element by element, until every
+    element's Jacobian stays above MIN_JACOBIAN_RATIO of its straight tet's (jacobian_ratio_bound):
+    an arc midpoint can fold a small element next to a coarse circle (coarse: 6 segments per
+    chamber circle; without this, 1404 of its 6930 tets have det J ≤ 0 somewhere). In place;
+    returns the number of edges straightened (straight elements have ratio 1, so it terminates)."""
+    ends = edges.ends
+    offset = np.zeros(len(nodes))  # how far each curved mid node sits from its chord's midpoint
+    a, b = ends[curved - edges.n_corner].T
+    offset[curved] = np.linalg.norm(nodes[curved] - 0.5 * (nodes[a] + nodes[b]), axis=1)
+    straightened = 0
+    while True:
+        bad = np.flatnonzero(jacobian_ratio_bound(nodes[tets10]) < MIN_JACOBIAN_RATIO)
+        if len(bad) == 0:
+            return straightened
+        mids = tets10[bad, 4:]
+        undo = np.unique(mids[np.arange(len(bad)), np.argmax(offset[mids], axis=1)])  # the most curved
+        undo = undo[offset[undo] > 0]
+        if len(undo) == 0:
+            raise ValueError(f"{len(bad)} tetrahedra of the linear mesh are degenerate")
+        a, b = ends[undo - edges.n_corner].T
+        nodes[undo] = 0.5 * (nodes[a] + nodes[b])
+        offset[undo] = 0.0
+        straightened += len(undo)
+
+
 def elevate(mesh: TetMesh, section: CrossSection) -> TetMesh:
     """The 10-node tetrahedral mesh over the linear extruded `mesh` of `section` (module docstring)."""
     nodes = mesh.nodes
@@ -100,10 +130,13 @@ def elevate(mesh: TetMesh, section: CrossSection) -> TetMesh:
     sid = np.array([lookup[tuple(q)] for q in nodes[:, :2].tolist()])
     arcs = _arc_midpoints(section, mesh.geometry)
     s0, s1 = np.sort(sid[edges.ends], axis=1).T
+    curved = []
     for e in np.flatnonzero(s0 != s1):
         xy = arcs.get((int(s0[e]), int(s1[e])))
         if xy is not None:
             all_nodes[edges.n_corner + e, :2] = xy
+            curved.append(edges.n_corner + e)
+    _straighten_distorted(all_nodes, tets10, np.array(curved, dtype=np.int64), edges)
     mid = edges.of
 
     cavities = []

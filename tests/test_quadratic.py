@@ -13,13 +13,13 @@ from softbot_cli.fem import kernels
 from softbot_cli.fem.cavity import volume, volume_gradient, volume_hessian
 from softbot_cli.fem.corotational import Corotational
 from softbot_cli.fem.neohookean import NeoHookean
-from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, tet10_rest
+from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, jacobian_ratio_bound, tet10_rest
 from softbot_cli.fem.system import ForceSystem, MechanicsConfig
 from softbot_cli.fem.tet import lame
 from softbot_cli.full import FullModel
 from softbot_cli.geometry import RobotGeometry, chamber_centres
 from softbot_cli.mesh import build_mesh, get_preset
-from softbot_cli.quadratic_mesh import straight_tet10
+from softbot_cli.quadratic_mesh import MIN_JACOBIAN_RATIO, straight_tet10
 
 E, NU = 100.0 * KPA, 0.45
 FACES = ((0, 2, 1), (0, 1, 3), (1, 2, 3), (0, 3, 2))  # outward faces of a positive tet
@@ -168,24 +168,51 @@ def robot2():
     return build_mesh(RobotGeometry(n_modules=1), "coarse:order=2")
 
 
-def test_second_order_mesh_has_curved_exact_cavities_and_ringed_walls(robot2):
-    g = robot2.geometry
+def test_jacobian_ratio_bound_of_straight_distorted_and_folded_elements():
+    X, tets = box_mesh(2, size=2.0, jitter=0.1, seed=1)
+    nodes, tets10, _ = straight_tet10(X, tets)
+    np.testing.assert_allclose(jacobian_ratio_bound(nodes[tets10]), 1.0, rtol=1e-10)  # det J constant
+    # slide the mid node of edge 0–1 towards corner 0: the edge's map x(s) has x'(0) ∝ 4f − 1 at
+    # fraction f, so the element folds at corner 0 once f < 1/4
+    e = nodes[tets10[0]]
+    bounds = []
+    for f in (0.5, 0.4, 0.2):
+        moved = e.copy()
+        moved[4] = e[0] + f * (e[1] - e[0])
+        bounds.append(jacobian_ratio_bound(moved[None])[0])
+    assert bounds[0] == pytest.approx(1.0) and 0 < bounds[1] < 1 and bounds[2] < 0
+
+
+def test_second_order_mesh_has_curved_exact_cavities_and_ringed_walls():
+    default2 = build_mesh(RobotGeometry(n_modules=1), "default:order=2")
+    g = default2.geometry
     z0, z1 = g.chamber_z_range(0)
     exact = np.pi * (g.chamber_inner_diameter / 2) ** 2 * (z1 - z0)
-    linear = build_mesh(g, "coarse")
-    for c2, c1 in zip(robot2.cavities, linear.cavities):
+    linear = build_mesh(g, "default")
+    for c2, c1 in zip(default2.cavities, linear.cavities):
         assert c2.triangles.shape[1] == 6
-        assert abs(volume(robot2.nodes[c2.triangles]) / exact - 1) < 3e-3  # inscribed hexagons: −17 %
-        assert volume(linear.nodes[c1.triangles]) / exact < 0.85
-        wall = np.unique(c2.triangles[np.ptp(robot2.nodes[c2.triangles[:, :3], 2], axis=1) > 1e-9])
-        assert np.isin(wall, robot2.fibers).all()  # every node of the cavity wall is on a fiber ring
-    # the mid nodes of the chamber loops lie on the circle
+        assert abs(volume(default2.nodes[c2.triangles]) / exact - 1) < 5e-4  # inscribed 12-gons: −4.5 %
+        assert volume(linear.nodes[c1.triangles]) / exact < 0.96
+        wall = np.unique(c2.triangles[np.ptp(default2.nodes[c2.triangles[:, :3], 2], axis=1) > 1e-9])
+        assert np.isin(wall, default2.fibers).all()  # every node of the cavity wall is on a fiber ring
+    # every mid node of the chamber loops lies on the circle: none had to be straightened
     c = chamber_centres(g)[0]
-    t = robot2.cavities[0].triangles
-    mids = robot2.nodes[t[:, 3:]].reshape(-1, 3)
+    t = default2.cavities[0].triangles
+    mids = default2.nodes[t[:, 3:]].reshape(-1, 3)
     r = np.hypot(mids[:, 0] - c[0], mids[:, 1] - c[1])
     on = np.abs(r - g.chamber_inner_diameter / 2) < 1e-9
     assert on.sum() > len(mids) / 3  # the horizontal and slanted wall edges (vertical ones too: same x-y)
+    assert jacobian_ratio_bound(default2.nodes[default2.tets]).min() >= MIN_JACOBIAN_RATIO
+
+
+def test_arcs_that_would_fold_elements_are_straightened(robot2):
+    """On coarse (6 segments per chamber circle, one tet across the 0.5 mm wall) the arc midpoints
+    fold elements (1404 of 6930 with det J ≤ 0 somewhere): those edges stay straight, so every
+    element is valid and the cavities are the linear mesh's hexagonal prisms."""
+    assert jacobian_ratio_bound(robot2.nodes[robot2.tets]).min() >= MIN_JACOBIAN_RATIO
+    linear = build_mesh(robot2.geometry, "coarse")
+    for c2, c1 in zip(robot2.cavities, linear.cavities):
+        assert volume(robot2.nodes[c2.triangles]) == pytest.approx(volume(linear.nodes[c1.triangles]), rel=1e-9)
     assert np.all(tet10_rest(robot2.nodes, robot2.tets).volume > 0)
 
 

@@ -133,9 +133,11 @@ def test_tip_under_small_pressure_matches_scikit_fem(mesh, skfem_solution):
 
 
 def test_quadratic_rest_tangent_is_the_scikit_fem_p2_stiffness():
-    """coarse:order=2 (curved 10-node tets) in skfem.MeshTet2 with ElementTetP2, its mid nodes
-    moved onto ours; scikit-fem's degree-2 rule is the same 4-point rule, so the stiffness, and
-    W_ea for one kPa per pair with the fiber springs in both, must agree to solver round-off."""
+    """coarse:order=2 (10-node tets, curved on the outer wall, lumen and slots) in skfem.MeshTet2
+    with ElementTetP2, its mid nodes moved onto ours; scikit-fem's degree-2 rule is the same 4-point
+    rule, so the stiffness, and W_ea for one kPa per pair with the fiber springs in both, must agree
+    to the round-off of two direct solvers (PARDISO, SuperLU: ≈ 2e-10 of ‖W‖ on the near-zero
+    lateral component)."""
     from skfem.mesh import MeshTet2  # noqa: PLC0415
 
     from softbot_cli.quadratic_mesh import straight_tet10  # noqa: PLC0415
@@ -165,4 +167,4 @@ def test_quadratic_rest_tangent_is_the_scikit_fem_p2_stiffness():
     u[interior] = spla.splu(sp.csc_matrix(A)).solve(f[interior])
     W_sk = u[dof.T][mesh.tip_nodes()].mean(axis=0) * 1.0  # (3, pairs), mm per kPa
     W = FullModel(mesh, MechanicsConfig(gravity=False, fiber_stiffness_n_per_mm=100.0)).linearization().W_ea
-    np.testing.assert_allclose(W, W_sk, rtol=1e-8, atol=1e-10 * np.abs(W).max())
+    np.testing.assert_allclose(W, W_sk, rtol=1e-8, atol=1e-9 * np.abs(W).max())

@@ -13,6 +13,9 @@ and the material kernels integrate f_a = Σ_q w_q det J P(F_q) ∂N_a/∂X(q). T
 
 from __future__ import annotations
 
+import itertools
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -44,6 +47,31 @@ def _p2_shape(p: NDArray[np.float64], edges) -> tuple[NDArray[np.float64], NDArr
 
 
 TET_N, TET_DN = _p2_shape(TET_POINTS, TET10_EDGES)
+
+
+def _bernstein_jacobian_map() -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """det ∂x/∂ξ of a 10-node tet is a cubic in ξ: its values at the 20 points of the cubic lattice
+    determine it, and (20, 20) maps them to its Bernstein coefficients. Returns (∂N/∂ξ at the
+    lattice points, the map)."""
+    alphas = [a for a in itertools.product(range(4), repeat=4) if sum(a) == 3]
+    bary = np.array(alphas, dtype=float) / 3.0  # lattice points in barycentric coordinates
+    coef = np.array([6.0 / np.prod([math.factorial(k) for k in a]) for a in alphas])
+    B = coef * np.prod(bary[:, None, :] ** np.array(alphas)[None], axis=2)  # B_α(λ_p)
+    return _p2_shape(bary[:, 1:], TET10_EDGES)[1], np.linalg.inv(B)
+
+
+_LATTICE_DN, _TO_BERNSTEIN = _bernstein_jacobian_map()
+_CORNER_DL = np.vstack([-np.ones(3), np.eye(3)])
+
+
+def jacobian_ratio_bound(X: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A lower bound of min over the element of det J / det J_straight for 10-node tets X (M, 10, 3):
+    the smallest Bernstein coefficient of the cubic det J (the polynomial lies in their convex hull),
+    over the determinant of the straight tet on the corners. 1 for a straight element; > 0
+    guarantees a one-to-one element map."""
+    det = np.linalg.det(np.einsum("mai,qaj->mqij", X, _LATTICE_DN))
+    straight = np.linalg.det(np.einsum("mai,aj->mij", X[:, :4], _CORNER_DL))
+    return (det @ _TO_BERNSTEIN.T).min(axis=1) / straight
 
 
 def tet10_rest(nodes: NDArray[np.float64], tets: NDArray[np.int64]) -> TetRest:
