@@ -73,6 +73,8 @@ def register(app: typer.Typer) -> None:
             "iterations": res.iterations, "residual": res.residual, "tolerance": res.tolerance,
             "seconds": res.seconds,
         }
+        J = sim.system.jacobians(res.x)
+        out["min_det_F"], out["inverted_points"] = float(J.min()), int(np.sum(J <= 0))
         if res.middle is not None:
             out["middle"] = res.middle.tolist()
         if model is Model.reduced:
@@ -92,6 +94,9 @@ def _human(r: dict) -> str:
     if "middle" in r:
         lines.append(f"middle [mm]: {r['middle'][0]:9.4f} {r['middle'][1]:9.4f} {r['middle'][2]:9.4f}")
     lines.append(f"Newton: {r['iterations']} iterations, residual {r['residual']:.2e} (tol {r['tolerance']:.2e}), {r['seconds']:.2f} s")
+    if r["inverted_points"]:
+        lines.append(f"warning: {r['inverted_points']} integration points inverted (min det F = {r['min_det_F']:.3g}): "
+                     "the mesh does not resolve this deformation")
     if "export" in r:
         lines.append(f"deformed mesh: {r['export']}")
     return "\n".join(lines)

@@ -20,7 +20,7 @@ from .corotational import Corotational
 from .gravity import gravity_load
 from .neohookean import NeoHookean
 from .springs import Springs
-from .tet import rest_data
+from .tet import deformation_gradient, rest_data
 
 
 @dataclass(frozen=True)
@@ -109,6 +109,13 @@ class ForceSystem:
             out.append(self.springs.force(x[self.mesh.fibers], with_stiffness))
         out.append(self.pressure.force(x[self.triangles], with_stiffness))
         return out
+
+    def jacobians(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """det F at every integration point (one per linear tet, four per 10-node tet) at positions
+        x: ≤ 0 where an element is inverted. The corotational material accepts inverted elements
+        (its rotation has the reflection fix), so a solution can contain them; the Neo-Hookean one
+        refuses them (ln J)."""
+        return np.linalg.det(deformation_gradient(self.rest.expand(x[self.mesh.tets]), self.rest.grad))
 
     def elastic_local(self, x: NDArray[np.float64]):
         """Element forces of the material alone (∝ E): used by the calibration's ∂g/∂E."""

@@ -1,0 +1,95 @@
+"""`softbot simulate`: JSON and human output of both models, the inverted-element report, and the
+bad inputs of issue #2 (exit 2, one line on stderr, nothing on stdout, never a traceback)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from softbot_cli.cli.main import app, main
+from softbot_cli.fem.system import ForceSystem, MechanicsConfig
+from softbot_cli.geometry import RobotGeometry
+from softbot_cli.mesh import build_mesh
+
+runner = CliRunner()
+
+
+def _run_main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    monkeypatch.setattr(sys, "argv", ["softbot", *args])
+    with pytest.raises(SystemExit) as e:
+        main()
+    out = capsys.readouterr()
+    return (0 if e.value.code is None else int(e.value.code)), out.out, out.err
+
+
+@pytest.mark.parametrize("model", ["full", "reduced"])
+def test_simulate_json_bends_away_from_the_pressurised_pair(model: str) -> None:
+    res = runner.invoke(app, ["simulate", "--model", model, "--mesh", "coarse", "--pressure", "60,0,0", "--json"])
+    assert res.exit_code == 0, res.output
+    data = json.loads(res.stdout)
+    tip = np.array(data["tip"])
+    assert data["model"] == model and data["pressure_kpa"] == [60.0, 0.0, 0.0]
+    assert tip[0] < -1.0 and abs(tip[1]) < 1e-2 * abs(tip[0])  # pair 0 bends the tip towards 180°
+    assert data["tip_displacement_mm"] == pytest.approx(np.linalg.norm(tip - [0, 0, RobotGeometry().tip_z]))
+    assert data["residual"] <= data["tolerance"]
+    assert data["inverted_points"] == 0 and 0.5 < data["min_det_F"] < 1.0  # the chamber wall is squeezed
+
+
+def test_simulate_human_output_names_the_tip() -> None:
+    res = runner.invoke(app, ["simulate", "--mesh", "coarse", "--pressure", "0,0,0"])
+    assert res.exit_code == 0
+    assert "tip [mm]:" in res.stdout and "Newton:" in res.stdout and "warning" not in res.stdout
+
+
+def test_jacobians_flag_an_inverted_element() -> None:
+    mesh = build_mesh(RobotGeometry(), "coarse")
+    system = ForceSystem(mesh, MechanicsConfig(), fibers=False)
+    np.testing.assert_allclose(system.jacobians(mesh.nodes), 1.0, rtol=1e-9)
+    # reflect one free corner of tet 0 through the plane of the other three: that tet turns inside out
+    x = mesh.nodes.copy()
+    a, b, c, d = mesh.tets[np.flatnonzero(~np.isin(mesh.tets[:, 0], mesh.fixed))[0]]
+    n = np.cross(x[c] - x[b], x[d] - x[b])
+    n /= np.linalg.norm(n)
+    x[a] -= 2 * np.dot(x[a] - x[b], n) * n
+    J = system.jacobians(x)
+    assert np.sum(J <= 0) >= 1 and J.min() == pytest.approx(-1.0, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--pressure", "10,0"], "expected 3 values (one per pair), got 2"),
+        (["--pressure", "10,0,0,0,0,0"], "expected 3 values (one per pair), got 6"),
+        (["--modules", "2", "--pressure", "10,0,0"], "expected 6 values (one per pair), got 3"),
+        (["--pressure", "10,abc,0"], "'abc' is not a number"),
+        (["--pressure", "10,nan,0"], "values must be finite"),
+        (["--pressure", "10,-5,0"], "negative pressure -5 kPa"),
+        (["--pressure", "300,0,0"], "300 kPa is above the limit of 250 kPa"),
+        (["--pressure", "120,0,0", "--max-pressure", "100"], "120 kPa is above the limit of 100 kPa"),
+        (["--pressure", "10,0,0", "--mesh", "nonexistent.vtu"], "mesh file nonexistent.vtu: not found"),
+        (["--pressure", "10,0,0", "--mesh", "medium"], "unknown mesh preset 'medium'"),
+        (["--pressure", "10,0,0", "--young", "-3"], "--young: must be a positive number of kPa"),
+        (["--pressure", "10,0,0", "--frames", "5"], "--frames applies to --model reduced only"),
+        (["--pressure", "10,0,0", "--export", "out.txt"], "--export: expected a .vtu file name"),
+        (["--pressure", "10,0,0", "--solver", "magic"], "--solver: unknown linear solver 'magic'"),
+    ],
+)
+def test_simulate_bad_input_exits_2_with_one_line(args: list[str], message: str, monkeypatch: pytest.MonkeyPatch,
+                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", *args, "--json")
+    assert code == 2 and out == ""
+    assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_simulate_malformed_mesh_file_exits_2(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                              capsys: pytest.CaptureFixture[str]) -> None:
+    bad = tmp_path / "robot.vtu"
+    bad.write_text("<VTKFile> truncated")
+    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", str(bad), "--pressure", "10,0,0", "--json")
+    assert code == 2 and out == ""
+    assert f"mesh file {bad}: cannot read" in err and err.count("\n") == 1
