@@ -36,10 +36,11 @@ def make_model(kind: ModelKind, mesh: TetMesh, mechanics: MechanicsConfig, frame
     return ReducedModel(mesh, mechanics, frame_spacing=frame_spacing)
 
 
-def solve_ramped(model, pressures_kpa, max_step_kpa: float = 50.0):
+def solve_ramped(model, pressures_kpa, max_step_kpa: float = 50.0, progress=None):
     """Solve at `pressures_kpa` from the model's current state in load steps of at most
     `max_step_kpa` (continuation: large single steps make the full model's Newton slow to converge).
-    Returns the last StaticResult with iterations and seconds summed over the steps."""
+    Returns the last StaticResult with iterations and seconds summed over the steps; `progress`
+    (a str callback) gets one line per load step."""
     import numpy as np
 
     from .solve import ramp
@@ -47,4 +48,4 @@ def solve_ramped(model, pressures_kpa, max_step_kpa: float = 50.0):
     start = np.asarray(model.system.pressures_kpa, float).copy()
     target = np.asarray(pressures_kpa, float)
     n = max(1, int(np.ceil(np.max(np.abs(target - start)) / max_step_kpa - 1e-9)))
-    return ramp(model.solve, start, target, n)
+    return ramp(model.solve, start, target, n, progress)

@@ -301,14 +301,19 @@ class CostModel:
         return float(np.clip(self.tangent_s / (self.residual_s + self.solve_s), 1.0, 50.0))
 
 
-def ramp(solve_once: Callable[[np.ndarray], Any], p_old: np.ndarray, p_new: np.ndarray, n: int):
+def ramp(solve_once: Callable[[np.ndarray], Any], p_old: np.ndarray, p_new: np.ndarray, n: int,
+         progress: Callable[[str], None] | None = None):
     """Solve p_old → p_new in n equal load steps, each warm-started from the last; the last
-    StaticResult with iterations and seconds summed over the steps."""
+    StaticResult with iterations and seconds summed over the steps. `progress` gets one line per step."""
     iterations, seconds = 0, 0.0
     for i in range(1, n + 1):
-        res = solve_once(p_old + (p_new - p_old) * (i / n))
+        p = p_old + (p_new - p_old) * (i / n)
+        res = solve_once(p)
         iterations += res.iterations
         seconds += res.seconds
+        if progress:
+            progress(f"load step {i}/{n}: {', '.join(f'{v:g}' for v in np.round(p, 2))} kPa, "
+                     f"{res.iterations} Newton iterations, {res.seconds:.1f} s")
     res.iterations, res.seconds = iterations, seconds
     return res
 

@@ -93,3 +93,15 @@ def test_simulate_malformed_mesh_file_exits_2(tmp_path: Path, monkeypatch: pytes
     code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", str(bad), "--pressure", "10,0,0", "--json")
     assert code == 2 and out == ""
     assert f"mesh file {bad}: cannot read" in err and err.count("\n") == 1
+
+
+def test_simulate_reports_each_load_step_on_stderr_unless_quiet(monkeypatch: pytest.MonkeyPatch,
+                                                                capsys: pytest.CaptureFixture[str]) -> None:
+    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", "--pressure", "0,120,0", "--json")
+    assert code == 0 and json.loads(out)["pressure_kpa"] == [0.0, 120.0, 0.0]
+    lines = err.splitlines()
+    assert [ln.split(":")[0] for ln in lines] == ["load step 1/3", "load step 2/3", "load step 3/3"]
+    assert lines[-1].startswith("load step 3/3: 0, 120, 0 kPa, ")
+    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", "--pressure", "0,120,0", "--json",
+                               "--quiet")
+    assert code == 0 and err == ""

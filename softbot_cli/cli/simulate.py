@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
@@ -38,6 +39,7 @@ def register(app: typer.Typer) -> None:
         solver: Annotated[str, typer.Option("--solver", help="Full model linear solver: auto, superlu, superlu-colamd, pardiso.")] = "auto",
         export: Annotated[Optional[Path], typer.Option("--export", help="Write the deformed mesh (VTU).")] = None,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+        quiet: Annotated[bool, typer.Option("--quiet", help="No progress lines (one per load step) on stderr.")] = False,
     ) -> None:
         """Solve the static equilibrium for the given chamber pressures and print the tip."""
         from ..mesh import export_vtu, resolve_mesh
@@ -64,7 +66,8 @@ def register(app: typer.Typer) -> None:
         m = resolve_mesh(modules, mesh, geom)
         mech, source = mechanics_for(model.value, modules, young, material.value, not no_gravity)
         sim = make_model(model.value, m, mech, frame_spacing=frames, solver=solver_name)
-        res = solve_ramped(sim, p)
+        progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+        res = solve_ramped(sim, p, progress=progress)
         out = {
             "model": model.value, "modules": modules, "material": material.value,
             "young_kpa": mech.young_kpa, "young_source": source, "pressure_kpa": p.tolist(),
