@@ -3,7 +3,9 @@
 Isoparametric: the mid-edge node of an edge whose two ends are neighbours on one of the
 cross-section's circles (chamber D_ci and wall D_co, outer wall, lumen, slots) sits on that circle,
 at the arc's midpoint (and halfway in z), so the cavity and the outer wall are curved and the
-cavity volume converges with the fourth power of the segment length instead of the second.
+cavity volume converges with the fourth power of the segment length instead of the second —
+except where that would fold an element: such arcs stay straight (_straighten_distorted; on
+coarse, all of the chamber circles', none on default or fine).
 
 Fibers: every fiber segment a–b of the linear mesh becomes two springs a–m–b through its mid
 node, and a ring at half height joins, in every lateral cavity triangle, the mid nodes of its two
@@ -95,21 +97,21 @@ MIN_JACOBIAN_RATIO = 0.2
 
 
 def _straighten_distorted(nodes: NDArray[np.float64], tets10: NDArray[np.int64], curved: NDArray[np.int64],
-                          edges: EdgeNodes) -> int:
+                          edges: EdgeNodes) -> None:
     """Move curved mid nodes back to their edge's midpoint, element by element, until every
     element's Jacobian stays above MIN_JACOBIAN_RATIO of its straight tet's (jacobian_ratio_bound):
     an arc midpoint can fold a small element next to a coarse circle (coarse: 6 segments per
-    chamber circle; without this, 1404 of its 6930 tets have det J ≤ 0 somewhere). In place;
-    returns the number of edges straightened (straight elements have ratio 1, so it terminates)."""
+    chamber circle; without this, 1404 of its 6930 tets have det J ≤ 0 somewhere). In place; each
+    round straightens the most curved mid node of every bad element (straight elements have
+    ratio 1, so it terminates)."""
     ends = edges.ends
     offset = np.zeros(len(nodes))  # how far each curved mid node sits from its chord's midpoint
     a, b = ends[curved - edges.n_corner].T
     offset[curved] = np.linalg.norm(nodes[curved] - 0.5 * (nodes[a] + nodes[b]), axis=1)
-    straightened = 0
     while True:
         bad = np.flatnonzero(jacobian_ratio_bound(nodes[tets10]) < MIN_JACOBIAN_RATIO)
         if len(bad) == 0:
-            return straightened
+            return
         mids = tets10[bad, 4:]
         undo = np.unique(mids[np.arange(len(bad)), np.argmax(offset[mids], axis=1)])  # the most curved
         undo = undo[offset[undo] > 0]
@@ -118,7 +120,6 @@ def _straighten_distorted(nodes: NDArray[np.float64], tets10: NDArray[np.int64],
         a, b = ends[undo - edges.n_corner].T
         nodes[undo] = 0.5 * (nodes[a] + nodes[b])
         offset[undo] = 0.0
-        straightened += len(undo)
 
 
 def elevate(mesh: TetMesh, section: CrossSection) -> TetMesh:
