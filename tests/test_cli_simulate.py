@@ -105,3 +105,21 @@ def test_simulate_reports_each_load_step_on_stderr_unless_quiet(monkeypatch: pyt
     code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", "--pressure", "0,120,0", "--json",
                                "--quiet")
     assert code == 0 and err == ""
+
+
+def test_simulate_exports_the_deformed_mesh(tmp_path: Path) -> None:
+    import meshio  # noqa: PLC0415
+
+    target = tmp_path / "bent.vtu"
+    res = runner.invoke(app, ["simulate", "--mesh", "coarse", "--pressure", "0,0,60", "--json", "--quiet",
+                              "--export", str(target)])
+    assert res.exit_code == 0
+    data = json.loads(res.stdout)
+    assert data["export"] == str(target)
+    out = meshio.read(target)
+    rest = build_mesh(RobotGeometry(), "coarse")
+    u = out.point_data["displacement"]
+    np.testing.assert_allclose(out.points, rest.nodes + u, atol=1e-9)
+    tip = rest.tip_nodes()
+    np.testing.assert_allclose((rest.nodes + u)[tip].mean(axis=0), data["tip"], atol=1e-6)
+    assert np.all(u[rest.fixed] == 0.0)
