@@ -96,7 +96,8 @@ def run_preset(preset: str, modules: int, pressure: float, steps: int, pair: int
         res = model.solve(p)
         iterations.append(res.iterations)
         residuals.append(res.residual / res.tolerance)
-        print(f"  {preset}: {p[pair]:.0f} kPa, {res.iterations} iterations, {res.seconds:.1f} s", file=sys.stderr, flush=True)
+        print(f"  {preset}: {p[pair]:.0f} kPa, {res.iterations} iterations, {res.seconds:.1f} s, "
+              f"tip − rest {np.round(res.tip - rest_tip, 3).tolist()} mm", file=sys.stderr, flush=True)
     seconds = time.perf_counter() - t1
     tip = res.tip if iterations else rest_tip
     u = tip - rest_tip
