@@ -5,28 +5,18 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from softbot_cli.cli.main import app, main
+from cli_fixtures import run_main
+from softbot_cli.cli.main import app
 from softbot_cli.geometry import RobotGeometry
 from softbot_cli.mesh import PRESETS, build_mesh, load_mesh, tet_volumes
 
 runner = CliRunner()
-
-
-def _run_main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    """The real entry point (error mapping included): exit code, stdout, stderr."""
-    monkeypatch.setattr(sys, "argv", ["softbot", *args])
-    with pytest.raises(SystemExit) as e:
-        main()
-    out = capsys.readouterr()
-    code = e.value.code
-    return (0 if code is None else int(code)), out.out, out.err
 
 
 @pytest.mark.parametrize("modules", [1, 2])
@@ -78,7 +68,7 @@ def test_build_human_table_and_export(tmp_path: Path) -> None:
 def test_build_bad_input_exits_2_with_one_line(
     args: list[str], message: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    code, out, err = _run_main(monkeypatch, capsys, "build", *args, "--json")
+    code, out, err = run_main(monkeypatch, capsys, "build", *args, "--json")
     assert code == 2
     assert out == ""
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
@@ -89,7 +79,7 @@ def test_build_unreadable_file_exits_2_and_keeps_stdout_clean(
 ) -> None:
     bad = tmp_path / "bad.vtu"
     bad.write_text("not a mesh")
-    code, out, err = _run_main(monkeypatch, capsys, "build", "--mesh", str(bad), "--json")
+    code, out, err = run_main(monkeypatch, capsys, "build", "--mesh", str(bad), "--json")
     assert code == 2 and out == ""
     assert f"mesh file {bad}: cannot read" in err and err.count("\n") == 1
 
@@ -98,12 +88,12 @@ def test_build_export_to_missing_directory_exits_2(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     target = tmp_path / "no" / "such" / "dir" / "m.vtu"
-    code, out, err = _run_main(monkeypatch, capsys, "build", "--mesh", "coarse", "--export", str(target), "--json")
+    code, out, err = run_main(monkeypatch, capsys, "build", "--mesh", "coarse", "--export", str(target), "--json")
     assert code == 2 and out == "" and "does not exist" in err and err.count("\n") == 1
 
 
 def test_build_success_through_main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = _run_main(monkeypatch, capsys, "build", "--mesh", "coarse", "--json")
+    code, out, err = run_main(monkeypatch, capsys, "build", "--mesh", "coarse", "--json")
     assert code == 0 and err == ""
     assert json.loads(out)["tetrahedra"] == len(build_mesh(RobotGeometry(), "coarse").tets)
 
@@ -115,6 +105,6 @@ def test_build_quadratic_mesh_and_reduced_model_refusal(monkeypatch: pytest.Monk
     assert data["order"] == 2 and data["tetrahedra"] == len(linear.tets) and data["nodes"] > 6 * linear.n_nodes
     # curved walls: the solid loses the chambers' and lumen's circle segments and gains the outer wall's
     assert abs(data["volume_mm3"] / tet_volumes(linear.nodes, linear.tets).sum() - 1) < 0.03
-    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--model", "reduced", "--mesh", "coarse:order=2",
+    code, out, err = run_main(monkeypatch, capsys, "simulate", "--model", "reduced", "--mesh", "coarse:order=2",
                                "--pressure", "100,0,0", "--json")
     assert code == 2 and out == "" and "linear-tetrahedra mesh" in err and err.count("\n") == 1

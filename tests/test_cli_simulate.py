@@ -4,27 +4,19 @@ bad inputs of issue #2 (exit 2, one line on stderr, nothing on stdout, never a t
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from softbot_cli.cli.main import app, main
+from cli_fixtures import run_main
+from softbot_cli.cli.main import app
 from softbot_cli.fem.system import ForceSystem, MechanicsConfig
 from softbot_cli.geometry import RobotGeometry
 from softbot_cli.mesh import build_mesh
 
 runner = CliRunner()
-
-
-def _run_main(monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
-    monkeypatch.setattr(sys, "argv", ["softbot", *args])
-    with pytest.raises(SystemExit) as e:
-        main()
-    out = capsys.readouterr()
-    return (0 if e.value.code is None else int(e.value.code)), out.out, out.err
 
 
 @pytest.mark.parametrize("model", ["full", "reduced"])
@@ -81,7 +73,7 @@ def test_jacobians_flag_an_inverted_element() -> None:
 )
 def test_simulate_bad_input_exits_2_with_one_line(args: list[str], message: str, monkeypatch: pytest.MonkeyPatch,
                                                  capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", *args, "--json")
+    code, out, err = run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", *args, "--json")
     assert code == 2 and out == ""
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
 
@@ -90,19 +82,19 @@ def test_simulate_malformed_mesh_file_exits_2(tmp_path: Path, monkeypatch: pytes
                                               capsys: pytest.CaptureFixture[str]) -> None:
     bad = tmp_path / "robot.vtu"
     bad.write_text("<VTKFile> truncated")
-    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", str(bad), "--pressure", "10,0,0", "--json")
+    code, out, err = run_main(monkeypatch, capsys, "simulate", "--mesh", str(bad), "--pressure", "10,0,0", "--json")
     assert code == 2 and out == ""
     assert f"mesh file {bad}: cannot read" in err and err.count("\n") == 1
 
 
 def test_simulate_reports_each_load_step_on_stderr_unless_quiet(monkeypatch: pytest.MonkeyPatch,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
-    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", "--pressure", "0,120,0", "--json")
+    code, out, err = run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", "--pressure", "0,120,0", "--json")
     assert code == 0 and json.loads(out)["pressure_kpa"] == [0.0, 120.0, 0.0]
     lines = err.splitlines()
     assert [ln.split(":")[0] for ln in lines] == ["load step 1/3", "load step 2/3", "load step 3/3"]
     assert lines[-1].startswith("load step 3/3: 0, 120, 0 kPa, ")
-    code, out, err = _run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", "--pressure", "0,120,0", "--json",
+    code, out, err = run_main(monkeypatch, capsys, "simulate", "--mesh", "coarse", "--pressure", "0,120,0", "--json",
                                "--quiet")
     assert code == 0 and err == ""
 
