@@ -102,14 +102,15 @@ def _straighten_distorted(nodes: NDArray[np.float64], tets10: NDArray[np.int64],
     element's Jacobian stays above MIN_JACOBIAN_RATIO of its straight tet's (jacobian_ratio_bound):
     an arc midpoint can fold a small element next to a coarse circle (coarse: 6 segments per
     chamber circle; without this, 1404 of its 6930 tets have det J ≤ 0 somewhere). In place; each
-    round straightens the most curved mid node of every bad element (straight elements have
-    ratio 1, so it terminates)."""
+    round straightens the most curved mid node of every bad element and re-checks the elements
+    that share one of those nodes (straight elements have ratio 1, so it terminates)."""
     ends = edges.ends
     offset = np.zeros(len(nodes))  # how far each curved mid node sits from its chord's midpoint
     a, b = ends[curved - edges.n_corner].T
     offset[curved] = np.linalg.norm(nodes[curved] - 0.5 * (nodes[a] + nodes[b]), axis=1)
+    check = np.arange(len(tets10))
     while True:
-        bad = np.flatnonzero(jacobian_ratio_bound(nodes[tets10]) < MIN_JACOBIAN_RATIO)
+        bad = check[jacobian_ratio_bound(nodes[tets10[check]]) < MIN_JACOBIAN_RATIO]
         if len(bad) == 0:
             return
         mids = tets10[bad, 4:]
@@ -120,6 +121,7 @@ def _straighten_distorted(nodes: NDArray[np.float64], tets10: NDArray[np.int64],
         a, b = ends[undo - edges.n_corner].T
         nodes[undo] = 0.5 * (nodes[a] + nodes[b])
         offset[undo] = 0.0
+        check = np.flatnonzero(np.isin(tets10[:, 4:], undo).any(axis=1))
 
 
 def elevate(mesh: TetMesh, section: CrossSection) -> TetMesh:

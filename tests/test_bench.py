@@ -4,7 +4,6 @@ meshes), their JSON has every field, the numbers are consistent with each other,
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 import pytest
@@ -12,7 +11,8 @@ from typer.testing import CliRunner
 
 from softbot_cli import linsolve
 from softbot_cli.bench import PAPER_TABLE_II, fit_exponent, scenario
-from softbot_cli.cli.main import app, main
+from cli_fixtures import run_main
+from softbot_cli.cli.main import app
 
 runner = CliRunner()
 
@@ -116,9 +116,6 @@ def test_scenario_is_the_experiments_lead_in_then_laps() -> None:
     (["--mesh", "nonsense"], "nonsense"),
 ])
 def test_bad_input_exits_2_with_one_line(monkeypatch, capsys, args, message) -> None:
-    monkeypatch.setattr(sys, "argv", ["softbot", "bench", "--quiet", *args])
-    with pytest.raises(SystemExit) as e:
-        main()
-    err = capsys.readouterr().err
-    assert e.value.code == 2, err
+    code, _, err = run_main(monkeypatch, capsys, "bench", "--quiet", *args)
+    assert code == 2, err
     assert message in err and "Traceback" not in err

@@ -61,7 +61,6 @@ def _bernstein_jacobian_map() -> tuple[NDArray[np.float64], NDArray[np.float64]]
 
 
 _LATTICE_DN, _TO_BERNSTEIN = _bernstein_jacobian_map()
-_CORNER_DL = np.vstack([-np.ones(3), np.eye(3)])
 
 
 def jacobian_ratio_bound(X: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -70,7 +69,7 @@ def jacobian_ratio_bound(X: NDArray[np.float64]) -> NDArray[np.float64]:
     over the determinant of the straight tet on the corners. 1 for a straight element; > 0
     guarantees a one-to-one element map."""
     det = np.linalg.det(np.einsum("mai,qaj->mqij", X, _LATTICE_DN))
-    straight = np.linalg.det(np.einsum("mai,aj->mij", X[:, :4], _CORNER_DL))
+    straight = np.linalg.det(X[:, 1:4] - X[:, :1])  # det of the corner edge vectors = det J_straight
     return (det @ _TO_BERNSTEIN.T).min(axis=1) / straight
 
 

@@ -220,6 +220,7 @@ class ReceivedCommand:
     t: float  # s since emulator start
     line: str  # as received (without '\n')
     command: str  # 'P', 'X', ... ('' when unparseable)
+    seq: str  # the sequence-number field as received ('' when absent)
     values_kpa: tuple[float, ...] | None  # P: the values as sent (before any firmware clamp)
     reply: str
 
@@ -264,10 +265,9 @@ class BoardEmulator(_PtyDevice):
             out, last_seq = [], None
             for c in self.received:
                 if c.command == "P" and c.values_kpa is not None and c.reply.startswith("A "):
-                    seq = c.line.split()[1]
-                    if seq != last_seq:
+                    if c.seq != last_seq:
                         out.append((c.t, c.values_kpa))
-                    last_seq = seq
+                    last_seq = c.seq
             return out
 
     def _handle(self, line: bytes) -> bytes | None:
@@ -284,7 +284,8 @@ class BoardEmulator(_PtyDevice):
                     values = tuple(float(v) for v in parts[2:])
                 except ValueError:
                     values = None
-            self.received.append(ReceivedCommand(self.now(), text, parts[0] if reply else "", values,
+            self.received.append(ReceivedCommand(self.now(), text, parts[0] if reply else "",
+                                                 parts[1] if len(parts) > 1 else "", values,
                                                  reply.decode("ascii").rstrip("\n") if reply else ""))
             self._collect_events()
             return reply
