@@ -54,7 +54,7 @@ history:
 settings:
   against: full
   modules: 1
-  mesh: default
+  mesh: medium
   nodes: 7959
   tetrahedra: 35676
   frames: 11

@@ -58,7 +58,7 @@ history:
 settings:
   against: full
   modules: 2
-  mesh: default
+  mesh: medium
   nodes: 15567
   tetrahedra: 71352
   frames: 22

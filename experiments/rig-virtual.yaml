@@ -15,4 +15,4 @@ regulator_tau_s: 0.15           # first-order lag of the pressure regulators, s
 regulator_max_kpa: 400.0        # regulator range 0 … 400 kPa
 regulator_bits: 12              # command resolution
 tracker_noise_mm: 0.25          # Gaussian noise per axis, seeded by --seed
-mesh: default                   # mesh preset of the plant's FEM
+mesh: medium                    # mesh preset of the plant's FEM (the experiments' mesh)

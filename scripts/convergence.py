@@ -5,27 +5,28 @@ kPa (warm-started Newton; measured on coarse with the linear material a single 2
 rest also converges, in 29 iterations against 56 for the four steps, but the Neo-Hookean material
 does not converge in one step), linear (corotational) material, E = 100 kPa, ν = 0.45, fibers
 100 N/mm per segment (see Fibers below), gravity on,
-for the mesh presets coarse, default and fine. Prints a markdown table: nodes, tets, Newton
+for the mesh presets coarse, medium, default and fine. Prints a markdown table: nodes, tets, Newton
 iterations per load step, wall time, tip displacement and its relative difference from the finest
 preset run, ‖u − u_ref‖ / ‖u_ref‖ (u = tip − rest tip); also the small-load limit, the tip
 sensitivity to the pair's pressure at rest (the W_ea column of FullModel.linearization()), which
 separates the discretisation error from the large-deflection nonlinearity.
 
-    .venv/bin/python scripts/convergence.py [--presets coarse,default,fine] [--modules 1]
+    .venv/bin/python scripts/convergence.py [--presets coarse,medium,default,fine] [--modules 1]
         [--pressure 200] [--steps 4] [--pair 0] [--solver auto] [--fibers per-segment|per-length]
         [--linear-only] [--json FILE]
 
-A preset is a name (coarse, default, fine) or a custom resolution MAX_AREA:CIRCLE_SEGMENTS:DZ
-(mm², count, mm; min_angle 28°), e.g. 0.25:12:1.5 = default's section with fine's layers, or a
-preset spec of `softbot --mesh`, e.g. default:equal_area=1 (equal-area chamber polygons).
+A preset is a name (coarse, medium, default, fine) or a custom resolution MAX_AREA:CIRCLE_SEGMENTS:DZ
+(mm², count, mm; min_angle 28°), e.g. 0.25:12:1.5 = medium's section with default's layers, or a
+preset spec of `softbot --mesh`, e.g. medium:equal_area=1 (equal-area chamber polygons).
 `--linear-only` computes only the small-load column (one factorisation per mesh).
 
 Fibers. The model's fiber stiffness is per spring segment (100 N/mm). A chamber loop of n segments
 in layers dz apart then has the hoop line stiffness k_line = k · 2 sin(π/n) / dz (N/mm²: hoop
 tension per unit axial length per unit strain), which depends on the mesh: 20.0 N/mm² on coarse
-(n = 6, dz = 5 mm), 20.7 on default (12, 2.5 mm), 27.8 on fine (18, 1.25 mm). So with
+(n = 6, dz = 5 mm), 20.7 on medium (12, 2.5 mm), 27.8 on default (18, 1.25 mm), 48.6 on fine
+(18, 5/7 mm). So with
 `--fibers per-segment` (the model as it is) the presets differ in their fibers as well as in their
-discretisation. `--fibers per-length` instead gives every preset the default preset's k_line
+discretisation. `--fibers per-length` instead gives every preset the medium preset's k_line
 (k = k_line · dz / (2 sin(π/n)) per segment), which isolates the discretisation error.
 """
 
@@ -46,7 +47,7 @@ from softbot_cli.mesh import MeshPreset, build_mesh, get_preset, is_preset
 
 
 def parse_preset(name: str) -> str | MeshPreset:
-    if is_preset(name):  # a name or a spec such as default:equal_area=1
+    if is_preset(name):  # a name or a spec such as medium:equal_area=1
         return get_preset(name)
     area, segments, dz = name.split(":")
     return MeshPreset(max_area=float(area), min_angle=28.0, circle_segments=int(segments), dz=float(dz))
@@ -68,9 +69,9 @@ def line_stiffness(k_segment: float, n: int, dz: float) -> float:
 
 
 def per_length_fiber_stiffness(mesh, geom: RobotGeometry) -> float:
-    """Per-segment fiber stiffness (N/mm) that gives `mesh` the default preset's hoop line stiffness."""
+    """Per-segment fiber stiffness (N/mm) that gives `mesh` the medium preset's hoop line stiffness."""
     n, dz = fiber_loop(mesh)
-    k_line = line_stiffness(MechanicsConfig().fiber_stiffness_n_per_mm, *fiber_loop(build_mesh(geom, "default")))
+    k_line = line_stiffness(MechanicsConfig().fiber_stiffness_n_per_mm, *fiber_loop(build_mesh(geom, "medium")))
     return k_line * dz / (2 * np.sin(np.pi / n))
 
 
@@ -146,16 +147,16 @@ def presets(words: list[str]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", nargs="+", default=["coarse,default,fine"],
+    ap.add_argument("--presets", nargs="+", default=["coarse,medium,default,fine"],
                     help="presets, comma-separated or as separate words; a spec with '=' is one word "
-                         "(e.g. --presets coarse:order=2 default:dz=1.5,order=2)")
+                         "(e.g. --presets coarse:order=2 medium:dz=1.5,order=2)")
     ap.add_argument("--modules", type=int, default=1)
     ap.add_argument("--pressure", type=float, default=200.0, help="final pressure in kPa")
     ap.add_argument("--steps", type=int, default=4, help="equal load steps up to --pressure")
     ap.add_argument("--pair", type=int, default=0)
     ap.add_argument("--solver", default="auto", help="linear solver: auto, superlu, superlu-colamd, pardiso")
     ap.add_argument("--fibers", choices=("per-segment", "per-length"), default="per-segment",
-                    help="per-segment: 100 N/mm on every mesh (the model); per-length: default's hoop line stiffness")
+                    help="per-segment: 100 N/mm on every mesh (the model); per-length: medium's hoop line stiffness")
     ap.add_argument("--linear-only", action="store_true", help="only the small-load W_ea at rest")
     ap.add_argument("--json", default=None, help="also write the raw results to this file")
     args = ap.parse_args(argv)

@@ -8,7 +8,7 @@ stiffness replaced by FS-FEM's: every face gets a smoothing cell made of the two
 the boundary), with volume Σ V_e / 4 and the volume-weighted mean of their constant gradients, so a cell
 couples 5 nodes (4 on the boundary). Same nodes, loads, fibers and clamp: only the strain field differs.
 
-    .venv/bin/python scripts/smoothed-strain-probe.py [--presets coarse,default,fine]
+    .venv/bin/python scripts/smoothed-strain-probe.py [--presets coarse,medium,default]
 """
 
 from __future__ import annotations
@@ -78,7 +78,7 @@ def probe(preset: str) -> dict:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--presets", default="coarse,default,fine")
+    ap.add_argument("--presets", default="coarse,medium,default")
     rows = [probe(p) for p in ap.parse_args().presets.split(",")]
     print("| mesh | tets | FS cells | ‖W_ea‖ linear tets (mm/kPa) | ‖W_ea‖ FS-FEM (mm/kPa) | FS / linear |")
     print("|---|---:|---:|---:|---:|---:|")

@@ -32,6 +32,8 @@ from typing import Any
 
 import numpy as np
 
+from .mesh import EXPERIMENT_MESH
+
 # Table II of the paper (../shared/reference/paper-results.yaml, table_ii): mean of 4 runs (std).
 PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
     "one_module": {
@@ -49,8 +51,8 @@ PAPER_STEPS = 1000
 SCALING_MESHES: tuple[str, ...] = (
     "coarse",
     "coarse:max_area=0.7,circle_segments=8,dz=3.5",
-    "default",
-    "default:max_area=0.16,circle_segments=14,dz=2.2",
+    "medium",
+    "medium:max_area=0.16,circle_segments=14,dz=2.2",
 )
 
 Progress = Callable[[str], None]
@@ -121,7 +123,7 @@ def select_solver(model, candidates: list[str] | None = None, progress: Progress
                   superlu_mmd_max_dofs: int = 6000) -> tuple[str, dict[str, float | str]]:
     """Time one factorisation + solve of the model's own tangent (rest shape, 100 kPa in pair 0)
     with each sparse backend; return the fastest and the measurements (ms). SuperLU's MMD ordering
-    is only tried up to `superlu_mmd_max_dofs` free dofs (on the default mesh one factorisation
+    is only tried up to `superlu_mmd_max_dofs` free dofs (on the medium mesh one factorisation
     measured > 100 s, far behind the others)."""
     from . import linsolve
 
@@ -283,7 +285,7 @@ def _models(n_modules: int, mesh, solver: str, progress: Progress | None):
     return full, reduced, info, mech_full
 
 
-def bench(n_modules: int = 1, steps: int = 1000, mesh: str = "default", repeat: int = 1,
+def bench(n_modules: int = 1, steps: int = 1000, mesh: str = EXPERIMENT_MESH, repeat: int = 1,
           solver: str = "auto", progress: Progress | None = None, hyper: bool = False) -> dict[str, Any]:
     """Table II: both models on one mesh; every field of the JSON output. `hyper` adds the
     hyper-reduced model (reduced/hyper.py) as a third row — an addition, not the default."""

@@ -19,6 +19,7 @@ import yaml
 
 from . import __version__
 from .errors import ConvergenceError, UserError
+from .mesh import EXPERIMENT_MESH
 
 CALIBRATION_DIR = Path(__file__).resolve().parent.parent / "calibration"
 
@@ -117,6 +118,11 @@ def load_calibration(n_modules: int, path: str | Path | None = None) -> dict[str
     return data
 
 
+def calibration_mesh(n_modules: int) -> str:
+    """The mesh the committed calibration was made on (its E holds on that mesh only)."""
+    return str(((load_calibration(n_modules) or {}).get("settings") or {}).get("mesh", EXPERIMENT_MESH))
+
+
 def calibrated_young(n_modules: int, default: float = 100.0) -> tuple[float, str]:
     """(E kPa, source) for the controller's reduced model: the committed calibration if present."""
     data = load_calibration(n_modules)
@@ -169,7 +175,7 @@ def _reduced_tip_function(model, cases: dict[str, np.ndarray]) -> SensFunction:
     return f
 
 
-def calibrate_against_full(n_modules: int, mesh: str = "default", frame_spacing: float | None = None,
+def calibrate_against_full(n_modules: int, mesh: str = EXPERIMENT_MESH, frame_spacing: float | None = None,
                            young0: float = 100.0, tol: float = 1e-6,
                            progress: Callable[[str], None] | None = None) -> tuple[CalibrationResult, dict[str, Any]]:
     """Fit the reduced model's E to the full FEM (E = 100 kPa, fibers, linear) in the three tests."""
@@ -213,7 +219,7 @@ def _geometry(n_modules: int, frame_spacing: float | None):
     return RobotGeometry(n_modules=n_modules, frame_spacing=frame_spacing)
 
 
-def calibrate_against_log(path: str | Path, mesh: str = "default", young0: float | None = None,
+def calibrate_against_log(path: str | Path, mesh: str = EXPERIMENT_MESH, young0: float | None = None,
                           max_samples: int = 40, tol: float = 1e-6,
                           progress: Callable[[str], None] | None = None) -> tuple[CalibrationResult, dict[str, Any]]:
     """Fit the reduced model's E to the measured tip positions and applied pressures of a logged run.

@@ -157,11 +157,20 @@ PRESETS: dict[str, MeshPreset] = {
     # hexagon rings, the 0.18 mm gaps between slots and chamber walls) x 13 layers (the layer
     # planes include every beam frame, 5 mm apart), so dz does not matter below 5 mm here.
     "coarse": MeshPreset(max_area=2.0, min_angle=25.0, circle_segments=6, dz=5.0),
-    # ~36k tets per module
-    "default": MeshPreset(max_area=0.25, min_angle=28.0, circle_segments=12, dz=3.0),
-    # convergence check: ~2.5x default's section triangles and 2x its layers (~5x the tets)
-    "fine": MeshPreset(max_area=0.1, min_angle=28.0, circle_segments=18, dz=1.5),
+    # ~36k tets per module: the experiments' mesh (virtual rig, calibration, benchmarks), 11 % stiffer
+    # than `default` at 200 kPa (docs/convergence.md)
+    "medium": MeshPreset(max_area=0.25, min_angle=28.0, circle_segments=12, dz=3.0),
+    # ~180k tets per module: the full FEM's converged mesh (tip at 200 kPa in pair 0 within 2 % of fine)
+    "default": MeshPreset(max_area=0.1, min_angle=28.0, circle_segments=18, dz=1.5),
+    # convergence check: default's section, half its layer thickness (~1.7x the tets)
+    "fine": MeshPreset(max_area=0.1, min_angle=28.0, circle_segments=18, dz=0.75),
 }
+
+# The mesh of the experiment pipeline: the shipped calibrations (calibration/*.yaml), the virtual rig
+# (experiments/rig-virtual.yaml), sweeps and `softbot bench`. `default` is 5x the tets: every control
+# step of the full-FEM virtual rig and every reduced-model assembly would cost 5x, and every measured
+# result of the README is on this mesh.
+EXPERIMENT_MESH = "medium"
 
 
 def _flag(text: str) -> bool:

@@ -19,7 +19,7 @@ from typing import Any, Iterator
 import numpy as np
 
 from . import __version__
-from .calibrate import calibrated_young, load_calibration
+from .calibrate import calibrated_young, calibration_mesh, load_calibration
 from .config import to_dict
 from .errors import RuntimeFault, UserError
 from .experiments import ExperimentFile, Exp1Config, count_steps, experiment_to_dict, make_controller, targets
@@ -66,9 +66,7 @@ def controller_model(n_modules: int, mesh: str | None = None):
     from .reduced.model import ReducedModel
 
     E, source = calibrated_young(n_modules, FULL_YOUNG_KPA)
-    if mesh is None:
-        mesh = str(((load_calibration(n_modules) or {}).get("settings") or {}).get("mesh", "default"))
-    model = ReducedModel(resolve_mesh(n_modules, mesh), MechanicsConfig(material="linear", young_kpa=E))
+    model = ReducedModel(resolve_mesh(n_modules, mesh or calibration_mesh(n_modules)), MechanicsConfig(material="linear", young_kpa=E))
     return model, source
 
 

@@ -96,6 +96,7 @@ import yaml
 from .config import check, from_dict, load_yaml, to_dict
 from .errors import RuntimeFault, SoftbotError, UserError
 from .logs import MCAP_MAGIC
+from .mesh import EXPERIMENT_MESH
 
 STATUSES = ("ok", "failed", "interrupted", "pending")
 NAMESPACES = ("protocol", "controller", "plant", "base")
@@ -122,7 +123,7 @@ class SweepBase:
     loop: Literal["open", "closed"] | None = None
     trajectory: str | None = None
     laps: int | None = None
-    mesh: str = "default"
+    mesh: str = EXPERIMENT_MESH
     rig: str | None = None
 
     def __post_init__(self) -> None:

@@ -61,7 +61,7 @@ def test_build_human_table_and_export(tmp_path: Path) -> None:
     ("args", "message"),
     [
         (["--mesh", "nonexistent.vtu"], "mesh file nonexistent.vtu: not found"),
-        (["--mesh", "medium"], "unknown mesh preset 'medium'"),
+        (["--mesh", "medum"], "unknown mesh preset 'medum'"),
         (["--modules", "3", "--mesh", "coarse"], "--modules must be 1 or 2"),
     ],
 )

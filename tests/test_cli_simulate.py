@@ -38,6 +38,27 @@ def test_simulate_human_output_names_the_tip() -> None:
     assert "tip [mm]:" in res.stdout and "Newton:" in res.stdout and "warning" not in res.stdout
 
 
+@pytest.mark.parametrize(("model", "expected"), [("full", "default"), ("reduced", "the calibration's")])
+def test_simulate_default_mesh_is_default_for_full_and_the_calibrations_for_reduced(monkeypatch, model, expected):
+    import softbot_cli.calibrate as calibrate
+    import softbot_cli.mesh as mesh
+
+    asked: list[str] = []
+    resolve = mesh.resolve_mesh
+    monkeypatch.setattr(calibrate, "calibration_mesh", lambda n: "the calibration's")
+    monkeypatch.setattr(mesh, "resolve_mesh", lambda n, name, g=None: asked.append(name) or resolve(n, "coarse", g))
+    res = runner.invoke(app, ["simulate", "--model", model, "--pressure", "1,0,0", "--json"])
+    assert res.exit_code == 0, res.output
+    assert asked == [expected] and json.loads(res.stdout)["mesh"] == expected
+
+
+def test_calibration_mesh_is_the_committed_calibrations() -> None:
+    from softbot_cli.calibrate import calibration_mesh, load_calibration
+
+    for n in (1, 2):
+        assert calibration_mesh(n) == load_calibration(n)["settings"]["mesh"] == "medium"
+
+
 def test_jacobians_flag_an_inverted_element() -> None:
     mesh = build_mesh(RobotGeometry(), "coarse")
     system = ForceSystem(mesh, MechanicsConfig(), fibers=False)
@@ -64,7 +85,7 @@ def test_jacobians_flag_an_inverted_element() -> None:
         (["--pressure", "300,0,0"], "300 kPa is above the limit of 250 kPa"),
         (["--pressure", "120,0,0", "--max-pressure", "100"], "120 kPa is above the limit of 100 kPa"),
         (["--pressure", "10,0,0", "--mesh", "nonexistent.vtu"], "mesh file nonexistent.vtu: not found"),
-        (["--pressure", "10,0,0", "--mesh", "medium"], "unknown mesh preset 'medium'"),
+        (["--pressure", "10,0,0", "--mesh", "medum"], "unknown mesh preset 'medum'"),
         (["--pressure", "10,0,0", "--young", "-3"], "--young: must be a positive number of kPa"),
         (["--pressure", "10,0,0", "--frames", "5"], "--frames applies to --model reduced only"),
         (["--pressure", "10,0,0", "--export", "out.txt"], "--export: expected a .vtu file name"),

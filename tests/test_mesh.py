@@ -86,7 +86,7 @@ def test_enclosed_volume_of_a_cube_surface() -> None:
 # --- cross-section --------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("preset", ["coarse", "default"])
+@pytest.mark.parametrize("preset", ["coarse", "medium", "default"])
 def test_section_regions_areas_and_loops(preset: str) -> None:
     sec = build_section(G1, preset)
     area = sec.areas()
@@ -335,17 +335,21 @@ def test_fibers_follow_the_chamber_loops(which: str, request: pytest.FixtureRequ
 # --- presets, cache, speed ------------------------------------------------------------------
 
 
+def _section_and_layers(preset: str) -> tuple[int, int]:
+    return len(build_section(G1, preset).triangles), len(layer_planes(G1, PRESETS[preset].dz)) - 1
+
+
 def test_presets_are_ordered_and_coarse_is_small() -> None:
-    counts = {name: len(build_mesh(G1, name).tets) for name in ("coarse", "default")}
+    assert list(PRESETS) == ["coarse", "medium", "default", "fine"]
+    counts = {name: len(build_mesh(G1, name).tets) for name in ("coarse", "medium")}
     # brief: roughly 2k–6k; the 5 mm beam-frame planes (13 layers) put the floor near 7k
     assert 2000 <= counts["coarse"] <= 8000
-    assert 20000 <= counts["default"] <= 40000
-    fine = PRESETS["fine"]
-    default = PRESETS["default"]
-    # fine: 2–3x default's section triangles and 2–3x its layers
-    s_ratio = len(build_section(G1, fine).triangles) / len(build_section(G1, default).triangles)
-    l_ratio = (len(layer_planes(G1, fine.dz)) - 1) / (len(layer_planes(G1, default.dz)) - 1)
-    assert 2 <= s_ratio <= 3 and 2 <= l_ratio <= 3
+    assert 20000 <= counts["medium"] <= 40000
+    (s_m, l_m), (s_d, l_d), (s_f, l_f) = (_section_and_layers(p) for p in ("medium", "default", "fine"))
+    # default: 2–3x medium's section triangles and 2x its layers (~5x the tets, 36k -> 179k)
+    assert 2 <= s_d / s_m <= 3 and l_d == 2 * l_m
+    # fine: default's section, half its layer thickness (here 5/7 mm for 5/4: 1.75x the layers)
+    assert s_f == s_d and 1.7 <= l_f / l_d <= 2
     with pytest.raises(ConfigValueError):
         MeshPreset(max_area=-1, min_angle=20, circle_segments=8, dz=1)
 
@@ -361,7 +365,7 @@ def test_cache_returns_the_same_read_only_mesh(mesh1: M.TetMesh) -> None:
 
 
 def test_default_two_modules_is_fast() -> None:
-    preset = PRESETS["default"]
+    preset = PRESETS["default"]  # 358k tets
     t0 = time.perf_counter()
     M._section_cached.__wrapped__(G2, preset)  # uncached section and extrusion
     mesh = M._build_cached.__wrapped__(G2, preset)
@@ -371,8 +375,8 @@ def test_default_two_modules_is_fast() -> None:
 
 def test_resolve_mesh(mesh1: M.TetMesh, tmp_path: Path) -> None:
     assert resolve_mesh(1, "coarse") is mesh1
-    with pytest.raises(UserError, match="unknown mesh preset 'medium'"):
-        resolve_mesh(1, "medium")
+    with pytest.raises(UserError, match="unknown mesh preset 'medum'"):
+        resolve_mesh(1, "medum")
     with pytest.raises(UserError, match="not found"):
         resolve_mesh(1, str(tmp_path / "nope.vtu"))
     with pytest.raises(UserError, match="1 or 2"):

@@ -184,25 +184,25 @@ def test_jacobian_ratio_bound_of_straight_distorted_and_folded_elements():
 
 
 def test_second_order_mesh_has_curved_exact_cavities_and_ringed_walls():
-    default2 = build_mesh(RobotGeometry(n_modules=1), "default:order=2")
-    g = default2.geometry
+    medium2 = build_mesh(RobotGeometry(n_modules=1), "medium:order=2")
+    g = medium2.geometry
     z0, z1 = g.chamber_z_range(0)
     exact = np.pi * (g.chamber_inner_diameter / 2) ** 2 * (z1 - z0)
-    linear = build_mesh(g, "default")
-    for c2, c1 in zip(default2.cavities, linear.cavities):
+    linear = build_mesh(g, "medium")
+    for c2, c1 in zip(medium2.cavities, linear.cavities):
         assert c2.triangles.shape[1] == 6
-        assert abs(volume(default2.nodes[c2.triangles]) / exact - 1) < 5e-4  # inscribed 12-gons: −4.5 %
+        assert abs(volume(medium2.nodes[c2.triangles]) / exact - 1) < 5e-4  # inscribed 12-gons: −4.5 %
         assert volume(linear.nodes[c1.triangles]) / exact < 0.96
-        wall = np.unique(c2.triangles[np.ptp(default2.nodes[c2.triangles[:, :3], 2], axis=1) > 1e-9])
-        assert np.isin(wall, default2.fibers).all()  # every node of the cavity wall is on a fiber ring
+        wall = np.unique(c2.triangles[np.ptp(medium2.nodes[c2.triangles[:, :3], 2], axis=1) > 1e-9])
+        assert np.isin(wall, medium2.fibers).all()  # every node of the cavity wall is on a fiber ring
     # every mid node of the chamber loops lies on the circle: none had to be straightened
     c = chamber_centres(g)[0]
-    t = default2.cavities[0].triangles
-    mids = default2.nodes[t[:, 3:]].reshape(-1, 3)
+    t = medium2.cavities[0].triangles
+    mids = medium2.nodes[t[:, 3:]].reshape(-1, 3)
     r = np.hypot(mids[:, 0] - c[0], mids[:, 1] - c[1])
     on = np.abs(r - g.chamber_inner_diameter / 2) < 1e-9
     assert on.sum() > len(mids) / 3  # the horizontal and slanted wall edges (vertical ones too: same x-y)
-    assert jacobian_ratio_bound(default2.nodes[default2.tets]).min() >= MIN_JACOBIAN_RATIO
+    assert jacobian_ratio_bound(medium2.nodes[medium2.tets]).min() >= MIN_JACOBIAN_RATIO
 
 
 def test_arcs_that_would_fold_elements_are_straightened(robot2):

@@ -8,6 +8,7 @@ from typing import Annotated
 
 import typer
 
+from ..mesh import EXPERIMENT_MESH
 from .common import emit
 
 
@@ -16,7 +17,7 @@ def register(app: typer.Typer) -> None:
     def bench(
         modules: Annotated[int, typer.Option("--modules", help="1 or 2 modules (C40 / C80).")] = 1,
         steps: Annotated[int | None, typer.Option("--steps", help="Control steps of 0.1 s (default 1000; --scaling: 100).")] = None,
-        mesh: Annotated[str, typer.Option("--mesh", help="Preset (coarse, default, fine), preset spec or mesh file.")] = "default",
+        mesh: Annotated[str, typer.Option("--mesh", help="Preset (coarse, medium, default, fine), preset spec or mesh file (default: medium, the experiments' mesh).")] = EXPERIMENT_MESH,
         repeat: Annotated[int, typer.Option("--repeat", help="Runs of each model (mean ± std over runs).")] = 1,
         scaling: Annotated[bool, typer.Option("--scaling", help="Both models over several meshes; fitted cost exponents and a plot.")] = False,
         scaling_mesh: Annotated[list[str] | None, typer.Option("--scaling-mesh", help="A mesh of the scaling study (repeatable; default: 4 meshes, ~10x in elements).")] = None,

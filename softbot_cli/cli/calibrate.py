@@ -7,6 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
+from ..mesh import EXPERIMENT_MESH
 from .common import emit
 
 
@@ -16,7 +17,7 @@ def register(app: typer.Typer) -> None:
         modules: Annotated[int, typer.Option("--modules", min=1, max=2, help="1 or 2 modules (ignored with a log: read from it).")] = 1,
         against: Annotated[str, typer.Option("--against", help="'full' (the full FEM, E = 100 kPa) or a run log LOG.mcap.")] = "full",
         out: Annotated[Optional[Path], typer.Option("--out", help="Calibration file to write (default calibration/reduced-<n>module.yaml when --against full).")] = None,
-        mesh: Annotated[str, typer.Option("--mesh", help="Mesh preset or file.")] = "default",
+        mesh: Annotated[str, typer.Option("--mesh", help="Mesh preset or file (default: medium, the experiments' mesh).")] = EXPERIMENT_MESH,
         frames: Annotated[Optional[float], typer.Option("--frames", help="Frame spacing of the reduced model, mm (default 5).")] = None,
         young0: Annotated[Optional[float], typer.Option("--young0", help="Starting E, kPa.")] = None,
         tol: Annotated[float, typer.Option("--tol", help="Stop when the relative change of E is below this.")] = 1e-6,

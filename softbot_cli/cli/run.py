@@ -38,7 +38,7 @@ def register(app: typer.Typer) -> None:
         seed: Annotated[int, typer.Option("--seed", help="Seed of the tracker noise.")] = 0,
         out: Annotated[Optional[Path], typer.Option("--out", help="Log file (default: a new file in logs/).")] = None,
         force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
-        mesh: Annotated[Optional[str], typer.Option("--mesh", help="Mesh of the simulated plant (default: the rig file's, 'default').")] = None,
+        mesh: Annotated[Optional[str], typer.Option("--mesh", help="Mesh of the simulated plant (default: the rig file's, 'medium').")] = None,
         model_mesh: Annotated[Optional[str], typer.Option("--model-mesh", help="Mesh of the controller's reduced model (default: the mesh of its calibration).")] = None,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,

@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         model: Annotated[Model, typer.Option("--model", help="full FEM or beam-reduced FEM.")] = Model.full,
         young: Annotated[Optional[float], typer.Option("--young", help="Young's modulus, kPa (full: 100; reduced: calibration).")] = None,
         material: Annotated[Material, typer.Option("--material")] = Material.linear,
-        mesh: Annotated[str, typer.Option("--mesh", help="Preset (coarse, default, fine) or mesh file.")] = "default",
+        mesh: Annotated[Optional[str], typer.Option("--mesh", help="Preset (coarse, medium, default, fine), preset spec or mesh file (default: 'default' for the full model, the calibration's mesh for the reduced one).")] = None,
         frames: Annotated[Optional[float], typer.Option("--frames", help="Reduced model: frame spacing, mm (default 5).")] = None,
         no_gravity: Annotated[bool, typer.Option("--no-gravity", help="Switch gravity off.")] = False,
         max_pressure: Annotated[float, typer.Option("--max-pressure", help="Pressure limit, kPa.")] = 250.0,
@@ -42,6 +42,7 @@ def register(app: typer.Typer) -> None:
         quiet: Annotated[bool, typer.Option("--quiet", help="No progress lines (one per load step) on stderr.")] = False,
     ) -> None:
         """Solve the static equilibrium for the given chamber pressures and print the tip."""
+        from ..calibrate import calibration_mesh
         from ..mesh import export_vtu, resolve_mesh
         from ..models import make_model, mechanics_for, solve_ramped
         from .. import linsolve
@@ -63,6 +64,8 @@ def register(app: typer.Typer) -> None:
 
         # the mesh gets a layer plane at every beam frame (so the reduced model's J has full rank)
         geom = RobotGeometry(n_modules=modules) if frames is None else RobotGeometry(n_modules=modules, frame_spacing=frames)
+        if mesh is None:
+            mesh = "default" if model is Model.full else calibration_mesh(modules)
         m = resolve_mesh(modules, mesh, geom)
         mech, source = mechanics_for(model.value, modules, young, material.value, not no_gravity)
         sim = make_model(model.value, m, mech, frame_spacing=frames, solver=solver_name)

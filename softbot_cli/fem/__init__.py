@@ -9,6 +9,6 @@ import os as _os
 
 # OpenMP threads (numba's kernels, MKL's PARDISO) sleep instead of spinning when idle: on a
 # loaded 2-core machine spinning made a 2-thread reduced step ~3x slower than one thread
-# (measured 10 vs 20 steps/s, default mesh); with passive waiting 2 threads are no slower.
+# (measured 10 vs 20 steps/s, the medium mesh); with passive waiting 2 threads are no slower.
 # Set before any OpenMP runtime starts; an explicit user setting wins.
 _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")

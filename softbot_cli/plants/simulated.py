@@ -21,6 +21,7 @@ from numpy.typing import NDArray
 
 from ..config import check, to_dict
 from ..fem.system import MechanicsConfig
+from ..mesh import EXPERIMENT_MESH
 from .base import Measurement
 
 
@@ -39,7 +40,7 @@ class VirtualRigConfig:
     regulator_max_kpa: float = 400.0
     regulator_bits: int = 12
     tracker_noise_mm: float = 0.25
-    mesh: str = "default"
+    mesh: str = EXPERIMENT_MESH
 
     def __post_init__(self) -> None:
         check(self.young_kpa is None or self.young_kpa > 0, "young_kpa", "must be > 0")
