@@ -160,7 +160,7 @@ PRESETS: dict[str, MeshPreset] = {
     # ~36k tets per module: the experiments' mesh (virtual rig, calibration, benchmarks), 11 % stiffer
     # than `default` at 200 kPa (docs/convergence.md)
     "medium": MeshPreset(max_area=0.25, min_angle=28.0, circle_segments=12, dz=3.0),
-    # ~180k tets per module: the full FEM's converged mesh (tip at 200 kPa in pair 0 within 2 % of fine)
+    # ~180k tets per module: the full FEM's mesh (tip at 200 kPa in pair 0 within 2 % of fine: 1.73 %)
     "default": MeshPreset(max_area=0.1, min_angle=28.0, circle_segments=18, dz=1.5),
     # convergence check: default's section, half its layer thickness (~1.7x the tets)
     "fine": MeshPreset(max_area=0.1, min_angle=28.0, circle_segments=18, dz=0.75),

@@ -69,7 +69,7 @@ def test_element_kernels_match_the_numpy_reference(material):
     f = np.zeros_like(f_ref)
     K = np.zeros_like(K_ref)
     mu, lam = lame(E, NU)
-    assert kernels.tet_forces_tangents(code, x, tets, rest.grad, rest.volume, mu, lam, f, K, True) == 0
+    assert kernels.tet_forces_tangents(code, kernels.readonly(x), kernels.readonly(tets), rest.grad, rest.volume, mu, lam, f, K, True) == 0
     assert rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
 
 
@@ -83,7 +83,7 @@ def test_corotational_kernel_handles_inverted_elements_like_the_reference():
     f = np.zeros_like(f_ref)
     K = np.zeros_like(K_ref)
     mu, lam = lame(E, NU)
-    kernels.tet_forces_tangents(kernels.MATERIAL_COROTATIONAL, x, tets, rest.grad, rest.volume, mu, lam, f, K, True)
+    kernels.tet_forces_tangents(kernels.MATERIAL_COROTATIONAL, kernels.readonly(x), kernels.readonly(tets), rest.grad, rest.volume, mu, lam, f, K, True)
     assert rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
 
 
@@ -95,7 +95,7 @@ def test_neohookean_kernel_reports_inverted_elements():
     f = np.zeros((len(tets), 4, 3))
     K = np.zeros((len(tets), 12, 12))
     mu, lam = lame(E, NU)
-    assert kernels.tet_forces_tangents(kernels.MATERIAL_NEOHOOKEAN, x, tets, rest.grad, rest.volume, mu, lam,
+    assert kernels.tet_forces_tangents(kernels.MATERIAL_NEOHOOKEAN, kernels.readonly(x), kernels.readonly(tets), rest.grad, rest.volume, mu, lam,
                                        f, K, True) == len(tets)
 
 

@@ -113,7 +113,7 @@ def test_compiled_tet10_kernel_equals_reference(code):
     f_ref, K_ref = cls(rest, E, NU).force(x[tets10])
     f, K = np.zeros((len(tets10), 10, 3)), np.zeros((len(tets10), 30, 30))
     mu, lam = lame(E, NU)
-    assert kernels.tet_forces_tangents(code, x, tets10, rest.grad, rest.volume, mu, lam, f, K, True) == 0
+    assert kernels.tet_forces_tangents(code, kernels.readonly(x), kernels.readonly(tets10), rest.grad, rest.volume, mu, lam, f, K, True) == 0
     np.testing.assert_allclose(f, f_ref, atol=1e-11 * np.abs(f_ref).max())
     np.testing.assert_allclose(K, K_ref, atol=1e-11 * np.abs(K_ref).max())
 

@@ -109,8 +109,8 @@ class CompiledAssembly:
         from .tet import lame
 
         mu, lam = lame(mat.young, sysm.config.poisson)
-        xc = np.ascontiguousarray(x, dtype=np.float64)
-        bad = kn.tet_assemble(code, xc, self.tets, sysm.rest.grad, sysm.rest.volume, mu, lam, self.chunk_ptr,
+        xc = kn.readonly(np.asarray(x, dtype=np.float64))
+        bad = kn.tet_assemble(code, xc, kn.readonly(self.tets), sysm.rest.grad, sysm.rest.volume, mu, lam, self.chunk_ptr,
                               self.chunk_elems, self.boundary, self.dofs[0], self.scatter[0], g, data, with_tangent)
         if bad:
             from ..errors import ConvergenceError

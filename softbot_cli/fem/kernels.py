@@ -36,6 +36,16 @@ MATERIAL_NEOHOOKEAN = 1
 FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 
 
+def readonly(a: np.ndarray) -> np.ndarray:
+    """A read-only, C-contiguous view of `a` (no copy when `a` is contiguous). numba compiles a kernel
+    once per argument type, and a writable and a read-only array are different types: the cached
+    meshes are read-only, Newton iterates are not, and each extra specialisation of the assembly
+    kernels costs about a minute of compiling on a cold cache. Kernel inputs go through this."""
+    view = np.ascontiguousarray(a).view()
+    view.flags.writeable = False
+    return view
+
+
 # --- 3×3 helpers (scratch arrays passed in: no allocation inside element loops) ------------------
 
 

@@ -75,11 +75,15 @@ class _ElementSet:
     volume: NDArray[np.float64]  # (E,) rest volume × weight
     tables: tuple  # (loc, nloc, gid, pair) of projection.RigidGroups
 
+    def __post_init__(self) -> None:
+        # read-only views: the full set and a hyper-reduced subset share one compiled kernel
+        for name in ("tets", "grad", "volume"):
+            object.__setattr__(self, name, kernels.readonly(getattr(self, name)))
+        object.__setattr__(self, "tables", tuple(kernels.readonly(t) for t in self.tables))
+
     def subset(self, index: NDArray[np.int64], weights: NDArray[np.float64]) -> _ElementSet:
-        loc, nloc, gid, pair = self.tables
-        return _ElementSet(np.ascontiguousarray(self.tets[index]), np.ascontiguousarray(self.grad[index]),
-                           np.ascontiguousarray(self.volume[index] * weights),
-                           tuple(np.ascontiguousarray(t[index]) for t in (loc, nloc, gid, pair)))
+        return _ElementSet(self.tets[index], self.grad[index], self.volume[index] * weights,
+                           tuple(t[index] for t in self.tables))
 
 
 @dataclass
@@ -118,7 +122,7 @@ class ReducedModel:
         rest = self.system.rest
         # the elements the element passes run over (all of them; a hyper-reduced model keeps a
         # weighted subset): connectivity, rest gradients, (weighted) volumes, group tables
-        self._elements = _ElementSet(np.ascontiguousarray(mesh.tets, dtype=np.int64), rest.grad, rest.volume,
+        self._elements = _ElementSet(mesh.tets.astype(np.int64, copy=False), rest.grad, rest.volume,
                                      self.groups.tet_tables)
         self._tris = np.ascontiguousarray(self.system.triangles, dtype=np.int64)
         self._tri_pair = np.ascontiguousarray(self.system.tri_pair, dtype=np.int64)
