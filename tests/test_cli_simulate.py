@@ -52,11 +52,20 @@ def test_simulate_default_mesh_is_default_for_full_and_the_calibrations_for_redu
     assert asked == [expected] and json.loads(res.stdout)["mesh"] == expected
 
 
-def test_calibration_mesh_is_the_committed_calibrations() -> None:
-    from softbot_cli.calibrate import calibration_mesh, load_calibration
+def test_the_experiment_pipeline_runs_on_the_medium_mesh() -> None:
+    import inspect
 
+    from softbot_cli.bench import bench
+    from softbot_cli.calibrate import calibrate_against_full, calibration_mesh, load_calibration
+    from softbot_cli.mesh import EXPERIMENT_MESH
+    from softbot_cli.plants import virtual_rig_config
+
+    assert EXPERIMENT_MESH == "medium" and virtual_rig_config().mesh == "medium"  # experiments/rig-virtual.yaml
     for n in (1, 2):
         assert calibration_mesh(n) == load_calibration(n)["settings"]["mesh"] == "medium"
+        assert load_calibration(n)["settings"]["tetrahedra"] == n * 35676  # what medium builds
+    for f in (bench, calibrate_against_full):
+        assert inspect.signature(f).parameters["mesh"].default == "medium"
 
 
 def test_jacobians_flag_an_inverted_element() -> None:
