@@ -2,10 +2,10 @@
 # The paper's Experiments 1-3, open and closed loop, on a simulated rig; then one report.
 # Usage: scripts/campaign.sh [PLANT] [LAPS] [PLANT_MESH] [OUT_DIR]
 #   PLANT: virtual (full FEM robot, default) or reduced; LAPS: laps per trajectory / repetitions of
-#   the exp1 table (default: the protocol's 10); PLANT_MESH: mesh preset of the plant (default: default).
+#   the exp1 table (default: the protocol's 10); PLANT_MESH: mesh preset of the plant (default: medium, the experiments' mesh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-plant=${1:-virtual}; laps=${2:-}; mesh=${3:-default}; out=${4:-logs/campaign-$plant}
+plant=${1:-virtual}; laps=${2:-}; mesh=${3:-medium}; out=${4:-logs/campaign-$plant}
 mkdir -p "$out"
 lapflag=(); [ -n "$laps" ] && lapflag=(--laps "$laps")
 for exp in exp1 exp2 exp3; do
