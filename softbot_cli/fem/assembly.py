@@ -91,7 +91,7 @@ class CompiledAssembly:
         import numba
 
         tets = assembler.conns[0]
-        self.tets = np.ascontiguousarray(tets, dtype=np.int64)
+        self.tets = kernels.readonly(tets.astype(np.int64, copy=False))
         zc = system.mesh.nodes[self.tets, 2].mean(axis=1)
         self.chunk_ptr, self.chunk_elems, self.boundary = kernels.partition_chunks(
             self.tets, zc, max(1, numba.config.NUMBA_NUM_THREADS), assembler.n_dofs // 3)
@@ -110,7 +110,7 @@ class CompiledAssembly:
 
         mu, lam = lame(mat.young, sysm.config.poisson)
         xc = kn.readonly(np.asarray(x, dtype=np.float64))
-        bad = kn.tet_assemble(code, xc, kn.readonly(self.tets), sysm.rest.grad, sysm.rest.volume, mu, lam, self.chunk_ptr,
+        bad = kn.tet_assemble(code, xc, self.tets, sysm.rest.grad, sysm.rest.volume, mu, lam, self.chunk_ptr,
                               self.chunk_elems, self.boundary, self.dofs[0], self.scatter[0], g, data, with_tangent)
         if bad:
             from ..errors import ConvergenceError
