@@ -434,6 +434,12 @@ class RunSpec:
     log: str  # where the log goes (absolute), or its file name when ship_log
     ship_log: bool = False  # write the log in a temporary folder and return its bytes
     command: tuple[str, ...] = ()  # recorded in the log's /meta
+    # a job of `softbot run` (campaigns/parallel.py) rather than a sweep run: the controller model
+    # is resolved by run_experiment from `mesh` and `calibration` as `softbot run` does (its /meta
+    # names the calibration), and an existing log is overwritten only with `force`
+    standalone: bool = False
+    calibration: str | None = None
+    force: bool = True
 
     @property
     def hash(self) -> str:
@@ -604,15 +610,16 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             log = Path(tmp.name) / log.name
         n_modules = exp.protocol.modules
         plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig)  # type: ignore[arg-type]
-        model = _controller_model(n_modules, spec.mesh, spec.young_kpa)
+        model = None if spec.standalone else _controller_model(n_modules, spec.mesh, spec.young_kpa)
         opts = RunOptions(
             loop=spec.loop or exp.controller.loop,
             trajectory=spec.trajectory,
             laps=spec.laps,
             seed=spec.seed,
             out=log,
-            force=True,
+            force=spec.force,
             mesh=spec.mesh,
+            calibration=spec.calibration,
             progress=False,
             command=list(spec.command),
         )

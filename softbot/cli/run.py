@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import sys
-from dataclasses import asdict
 from enum import Enum
 from pathlib import Path
 from typing import Annotated, Optional
@@ -77,14 +76,21 @@ def register(app: typer.Typer) -> None:
                 "--model-mesh", help="Mesh of the controller's reduced model (default: the mesh of its calibration)."
             ),
         ] = None,
+        jobs: Annotated[
+            Optional[int],
+            typer.Option(
+                "--jobs",
+                help="Trajectories run at the same time, one process and one log each (default: the number of cores; 1: one process, one log).",
+            ),
+        ] = None,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
         """Run an experiment; write an MCAP log; print the error summary."""
-        from softbot.errors import UserError
+        from softbot.campaigns import parallel
+        from softbot.errors import RuntimeFault, UserError
         from softbot.experiment.protocol import load_experiment
-        from softbot.experiment.runner import RunOptions, run_experiment
-        from softbot.plants import make_plant
+        from softbot.experiment.runner import RunOptions
 
         exp = load_experiment(config if config is not None else experiment.value, experiment.value)
         if laps is not None and laps < 1:
@@ -94,8 +100,6 @@ def register(app: typer.Typer) -> None:
         if out is not None and out.exists() and not force:
             raise UserError(f"--out: {out} exists (use --force to overwrite)")
         loop = exp.controller.loop if closed_loop is None else ("closed" if closed_loop else "open")
-        n_modules = exp.protocol.modules
-        p = make_plant(plant.value, n_modules, seed, rig, mesh=mesh)
         opts = RunOptions(
             loop=loop,
             trajectory=trajectory,
@@ -107,9 +111,13 @@ def register(app: typer.Typer) -> None:
             calibration=calibration,
             progress=not no_progress and not as_json,
         )
-        summary = run_experiment(exp, p, opts)
-        emit(asdict(summary), as_json, _human)
-        if summary.interrupted:
+        say = None if no_progress or as_json else parallel.stderr_say
+        n_jobs = parallel.default_jobs() if jobs is None else jobs
+        summary = parallel.run(exp, plant.value, opts, rig, mesh, n_jobs, say)
+        emit(summary, as_json, _human)
+        if summary.get("fault"):
+            raise RuntimeFault(f"failed: {summary['fault']} (the other trajectories' logs are complete)")
+        if summary["interrupted"]:
             sys.exit(130)
 
 
@@ -132,5 +140,9 @@ def _human(s: dict) -> str:
         )
     if s["unreachable_steps"]:
         lines.append(f"{s['unreachable_steps']} steps flagged unreachable by the QP (see /events)")
-    lines.append(f"log: {s['log']}")
+    for job in s.get("jobs", []):
+        failed = f" ({job['error']})" if job["error"] else ""
+        lines.append(f"{job['trajectory']}: {job['status']}{failed}, log: {job['log']}")
+    if s["log"] is not None:
+        lines.append(f"log: {s['log']}")
     return "\n".join(lines)

@@ -1,0 +1,89 @@
+"""`softbot run --jobs N`: independent trajectories as parallel jobs on the sweeps' process pool,
+one log per trajectory, one summary; a failed job is named and the others' logs stay intact."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from softbot.logs.mcap import read_log
+from softbot.resources import data_dir
+
+pytestmark = pytest.mark.slow
+
+COMMON = ("--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--no-progress")
+
+
+@pytest.fixture
+def tiny_exp2(tmp_path: Path) -> Path:
+    """Exp 2 with three short trajectories (3 lead-in steps + one lap of 6)."""
+    cfg = yaml.safe_load((data_dir("experiments") / "exp2.yaml").read_text())
+    cfg["protocol"]["lead_in_steps"] = 3
+    cfg["protocol"]["laps"] = 1
+    cfg["protocol"]["trajectories"] = cfg["protocol"]["trajectories"][:3]
+    for t in cfg["protocol"]["trajectories"]:
+        t["steps_per_lap"] = 6
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(cfg))
+    return path
+
+
+def test_trajectories_run_as_jobs_with_one_log_each(run_main, tmp_path, tiny_exp2):
+    out = tmp_path / "run.mcap"
+    code, stdout, _ = run_main(
+        "run", "exp2", "--config", str(tiny_exp2), "--out", str(out), "--jobs", "2", "--json", *COMMON
+    )
+    assert code == 0
+    s = json.loads(stdout)
+    names = ["C30", "C40", "R20"]
+    assert sorted(s["trajectories"]) == names and s["steps"] == 3 * 9
+    assert [j["status"] for j in s["jobs"]] == ["ok"] * 3
+    for name in names:
+        path = tmp_path / f"run-{name}.mcap"
+        assert s["logs"][name] == str(path)
+        log = read_log(path)
+        assert not log.truncated and log.meta["trajectory"] == name
+        assert log.messages["/events"][-1]["event"] == "experiment_end"
+    assert not out.exists()
+    # a job is exactly `softbot run … --trajectory T` (same seed, same plant and controller)
+    code, stdout, _ = run_main(
+        "run",
+        "exp2",
+        "--config",
+        str(tiny_exp2),
+        "--trajectory",
+        "C40",
+        "--out",
+        str(tmp_path / "one.mcap"),
+        "--json",
+        *COMMON,
+    )
+    assert code == 0
+    one = json.loads(stdout)["trajectories"]["C40"]
+    assert one["median_mm"] == pytest.approx(s["trajectories"]["C40"]["median_mm"], abs=1e-6)
+
+
+def test_a_failed_job_is_named_and_the_other_logs_are_intact(run_main, tmp_path, tiny_exp2):
+    (tmp_path / "run-C40.mcap").mkdir()  # the C40 job cannot write its log
+    code, stdout, stderr = run_main(
+        "run", "exp2", "--config", str(tiny_exp2), "--out", str(tmp_path / "run.mcap"), "--force", *COMMON
+    )
+    assert code == 1
+    assert "C40" in stderr.strip().splitlines()[-1] and "Traceback" not in stderr
+    assert "C40: failed" in stdout and "C30: ok" in stdout and "R20: ok" in stdout
+    for name in ("C30", "R20"):
+        log = read_log(tmp_path / f"run-{name}.mcap")
+        assert not log.truncated and log.messages["/events"][-1]["event"] == "experiment_end"
+
+
+def test_existing_job_logs_are_refused_without_force(run_main, tmp_path, tiny_exp2):
+    taken = tmp_path / "run-R20.mcap"
+    taken.write_bytes(b"keep")
+    code, _, stderr = run_main("run", "exp2", "--config", str(tiny_exp2), "--out", str(tmp_path / "run.mcap"), *COMMON)
+    assert code == 2 and "run-R20.mcap" in stderr and len(stderr.strip().splitlines()) == 1
+    assert taken.read_bytes() == b"keep"
+    code, _, stderr = run_main("run", "exp2", "--config", str(tiny_exp2), "--jobs", "0", *COMMON)
+    assert code == 2 and "--jobs" in stderr
