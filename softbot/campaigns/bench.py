@@ -557,3 +557,94 @@ def plot_scaling(result: dict[str, Any], path: str | Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+# --- the virtual rig's plant step -------------------------------------------------------------------
+
+
+def plant_bench(
+    n_modules: int = 1,
+    laps: int = 1,
+    mesh: str = EXPERIMENT_MESH,
+    reference: bool = True,
+    progress: Progress | None = None,
+    seed: int = 0,
+) -> dict[str, Any]:
+    """A short closed-loop run on the full-FEM virtual rig (exp2 C40; two modules exp3 C80): the
+    plant's step time per control step from the log's /solver step_ms.plant (median, p90, max),
+    its Newton iterations and factorisations. With `reference`, the run's applied pressures are
+    solved again by plain Newton (FullModel.solve_reference: a fresh factorisation at every
+    iteration) and the largest tip difference to the run's noiseless tips is reported."""
+    import tempfile
+
+    from softbot.experiment.protocol import load_experiment
+    from softbot.experiment.runner import RunOptions, run_experiment
+    from softbot.logs.mcap import read_log
+    from softbot.plants.simulated import SimulatedPlant
+
+    t_start = time.perf_counter()
+    machine_before = machine_info()
+    exp = load_experiment("exp2" if n_modules == 1 else "exp3")
+    traj = "C40" if n_modules == 1 else "C80"
+    plant = SimulatedPlant("virtual", n_modules, seed, mesh=mesh)
+    with tempfile.TemporaryDirectory(prefix="softbot-bench-") as tmp:
+        path = Path(tmp) / "plant.mcap"
+        opts = RunOptions(
+            loop="closed", trajectory=traj, laps=laps, seed=seed, out=path, force=True, progress=progress is not None
+        )
+        if progress:
+            progress(f"closed-loop {traj} on the virtual rig ({mesh}), {laps} lap(s)")
+        summary = run_experiment(exp, plant, opts)
+        log = read_log(path)
+    solver = log.messages["/solver"]
+    n = len(solver)
+    plant_ms = np.array([m["step_ms"]["plant"] for m in solver])
+    iterations = np.array([m.get("plant_newton_iterations", 0) for m in solver])
+    applied = np.array([m["kpa"] for m in log.messages["/pressure/applied"][:n]])
+    truth = log.positions["/truth"].xyz[:n]
+    model = plant.model
+    out: dict[str, Any] = {
+        "benchmark": "plant",
+        "modules": n_modules,
+        "scenario": {"experiment": exp.experiment, "trajectory": traj, "loop": "closed", "laps": laps, "steps": n},
+        "mesh": {"spec": mesh, "nodes": int(plant.mesh.n_nodes), "tetrahedra": len(plant.mesh.tets)},
+        "full_dofs": int(model.assembler.n_free),
+        "material": model.config.material,
+        "rtol": model.config.rtol,
+        "solver": model.solver,
+        "plant_step_ms": {
+            "median": float(np.median(plant_ms)),
+            "p90": float(np.percentile(plant_ms, 90)),
+            "max": float(plant_ms.max()),
+            "mean": float(plant_ms.mean()),
+        },
+        "newton_iterations_mean": float(iterations.mean()),
+        "factorizations_per_step": model.factorizations / max(n + 1, 1),
+        "load_step_retries": model.load_step_retries,
+        "tracking_error_mm": summary.trajectories.get(traj, {}),
+        "reference": None,
+    }
+    if reference:
+        out["reference"] = _plant_reference(plant, applied, truth, progress)
+    out["machine"] = {**machine_info(), "load_average_before": machine_before["load_average"]}
+    out["wall_seconds"] = time.perf_counter() - t_start
+    return out
+
+
+def _plant_reference(plant, applied: np.ndarray, truth: np.ndarray, progress: Progress | None) -> dict[str, Any]:
+    """The run's applied pressures re-solved by plain Newton from rest; tip differences (mm)."""
+    model = plant.model
+    model.solve_reference(np.zeros(plant.n_pairs), warm_start=False)
+    seconds = np.zeros(len(applied))
+    diff = np.zeros(len(applied))
+    for k, p in enumerate(applied):
+        res = model.solve_reference(p)
+        seconds[k] = res.seconds
+        diff[k] = float(np.linalg.norm(plant.R_tilt @ res.tip - truth[k]))
+        if progress and (k + 1) % 20 == 0:
+            progress(f"  reference (plain Newton): step {k + 1}/{len(applied)}")
+    return {
+        "what": "plain Newton (fresh factorisation every iteration) on the run's applied pressures",
+        "tip_difference_mm": {"max": float(diff.max()), "median": float(np.median(diff))},
+        "step_ms_median": 1e3 * float(np.median(seconds)),
+    }

@@ -50,11 +50,26 @@ def register(app: typer.Typer) -> None:
         hyper: Annotated[
             bool, typer.Option("--hyper", help="Also time the hyper-reduced model (an extra row; trains first).")
         ] = False,
+        plant: Annotated[
+            bool,
+            typer.Option(
+                "--plant",
+                help="Time the full-FEM virtual rig's plant step instead: a short closed-loop run (C40; two modules C80).",
+            ),
+        ] = False,
+        laps: Annotated[int, typer.Option("--laps", help="--plant: laps of the run.")] = 1,
+        reference: Annotated[
+            bool,
+            typer.Option(
+                "--reference/--no-reference",
+                help="--plant: re-solve the run's pressures by plain Newton and report the tip difference.",
+            ),
+        ] = True,
         quiet: Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
         """Time open-loop inverse control (C40; two modules C80) on the full and the reduced model."""
-        from softbot.campaigns.bench import SCALING_MESHES
+        from softbot.campaigns.bench import SCALING_MESHES, plant_bench
         from softbot.campaigns.bench import bench as run_bench
         from softbot.campaigns.bench import scaling as run_scaling
         from softbot.errors import UserError
@@ -79,8 +94,14 @@ def register(app: typer.Typer) -> None:
             if not 1 <= threads <= numba.config.NUMBA_NUM_THREADS:
                 raise UserError(f"--threads must be in 1 … {numba.config.NUMBA_NUM_THREADS}, got {threads}")
             numba.set_num_threads(threads)
+        if laps < 1:
+            raise UserError(f"--laps must be >= 1, got {laps}")
+        if plant and (scaling or hyper):
+            raise UserError("--plant times the virtual rig alone: it takes neither --scaling nor --hyper")
         progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        if scaling:
+        if plant:
+            emit(plant_bench(modules, laps, mesh, reference, progress), as_json, _human_plant)
+        elif scaling:
             meshes = tuple(scaling_mesh) if scaling_mesh else SCALING_MESHES
             if len(meshes) < 2:
                 raise UserError("--scaling needs at least two meshes to fit an exponent")
@@ -156,6 +177,28 @@ def _human(r: dict) -> str:
             f"load average {mc['load_average_before']} -> {mc['load_average']}"
         ),
     ]
+    return "\n".join(lines)
+
+
+def _human_plant(r: dict) -> str:
+    sc, ms, mesh = r["scenario"], r["plant_step_ms"], r["mesh"]
+    lines = [
+        f"softbot bench --plant: {r['modules']} module(s), {sc['trajectory']} closed loop on the virtual rig, "
+        f"{sc['steps']} steps; mesh '{mesh['spec']}' ({mesh['tetrahedra']} tets, {r['full_dofs']} dofs), "
+        f"{r['material']}, rtol {r['rtol']:g}, solver {r['solver']}",
+        f"plant step [ms]: median {ms['median']:.1f}, p90 {ms['p90']:.1f}, max {ms['max']:.1f} (mean {ms['mean']:.1f})",
+        f"Newton iterations per step {r['newton_iterations_mean']:.2f}, factorisations per step "
+        f"{r['factorizations_per_step']:.3f}, load-step retries {r['load_step_retries']}",
+    ]
+    ref = r.get("reference")
+    if ref:
+        d = ref["tip_difference_mm"]
+        lines.append(
+            f"tips against plain Newton (fresh factorisation every iteration, {ref['step_ms_median']:.0f} ms per step): "
+            f"max {d['max']:.2e} mm, median {d['median']:.2e} mm"
+        )
+    mc = r["machine"]
+    lines.append(f"load average {mc['load_average_before']} -> {mc['load_average']}")
     return "\n".join(lines)
 
 

@@ -101,21 +101,9 @@ class CompiledAssembly:
             self.tets, zc, max(1, numba.config.NUMBA_NUM_THREADS), assembler.n_dofs // 3
         )
 
-    def assemble(self, x: NDArray[np.float64], with_tangent: bool = True):
-        """(g, K): nodal generalised forces g (N, 3) of every field (weights not included) and the
-        free-dof CSR tangent (None without tangent)."""
-        kn = self._kernels
+    def _tet_assemble(self, kn, code, xc, mu, lam, g, data, with_tangent):
         sysm = self.system
-        a = self.assembler
-        g = np.zeros(a.n_dofs)
-        data = np.zeros(a.nnz) if with_tangent else np.zeros(0)
-        mat = sysm.material
-        code = kn.MATERIAL_COROTATIONAL if sysm.config.material == "linear" else kn.MATERIAL_NEOHOOKEAN
-        from softbot.fem.tet import lame
-
-        mu, lam = lame(mat.young, sysm.config.poisson)
-        xc = kn.readonly(np.asarray(x, dtype=np.float64))
-        bad = kn.tet_assemble(
+        return kn.tet_assemble(
             code,
             xc,
             self.tets,
@@ -132,6 +120,36 @@ class CompiledAssembly:
             data,
             with_tangent,
         )
+
+    def assemble(self, x: NDArray[np.float64], with_tangent: bool = True):
+        """(g, K): nodal generalised forces g (N, 3) of every field (weights not included) and the
+        free-dof CSR tangent (None without tangent)."""
+        kn = self._kernels
+        sysm = self.system
+        a = self.assembler
+        g = np.zeros(a.n_dofs)
+        data = np.zeros(a.nnz) if with_tangent else np.zeros(0)
+        mat = sysm.material
+        code = kn.MATERIAL_COROTATIONAL if sysm.config.material == "linear" else kn.MATERIAL_NEOHOOKEAN
+        from softbot.fem.tet import lame
+
+        mu, lam = lame(mat.young, sysm.config.poisson)
+        xc = kn.readonly(np.asarray(x, dtype=np.float64))
+        if not with_tangent and code == kn.MATERIAL_NEOHOOKEAN and self.tets.shape[1] == 4:
+            bad = kn.neohookean_forces4(
+                xc,
+                self.tets,
+                sysm.rest.grad,
+                sysm.rest.volume,
+                mu,
+                lam,
+                self.chunk_ptr,
+                self.chunk_elems,
+                self.boundary,
+                g,
+            )
+        else:
+            bad = self._tet_assemble(kn, code, xc, mu, lam, g, data, with_tangent)
         if bad:
             from softbot.errors import ConvergenceError
 

@@ -576,6 +576,62 @@ def tet_assemble(
     return nb.sum()
 
 
+@njit(cache=True, inline="always", fastmath=FASTMATH)
+def _neohookean_force4(e, x, tets, grad, vol, mu, lam, g_out):
+    """Force of linear Neo-Hookean tet e added into g_out (3N,), in registers (the residual-only
+    pass of the full model: no tangent, no scratch arrays). Returns 1 if det F ≤ 0, else 0."""
+    n0, n1, n2, n3 = tets[e, 0], tets[e, 1], tets[e, 2], tets[e, 3]
+    f00 = x[n0, 0] * grad[e, 0, 0] + x[n1, 0] * grad[e, 1, 0] + x[n2, 0] * grad[e, 2, 0] + x[n3, 0] * grad[e, 3, 0]
+    f01 = x[n0, 0] * grad[e, 0, 1] + x[n1, 0] * grad[e, 1, 1] + x[n2, 0] * grad[e, 2, 1] + x[n3, 0] * grad[e, 3, 1]
+    f02 = x[n0, 0] * grad[e, 0, 2] + x[n1, 0] * grad[e, 1, 2] + x[n2, 0] * grad[e, 2, 2] + x[n3, 0] * grad[e, 3, 2]
+    f10 = x[n0, 1] * grad[e, 0, 0] + x[n1, 1] * grad[e, 1, 0] + x[n2, 1] * grad[e, 2, 0] + x[n3, 1] * grad[e, 3, 0]
+    f11 = x[n0, 1] * grad[e, 0, 1] + x[n1, 1] * grad[e, 1, 1] + x[n2, 1] * grad[e, 2, 1] + x[n3, 1] * grad[e, 3, 1]
+    f12 = x[n0, 1] * grad[e, 0, 2] + x[n1, 1] * grad[e, 1, 2] + x[n2, 1] * grad[e, 2, 2] + x[n3, 1] * grad[e, 3, 2]
+    f20 = x[n0, 2] * grad[e, 0, 0] + x[n1, 2] * grad[e, 1, 0] + x[n2, 2] * grad[e, 2, 0] + x[n3, 2] * grad[e, 3, 0]
+    f21 = x[n0, 2] * grad[e, 0, 1] + x[n1, 2] * grad[e, 1, 1] + x[n2, 2] * grad[e, 2, 1] + x[n3, 2] * grad[e, 3, 1]
+    f22 = x[n0, 2] * grad[e, 0, 2] + x[n1, 2] * grad[e, 1, 2] + x[n2, 2] * grad[e, 2, 2] + x[n3, 2] * grad[e, 3, 2]
+    c00 = f11 * f22 - f12 * f21
+    c01 = f12 * f20 - f10 * f22
+    c02 = f10 * f21 - f11 * f20
+    d = f00 * c00 + f01 * c01 + f02 * c02
+    if not d > 0.0:
+        return 1
+    c10 = f02 * f21 - f01 * f22
+    c11 = f00 * f22 - f02 * f20
+    c12 = f01 * f20 - f00 * f21
+    c20 = f01 * f12 - f02 * f11
+    c21 = f02 * f10 - f00 * f12
+    c22 = f00 * f11 - f01 * f10
+    k = (lam * np.log(d) - mu) / d  # P = μ F + (λ ln J − μ) F⁻ᵀ, F⁻ᵀ = C / J
+    V = vol[e]
+    p00, p01, p02 = V * (mu * f00 + k * c00), V * (mu * f01 + k * c01), V * (mu * f02 + k * c02)
+    p10, p11, p12 = V * (mu * f10 + k * c10), V * (mu * f11 + k * c11), V * (mu * f12 + k * c12)
+    p20, p21, p22 = V * (mu * f20 + k * c20), V * (mu * f21 + k * c21), V * (mu * f22 + k * c22)
+    for a in range(4):
+        nd = tets[e, a]
+        g0, g1, g2 = grad[e, a, 0], grad[e, a, 1], grad[e, a, 2]
+        g_out[3 * nd] += p00 * g0 + p01 * g1 + p02 * g2
+        g_out[3 * nd + 1] += p10 * g0 + p11 * g1 + p12 * g2
+        g_out[3 * nd + 2] += p20 * g0 + p21 * g1 + p22 * g2
+    return 0
+
+
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def neohookean_forces4(x, tets, grad, vol, mu, lam, chunk_ptr, chunk_elems, boundary, g_out):
+    """Residual-only pass of tet_assemble for linear Neo-Hookean tets: g_out (3N,) += Σ f_e, the
+    same chunks without races. Measured on `medium` (35,676 tets, with springs and pressure): a
+    residual in 3.0 ms of CPU against 13.4 ms through the general kernel. Returns the number of
+    inverted elements."""
+    n_chunks = chunk_ptr.shape[0] - 1
+    nb = np.zeros(n_chunks + 1, dtype=np.int64)
+    for c in prange(n_chunks):
+        for idx in range(chunk_ptr[c], chunk_ptr[c + 1]):
+            nb[c] += _neohookean_force4(chunk_elems[idx], x, tets, grad, vol, mu, lam, g_out)
+    for idx in range(boundary.shape[0]):
+        nb[n_chunks] += _neohookean_force4(boundary[idx], x, tets, grad, vol, mu, lam, g_out)
+    return nb.sum()
+
+
 def partition_chunks(conn: np.ndarray, key: np.ndarray, n_chunks: int, n_nodes: int):
     """Split elements (ordered by `key`, e.g. the centroid height) into n_chunks contiguous chunks
     and keep in each only the elements none of whose nodes another chunk touches.

@@ -1,13 +1,15 @@
 """The full FEM model: every mesh node free (but the clamp), fiber springs, solved in x.
 
 Fast path: one compiled pass assembles the nodal forces and the CSR tangent (fem.assembly.
-CompiledAssembly); `evaluate_reference` keeps the numpy kernels for the tests. Newton reuses the
-factorisation of the tangent (solve.modified_newton: the exact tangent of the last equilibrium —
-the one `linearization()` factorised — starts the next solve; it is refreshed when the steps
-still needed at the observed contraction would cost more than a factorisation, measured as it
-runs), each warm solve starts at an extrapolation of the last solutions (solve.TrajectoryPredictor;
-measured on the virtual rig's C40 pressures: 886 -> 443 ms per step), and the sparse
-solver keeps its symbolic analysis for the fixed pattern (linsolve.SparseSolver).
+CompiledAssembly; the residual alone of linear Neo-Hookean tets has a kernel of its own);
+`evaluate_reference` keeps the numpy kernels for the tests. A warm solve starts at an
+extrapolation of the last solutions (newton.TrajectoryPredictor) and runs
+newton.anderson_newton: Anderson-accelerated steps with one factorised tangent, a residual-only
+line search on the energy, a new factorisation only when the iteration stalls or a step fails.
+Whether a solve starts with the tangent at hand (no factorisation) or factorises at its start
+state is decided by measured wall time (newton.StartPolicy). The sparse solver keeps its symbolic
+analysis for the fixed pattern (linsolve.SparseSolver). `solve_reference` is plain Newton with a
+fresh factorisation at every iteration: the yardstick.
 """
 
 from __future__ import annotations
@@ -25,7 +27,14 @@ from softbot.models.base import StaticResult
 from softbot.models.effectors import observers
 from softbot.models.system import ForceSystem, MechanicsConfig
 from softbot.numerics import linsolve
-from softbot.numerics.newton import CostModel, TrajectoryPredictor, modified_newton, solve_with_load_steps
+from softbot.numerics.newton import (
+    AndersonMixer,
+    StartPolicy,
+    TrajectoryPredictor,
+    anderson_newton,
+    newton,
+    solve_with_load_steps,
+)
 from softbot.units import KPA
 
 
@@ -56,10 +65,13 @@ class FullModel:
         self._factor: _Factor | None = None
         self._load_basis = None
         self.last_newton = None
-        self._linearized = False  # linearization() was used: evaluate the tangent eagerly at the solution
         self.predictor = True  # start warm solves at an extrapolation of the last ones (solve.TrajectoryPredictor)
         self._predictor = TrajectoryPredictor()
-        self._cost = CostModel(initial=8.0)  # factorisation / (residual + solve), measured as it runs
+        self.anderson = 5  # memory of the Anderson acceleration of reused-tangent steps (0: off)
+        self._mixer = AndersonMixer(self.anderson, carry=True)
+        self._start = StartPolicy()  # reuse the last tangent or factorise at the start (measured)
+        self._x_reference: NDArray[np.float64] | None = None  # last solution of solve_reference
+        self._reference_solver: linsolve.SparseSolver | None = None
         self.timings: dict[str, float] = {"elements": 0.0, "factorization": 0.0, "linear_solve": 0.0}
         self.load_step_retries = 0  # solves that needed the load-step fallback
 
@@ -81,9 +93,7 @@ class FullModel:
     def residual(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         t0 = time.perf_counter()
         g, _ = self.compiled.assemble(x, False)
-        dt = time.perf_counter() - t0
-        self.timings["elements"] += dt
-        self._cost.add_residual(dt)
+        self.timings["elements"] += time.perf_counter() - t0
         return -(g - self.system.weights).ravel()[self.assembler.free]
 
     def tangent(self, x: NDArray[np.float64]) -> _Factor:
@@ -97,7 +107,6 @@ class FullModel:
         solve = self.sparse.factorize(K)
         self.timings["elements"] += t1 - t0
         self.timings["factorization"] += time.perf_counter() - t1
-        self._cost.add_tangent(time.perf_counter() - t0)
         self.factorizations += 1
         self._factor = _Factor(x, p.copy(), K, solve)
         return self._factor
@@ -105,9 +114,7 @@ class FullModel:
     def _step(self, f: _Factor, r):
         t0 = time.perf_counter()
         d = f.solve(r)
-        dt = time.perf_counter() - t0
-        self.timings["linear_solve"] += dt
-        self._cost.add_solve(dt)
+        self.timings["linear_solve"] += time.perf_counter() - t0
         return d
 
     def _retract(self, x, d):
@@ -138,15 +145,18 @@ class FullModel:
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         x0 = self.x if warm_start else self.mesh.nodes.copy()
         tol = self.tolerance()
-        start, f0 = x0, self._factor
+        start, f0, r0 = x0, self._factor, None
         guess = self._predictor.predict(self.system.pressures_kpa) if warm_start and self.predictor else None
         if guess is not None:
             try:  # an extrapolation that inverts an element is no start
-                self.residual(guess)
+                r0 = self.residual(guess)
                 start = guess
             except ConvergenceError:
                 pass
-        res = modified_newton(
+        fresh = f0 is None or (warm_start and self._start.fresh())
+        if fresh:
+            f0 = self.tangent(start)
+        res = anderson_newton(
             start,
             self.residual,
             self.tangent,
@@ -155,12 +165,15 @@ class FullModel:
             tol,
             self.config.max_iterations,
             tangent0=f0,
-            tangent_cost=self._cost.ratio,
-            eager_tangent=self._linearized,
+            r0=r0,
+            memory=self.anderson,
+            mixer=self._mixer,
         )
         self._predictor.remember(self.system.pressures_kpa, res.state)
         self.last_newton = res
         self.x = res.state
+        if warm_start:
+            self._start.record(fresh, time.perf_counter() - t0)
         mid = self.observers.get("middle")
         return StaticResult(
             res.state,
@@ -173,6 +186,38 @@ class FullModel:
             time.perf_counter() - t0,
         )
 
+    def solve_reference(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        """The same equilibrium by plain Newton: a fresh tangent and factorisation at every iteration,
+        no predictor, no reuse, the backtracking line search of `newton`; from the last solution (or
+        rest). The yardstick of the fast path (tests, `softbot bench --plant`); leaves the fast
+        path's state alone."""
+        t0 = time.perf_counter()
+        self.system.set_pressures(np.asarray(pressures_kpa, float))
+        x0 = self._x_reference if warm_start and self._x_reference is not None else self.mesh.nodes.copy()
+        if self._reference_solver is None:  # its own solver: the fast path's factorisation stays valid
+            self._reference_solver = linsolve.SparseSolver(self.solver)
+        solver = self._reference_solver
+        out = newton(
+            x0,
+            self.evaluate,
+            lambda K, r: solver.factorize(K)(r),
+            self._retract,
+            self.tolerance(),
+            self.config.max_iterations,
+        )
+        self._x_reference = out.state
+        mid = self.observers.get("middle")
+        return StaticResult(
+            out.state,
+            self.observers["tip"](out.state),
+            mid(out.state) if mid else None,
+            out.iterations,
+            out.residual,
+            self.tolerance(),
+            out.converged,
+            time.perf_counter() - t0,
+        )
+
     def reset(self) -> None:
         self.x = self.mesh.nodes.copy()
         self._predictor.reset()
@@ -182,7 +227,6 @@ class FullModel:
         with K the exact full tangent on the free dofs: the same quantities the reduced model gives."""
         from softbot.models.base import Linearization
 
-        self._linearized = True
         f = self.tangent(self.x)
         free = self.assembler.free
         Ha = self.system.pair_volume_gradients(self.x).reshape(self.mesh.n_pairs, -1)[:, free]

@@ -197,6 +197,192 @@ def modified_newton(
     return result
 
 
+def anderson_newton(
+    state: Any,
+    residual: Callable[[Any], np.ndarray],
+    tangent: Callable[[Any], Any],
+    step: Callable[[Any, np.ndarray], np.ndarray],
+    retract: Callable[[Any, np.ndarray], Any],
+    tol: float,
+    max_iterations: int = 60,
+    raise_on_failure: bool = True,
+    tangent0: Any = None,
+    r0: np.ndarray | None = None,
+    memory: int = 5,
+    stall: float = 0.8,
+    mixer: AndersonMixer | None = None,
+) -> NewtonResult:
+    """Newton for the minimum of an energy (r = −∇E: a conservative system, symmetric tangent)
+    with one tangent factorisation reused for as long as it pays, for large sparse tangents.
+
+    - Steps with the tangent T at hand (`tangent0`, e.g. of an earlier solve, or the last one made
+      here) are Anderson-accelerated (AndersonMixer, `memory` steps): d = T⁻¹ r corrected by the
+      secant information of the last steps, residuals and solves only, no new tangent.
+    - Every step is taken along a residual-only line search on the energy (`energy_search`): the
+      directional derivative −r·s of E along the step, from residuals the iteration computes anyway,
+      cuts an overshooting step (the Neo-Hookean chamber walls overshoot by ≈ 2×) at the secant root
+      instead of accepting only decreases of ‖r‖ (which halves good steps into a crawl).
+    - The tangent is refreshed at the current state only when a step with it fails or the
+      iteration stops contracting: the Newton decrement √(r·T⁻¹r) (the error in the energy norm)
+      falls by less than the factor `stall` in a step. Not ‖r‖: it is dominated by the stiff, nearly
+      incompressible modes and rises on good steps (measured: a start 0.03 mm from the solution
+      has ‖r‖ 0.7, and an exact Newton step from there takes ‖r‖ from 1.1e-3 to 1.3e-3 on its way
+      to 2e-9). Refreshing earlier, whenever the contraction predicted more steps than a tangent
+      costs, measured dearer on the virtual rig (two modules, coarse, CPU per solve: 435 ms against
+      378 ms): after a refresh the iteration is not quadratic for long either.
+    Converged when ‖r‖₂ ≤ tol (the same test as `newton`); `r0` is the residual at `state` if the
+    caller has it. The result's `tangent` is the last tangent used, `tangents` the ones made here."""
+
+    def evaluate(inc: np.ndarray):
+        trial = retract(state, inc)
+        return trial, residual(trial)
+
+    def want_refresh(dd: float, dd_prev: float) -> bool:
+        """The iteration with this T stopped contracting: the Newton decrement √(r·T⁻¹r) fell by
+        less than `stall` in one step (or T⁻¹ is no descent direction any more)."""
+        return dd <= 0.0 or dd >= (stall * stall) * dd_prev
+
+    r = residual(state) if r0 is None else r0
+    history = [float(np.linalg.norm(r))]
+    T, fresh = (tangent0, False) if tangent0 is not None else (tangent(state), True)
+    refreshes = 0 if tangent0 is not None else 1
+    if mixer is None:
+        mixer = AndersonMixer(memory)
+    mixer.restart(T)
+    dd_prev: float | None = None  # r·T⁻¹r of the last step taken with this T
+    it = 0
+    while it < max_iterations and history[-1] > tol:
+        rn = history[-1]
+        d = step(T, r)
+        dd = float(d @ r)
+        if not fresh and dd_prev is not None and want_refresh(dd, dd_prev):
+            T, fresh = tangent(state), True
+            refreshes += 1
+            mixer.restart(T)
+            d = step(T, r)
+            dd = float(d @ r)
+        s = mixer.propose(d)
+        got = energy_search(evaluate, s, r, rn) if float(s @ r) > 0.0 or not mixer.depth else None
+        if got is None and mixer.depth:  # the accelerated step failed: the plain one
+            mixer.reset()
+            s = mixer.propose(d)
+            got = energy_search(evaluate, s, r, rn)
+        if got is None:
+            if fresh:  # not even a fresh tangent's step decreases anything
+                break
+            T, fresh = tangent(state), True
+            refreshes += 1
+            mixer.restart(T)
+            dd_prev = None
+            continue
+        state, r, n_new, alpha = got
+        mixer.accept(alpha * s)
+        history.append(n_new)
+        it += 1
+        fresh, dd_prev = False, dd
+    converged = history[-1] <= tol
+    result = NewtonResult(state, len(history) - 1, history[-1], converged, history, T, refreshes)
+    if not converged and raise_on_failure:
+        raise ConvergenceError(
+            f"Newton did not converge: residual {history[-1]:.3e} > tolerance {tol:.3e} "
+            f"after {len(history) - 1} iterations"
+        )
+    return result
+
+
+def energy_search(
+    evaluate: Callable[[np.ndarray], tuple[Any, np.ndarray]],
+    direction: np.ndarray,
+    r0: np.ndarray,
+    n0: float,
+    max_trials: int = 8,
+):
+    """Line search along `direction` for r = −∇E, residuals only: `evaluate(inc) -> (state, r)`
+    (ConvergenceError for an inadmissible state, e.g. an inverted element). With σ(α) = r(α)·dir
+    (−dE/dα, σ(0) > 0 for a descent direction) a length α is accepted when ‖r‖ decreased (Armijo)
+    or σ(α) ≥ −σ(0)/2 — still descending, or past the minimum by less than the quadratic model's
+    factor 2, so E decreased. Otherwise the root of σ is bracketed and cut by regula falsi (an
+    overshoot of 2× is cut to α ≈ ½ at once), inadmissible trials by halving. Returns
+    (state, r, ‖r‖, α) or None after `max_trials` evaluations or α < 1/64."""
+    s0 = float(direction @ r0)
+    lo, s_lo, alpha = 0.0, s0, 1.0
+    for _ in range(max_trials):
+        if alpha < 1.0 / 64:
+            return None
+        try:
+            trial, r = evaluate(alpha * direction)
+        except ConvergenceError:
+            alpha = lo + 0.5 * (alpha - lo)
+            continue
+        n = float(np.linalg.norm(r))
+        if not np.isfinite(n):
+            alpha = lo + 0.5 * (alpha - lo)
+            continue
+        if n <= (1.0 - 1e-4 * alpha) * n0:
+            return trial, r, n, alpha
+        s = float(direction @ r)
+        if s0 <= 0.0:  # not a descent direction of E: only ‖r‖ can decide
+            alpha *= 0.5
+            continue
+        if s >= -0.5 * s0:
+            return trial, r, n, alpha
+        if s_lo > 0.0:  # regula falsi on σ between (lo, σ_lo > 0) and (α, σ < 0), kept off the ends
+            t = float(np.clip(s_lo / (s_lo - s), 0.1, 0.9))
+            alpha = lo + t * (alpha - lo)
+    return None
+
+
+class AndersonMixer:
+    """Anderson acceleration (memory m, mixing 1) of the fixed-point map u ↦ u + f(u), f = T⁻¹ r(u)
+    the step of modified Newton with a reused tangent T. With the last m increments s_j and the
+    changes of f between them as columns of ΔU and ΔF, the next increment is
+    s = f − (ΔU + ΔF) γ, γ = argmin ‖f − ΔF γ‖: a multi-secant correction of T⁻¹ learnt from the
+    residuals the iteration computes anyway (on a linear problem it is GMRES preconditioned by T).
+    `propose(f)` gives the increment for the step f at the current iterate; `accept(s)` records the
+    increment actually taken; `reset()` forgets (a new tangent, a rejected step)."""
+
+    def __init__(self, memory: int = 5, carry: bool = False) -> None:
+        self.memory, self.carry = memory, carry
+        self.reset()
+
+    def reset(self) -> None:
+        self._du: list[np.ndarray] = []
+        self._df: list[np.ndarray] = []
+        self._f: np.ndarray | None = None
+        self._s: np.ndarray | None = None
+        self._tangent: Any = None
+
+    def restart(self, tangent: Any) -> None:
+        """A new solve (or a new tangent) begins. With the same tangent as before the secant pairs
+        are kept — they describe T⁻¹K near the last solution, which changes little from one
+        control step to the next — but no pair is formed across the restart (the load changed in
+        between); with another tangent everything is forgotten."""
+        if tangent is not self._tangent or not self.carry:
+            self.reset()
+        self._tangent = tangent
+        self._f = self._s = None
+
+    @property
+    def depth(self) -> int:
+        return len(self._df)
+
+    def propose(self, f: np.ndarray) -> np.ndarray:
+        if self._f is not None and self._s is not None:
+            self._du.append(self._s)
+            self._df.append(f - self._f)
+            if len(self._df) > self.memory:
+                del self._du[0], self._df[0]
+        self._f, self._s = f, None
+        if not self._df:
+            return f
+        dF = np.stack(self._df, axis=1)
+        gamma = np.linalg.lstsq(dF, f, rcond=1e-12)[0]
+        return f - (np.stack(self._du, axis=1) + dF) @ gamma
+
+    def accept(self, s: np.ndarray) -> None:
+        self._s = s
+
+
 class RemainderPredictor:
     """Second-order predictor for a sequence of nearby static solves (control steps).
 
@@ -317,6 +503,34 @@ class CostModel:
         if self.tangent_s is None or not self.residual_s:
             return self.initial
         return float(np.clip(self.tangent_s / (self.residual_s + self.solve_s), 1.0, 50.0))
+
+
+class StartPolicy:
+    """Which tangent a solve of a sequence (control steps) starts with: the one at hand (reused
+    from the last solve: no factorisation) or a fresh one at the start state (one factorisation,
+    and a far better first step where the tangent changes fast from one step to the next: on the
+    virtual rig's Neo-Hookean chambers at 100-240 kPa the tangent of the previous solution is off
+    by a factor 0.2-4.4 in the cap modes, so its first step has to be cut to α ≈ 0.3). Decided by
+    measured wall time: the cheaper of the two running means (weight 0.3 on the newest solve), each
+    tried first once, the other one again every `explore` solves so that a change is noticed."""
+
+    def __init__(self, explore: int = 10) -> None:
+        self.explore = explore
+        self.mean: dict[bool, float | None] = {False: None, True: None}
+        self.solves = 0
+
+    def fresh(self) -> bool:
+        """Whether the next solve should start with a fresh tangent."""
+        self.solves += 1
+        stale, fresh = self.mean[False], self.mean[True]
+        if stale is None or fresh is None:
+            return stale is not None
+        better = fresh < stale
+        return (not better) if self.solves % self.explore == 0 else better
+
+    def record(self, fresh: bool, seconds: float) -> None:
+        m = self.mean[fresh]
+        self.mean[fresh] = seconds if m is None else 0.7 * m + 0.3 * seconds
 
 
 def ramp(

@@ -1,0 +1,143 @@
+"""The virtual rig's fast full-FEM step: Anderson-accelerated modified Newton with one factorisation
+reused across control steps (numerics.newton), the refresh rule, and the equilibria it lands on
+against plain Newton with a fresh factorisation at every iteration (FullModel.solve_reference)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from softbot.campaigns.bench import plant_bench
+from softbot.mesh.resolve import resolve_mesh
+from softbot.models.full import FullModel
+from softbot.models.system import MechanicsConfig
+from softbot.numerics.newton import AndersonMixer, StartPolicy, anderson_newton, energy_search
+
+
+def _linear_problem(n: int = 40, seed: int = 0):
+    """A u = b with A SPD and a 'stale' tangent T = A at another state (a 30 % rank-3 change)."""
+    rng = np.random.default_rng(seed)
+    Q = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    A = Q @ np.diag(np.linspace(1.0, 10.0, n)) @ Q.T
+    V = rng.normal(size=(n, 3))
+    T = A + 3.0 * V @ V.T / n
+    return A, T, rng.normal(size=n)
+
+
+def test_anderson_steps_converge_where_the_stale_tangent_alone_crawls():
+    A, T, b = _linear_problem()
+    Tinv = np.linalg.inv(T)
+    runs = {}
+    for m in (0, 5):  # memory 0: plain modified Newton with the stale tangent
+        res = anderson_newton(
+            np.zeros(len(b)),
+            lambda u: b - A @ u,
+            lambda u: np.linalg.inv(A),
+            lambda Ti, r: Ti @ r,
+            lambda u, d: u + d,
+            1e-10,
+            max_iterations=200,
+            tangent0=Tinv,
+            memory=m,
+            stall=1.0,  # refresh only if the iteration diverges: the stale tangent is all there is
+        )
+        assert res.converged and np.linalg.norm(A @ res.state - b) <= 1e-10
+        runs[m] = res
+    assert runs[5].tangents == 0  # residuals and solves only
+    assert runs[5].iterations < runs[0].iterations / 2, (runs[5].iterations, runs[0].iterations)
+
+
+def test_anderson_mixer_is_exact_on_a_linear_map_within_its_memory():
+    """On a linear fixed-point map with a k-dimensional error, k + 1 mixed steps reach the solution."""
+    rng = np.random.default_rng(1)
+    n, k = 30, 3
+    U = np.linalg.qr(rng.normal(size=(n, k)))[0]
+    M = U @ np.diag([0.9, -0.7, 1.5]) @ U.T  # f(u) = −M (u − u*) restricted to span U
+    u_star = rng.normal(size=n)
+    u = u_star + U @ rng.normal(size=k)
+    mixer = AndersonMixer(memory=5)
+    for _ in range(k + 1):
+        s = mixer.propose(-M @ (u - u_star))
+        mixer.accept(s)
+        u = u + s
+    assert np.linalg.norm(u - u_star) < 1e-10
+
+
+def test_energy_search_cuts_an_overshoot_at_the_secant_root():
+    """r(α) = r0 (1 − 2α) along the step: the full step overshoots the minimum by 2 (‖r‖ unchanged,
+    dE/dα reversed); the second trial is the root α = ½ (regula falsi), without a new solve."""
+    r0 = np.array([1.0, -2.0, 0.5])
+    tried = []
+
+    def evaluate(inc):
+        alpha = float(inc[0] / r0[0])
+        tried.append(alpha)
+        return alpha, r0 * (1.0 - 2.0 * alpha)
+
+    state, r, n, alpha = energy_search(evaluate, r0.copy(), r0, float(np.linalg.norm(r0)))
+    assert tried == [1.0, 0.5] and alpha == 0.5 and n < 1e-12
+
+
+def test_energy_search_accepts_a_step_that_raises_the_residual_but_lowers_the_energy():
+    """σ(1) = −0.4 σ(0): past the minimum by less than 2x, E decreased; ‖r‖ grew (stiff modes)."""
+    r0 = np.array([1.0, 0.0])
+    d = np.array([1.0, 0.0])
+    r1 = np.array([-0.4, 3.0])
+    state, r, n, alpha = energy_search(lambda inc: ("x1", r1), d, r0, 1.0)
+    assert state == "x1" and alpha == 1.0 and n > 1.0
+
+
+def test_start_policy_takes_the_cheaper_start_and_explores_the_other():
+    pol = StartPolicy(explore=4)
+    assert pol.fresh() is False  # the reused tangent first
+    pol.record(False, 1.0)
+    assert pol.fresh() is True  # then a fresh one, once
+    pol.record(True, 0.4)
+    picks = [pol.fresh() for _ in range(6)]  # solves 3 … 8: fresh, except every 4th (4, 8)
+    assert picks == [True, False, True, True, True, False]
+
+
+@pytest.fixture(scope="module")
+def coarse():
+    return resolve_mesh(1, "coarse")
+
+
+def _path(n: int, seed: int = 4) -> list[np.ndarray]:
+    """Noisy closed-loop-like pressures: a circle in pressure space plus jitter."""
+    rng = np.random.default_rng(seed)
+    t = 0.1 * np.arange(n)
+    return [np.clip(np.array([90 + 60 * np.sin(s), 90 + 60 * np.cos(s), 40]) + rng.normal(0, 3, 3), 0, None) for s in t]
+
+
+@pytest.mark.parametrize("modules", [1, 2])
+def test_reused_factorisations_land_on_the_plain_newton_equilibria(modules, mesh2):
+    """Neo-Hookean, fibers, gravity (the virtual rig's material): along a noisy pressure path the
+    fast path factorises clearly less often than plain Newton with a fresh factorisation at
+    every iteration, and its tips equal plain Newton's to 1e-3 mm."""
+    mesh = resolve_mesh(1, "coarse") if modules == 1 else mesh2
+    model = FullModel(mesh, MechanicsConfig(material="neohookean"))
+    model.solve(np.zeros(3 * modules))
+    model.solve_reference(np.zeros(3 * modules), warm_start=False)
+    f0 = model.factorizations
+    path = _path(25)
+    worst, ref_factorizations = 0.0, 0
+    for p in path:
+        p = np.tile(p, modules) * (0.6 if modules == 2 else 1.0)
+        fast = model.solve(p)
+        ref = model.solve_reference(p)
+        assert fast.converged and ref.converged
+        ref_factorizations += ref.iterations  # one per iteration
+        worst = max(worst, float(np.linalg.norm(fast.tip - ref.tip)))
+    assert worst < 1e-3, worst  # mm
+    assert model.factorizations - f0 < 0.75 * ref_factorizations
+
+
+@pytest.mark.slow
+def test_virtual_rig_tips_equal_plain_newton_along_a_closed_loop_c40_lap():
+    """`softbot bench --plant` on coarse: a closed-loop C40 lap on the virtual rig; every step's
+    noiseless tip against plain Newton on the same applied pressures."""
+    r = plant_bench(1, 1, "coarse", reference=True)
+    assert r["scenario"]["steps"] == 120
+    assert r["reference"]["tip_difference_mm"]["max"] < 1e-3
+    ms = r["plant_step_ms"]
+    assert 0 < ms["median"] <= ms["p90"] <= ms["max"]
