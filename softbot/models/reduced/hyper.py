@@ -1,38 +1,83 @@
-"""Hyper-reduced beam model (optional extra mode; the plain ReducedModel stays the default).
+"""Hyper-reduced beam model: the reduced model with no per-step work on the full mesh
+(docs/design.md §7; selectable as the controller's model, `--controller-model hyper`).
 
-The reduced model's cost is the element passes over the whole tetrahedral mesh. Hyper-reduction
-(ECSW, energy-conserving sampling and weighting — Farhat et al. 2014; the idea of SOFA's
-ModelOrderReduction) replaces the sum over all elements by a weighted sum over a few:
+The plain reduced model's cost is the element passes over the whole tetrahedral mesh, the cavity
+triangles and the node positions. Here every per-step term is reduced:
 
-    τ_el(q) = Σ_e τ_e(q)  ≈  Σ_{e ∈ S} ξ_e τ_e(q),   ξ_e > 0,
+- elastic forces and tangents: ECSW (energy-conserving sampling and weighting — Farhat et al.
+  2014; the idea of SOFA's ModelOrderReduction) replaces the sum over all elements by a weighted
+  sum over a few,  τ_el(q) = Σ_e τ_e(q) ≈ Σ_{e ∈ S} ξ_e τ_e(q), ξ_e > 0, with S and ξ from a sparse
+  non-negative least-squares fit (`sparse_nnls`) of the per-element generalised forces at training
+  states (`training_states`: the plain model's equilibria at rest, at each pair alone at the top
+  of the command range and at seeded random pressure sets over the whole range). The weights scale
+  the element volumes, so the tangent is still the exact derivative of the model's own residual;
+  the element kernel runs over the sampled elements and the positions of their nodes only;
+- cavity pressure forces and their tangents: exact, from per-group moment tensors (cavity.py);
+- gravity: exact per-group sums (as in the plain model);
+- effectors (tip, middle): exact — their nodes ride on a few groups, so the mean of the face is a
+  weighted sum of one point per group; W_ea from the same points;
+- group poses, twist maps, the reduced stiffness and geometric term, the retraction: compiled per
+  group (compiled.py).
 
-with S and ξ from a non-negative least-squares fit of the per-element generalised forces at
-training states (training_states: the plain model's equilibria at rest and at seeded random
-pressure sets — not the calibration tests, so `compare_to_plain` on those is out of sample). The weights scale the element volumes, so the
-hyper-reduced model is the same ReducedModel (same kernels, exact consistent tangent of its own
-residual, same pressure and gravity terms — those stay exact) over a weighted element subset; its
-cost per step does not grow with the mesh. Accept it only where its tips stay close to the plain
-model (`compare_to_plain`: within 0.1 mm on the calibration tests).
+The fit is paid once: `HyperReduction.load`/`save` keep it in an .npz keyed by the mesh arrays,
+the material, E, the frame spacing and the training set (`reduction_key`), under `cache_dir()`.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import nnls
+from scipy.linalg import solve_triangular
 
 from softbot.errors import ConvergenceError
 from softbot.fem import kernels
 from softbot.fem.tet import lame
 from softbot.mesh.tetmesh import TetMesh
-from softbot.models.base import solve_ramped
+from softbot.models.base import StaticResult, solve_ramped
 from softbot.models.loadcases import calibration_cases
+from softbot.models.reduced import compiled
 from softbot.models.reduced.beam import BeamState
+from softbot.models.reduced.cavity import GroupCavities
 from softbot.models.reduced.model import ReducedModel
+from softbot.models.reduced.projection import GroupFrames
 from softbot.models.system import MechanicsConfig
+from softbot.numerics.newton import NewtonResult
+
+FORMAT_VERSION = 2  # of the cached fit; a change of the training or fitting code bumps it
+
+
+@dataclass(frozen=True)
+class TrainingSet:
+    """Which plain-model equilibria the ECSW weights are fitted on, and how tightly.
+
+    Pressures: rest, each pair alone at `p_max_kpa`, and `n_random` seeded sets in which each pair
+    is at 0 with probability ⅓ and else uniform in [0, p_max] (the protocols command 0–250 kPa,
+    QPSettings.p_max_kpa). `tolerance`: the fit stops at ‖A ξ − b‖ ≤ tolerance ‖b‖."""
+
+    n_random: int = 16
+    seed: int = 0
+    p_max_kpa: float = 250.0
+    tolerance: float = 1e-5
+    max_candidates: int = 12000
+
+    def pressures(self, n_pairs: int) -> list[NDArray[np.float64]]:
+        rng = np.random.default_rng(self.seed)
+        out = [np.zeros(n_pairs)]
+        out += [self.p_max_kpa * np.eye(n_pairs)[k] for k in range(n_pairs)]
+        for _ in range(self.n_random):
+            p = rng.uniform(0.0, self.p_max_kpa, n_pairs)
+            p[rng.uniform(size=n_pairs) < 1.0 / 3.0] = 0.0
+            out.append(p)
+        return out
 
 
 @dataclass
@@ -48,17 +93,71 @@ class HyperReduction:
     seconds: float
     info: dict = field(default_factory=dict)
 
+    def describe(self) -> dict[str, Any]:
+        """What a run's /meta keeps of the reduction."""
+        return {
+            "elements": int(len(self.elements)),
+            "elements_total": int(self.n_elements_total),
+            "candidates": int(self.n_candidates),
+            "training_states": int(self.n_training_states),
+            "fit_relative_residual": float(self.relative_residual),
+            "fit_seconds": float(self.seconds),
+            **{k: v for k, v in self.info.items() if k in ("training", "training_seconds", "key", "cache")},
+        }
+
+    def save(self, path: Path) -> None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {k: getattr(self, k) for k in ("n_elements_total", "n_candidates", "n_training_states")}
+        meta.update(relative_residual=self.relative_residual, seconds=self.seconds, info=self.info)
+        tmp = path.with_name(path.name + f".{os.getpid()}.tmp.npz")
+        np.savez(tmp, elements=self.elements, weights=self.weights, meta=json.dumps(meta))
+        os.replace(tmp, path)  # atomic: a concurrent reader sees the old file or the new one
+
+    @classmethod
+    def load(cls, path: Path) -> HyperReduction:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            return cls(
+                z["elements"].astype(np.int64),
+                z["weights"].astype(np.float64),
+                int(meta["n_elements_total"]),
+                int(meta["n_candidates"]),
+                int(meta["n_training_states"]),
+                float(meta["relative_residual"]),
+                float(meta["seconds"]),
+                dict(meta["info"]),
+            )
+
+
+def cache_dir() -> Path:
+    """$SOFTBOT_CACHE_DIR, else $XDG_CACHE_HOME/softbot, else ~/.cache/softbot."""
+    env = os.environ.get("SOFTBOT_CACHE_DIR")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME")
+    return (Path(base) if base else Path.home() / ".cache") / "softbot"
+
+
+def reduction_key(mesh: TetMesh, config: MechanicsConfig, frame_z: NDArray[np.float64], training: TrainingSet) -> str:
+    """Hash of everything the fit depends on: the mesh arrays, the mechanics, the frames, the
+    training set and the fitting code's version."""
+    h = hashlib.sha256()
+    for a in (mesh.nodes, mesh.tets, frame_z):
+        h.update(np.ascontiguousarray(a).tobytes())
+    for c in mesh.cavities:
+        h.update(np.ascontiguousarray(c.triangles).tobytes())
+        h.update(str(c.pair).encode())
+    h.update(json.dumps([FORMAT_VERSION, asdict(config), asdict(training)], sort_keys=True, default=str).encode())
+    return h.hexdigest()[:20]
+
 
 def training_states(
-    model: ReducedModel, n_random: int = 10, seed: int = 0, p_max_kpa: float = 200.0
+    model: ReducedModel, training: TrainingSet = TrainingSet()
 ) -> list[tuple[NDArray[np.float64], BeamState]]:
-    """(pressures, equilibrium state) of the plain model: rest under gravity and `n_random` seeded
-    pressure sets uniform in [0, p_max] per pair (load-ramped solves)."""
-    rng = np.random.default_rng(seed)
-    pressures = [np.zeros(model.mesh.n_pairs)]
-    pressures += [rng.uniform(0.0, p_max_kpa, model.mesh.n_pairs) for _ in range(n_random)]
+    """(pressures, equilibrium state) of the plain model at the training set's pressures
+    (load-ramped solves from rest)."""
     out = []
-    for p in pressures:
+    for p in training.pressures(model.mesh.n_pairs):
         model.reset()
         model.system.set_pressures(np.zeros(model.mesh.n_pairs))
         solve_ramped(model, p)
@@ -95,14 +194,70 @@ def element_contributions(model: ReducedModel, state) -> NDArray[np.float64]:
     return out[:, :n_q].T
 
 
-def fit(model: ReducedModel, states, max_candidates: int = 12000, seed: int = 0) -> HyperReduction:
-    """ECSW weights by non-negative least squares on the per-element forces of the training states.
-    Rows are scaled per state (each state's total force has unit norm); columns are a seeded random
-    subset of at most `max_candidates` elements (the fit needs no more)."""
+def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
+    """Lawson–Hanson active-set NNLS, stopped as soon as ‖A ξ − b‖ ≤ tolerance ‖b‖ (ECSW's sparse
+    solution: each outer step adds the column most correlated with the residual). The least-squares
+    solves use a Cholesky factor of the active columns' Gram matrix, extended by one row per added
+    column (rebuilt when a column leaves); a column that is numerically dependent on the active
+    ones is skipped."""
+    n = A.shape[1]
+    x = np.zeros(n)
+    active: list[int] = []
+    skip = np.zeros(n, dtype=bool)
+    L = np.zeros((0, 0))
+    Atb = A.T @ b
+    nb = float(np.linalg.norm(b))
+    r = b.copy()
+
+    def chol(cols: list[int]) -> NDArray[np.float64]:
+        return np.linalg.cholesky(A[:, cols].T @ A[:, cols])
+
+    def ls(L_: NDArray[np.float64], cols: list[int]) -> NDArray[np.float64]:
+        y = solve_triangular(L_, Atb[cols], lower=True)
+        return solve_triangular(L_.T, y, lower=False)
+
+    while float(np.linalg.norm(r)) > tolerance * nb and len(active) < min(A.shape):
+        w = A.T @ r
+        w[active] = -np.inf
+        w[skip] = -np.inf
+        j = int(np.argmax(w))
+        if not w[j] > 0.0:
+            break
+        a = A[:, j]
+        ell = solve_triangular(L, A[:, active].T @ a, lower=True) if active else np.zeros(0)
+        d2 = float(a @ a - ell @ ell)
+        if d2 <= 1e-12 * float(a @ a):
+            skip[j] = True
+            continue
+        L = np.block([[L, np.zeros((len(active), 1))], [ell[None, :], np.array([[np.sqrt(d2)]])]])
+        active.append(j)
+        while True:
+            z = ls(L, active)
+            if np.all(z > 0.0):
+                x[:] = 0.0
+                x[active] = z
+                break
+            xa = x[active]
+            neg = z <= 0.0
+            step = float(np.min(xa[neg] / (xa[neg] - z[neg])))
+            xa = xa + step * (z - xa)
+            keep = xa > 1e-14 * max(float(xa.max()), 1e-300)
+            x[:] = 0.0
+            active = [c for c, k in zip(active, keep) if k]
+            x[active] = xa[keep]
+            L = chol(active) if active else np.zeros((0, 0))
+        r = b - A @ x
+    return x
+
+
+def fit(model: ReducedModel, states, training: TrainingSet = TrainingSet()) -> HyperReduction:
+    """ECSW weights by sparse NNLS on the per-element forces of the training states. Rows are
+    scaled per state (each state's total force has unit norm); columns are a seeded random subset
+    of at most `training.max_candidates` elements (the fit needs no more)."""
     t0 = time.perf_counter()
     M = len(model._elements.tets)
-    rng = np.random.default_rng(seed)
-    cand = np.sort(rng.choice(M, size=min(M, max_candidates), replace=False))
+    rng = np.random.default_rng(training.seed)
+    cand = np.sort(rng.choice(M, size=min(M, training.max_candidates), replace=False))
     blocks, rhs = [], []
     for _, state in states:
         C = element_contributions(model, state)
@@ -114,15 +269,81 @@ def fit(model: ReducedModel, states, max_candidates: int = 12000, seed: int = 0)
         rhs.append(b / nb)
     A = np.vstack(blocks)
     b = np.concatenate(rhs)
-    xi, res = nnls(A, b, maxiter=50 * A.shape[1])
+    xi = sparse_nnls(A, b, training.tolerance)
     sel = np.flatnonzero(xi > 0)
-    return HyperReduction(
-        cand[sel], xi[sel], M, len(cand), len(blocks), float(res / np.linalg.norm(b)), time.perf_counter() - t0
-    )
+    res = float(np.linalg.norm(A[:, sel] @ xi[sel] - b) / np.linalg.norm(b))
+    return HyperReduction(cand[sel], xi[sel], M, len(cand), len(blocks), res, time.perf_counter() - t0)
+
+
+def fitted_reduction(
+    mesh: TetMesh,
+    config: MechanicsConfig,
+    frame_spacing: float | None = None,
+    training: TrainingSet = TrainingSet(),
+    cache: Path | None = None,
+) -> HyperReduction:
+    """The reduction for a mesh and mechanics: read from `cache` (a directory) if it holds one for
+    the same key, else trained on a plain ReducedModel, fitted and stored there."""
+    model = ReducedModel(mesh, config, frame_spacing)
+    key = reduction_key(mesh, config, model.frame_z, training)
+    path = None if cache is None else Path(cache) / f"hyper-{key}.npz"
+    if path is not None and path.exists():
+        try:
+            red = HyperReduction.load(path)
+            red.info["cache"] = str(path)
+            return red
+        except (OSError, ValueError, KeyError):  # an unreadable file is refitted and replaced
+            pass
+    t0 = time.perf_counter()
+    red = fit(model, training_states(model, training), training)
+    red.info.update(training=asdict(training), training_seconds=time.perf_counter() - t0, key=key)
+    if path is not None:
+        red.save(path)
+        red.info["cache"] = str(path)
+    return red
+
+
+@dataclass
+class _Frames(GroupFrames):
+    """GroupFrames with the segment data the compiled geometric term needs (x, u: the sampled
+    elements' nodes only)."""
+
+    phi: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3)))
+    theta: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    Mseg: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3, 3)))
+
+
+class _LazyResult(StaticResult):
+    """A StaticResult whose node positions x are computed from the state on first access."""
+
+    def __init__(self, positions, *args) -> None:
+        self._positions = positions
+        self._x: NDArray[np.float64] | None = None
+        super().__init__(None, *args)  # type: ignore[arg-type]
+
+    @property  # type: ignore[override]
+    def x(self) -> NDArray[np.float64]:
+        if self._x is None:
+            self._x = self._positions()
+        return self._x
+
+    @x.setter
+    def x(self, value) -> None:
+        self._x = value
+
+
+@dataclass(frozen=True)
+class _GroupPoints:
+    """An effector as one weighted point per group: y = c + Σ_γ w_γ (t_γ + R_γ r_γ)."""
+
+    groups: NDArray[np.int64]
+    weights: NDArray[np.float64]
+    offsets: NDArray[np.float64]
+    constant: NDArray[np.float64]
 
 
 class HyperReducedModel(ReducedModel):
-    """ReducedModel over a weighted element subset (see the module docstring)."""
+    """ReducedModel with every per-step term reduced (see the module docstring)."""
 
     def __init__(
         self,
@@ -130,20 +351,152 @@ class HyperReducedModel(ReducedModel):
         config: MechanicsConfig = MechanicsConfig(),
         frame_spacing: float | None = None,
         reduction: HyperReduction | None = None,
-        n_random: int = 10,
-        seed: int = 0,
+        training: TrainingSet = TrainingSet(),
+        cache: Path | None = None,
     ):
         super().__init__(mesh, config, frame_spacing)
+        self.training = training
         if reduction is None:
-            t0 = time.perf_counter()
-            states = training_states(self, n_random=n_random, seed=seed)
-            reduction = fit(self, states, seed=seed)
-            reduction.info["training_seconds"] = time.perf_counter() - t0
+            reduction = fitted_reduction(mesh, config, frame_spacing, training, cache)
         self.reduction = reduction
+        grp = self.groups
         self.plain_elements = self._elements
-        self._elements = self._elements.subset(reduction.elements, reduction.weights)
+        sub = self._elements.subset(self.reduction.elements, self.reduction.weights)
+        nodes, local = np.unique(sub.tets, return_inverse=True)
+        self._elements = replace(sub, tets=local.reshape(sub.tets.shape).astype(np.int64))
+        self._nodes = nodes
+        self._node_group = np.ascontiguousarray(grp.group_of_node[nodes])
+        self._node_offsets = np.ascontiguousarray(grp.offsets[nodes])
+        self.cavities = GroupCavities(grp, self._tris, self._tri_pair, self.system.efficiency, mesh.n_pairs)
+        self._points = {key: self._group_points(obs) for key, obs in self.observers.items()}
+        self._kg = np.ascontiguousarray(grp.k)
+        self._sg = np.ascontiguousarray(grp.s)
+        self._cols = np.ascontiguousarray(grp.cols)
+        self._rot_dofs = np.ascontiguousarray(np.concatenate([grp.cols[:, 3:6], grp.cols[:, 9:12]], axis=1))
+        self._pairs = np.ascontiguousarray(grp.pairs)
+        self._chunks = 1
+        self._mass_offset = np.ascontiguousarray(grp.mass_offset[:, :, None])
+        self._gravity_force = -grp.mass[:, None] * self._gvec[None, :]
         self._eval = None
         self._tangent = None
+
+    def _group_points(self, obs) -> _GroupPoints:
+        grp = self.groups
+        g = grp.group_of_node[obs.nodes]
+        n = len(obs.nodes)
+        groups, inv = np.unique(g, return_inverse=True)
+        w = np.bincount(inv, minlength=len(groups)) / n
+        off = np.stack([np.bincount(inv, weights=grp.offsets[obs.nodes, i]) for i in range(3)], axis=1) / n
+        return _GroupPoints(groups, w, off / w[:, None], obs.rest_point - obs.rest_nodes.mean(axis=0))
+
+    def describe(self) -> dict[str, Any]:
+        """The reduction's size and training set, and the reduced terms' sizes."""
+        return {
+            **self.reduction.describe(),
+            "sampled_nodes": int(len(self._nodes)),
+            "cavity_triples": int(self.cavities.n_triples),
+            "cavity_triangles": int(len(self._tris)),
+        }
+
+    # --- the reduced terms -------------------------------------------------------------------------
+    def _frames(self, state: BeamState) -> _Frames:
+        grp = self.groups
+        nf, G = state.t.shape[0], grp.n_groups
+        phi, theta = np.empty((nf - 1, 3)), np.empty(nf - 1)
+        Mseg, P = np.empty((nf - 1, 3, 3)), np.empty((nf - 1, 3, 3, 3))
+        t, R = np.ascontiguousarray(state.t), np.ascontiguousarray(state.R)
+        compiled.segments(t, R, phi, theta, Mseg, P)
+        t_g, R_g, B_g, T_g = np.empty((G, 3)), np.empty((G, 3, 3)), np.empty((G, 3, 3)), np.empty((G, 6, 12))
+        compiled.group_frames(t, R, self._kg, self._sg, phi, theta, P, t_g, R_g, B_g, T_g)
+        x, u = np.empty((len(self._nodes), 3)), np.empty((len(self._nodes), 3))
+        compiled.rigid_points(self._node_group, self._node_offsets, t_g, R_g, x, u)
+        return _Frames(t_g, R_g, B_g, T_g, x, u, phi, theta, Mseg)
+
+    def _cavity_pass(self, fr: GroupFrames, with_tangent: bool):
+        return self.cavities.evaluate(fr.t, fr.R, with_tangent)
+
+    def _generalized(self, fr: GroupFrames, F: NDArray[np.float64], M: NDArray[np.float64]) -> NDArray[np.float64]:
+        out = np.empty(self.n_dofs)
+        compiled.generalized(fr.T, self._cols, np.ascontiguousarray(F), np.ascontiguousarray(M), out)
+        return out
+
+    def _assemble_tangent(
+        self, state: BeamState, fr: GroupFrames, K: NDArray[np.float64], M: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        assert isinstance(fr, _Frames)
+        out = np.zeros((self.n_dofs, self.n_dofs))
+        compiled.stiffness(fr.T, self._cols, self._pairs, np.ascontiguousarray(K), out)
+        R = np.ascontiguousarray(state.R)
+        compiled.geometric(
+            R, self._kg, self._sg, fr.phi, fr.theta, fr.Mseg, fr.B, self._rot_dofs, np.ascontiguousarray(M), out
+        )
+        return out
+
+    def _retract(self, state: BeamState, dq: NDArray[np.float64]) -> BeamState:
+        t, R = np.empty_like(state.t), np.empty_like(state.R)
+        compiled.retract(
+            np.ascontiguousarray(state.t), np.ascontiguousarray(state.R), np.ascontiguousarray(dq, float), t, R
+        )
+        return BeamState(t, R)
+
+    def _increment(self, a: BeamState, b: BeamState) -> NDArray[np.float64]:
+        out = np.empty(self.n_dofs)
+        compiled.increment(
+            np.ascontiguousarray(a.t),
+            np.ascontiguousarray(a.R),
+            np.ascontiguousarray(b.t),
+            np.ascontiguousarray(b.R),
+            out,
+        )
+        return out
+
+    def _point(self, key: str, fr: GroupFrames) -> NDArray[np.float64]:
+        p = self._points[key]
+        out = np.empty(3)
+        compiled.group_point(fr.t, fr.R, p.groups, p.weights, p.offsets, p.constant, out)
+        return out
+
+    def _effector_rows(self, key: str, frames: GroupFrames) -> NDArray[np.float64]:
+        p = self._points[key]
+        out = np.empty((3, self.n_dofs))
+        compiled.group_point_rows(frames.T, frames.R, self._cols, p.groups, p.weights, p.offsets, out)
+        return out
+
+    def _elastic_pass(self, fr: GroupFrames, with_tangent: bool):
+        """One thread, one chunk: the sampled elements are too few to share (two threads measured
+        slower per step, and a thread's wait for the other is a latency spike under load)."""
+        n = numba.get_num_threads()
+        numba.set_num_threads(1)
+        try:
+            return super()._elastic_pass(fr, with_tangent)
+        finally:
+            numba.set_num_threads(n)
+
+    def _gravity(self, fr: GroupFrames) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        c = np.matmul(fr.R, self._mass_offset)[:, :, 0]  # Σ m u per group
+        return self._gravity_force, -c[:, :, None] * self._gvec[None, None, :]
+
+    def _group_loads(self, ev) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        p = self._pressures()
+        n = len(p)
+        F = ev.F_el + ev.F_w - (p @ ev.F_v.reshape(n, -1)).reshape(ev.F_el.shape)
+        M = ev.M_el + ev.M_w - (p @ ev.M_v.reshape(n, -1)).reshape(ev.M_el.shape)
+        return F, M
+
+    def _result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
+        ev = self._eval
+        fr = ev.frames if ev is not None and ev.state is res.state else self._frames(res.state)
+        state = res.state
+        return _LazyResult(
+            lambda: self.beam.positions(state),
+            self._point("tip", fr),
+            self._point("middle", fr) if "middle" in self._points else None,
+            res.iterations,
+            res.residual,
+            tol,
+            res.converged,
+            time.perf_counter() - t0,
+        )
 
 
 def compare_to_plain(plain: ReducedModel, hyper: ReducedModel) -> dict[str, float]:

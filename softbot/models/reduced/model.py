@@ -129,6 +129,7 @@ class ReducedModel:
         self._tri_eff = np.ascontiguousarray(self.system.efficiency[self.system.tri_pair], dtype=np.float64)
         d = np.asarray(config.gravity_direction, float)
         self._gvec = (STANDARD_GRAVITY * d / np.linalg.norm(d)) if config.gravity else np.zeros(3)
+        self._chunks = self.groups.n_chunks  # of the element kernel (its parallel work units)
         self._material_code = (
             kernels.MATERIAL_COROTATIONAL if config.material == "linear" else kernels.MATERIAL_NEOHOOKEAN
         )
@@ -157,10 +158,21 @@ class ReducedModel:
         if ev is not None and ev.state is state and (ev.K_el is not None or not with_tangent):
             return ev
         t0 = time.perf_counter()
+        fr = self._frames(state) if ev is None or ev.state is not state else ev.frames
+        F, M, K = self._elastic_pass(fr, with_tangent)
+        Fv, Mv, Kv = self._cavity_pass(fr, with_tangent)
+        Fw, Mw = self._gravity(fr)
+        ev = _Evaluation(state, fr, F, M, Fv, Mv, Fw, Mw, K, Kv)
+        self._eval = ev
+        self.timings["elements"] += time.perf_counter() - t0
+        self.passes["tangent" if with_tangent else "force"] += 1
+        return ev
+
+    def _elastic_pass(self, fr: GroupFrames, with_tangent: bool):
+        """(F_el (G, 3), M_el (G, 3, 3), K_el (P, 6, 6) or None): the element kernel over the
+        model's element set, in `self._chunks` chunks."""
         grp = self.groups
-        fr = grp.frames(state) if ev is None or ev.state is not state else ev.frames
-        G, P, C = grp.n_groups, grp.n_pairs, grp.n_chunks
-        n_pairs = self.mesh.n_pairs
+        G, P, C = grp.n_groups, grp.n_pairs, self._chunks
         F = np.zeros((C, G, 3))
         M = np.zeros((C, G, 3, 3))
         K = np.zeros((C, P, 6, 6)) if with_tangent else np.zeros((1, 1, 6, 6))
@@ -188,6 +200,18 @@ class ReducedModel:
         )
         if bad:
             raise ConvergenceError(f"{bad} Neo-Hookean element(s) inverted (det F ≤ 0)")
+        return F.sum(axis=0), M.sum(axis=0), (K.sum(axis=0) if with_tangent else None)
+
+    # --- the parts a hyper-reduced model replaces (hyper.py) ----------------------------------------
+    def _frames(self, state: BeamState) -> GroupFrames:
+        """Group poses and twist maps at `state`, with the positions of every mesh node."""
+        return self.groups.frames(state)
+
+    def _cavity_pass(self, fr: GroupFrames, with_tangent: bool):
+        """(F_v, M_v, K_v or None): the cavity volume gradients (and Hessians) per actuator pair,
+        projected onto the groups, from the cavity triangles."""
+        grp = self.groups
+        n_pairs, G, P = self.mesh.n_pairs, grp.n_groups, grp.n_pairs
         Fv = np.zeros((n_pairs, G, 3))
         Mv = np.zeros((n_pairs, G, 3, 3))
         Kv = np.zeros((n_pairs, P, 6, 6)) if with_tangent else np.zeros((1, 1, 6, 6))
@@ -195,23 +219,41 @@ class ReducedModel:
         kernels.project_triangles(
             fr.x, fr.u, self._tris, self._tri_pair, self._tri_eff, loc, nloc, gid, pair, with_tangent, Fv, Mv, Kv
         )
-        Fw, Mw = grp.gravity(fr, self._gvec)
-        ev = _Evaluation(
-            state,
-            fr,
-            F.sum(axis=0),
-            M.sum(axis=0),
-            Fv,
-            Mv,
-            Fw,
-            Mw,
-            K.sum(axis=0) if with_tangent else None,
-            Kv if with_tangent else None,
+        return Fv, Mv, (Kv if with_tangent else None)
+
+    def _gravity(self, fr: GroupFrames) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        return self.groups.gravity(fr, self._gvec)
+
+    def _generalized(self, fr: GroupFrames, F: NDArray[np.float64], M: NDArray[np.float64]) -> NDArray[np.float64]:
+        return self.groups.generalized(fr, F, M)
+
+    def _assemble_tangent(
+        self, state: BeamState, fr: GroupFrames, K: NDArray[np.float64], M: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Jᵀ K J + G from the group-pair blocks K and the group moments M."""
+        return self.groups.stiffness(fr, K) + self.groups.geometric(state, M)
+
+    def _retract(self, state: BeamState, dq: NDArray[np.float64]) -> BeamState:
+        return self.beam.retract(state, dq)
+
+    def _point(self, key: str, fr: GroupFrames) -> NDArray[np.float64]:
+        """Effector `key` (tip, middle) at the frames' state."""
+        return self.observers[key](fr.x)
+
+    def _result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
+        ev = self._eval
+        x = ev.frames.x if ev is not None and ev.state is res.state else self.beam.positions(res.state)
+        mid = self.observers.get("middle")
+        return StaticResult(
+            x.copy(),
+            self.observers["tip"](x),
+            mid(x) if mid else None,
+            res.iterations,
+            res.residual,
+            tol,
+            res.converged,
+            time.perf_counter() - t0,
         )
-        self._eval = ev
-        self.timings["elements"] += time.perf_counter() - t0
-        self.passes["tangent" if with_tangent else "force"] += 1
-        return ev
 
     def _pressures(self) -> NDArray[np.float64]:
         return self.system.pressures_kpa * KPA  # N/mm²
@@ -227,7 +269,7 @@ class ReducedModel:
         ev = self._element_pass(state, False)
         t0 = time.perf_counter()
         F, M = self._group_loads(ev)
-        r = -self.groups.generalized(ev.frames, F, M)
+        r = -self._generalized(ev.frames, F, M)
         self.timings["projection"] += time.perf_counter() - t0
         return r
 
@@ -243,7 +285,7 @@ class ReducedModel:
         assert ev.K_el is not None and ev.K_v is not None  # with_tangent=True computed them
         Kp = ev.K_el - np.tensordot(pk, ev.K_v, axes=1)
         _, M = self._group_loads(ev)
-        T = self.groups.stiffness(ev.frames, Kp) + self.groups.geometric(state, M)
+        T = self._assemble_tangent(state, ev.frames, Kp, M)
         self.timings["projection"] += time.perf_counter() - t0
         self._tangent = _Tangent(state, p.copy(), T)
         return self._tangent
@@ -360,7 +402,7 @@ class ReducedModel:
             inc = self._predictor.increment(d1)
             if inc is not d1:  # a remainder was added: keep it only if it beats the plain step
                 ev0 = self._eval
-                trial = self.beam.retract(q0, inc)
+                trial = self._retract(q0, inc)
                 try:
                     ok = np.linalg.norm(self._timed_residual(trial)) < np.linalg.norm(r0)
                 except ConvergenceError:
@@ -374,7 +416,7 @@ class ReducedModel:
             self._timed_residual,
             self._timed_tangent,
             self._step,
-            self.beam.retract,
+            self._retract,
             tol,
             self.config.max_iterations,
             tangent0=tangent0,
@@ -387,22 +429,7 @@ class ReducedModel:
         self._trajectory.remember(self.system.pressures_kpa, res.state)
         self.last_newton = res
         self.state = res.state
-        x = (
-            self._eval.frames.x
-            if self._eval is not None and self._eval.state is res.state
-            else self.beam.positions(res.state)
-        )
-        mid = self.observers.get("middle")
-        return StaticResult(
-            x.copy(),
-            self.observers["tip"](x),
-            mid(x) if mid else None,
-            res.iterations,
-            res.residual,
-            tol,
-            res.converged,
-            time.perf_counter() - t0,
-        )
+        return self._result(res, tol, t0)
 
     def reset(self) -> None:
         self.state = self.beam.rest_state()
@@ -432,7 +459,7 @@ class ReducedModel:
         if w is None:
             return None
         h = cast(list[BeamState], [q for _, q in self._trajectory.history])  # the reduced model's states
-        return self.beam.retract(h[0], sum(wj * self._increment(h[0], q) for wj, q in zip(w[1:], h[1:])))
+        return self._retract(h[0], sum(wj * self._increment(h[0], q) for wj, q in zip(w[1:], h[1:])))
 
     # --- second-order predictor --------------------------------------------------------------------
     def _increment(self, a: BeamState, b: BeamState) -> NDArray[np.float64]:
@@ -456,19 +483,18 @@ class ReducedModel:
         assert ev is not None  # tangent() evaluated this state
         fr = ev.frames
         t0 = time.perf_counter()
-        HaJ = np.stack([self.groups.generalized(fr, ev.F_v[k], ev.M_v[k]) for k in range(self.mesh.n_pairs)])
+        HaJ = np.stack([self._generalized(fr, ev.F_v[k], ev.M_v[k]) for k in range(self.mesh.n_pairs)])
         t1 = time.perf_counter()
         sol = tg.solve(HaJ.T)  # K_r⁻¹ (H_a J)ᵀ, per N/mm²
         t2 = time.perf_counter()
         W_aa = HaJ @ sol * KPA
-        x = fr.x
-        tip = self.observers["tip"](x)
+        tip = self._point("tip", fr)
         W_tip = self._effector_rows("tip", fr) @ sol * KPA
-        mid = self.observers.get("middle")
+        mid = "middle" in self.observers
         W_mid = self._effector_rows("middle", fr) @ sol * KPA if mid else None
         self.timings["projection"] += (t1 - t0) + (time.perf_counter() - t2)
         self.timings["linear_solve"] += t2 - t1
-        return Linearization(tip, mid(x) if mid else None, W_tip, W_mid, 0.5 * (W_aa + W_aa.T))
+        return Linearization(tip, self._point("middle", fr) if mid else None, W_tip, W_mid, 0.5 * (W_aa + W_aa.T))
 
     def tip_sensitivity_to_young(self) -> NDArray[np.float64]:
         """d tip / d E (mm per kPa) at the current equilibrium, by implicit differentiation:
@@ -477,7 +503,7 @@ class ReducedModel:
         tg = self.tangent(state)
         ev = self._eval
         assert ev is not None  # tangent() evaluated this state
-        dtau_dE = self.groups.generalized(ev.frames, ev.F_el, ev.M_el) / self.system.young_kpa
+        dtau_dE = self._generalized(ev.frames, ev.F_el, ev.M_el) / self.system.young_kpa
         dq = -tg.solve(dtau_dE)
         return self._effector_rows("tip", ev.frames) @ dq
 

@@ -219,17 +219,20 @@ class RigidGroups:
 
     def point_rows(self, frames: GroupFrames, nodes: IntArray, weights: FloatArray) -> FloatArray:
         """Σ_n w_n J_n (3, n_q) for an observer y = Σ w_n x_n (e.g. the tip: mean of the top face)."""
-        g = self.group_of_node[nodes]
+        return self.rows_of_points(frames.T, self.group_of_node[nodes], frames.u[nodes], weights)
+
+    def rows_of_points(self, T: FloatArray, g: IntArray, u: FloatArray, weights: FloatArray) -> FloatArray:
+        """Σ_n w_n J_n (3, n_q) of points riding on groups g (n,) with arms u (n, 3), from the
+        groups' twist maps T (G, 6, 12)."""
         n_q = self.beam.n_dofs
         out = np.zeros((3, n_q + 1))
-        L = np.zeros((len(nodes), 3, 6))
+        L = np.zeros((len(g), 3, 6))
         L[:, :, :3] = np.eye(3)
-        u = frames.u[nodes]
         # −[u]^
         L[:, 0, 4], L[:, 0, 5] = u[:, 2], -u[:, 1]
         L[:, 1, 3], L[:, 1, 5] = -u[:, 2], u[:, 0]
         L[:, 2, 3], L[:, 2, 4] = u[:, 1], -u[:, 0]
-        rows = weights[:, None, None] * np.matmul(L, frames.T[g])  # (n, 3, 12)
+        rows = weights[:, None, None] * np.matmul(L, T[g])  # (n, 3, 12)
         cols = self._vec_flat[g]  # (n, 12)
         for i in range(3):
             out[i] = np.bincount(cols.ravel(), weights=rows[:, i, :].ravel(), minlength=n_q + 1)
