@@ -2,7 +2,9 @@
 mesh and calibration.
 
 - The controller's model (`controller_setup`): the beam-reduced model, corotational linear
-  material, the calibrated E, on the mesh its calibration was made on unless told otherwise.
+  material, the calibrated E, on the mesh its calibration was made on unless told otherwise;
+  `controller_model` "plain" (every element, the default) or "hyper" (the hyper-reduced model,
+  models/reduced/hyper.py, its fit cached under hyper.cache_dir()).
 - A model for `simulate` and `bench` (`model_setup`): the full FEM at the paper's E = 100 kPa, or
   the reduced model at its calibrated E; `--young` overrides either.
 - A simulated plant's E (`plant_young`): the rig file's, else the full FEM's 100 kPa for the
@@ -19,6 +21,7 @@ from typing import Any, Literal
 
 from softbot.calibration.store import Calibration, find_calibration
 from softbot.config import to_dict
+from softbot.errors import UserError
 from softbot.mesh.presets import EXPERIMENT_MESH, get_preset, is_preset
 from softbot.mesh.resolve import resolve_mesh
 from softbot.mesh.tetmesh import TetMesh
@@ -28,6 +31,8 @@ from softbot.models.reduced.model import ReducedModel
 from softbot.models.system import MechanicsConfig
 
 ModelKind = Literal["full", "reduced"]
+ControllerModel = Literal["plain", "hyper"]
+CONTROLLER_MODELS: tuple[str, ...] = ("plain", "hyper")
 
 
 @dataclass(frozen=True)
@@ -39,18 +44,33 @@ class ModelSetup:
     young_source: str
     calibration: Calibration | None = None
     frame_spacing: float | None = None
+    controller_model: ControllerModel = "plain"  # reduced only: every element, or hyper-reduced
+
+    def __post_init__(self) -> None:
+        if self.controller_model not in CONTROLLER_MODELS:
+            raise UserError(
+                f"controller model must be one of {', '.join(CONTROLLER_MODELS)}, got {self.controller_model!r}"
+            )
 
     def build_mesh(self) -> TetMesh:
         return resolve_mesh(self.n_modules, self.mesh)
 
     def build(self, mesh: TetMesh | None = None, solver: str = "auto") -> Any:
-        """The model (FullModel or ReducedModel) on `mesh` (default: this setup's mesh)."""
+        """The model (FullModel, ReducedModel or HyperReducedModel) on `mesh` (default: this
+        setup's mesh). The hyper-reduced model's fit is read from (or, the first time, trained and
+        written to) hyper.cache_dir()."""
         m = mesh if mesh is not None else self.build_mesh()
         if self.kind == "full":
             return FullModel(m, self.mechanics, solver=solver)
+        if self.controller_model == "hyper":
+            from softbot.models.reduced.hyper import HyperReducedModel, cache_dir
+
+            return HyperReducedModel(m, self.mechanics, frame_spacing=self.frame_spacing, cache=cache_dir())
         return ReducedModel(m, self.mechanics, frame_spacing=self.frame_spacing)
 
-    def describe(self, mesh: TetMesh | None = None) -> dict[str, Any]:
+    def describe(self, mesh: TetMesh | None = None, model: Any = None) -> dict[str, Any]:
+        """What a run's /meta keeps; with the built `model`, a hyper-reduced model's reduction
+        (its size and training set) too."""
         d: dict[str, Any] = {
             "kind": self.kind,
             "material": self.mechanics.material,
@@ -61,6 +81,10 @@ class ModelSetup:
         }
         if mesh is not None:
             d.update(nodes=mesh.n_nodes, tetrahedra=int(len(mesh.tets)))
+        if self.kind == "reduced":
+            d["controller_model"] = self.controller_model
+            if model is not None and hasattr(model, "reduction"):
+                d["reduction"] = model.describe()
         if self.calibration is not None:
             d["calibration"] = self.calibration.meta()
         return d
@@ -71,13 +95,22 @@ def mesh_spec(mesh: str) -> dict[str, Any] | str:
     return to_dict(get_preset(mesh)) if is_preset(mesh) else str(mesh)
 
 
-def controller_setup(n_modules: int, mesh: str | None = None, calibration: str | None = None) -> ModelSetup:
-    """The controller's model: reduced, linear, calibrated E (the calibration is required)."""
+def controller_setup(
+    n_modules: int, mesh: str | None = None, calibration: str | None = None, controller_model: str = "plain"
+) -> ModelSetup:
+    """The controller's model: reduced (plain or hyper-reduced), linear, calibrated E (the
+    calibration is required)."""
     cal = find_calibration(n_modules, calibration)
     chosen = mesh or cal.mesh or EXPERIMENT_MESH
     source = str(cal.path) if chosen == (cal.mesh or chosen) else f"{cal.path} (made on {cal.mesh}, used on {chosen})"
     return ModelSetup(
-        "reduced", n_modules, chosen, MechanicsConfig(material="linear", young_kpa=cal.young_kpa), source, cal
+        "reduced",
+        n_modules,
+        chosen,
+        MechanicsConfig(material="linear", young_kpa=cal.young_kpa),
+        source,
+        cal,
+        controller_model=controller_model,  # type: ignore[arg-type]  (checked in __post_init__)
     )
 
 

@@ -50,6 +50,13 @@ def register(app: typer.Typer) -> None:
         hyper: Annotated[
             bool, typer.Option("--hyper", help="Also time the hyper-reduced model (an extra row; trains first).")
         ] = False,
+        control: Annotated[
+            bool,
+            typer.Option(
+                "--control",
+                help="The controller's step (PI + linearisation + QP + solve) on the plain and the hyper-reduced model, 1 and 2 modules (--modules ignored; --steps default 500).",
+            ),
+        ] = False,
         quiet: Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
@@ -80,6 +87,11 @@ def register(app: typer.Typer) -> None:
                 raise UserError(f"--threads must be in 1 … {numba.config.NUMBA_NUM_THREADS}, got {threads}")
             numba.set_num_threads(threads)
         progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+        if control:
+            from softbot.campaigns.controlbench import control_bench, human
+
+            emit(control_bench((1, 2), steps or 500, mesh, progress=progress), as_json, human)
+            return
         if scaling:
             meshes = tuple(scaling_mesh) if scaling_mesh else SCALING_MESHES
             if len(meshes) < 2:

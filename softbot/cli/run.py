@@ -19,6 +19,11 @@ class ExperimentName(str, Enum):
     exp3 = "exp3"
 
 
+class ControllerModelKind(str, Enum):
+    plain = "plain"
+    hyper = "hyper"
+
+
 class PlantKind(str, Enum):
     virtual = "virtual"
     reduced = "reduced"
@@ -77,6 +82,13 @@ def register(app: typer.Typer) -> None:
                 "--model-mesh", help="Mesh of the controller's reduced model (default: the mesh of its calibration)."
             ),
         ] = None,
+        controller_model: Annotated[
+            ControllerModelKind,
+            typer.Option(
+                "--controller-model",
+                help="The controller's reduced model: plain (every element) or hyper (hyper-reduced; its fit is cached).",
+            ),
+        ] = ControllerModelKind.plain,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
@@ -105,6 +117,7 @@ def register(app: typer.Typer) -> None:
             force=force,
             mesh=model_mesh,
             calibration=calibration,
+            controller_model=controller_model.value,
             progress=not no_progress and not as_json,
         )
         summary = run_experiment(exp, p, opts)

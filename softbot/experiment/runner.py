@@ -52,6 +52,7 @@ class RunOptions:
     force: bool = False
     mesh: str | None = None  # the controller model's mesh (None: the mesh its calibration was made on)
     calibration: str | None = None  # the controller model's calibration file (None: the search path)
+    controller_model: str = "plain"  # the controller's reduced model: plain or hyper (calibration/setup.py)
     progress: bool = True
     log_dir: Path = Path("logs")
     command: list[str] = field(default_factory=lambda: list(sys.argv))
@@ -72,10 +73,11 @@ class RunSummary:
     points: list[dict[str, Any]] | None = None
 
 
-def controller_model(n_modules: int, mesh: str | None = None, calibration: str | None = None):
-    """The controller's model (docs/design.md §10): reduced, linear material, calibrated E,
-    nominal geometry, on the mesh the calibration was made on unless `mesh` says otherwise."""
-    setup = controller_setup(n_modules, mesh, calibration)
+def controller_model(n_modules: int, mesh: str | None = None, calibration: str | None = None, kind: str = "plain"):
+    """The controller's model (docs/design.md §10): reduced (`kind` plain or hyper), linear
+    material, calibrated E, nominal geometry, on the mesh the calibration was made on unless
+    `mesh` says otherwise."""
+    setup = controller_setup(n_modules, mesh, calibration, kind)
     return setup.build(), setup
 
 
@@ -110,7 +112,7 @@ def run_meta(
 ) -> dict[str, Any]:
     """The log's /meta: everything needed to reproduce the run."""
     if setup is not None:
-        model_desc = setup.describe(model.mesh)
+        model_desc = setup.describe(model.mesh, model)
         calibration = setup.calibration.meta() if setup.calibration else {}
     else:
         model_desc = {"kind": "reduced", "young_kpa": model.system.young_kpa, "young_source": "given"}
@@ -227,7 +229,7 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model: A
     proto = exp.protocol
     setup = None
     if model is None:
-        model, setup = controller_model(proto.modules, opts.mesh, opts.calibration)
+        model, setup = controller_model(proto.modules, opts.mesh, opts.calibration, opts.controller_model)
     n_pairs = 3 * proto.modules
     loop = ControlLoop(make_controller(exp.controller, proto.dt, opts.loop), model, exp.controller.qp, n_pairs)
     total = count_steps(exp, opts.trajectory, opts.laps)

@@ -67,7 +67,7 @@ class TrainingSet:
     seed: int = 0
     p_max_kpa: float = 250.0
     tolerance: float = 1e-5
-    max_candidates: int = 12000
+    max_candidates: int = 6000
 
     def pressures(self, n_pairs: int) -> list[NDArray[np.float64]]:
         rng = np.random.default_rng(self.seed)
@@ -194,45 +194,103 @@ def element_contributions(model: ReducedModel, state) -> NDArray[np.float64]:
     return out[:, :n_q].T
 
 
+@numba.njit(cache=True)
+def _correlations(A, r, out):
+    """out = Aᵀ r (compiled, one thread: numpy's gemv through a threaded OpenBLAS measured ~40 ms
+    per call at any size on a loaded machine)."""
+    out[:] = 0.0
+    for i in range(A.shape[0]):
+        ri = r[i]
+        for j in range(A.shape[1]):
+            out[j] += A[i, j] * ri
+
+
+@numba.njit(cache=True)
+def _columns_times(AP, k, x, out):
+    """out = AP[:, :k] @ x[:k]."""
+    for i in range(AP.shape[0]):
+        s = 0.0
+        for j in range(k):
+            s += AP[i, j] * x[j]
+        out[i] = s
+
+
+@numba.njit(cache=True)
+def _columns_dot(AP, k, a, out):
+    """out[:k] = AP[:, :k]ᵀ a."""
+    out[:k] = 0.0
+    for i in range(AP.shape[0]):
+        ai = a[i]
+        for j in range(k):
+            out[j] += AP[i, j] * ai
+
+
+def _cholesky_delete(L: NDArray[np.float64], i: int) -> NDArray[np.float64]:
+    """The Cholesky factor of G without row and column i, from the factor L of G (Givens
+    rotations on R = Lᵀ without its column i: O(k²), no refactorisation)."""
+    R = np.delete(L.T, i, axis=1)
+    for j in range(i, R.shape[0] - 1):
+        a, b = R[j, j], R[j + 1, j]
+        h = float(np.hypot(a, b))
+        c, s = a / h, b / h
+        rj, rj1 = R[j, j:].copy(), R[j + 1, j:]
+        R[j, j:] = c * rj + s * rj1
+        R[j + 1, j:] = c * rj1 - s * rj
+    return np.ascontiguousarray(R[:-1].T)
+
+
 def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
     """Lawson–Hanson active-set NNLS, stopped as soon as ‖A ξ − b‖ ≤ tolerance ‖b‖ (ECSW's sparse
-    solution: each outer step adds the column most correlated with the residual). The least-squares
-    solves use a Cholesky factor of the active columns' Gram matrix, extended by one row per added
-    column (rebuilt when a column leaves); a column that is numerically dependent on the active
-    ones is skipped."""
-    n = A.shape[1]
+    solution: each outer step adds the column most correlated with the residual). The active
+    columns and the Cholesky factor of their Gram matrix are kept: one row is appended per added
+    column, and a leaving column is removed by Givens rotations; a column numerically dependent on
+    the active ones is skipped. The products run compiled (no threaded BLAS call, see
+    _correlations)."""
+    m, n = A.shape
+    A = np.ascontiguousarray(A, dtype=np.float64)
     x = np.zeros(n)
     active: list[int] = []
     skip = np.zeros(n, dtype=bool)
-    L = np.zeros((0, 0))
-    Atb = A.T @ b
+    cap = min(m, n)
+    AP = np.zeros((m, cap))
+    Lbuf = np.zeros((cap, cap))
+    w = np.empty(n)
+    g = np.empty(cap)
+    Ax = np.empty(m)
     nb = float(np.linalg.norm(b))
     r = b.copy()
+    k = 0
 
-    def chol(cols: list[int]) -> NDArray[np.float64]:
-        return np.linalg.cholesky(A[:, cols].T @ A[:, cols])
+    def ls(L: NDArray[np.float64]) -> NDArray[np.float64]:
+        rhs = np.empty(len(active))
+        _columns_dot(AP, len(active), b, rhs)
+        y = solve_triangular(L, rhs, lower=True, check_finite=False)
+        return solve_triangular(L.T, y, lower=False, check_finite=False)
 
-    def ls(L_: NDArray[np.float64], cols: list[int]) -> NDArray[np.float64]:
-        y = solve_triangular(L_, Atb[cols], lower=True)
-        return solve_triangular(L_.T, y, lower=False)
-
-    while float(np.linalg.norm(r)) > tolerance * nb and len(active) < min(A.shape):
-        w = A.T @ r
-        w[active] = -np.inf
-        w[skip] = -np.inf
-        j = int(np.argmax(w))
-        if not w[j] > 0.0:
+    while float(np.linalg.norm(r)) > tolerance * nb and k < cap:
+        _correlations(A, r, w)
+        wd = w
+        wd[active] = -np.inf
+        wd[skip] = -np.inf
+        j = int(np.argmax(wd))
+        if not wd[j] > 0.0:
             break
-        a = A[:, j]
-        ell = solve_triangular(L, A[:, active].T @ a, lower=True) if active else np.zeros(0)
-        d2 = float(a @ a - ell @ ell)
-        if d2 <= 1e-12 * float(a @ a):
+        a = np.ascontiguousarray(A[:, j])
+        _columns_dot(AP, k, a, g)
+        ell = solve_triangular(Lbuf[:k, :k], g[:k], lower=True, check_finite=False) if k else g[:0]
+        aa = float(a @ a)
+        d2 = aa - float(ell @ ell)
+        if d2 <= 1e-12 * aa:
             skip[j] = True
             continue
-        L = np.block([[L, np.zeros((len(active), 1))], [ell[None, :], np.array([[np.sqrt(d2)]])]])
+        AP[:, k] = a
+        Lbuf[k, :k] = ell
+        Lbuf[k, k] = np.sqrt(d2)
+        Lbuf[:k, k] = 0.0
+        k += 1
         active.append(j)
         while True:
-            z = ls(L, active)
+            z = ls(Lbuf[:k, :k])
             if np.all(z > 0.0):
                 x[:] = 0.0
                 x[active] = z
@@ -242,11 +300,18 @@ def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float
             step = float(np.min(xa[neg] / (xa[neg] - z[neg])))
             xa = xa + step * (z - xa)
             keep = xa > 1e-14 * max(float(xa.max()), 1e-300)
+            L = Lbuf[:k, :k].copy()
+            for i in np.flatnonzero(~keep)[::-1]:
+                L = _cholesky_delete(L, int(i))
+            kept = np.flatnonzero(keep)
+            AP[:, : len(kept)] = AP[:, kept]
+            k = len(kept)
+            Lbuf[:k, :k] = L
             x[:] = 0.0
-            active = [c for c, k in zip(active, keep) if k]
+            active = [active[i] for i in kept]
             x[active] = xa[keep]
-            L = chol(active) if active else np.zeros((0, 0))
-        r = b - A @ x
+        _columns_times(AP, k, np.ascontiguousarray(x[active]), Ax)
+        r = b - Ax
     return x
 
 
