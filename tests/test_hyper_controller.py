@@ -39,10 +39,21 @@ def cache(tmp_path_factory):
     return tmp_path_factory.mktemp("hyper-cache")
 
 
+def controller_mechanics(n: int) -> MechanicsConfig:
+    from softbot.calibration.setup import controller_setup
+
+    return controller_setup(n, "coarse").mechanics
+
+
 @pytest.fixture(scope="module")
 def models(mesh1, mesh2, cache):
-    """(plain, hyper) per module count on `coarse`, the hyper fit shared through the cache."""
-    return {n: (ReducedModel(m, CFG), HyperReducedModel(m, CFG, cache=cache)) for n, m in ((1, mesh1), (2, mesh2))}
+    """(plain, hyper) controller models per module count on `coarse` (calibrated E), the hyper fit
+    shared through the cache with the setup, run and bench tests below."""
+    out = {}
+    for n, m in ((1, mesh1), (2, mesh2)):
+        mech = controller_mechanics(n)
+        out[n] = (ReducedModel(m, mech), HyperReducedModel(m, mech, cache=cache))
+    return out
 
 
 def rel(a, b) -> float:
@@ -152,27 +163,29 @@ def test_training_set_covers_the_protocols_pressure_range():
 @pytest.mark.slow
 def test_the_fit_is_cached_by_mesh_mechanics_and_training_set(models, mesh1, cache, monkeypatch):
     _, hyp = models[1]
-    plain = ReducedModel(mesh1, CFG)
-    key = reduction_key(mesh1, CFG, plain.frame_z, TrainingSet())
+    cfg = controller_mechanics(1)
+    plain = ReducedModel(mesh1, cfg)
+    key = reduction_key(mesh1, cfg, plain.frame_z, TrainingSet())
     assert (cache / f"hyper-{key}.npz").exists()
     # a second model reads the cache: no training
     from softbot.models.reduced import hyper as hyper_mod
 
     monkeypatch.setattr(hyper_mod, "training_states", lambda *a, **k: pytest.fail("trained again"))
-    again = HyperReducedModel(mesh1, CFG, cache=cache)
+    again = HyperReducedModel(mesh1, cfg, cache=cache)
     assert np.array_equal(again.reduction.elements, hyp.reduction.elements)
     assert np.array_equal(again.reduction.weights, hyp.reduction.weights)
     assert again.describe()["cache"].endswith(".npz") and again.describe()["training"]["p_max_kpa"] == 250.0
-    assert key != reduction_key(mesh1, MechanicsConfig(material="linear", young_kpa=31.0), plain.frame_z, TrainingSet())
-    assert key != reduction_key(mesh1, CFG, plain.frame_z, TrainingSet(seed=1))
-    assert key != reduction_key(mesh1, CFG, plain.frame_z[::2], TrainingSet())
+    other_e = MechanicsConfig(material="linear", young_kpa=cfg.young_kpa + 1.0)
+    assert key != reduction_key(mesh1, other_e, plain.frame_z, TrainingSet())
+    assert key != reduction_key(mesh1, cfg, plain.frame_z, TrainingSet(seed=1))
+    assert key != reduction_key(mesh1, cfg, plain.frame_z[::2], TrainingSet())
     monkeypatch.undo()
     # an unreadable cache file is refitted and replaced
     bad = cache / f"hyper-{key}.npz"
     assert bad.exists()
     saved = bad.read_bytes()
     bad.write_bytes(b"not an npz")
-    red = fitted_reduction(mesh1, CFG, None, TrainingSet(), cache)
+    red = fitted_reduction(mesh1, cfg, None, TrainingSet(), cache)
     assert np.array_equal(red.elements, hyp.reduction.elements) and bad.read_bytes() != b"not an npz"
     bad.write_bytes(saved)
 
