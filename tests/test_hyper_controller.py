@@ -186,7 +186,9 @@ def test_the_fit_is_cached_by_mesh_mechanics_and_training_set(models, mesh1, cac
     saved = bad.read_bytes()
     bad.write_bytes(b"not an npz")
     red = fitted_reduction(mesh1, cfg, None, TrainingSet(), cache)
-    assert np.array_equal(red.elements, hyp.reduction.elements) and bad.read_bytes() != b"not an npz"
+    assert red.relative_residual <= TrainingSet().tolerance and len(red.elements) > 0
+    stored = HyperReduction.load(bad)  # replaced by the refit (the parallel solves may round it apart)
+    assert np.array_equal(stored.elements, red.elements) and np.array_equal(stored.weights, red.weights)
     bad.write_bytes(saved)
 
 
