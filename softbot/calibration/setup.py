@@ -17,7 +17,7 @@ keeps of it, the mesh's numeric resolution included.
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from softbot.calibration.store import Calibration, find_calibration
 from softbot.config import to_dict
@@ -110,7 +110,7 @@ def controller_setup(
         MechanicsConfig(material="linear", young_kpa=cal.young_kpa),
         source,
         cal,
-        controller_model=controller_model,  # type: ignore[arg-type]  (checked in __post_init__)
+        controller_model=cast(ControllerModel, controller_model),  # checked in __post_init__
     )
 
 

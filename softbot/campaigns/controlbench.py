@@ -44,6 +44,16 @@ class _ModelEcho:
 
     model: Any
     n_pairs: int
+    n_modules: int = 1
+
+    def vent(self) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+    def describe(self) -> dict[str, Any]:
+        return {"kind": "controller model"}
 
     def step(self, command_kpa, dt):
         from softbot.plants.base import Measurement
@@ -145,7 +155,7 @@ def control_bench(
             t0 = time.perf_counter()
             model = setup.build()
             built[kind] = model
-            desc = {"build_seconds": time.perf_counter() - t0, "dofs": int(model.n_dofs)}
+            desc: dict[str, Any] = {"build_seconds": time.perf_counter() - t0, "dofs": int(model.n_dofs)}
             if hasattr(model, "reduction"):
                 desc["reduction"] = model.describe()
             for loop in ("closed", "open"):

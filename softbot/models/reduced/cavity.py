@@ -48,7 +48,7 @@ def moment_tensors(
     rh = np.concatenate([np.ones((len(offsets), 1)), offsets], axis=1)  # r̂_n
     index: dict[tuple[int, int, int, int], list[int]] = defaultdict(list)
     for t, (k, key) in enumerate(zip(tri_pair.tolist(), g.tolist())):
-        index[(int(k), *key)].append(t)
+        index[(int(k),) + tuple(key)].append(t)
     keys = sorted(index)
     C = np.zeros((len(keys), 4, 4, 4))
     for i, key in enumerate(keys):
