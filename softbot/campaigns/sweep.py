@@ -455,6 +455,7 @@ class RunSpec:
     standalone: bool = False
     calibration: str | None = None
     force: bool = True
+    controller_model: str = "plain"  # standalone: the controller's reduced model, plain or hyper
 
     @property
     def hash(self) -> str:
@@ -647,6 +648,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             force=spec.force,
             mesh=spec.mesh,
             calibration=spec.calibration,
+            controller_model=spec.controller_model,
             progress=False,
             command=list(spec.command),
         )

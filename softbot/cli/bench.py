@@ -69,6 +69,13 @@ def register(app: typer.Typer) -> None:
                 help="--plant: re-solve the run's pressures by plain Newton and report the tip difference.",
             ),
         ] = True,
+        control: Annotated[
+            bool,
+            typer.Option(
+                "--control",
+                help="The controller's step (PI + linearisation + QP + solve) on the plain and the hyper-reduced model, 1 and 2 modules (--modules ignored; --steps default 500).",
+            ),
+        ] = False,
         quiet: Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
@@ -104,10 +111,14 @@ def register(app: typer.Typer) -> None:
             numba.set_num_threads(threads)
         if laps < 1:
             raise UserError(f"--laps must be >= 1, got {laps}")
-        if plant and (scaling or hyper):
-            raise UserError("--plant times the virtual rig alone: it takes neither --scaling nor --hyper")
+        if sum((plant, control, scaling or hyper)) > 1:
+            raise UserError("--plant, --control and --scaling/--hyper are separate benchmarks: choose one")
         progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        if plant:
+        if control:
+            from softbot.campaigns.controlbench import control_bench, human
+
+            emit(control_bench((1, 2), steps or 500, mesh, progress=progress), as_json, human)
+        elif plant:
             emit(plant_bench(modules, laps, mesh, reference, progress), as_json, _human_plant)
         elif scaling:
             meshes = tuple(scaling_mesh) if scaling_mesh else SCALING_MESHES

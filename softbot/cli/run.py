@@ -19,6 +19,11 @@ class ExperimentName(str, Enum):
     exp3 = "exp3"
 
 
+class ControllerModelKind(str, Enum):
+    plain = "plain"
+    hyper = "hyper"
+
+
 class PlantKind(str, Enum):
     virtual = "virtual"
     reduced = "reduced"
@@ -88,6 +93,13 @@ def register(app: typer.Typer) -> None:
                 help="Trajectories run at the same time, one process and one log each (default: the number of cores; 1: one process, one log).",
             ),
         ] = None,
+        controller_model: Annotated[
+            ControllerModelKind,
+            typer.Option(
+                "--controller-model",
+                help="The controller's reduced model: plain (every element) or hyper (hyper-reduced; its fit is cached).",
+            ),
+        ] = ControllerModelKind.plain,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         live: Annotated[
             bool,
@@ -125,6 +137,7 @@ def register(app: typer.Typer) -> None:
             force=force,
             mesh=model_mesh,
             calibration=calibration,
+            controller_model=controller_model.value,
             progress=not no_progress and not as_json,
             live_port=port if live else None,
         )
