@@ -4,6 +4,7 @@ ends in vented pressures, a closed readable log and exit code 1."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -70,6 +71,17 @@ def test_run_against_the_emulated_rig_writes_a_log_like_a_virtual_run(tmp_path):
     assert "/truth" not in log.messages or not log.messages["/truth"]  # only virtual plants know the truth
     assert [e["event"] for e in log.messages["/events"][-2:]] == ["vented", "experiment_end"]
     assert log.messages["/events"][-2]["confirmed"] is True
+    # the fixed-rate schedule: every step logs its period, lateness and deadline (values are the
+    # machine's; only that they are there and consistent is checked here)
+    for s in log.messages["/solver"]:
+        assert s["period_target_ms"] == pytest.approx(100.0 / 20)  # dt / emulator speed
+        assert s["period_ms"] > 0 and s["lateness_ms"] >= 0 and isinstance(s["deadline_missed"], bool)
+        assert s["deadline_missed"] == (s["lateness_ms"] > 0)
+    timing = json.loads(r.stdout)["timing"]
+    assert timing["steps"] == 12 and 0 <= timing["deadline_missed"] <= 12
+    assert set(timing["period_ms"]) == {"median", "p99", "max"} == set(timing["jitter_ms"])
+    assert timing["period_ms"]["median"] <= timing["period_ms"]["p99"] <= timing["period_ms"]["max"]
+    assert set(timing["control_ms"]) == {"median", "p99", "max"}
 
 
 def test_injected_fault_vents_closes_the_log_and_exits_1(tmp_path):

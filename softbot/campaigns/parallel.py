@@ -149,6 +149,7 @@ def combine(
         "trajectories": trajectories,
         "unreachable_steps": sum(int(results.get(s.id, {}).get("unreachable_steps", 0)) for s in specs),
         "points": None,
+        "timing": None,  # per job, in each log's /solver
         "jobs": jobs,
     }
 

@@ -152,6 +152,8 @@ def register(app: typer.Typer) -> None:
 
 
 def _human(s: dict) -> str:
+    from softbot.experiment.timing import describe as timing_lines
+
     lines = [
         f"{s['experiment']} {s['loop']} loop on the {s['plant']} plant: {s['steps']} steps in {s['seconds']:.1f} s"
         + (" (interrupted)" if s["interrupted"] else "")
@@ -174,6 +176,7 @@ def _human(s: dict) -> str:
         )
     if s["unreachable_steps"]:
         lines.append(f"{s['unreachable_steps']} steps flagged unreachable by the QP (see /events)")
+    lines += timing_lines(s.get("timing"))
     for job in s.get("jobs", []):
         failed = f" ({job['error']})" if job["error"] else ""
         lines.append(f"{job['trajectory']}: {job['status']}{failed}, log: {job['log']}")

@@ -36,6 +36,7 @@ from softbot.experiment.protocol import (
 from softbot.experiment.scene import Scene
 from softbot.experiment.scoring import Scorer
 from softbot.experiment.steplog import StepLog
+from softbot.experiment.timing import LoopTiming
 from softbot.logs.live import LiveServer
 from softbot.logs.mcap import LogWriter, new_log_path
 from softbot.plants.base import Measurement, Plant
@@ -75,6 +76,7 @@ class RunSummary:
     trajectories: dict[str, dict[str, float]]
     unreachable_steps: int
     points: list[dict[str, Any]] | None = None
+    timing: dict[str, Any] | None = None  # experiment/timing.py: control step, fixed-rate periods
 
 
 def controller_model(n_modules: int, mesh: str | None = None, calibration: str | None = None, kind: str = "plain"):
@@ -163,11 +165,12 @@ def _drive(
     scorer: Scorer,
     progress: ProgressLine,
     pos: _Position,
+    timing: LoopTiming,
 ) -> None:
     """The protocol's targets, one control step each."""
     dt = exp.protocol.dt
+    loop.start()  # the model's first solve (and any compilation) before the plant runs in wall time
     meas: Measurement = plant.start()
-    loop.start()
     log.event(0.0, 0, "experiment_start", experiment=exp.experiment, loop=opts.loop)
     current: tuple[Any, Any] = (None, None)
     current_point: tuple[Any, Any] = (None, None)
@@ -186,6 +189,7 @@ def _drive(
         rec, meas = loop.step(tg, meas, plant, dt)
         log.write(rec)
         scorer.add(tg, rec.measured)
+        timing.add(rec.solver)
         progress.update(tg.step, tg.trajectory, tg.lap, scorer.running(tg.trajectory))
     progress.update(max(pos.step, 0), current[0] or "", current[1] or 0, None, force=True)
 
@@ -231,9 +235,10 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model: A
     scorer = Scorer(points=isinstance(proto, Exp1Config))
     progress = ProgressLine(total, opts.progress)
     pos = _Position()
+    timing = LoopTiming()
     t_start = time.perf_counter()
     reason, message, confirmed = drive_and_stop(
-        lambda: _drive(exp, plant, opts, loop, log, scorer, progress, pos), plant, log, n_pairs, pos, path
+        lambda: _drive(exp, plant, opts, loop, log, scorer, progress, pos, timing), plant, log, n_pairs, pos, path
     )
     progress.close()
     _stop_live(live)
@@ -250,6 +255,7 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model: A
         traj,
         loop.unreachable_steps,
         points,
+        timing.summary(),
     )
     raise_on_failure(reason, message, confirmed, path)
     return summary

@@ -27,8 +27,9 @@ class Measurement:
     solver: dict[str, Any] | None = None  # simulated plants: their static solve ({"newton_iterations": n})
     backbone: NDArray[np.float64] | None = None  # simulated plants: (F, 3) robot axis at the beam-frame heights
     # hardware plants: how old the position is when handed over (tracker_age_ms, since its tracker
-    # request was written) and the pressure board's last reply time (board_reply_ms), ms
-    timing_ms: dict[str, float] | None = None
+    # request was written), the pressure board's last reply time (board_reply_ms), ms; and the
+    # fixed-rate schedule's period_ms, lateness_ms and deadline_missed (plants/schedule.py)
+    timing_ms: dict[str, float | bool] | None = None
 
 
 @runtime_checkable

@@ -1,5 +1,13 @@
 """HardwarePlant: the real rig (pressure board + NDI Aurora) behind the Plant interface, with safety.
 
+The control loop runs at a fixed rate in wall time (plants/schedule.py): `step` sends the command
+at once, then waits for the end of the period on the schedule set by the first step (period k
+ends at its start + k·dt on the monotonic clock), reads the tracker and returns; the controller
+computes inside the next period. Each step logs the period's wall time, how late the step's work
+finished and whether it missed the deadline (`period_ms`, `lateness_ms`, `deadline_missed` in
+Measurement.timing_ms → /solver); a missed deadline re-synchronises the schedule rather than
+drifting it or running short periods to catch up.
+
 Safety, in the order it acts:
 - every set-point is limited on the host (`limit_setpoints`): into [0, ceiling] where the ceiling
   is board.max_kpa, ramped from 0 over safety.ramp_s after start; then by the rate limit
@@ -41,6 +49,7 @@ from softbot.plants.hardware.board import BoardClient, BoardFault, BoardVersion
 from softbot.plants.hardware.emulators import Physics, RigEmulator
 from softbot.plants.hardware.registration import apply_transform
 from softbot.plants.hardware.rig import EMULATED, RigConfig
+from softbot.plants.schedule import FixedRate, Tick
 
 
 def limit_setpoints(
@@ -116,6 +125,7 @@ class HardwarePlant:
         self._last_step_wall = 0.0
         self._last_cmd_wall = 0.0
         self.keepalive_sent = 0
+        self._schedule: FixedRate | None = None  # the control periods' schedule, from the first step
 
     # ------------------------------------------------------------------ Plant
     def start(self) -> Measurement:
@@ -184,13 +194,11 @@ class HardwarePlant:
             events.append({"event": "board_watchdog", "message": text})
         if applied.clamped:
             events.append({"event": "board_clamped", "message": "the firmware clamped a set-point"})
-        remaining = dt / self.speed - (time.monotonic() - wall0)
-        if remaining > 0:
-            time.sleep(remaining)
+        tick = self._tick(dt)
         frame = self._read_frame()
         self.t += dt
         tip, middle, ev = self._positions(frame)
-        timing = self._timing(frame)
+        timing = {**self._timing(frame), **tick.as_dict()}
         self._last_step_wall = time.monotonic()
         return Measurement(
             self.t,
@@ -353,6 +361,16 @@ class HardwarePlant:
             return self.tracker.read_frame()
         except TrackerFault as e:
             self._fault(str(e))
+
+    def _tick(self, dt: float) -> Tick:
+        """Wait for the end of this control period on the fixed-rate schedule (plants/schedule.py):
+        period k ends at the first step's start + k·dt of wall time (dt / emulator speed), whatever
+        the controller took inside it; an overrun is logged and re-synchronises the schedule."""
+        period = dt / self.speed
+        if self._schedule is None or abs(self._schedule.period_s - period) > 1e-12:
+            self._schedule = FixedRate(period)
+            self._schedule.start()
+        return self._schedule.wait()
 
     def _timing(self, frame: TxFrame) -> dict[str, float]:
         """How old the frame's positions are now (since its TX request was written) and the board's
