@@ -57,8 +57,9 @@ Flags. A bound is *binding* when the solution sits on it and the objective gradi
 pushes outward (positive multiplier). `saturated`: a p_min/p_max bound binds. `rate_limited`: a
 rate bound binds. `unreachable`: the residual of the problem with the pressure bounds only (rate
 limit ignored — where the robot could get to in a few steps) exceeds `unreachable_tol_mm`; the
-residual itself is `bounded_residual_mm`. Both are judged on the linearised model at the current
-state, the only model the controller has.
+residual itself is `bounded_residual_mm` (that problem, a diagnostic, is solved by the active-set
+routine alone, warm-started at the step's answer). Both are judged on the linearised model at
+the current state, the only model the controller has.
 """
 
 from __future__ import annotations
@@ -284,6 +285,16 @@ def _binding(P: Array, q: Array, x: Array, lo: Array, hi: Array) -> tuple[NDArra
     return at_lo, at_hi
 
 
+def _solve_sym(A: Array, b: Array) -> Array:
+    """A x = b for a symmetric positive semi-definite A: Cholesky when A is positive definite
+    (the usual case, ε > 0), else the least-squares solution."""
+    try:
+        L = np.linalg.cholesky(A)
+    except np.linalg.LinAlgError:
+        return np.linalg.lstsq(A, b, rcond=1e-13)[0]
+    return np.linalg.solve(L.T, np.linalg.solve(L, b))
+
+
 def active_set_box_qp(
     P: Array, q: Array, lo: Array, hi: Array, x0: Array | None = None, max_iter: int = 200
 ) -> tuple[Array, int, bool]:
@@ -319,7 +330,7 @@ def active_set_box_qp(
         diag = np.maximum(np.diag(P), 1e-12 * L)
         d = np.where(near, -g / diag, 0.0)
         if free.any():
-            d[free] = np.linalg.lstsq(P[np.ix_(free, free)], -g[free], rcond=1e-13)[0]
+            d[free] = _solve_sym(P[np.ix_(free, free)], -g[free])
         if not g @ d < 0.0:
             d = -g / L
         # round-off level of the objective, so the line search cannot stall on noise
@@ -354,7 +365,7 @@ def _polish(
     free = ~fixed
     if free.any():
         rhs = -(q[free] + P[np.ix_(free, fixed)] @ x[fixed])
-        x[free] = np.linalg.lstsq(P[np.ix_(free, free)], rhs, rcond=1e-13)[0]
+        x[free] = _solve_sym(P[np.ix_(free, free)], rhs)
     scale = max(1.0, float(np.max(np.abs(lo))), float(np.max(np.abs(hi))))
     xtol = 1e-9 * scale
     if np.any(x < lo - xtol) or np.any(x > hi + xtol):
@@ -441,7 +452,8 @@ def solve_pressures(
     if rate_limited or rho > 0.0:  # reachability: the undamped problem, pressure bounds only
         plo = np.full(n, settings.p_min_kpa)
         phi = np.full(n, settings.p_max_kpa)
-        xb, _, it_b = _solve_box(P0, q0, plo, phi, pscale, x0=x)
+        # a diagnostic, not the step: the exact minimiser by the active-set routine, from x
+        xb, it_b, _ = active_set_box_qp(P0, q0, plo, phi, x0=_clip(x, plo, phi), max_iter=50)
         iters += it_b
         bounded_residual = float(np.linalg.norm(y_free + W_ea @ xb - y_u))
     else:  # rate bounds not binding, no damping: x also solves the pressure-bounded problem
