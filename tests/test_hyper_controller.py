@@ -271,7 +271,7 @@ def test_bench_control_reports_both_models(monkeypatch, cache):
     from softbot.campaigns.controlbench import control_bench, human
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(cache))
-    r = control_bench((1,), steps=12, mesh="coarse")
+    r = control_bench((1,), steps=12, mesh="coarse", rig_repetitions=0)
     row = r["results"]["1"]
     assert set(row["models"]) == {"plain", "hyper"}
     for desc in row["models"].values():
@@ -280,3 +280,31 @@ def test_bench_control_reports_both_models(monkeypatch, cache):
             assert 0 < s["median"] <= s["p99"] <= s["max"] and desc[loop]["steps"] == 12
     assert row["tip_difference_mm"]["max"] < TIP_TOL_MM
     assert "hyper" in human(r) and r["machine"]["load_average"] is not None
+
+
+def test_bench_control_times_the_loop_on_the_emulated_rig(tmp_path):
+    import yaml
+
+    from softbot.campaigns.controlbench import human, rig_jitter
+    from softbot.resources import data_dir
+
+    rig = yaml.safe_load((data_dir("experiments") / "rig-emulated.yaml").read_text())
+    rig["emulator"].update(physics="linear", speed=20)  # 400 steps in about 2 s of wall time
+    rig["safety"].update(max_position_age_s=2.0)
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(rig))
+    r = rig_jitter(1, "plain", rig=str(path), mesh="coarse")
+    t = r["timing"]
+    assert r["steps"] == t["steps"] == 400 and t["period_target_ms"] == pytest.approx(5.0)
+    assert t["period_ms"]["median"] > 0 and 0 <= t["deadline_missed"] <= 400
+    assert r["met"] == (t["deadline_missed"] == 0 and abs(t["period_ms"]["p99"] - 5.0) <= 5.0)
+    text = human(
+        {
+            "steps": 0,
+            "mesh": "coarse",
+            "machine": {"load_average_before": 0, "load_average": 0},
+            "results": {},
+            "rig": r,
+        }
+    )
+    assert "deadlines missed" in text and ("met" in text)

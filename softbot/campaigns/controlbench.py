@@ -16,6 +16,13 @@ Each step's wall time (time.perf_counter) and CPU time of the process (time.proc
 load on a shared machine does not inflate as much) are kept; the summary gives median, p99 and
 max. The tips of the hyper-reduced model along the open-loop path are compared with the plain
 model's on the same commands (`tip_difference_mm`).
+
+The loop's jitter (`rig`): Experiment 1 closed loop against the emulated rig (the shipped
+`rig-emulated` file: pressure board and Aurora emulators on pseudo-terminals, real serial I/O,
+in this process) for `rig_repetitions` passes through the point table, with the hyper-reduced
+controller model, on the fixed-rate schedule; its run summary's `timing` (periods, jitter,
+missed deadlines, control step) against the targets (0 missed deadlines, period p99 within 5 ms
+of dt). The run's log goes to a temporary folder.
 """
 
 from __future__ import annotations
@@ -32,6 +39,7 @@ from softbot.mesh.presets import EXPERIMENT_MESH
 Progress = Callable[[str], None]
 MODELS: tuple[str, ...] = ("plain", "hyper")
 # targets on this 2-core machine, medium mesh (ms; steps/s)
+RIG_TARGETS = {"deadline_missed": 0, "period_p99_within_ms": 5.0}
 TARGETS: dict[int, dict[str, float]] = {
     1: {"control_step_median_ms": 2.0, "control_step_p99_ms": 5.0, "hyper_table_ii_fps": 260.0},
     2: {"control_step_median_ms": 4.0, "control_step_p99_ms": 10.0, "hyper_table_ii_fps": 140.0},
@@ -130,12 +138,65 @@ def replay(model, commands: np.ndarray) -> np.ndarray:
     return np.array([model.solve(c).tip for c in commands])
 
 
+def rig_jitter(
+    repetitions: int,
+    controller_model: str = "hyper",
+    progress: Progress | None = None,
+    rig: str = "rig-emulated",
+    mesh: str | None = None,
+) -> dict[str, Any]:
+    """Experiment 1 closed loop on the emulated rig (see the module docstring): the run's timing.
+    `rig` another rig file, `mesh` the controller model's mesh (default: its calibration's)."""
+    import tempfile
+    from pathlib import Path
+
+    from softbot.experiment.protocol import count_steps, load_experiment
+    from softbot.experiment.runner import RunOptions, run_experiment
+    from softbot.plants import make_plant
+
+    exp = load_experiment("exp1", "exp1")
+    if progress:
+        n = count_steps(exp, None, repetitions)
+        progress(
+            f"emulated rig: Experiment 1 closed loop, {repetitions} repetition(s), {n} steps of {exp.protocol.dt} s"
+        )
+    with tempfile.TemporaryDirectory(prefix="softbot-bench-") as tmp:
+        opts = RunOptions(
+            loop="closed",
+            laps=repetitions,
+            out=Path(tmp) / "rig.mcap",
+            progress=False,
+            controller_model=controller_model,
+            mesh=mesh,
+            command=[],
+        )
+        summary = run_experiment(exp, make_plant("hardware", 1, 0, rig), opts)
+    timing = summary.timing or {}
+    dt_ms = timing.get("period_target_ms", 1e3 * exp.protocol.dt)  # dt in wall time (emulator speed)
+    period = timing.get("period_ms", {})
+    return {
+        "experiment": "exp1",
+        "repetitions": repetitions,
+        "controller_model": controller_model,
+        "steps": summary.steps,
+        "seconds": summary.seconds,
+        "timing": timing,
+        "error_mm": summary.trajectories.get("points"),
+        "targets": RIG_TARGETS,
+        "met": bool(
+            timing.get("deadline_missed", 1) == 0
+            and abs(period.get("p99", 1e9) - dt_ms) <= RIG_TARGETS["period_p99_within_ms"]
+        ),
+    }
+
+
 def control_bench(
     modules: tuple[int, ...] = (1, 2),
     steps: int = 500,
     mesh: str = EXPERIMENT_MESH,
     models: tuple[str, ...] = MODELS,
     progress: Progress | None = None,
+    rig_repetitions: int = 2,
 ) -> dict[str, Any]:
     """Both loops on every model for every module count; every field of the JSON output."""
     from softbot.calibration.setup import controller_setup
@@ -172,6 +233,8 @@ def control_bench(
                 desc[loop].pop("_tips")
                 desc[loop].pop("_commands")
         out["results"][str(n)] = row
+    if rig_repetitions > 0:
+        out["rig"] = rig_jitter(rig_repetitions, progress=progress)
     out["machine"] = {**machine_info(), "load_average_before": before}
     out["wall_seconds"] = time.perf_counter() - t_start
     return out
@@ -204,4 +267,19 @@ def human(r: dict[str, Any]) -> str:
             + (f"; hyper vs plain tip on the same commands: max {tip['max']:.4f} mm" if tip else "")
         )
     lines.append("(step = PI + linearisation + QP + solve; 'closed': PI on the model's own tip; 'open': Table II)")
+    rig = r.get("rig")
+    if rig:
+        from softbot.experiment.timing import describe
+
+        lines.append("")
+        lines.append(
+            f"emulated rig, Experiment 1 closed loop, {rig['repetitions']} repetition(s), {rig['controller_model']} model: "
+            f"{rig['steps']} steps in {rig['seconds']:.1f} s"
+        )
+        lines += ["  " + line for line in describe(rig["timing"])]
+        t = rig["targets"]
+        lines.append(
+            f"  targets: {t['deadline_missed']} missed deadlines, period p99 within {t['period_p99_within_ms']:g} ms of dt: "
+            + ("met" if rig["met"] else "not met")
+        )
     return "\n".join(lines)

@@ -76,6 +76,13 @@ def register(app: typer.Typer) -> None:
                 help="The controller's step (PI + linearisation + QP + solve) on the plain and the hyper-reduced model, 1 and 2 modules (--modules ignored; --steps default 500).",
             ),
         ] = False,
+        rig_repetitions: Annotated[
+            int,
+            typer.Option(
+                "--rig-repetitions",
+                help="--control: repetitions of the emulated-rig Experiment 1 closed loop timed for the loop's jitter (0: none).",
+            ),
+        ] = 2,
         quiet: Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
@@ -111,13 +118,19 @@ def register(app: typer.Typer) -> None:
             numba.set_num_threads(threads)
         if laps < 1:
             raise UserError(f"--laps must be >= 1, got {laps}")
+        if not 0 <= rig_repetitions <= 100:
+            raise UserError(f"--rig-repetitions must be between 0 and 100, got {rig_repetitions}")
         if sum((plant, control, scaling or hyper)) > 1:
             raise UserError("--plant, --control and --scaling/--hyper are separate benchmarks: choose one")
         progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         if control:
             from softbot.campaigns.controlbench import control_bench, human
 
-            emit(control_bench((1, 2), steps or 500, mesh, progress=progress), as_json, human)
+            emit(
+                control_bench((1, 2), steps or 500, mesh, progress=progress, rig_repetitions=rig_repetitions),
+                as_json,
+                human,
+            )
         elif plant:
             emit(plant_bench(modules, laps, mesh, reference, progress), as_json, _human_plant)
         elif scaling:

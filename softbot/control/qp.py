@@ -291,8 +291,8 @@ def _solve_sym(A: Array, b: Array) -> Array:
     try:
         L = np.linalg.cholesky(A)
     except np.linalg.LinAlgError:
-        return np.linalg.lstsq(A, b, rcond=1e-13)[0]
-    return np.linalg.solve(L.T, np.linalg.solve(L, b))
+        return np.asarray(np.linalg.lstsq(A, b, rcond=1e-13)[0], dtype=np.float64)
+    return np.asarray(np.linalg.solve(L.T, np.linalg.solve(L, b)), dtype=np.float64)
 
 
 def active_set_box_qp(
