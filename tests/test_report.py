@@ -14,14 +14,14 @@ from typer.testing import CliRunner
 
 from softbot.cli.main import app
 from softbot.experiment.synthetic import write_synthetic_log
-from softbot.logs.mcap import MCAP_MAGIC, LogWriter
-from softbot.reporting.report import box_stats, report
+from softbot.logs.mcap import MCAP_MAGIC, LogWriter, read_log
+from softbot.reporting.report import box_stats, lap_errors, report, run_data
 
 runner = CliRunner()
 UNIT = np.array([0.6, 0.0, 0.8])  # |UNIT| = 1: an offset e * UNIT is an error of e mm
 
 
-def _meta(experiment: str, loop: str, plant: str = "virtual") -> dict[str, Any]:
+def _meta(experiment: str, loop: str, plant: str = "virtual", kind: str = "pi") -> dict[str, Any]:
     return {
         "experiment": experiment,
         "loop": loop,
@@ -30,7 +30,7 @@ def _meta(experiment: str, loop: str, plant: str = "virtual") -> dict[str, Any]:
         "n_modules": 2 if experiment == "exp3" else 1,
         "dt": 0.1,
         "protocol": {"laps": 1},
-        "controller": {"kp": [0.4, 0.4, 0.3], "ki": [0.1, 0.1, 0.1]},
+        "controller": {"kp": [0.4, 0.4, 0.3], "ki": [0.1, 0.1, 0.1], "kind": kind},
         "calibration": {"young_kpa": 83.0},
         "model": {},
     }
@@ -51,10 +51,13 @@ def tracking_log(
     missing: Sequence[int] = (),
     lead_in: int = 3,
     events: Sequence[dict[str, Any]] = (),
+    kind: str = "pi",
+    lap_length: int | None = None,
 ) -> Path:
     """Lead-in steps with a 50 mm error (not scored), then one scored step per tip error (mm);
-    scored steps listed in `missing` get no /measured."""
-    with LogWriter(path, _meta(experiment, loop)) as log:
+    scored steps listed in `missing` get no /measured; laps of `lap_length` scored steps (default
+    one lap); `kind` the closed-loop controller in /meta."""
+    with LogWriter(path, _meta(experiment, loop, kind=kind)) as log:
         k = 0
         for i in range(lead_in + len(tip)):
             t = 0.1 * k
@@ -70,7 +73,7 @@ def tracking_log(
                     "y": d[1],
                     "z": d[2],
                     "trajectory": trajectory,
-                    "lap": 0 if scored else -1,
+                    "lap": ((i - lead_in) // lap_length if lap_length else 0) if scored else -1,
                     "point": i,
                     "scored": scored,
                     "phase": "track" if scored else "lead_in",
@@ -171,6 +174,19 @@ def test_tracking_statistics_on_a_small_log(tmp_path: Path) -> None:
     (true,) = rows(result, quantity="tip_true")
     assert true["n"] == 11 and true["median"] == pytest.approx(0.5) and true["paper_median"] is None
     assert any("open.mcap" in w and "1 scored step" in w for w in result["warnings"])
+
+
+def test_runs_of_different_controllers_are_compared_never_pooled(tmp_path: Path) -> None:
+    pi = tracking_log(tmp_path / "pi.mcap", "closed", [3.0] * 6 + [2.0] * 6, lap_length=6)
+    ilc = tracking_log(tmp_path / "ilc.mcap", "closed", [1.0] * 6 + [0.4] * 6, kind="ilc", lap_length=6)
+    result = report([pi, ilc], tmp_path / "out", figures=True)
+    by_loop = {r["loop"]: r for r in rows(result, quantity="tip")}
+    assert set(by_loop) == {"closed", "closed-ilc"}
+    assert by_loop["closed"]["median"] == pytest.approx(2.5) and by_loop["closed-ilc"]["median"] == pytest.approx(0.7)
+    assert by_loop["closed"]["paper_median"] == by_loop["closed-ilc"]["paper_median"] == 0.8  # paper's closed loop
+    laps, med = lap_errors(run_data(read_log(ilc)), "C40")
+    assert list(laps) == [0, 1] and med == pytest.approx([1.0, 0.4])
+    assert any(str(f).endswith("-error-lap.png") for f in result["figures"])
 
 
 def test_exp3_middle_is_measured_vs_simulated_middle(tmp_path: Path) -> None:

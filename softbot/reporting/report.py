@@ -11,8 +11,11 @@ Definitions (all in mm):
 - Middle error (exp3, two modules): measured middle vs *simulated* middle — the controller's
   model prediction of the junction — because the protocol gives no desired middle. It measures
   how well the model predicts the shape, not how well the middle is controlled.
-- Exp 2/3 statistics per trajectory × loop (runs of the same plant, experiment, trajectory and
-  loop are pooled): median, 25th/75th percentiles (numpy's default linear interpolation, as
+- A run's loop is its mode: `open`, `closed` (the paper's PI) or `closed-<kind>` for another
+  closed-loop controller (`controller.kind` in /meta, e.g. `closed-ilc`); each mode has its own
+  rows and its own line in every figure, and is compared with the paper's closed loop.
+- Exp 2/3 statistics per trajectory × mode (runs of the same plant, experiment, trajectory and
+  mode are pooled): median, 25th/75th percentiles (numpy's default linear interpolation, as
   matplotlib's box plots), maximum non-outlier = the largest value ≤ Q3 + 1.5 IQR (matplotlib's
   upper whisker), the number of outliers (beyond either whisker), n, and the paper's median.
 - Exp 1: a point's error is the error at the last step of its hold (``hold_last``); per point the
@@ -37,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from matplotlib.ticker import MaxNLocator
 from numpy.typing import NDArray
 
 from softbot.errors import UserError
@@ -54,9 +58,12 @@ from softbot.reporting.render import (
 )
 
 # One colour per series, the same in every figure (paper §IV-C).
-COLORS = {"desired": "red", "simulated": "green", "open": "magenta", "closed": "blue"}
-LOOP_STYLE = {"open": ":", "closed": "-"}  # Fig. 11: open loop dotted, closed loop solid
-LOOPS = ("open", "closed")
+COLORS = {"desired": "red", "simulated": "green", "open": "magenta", "closed": "blue", "closed-ilc": "darkorange"}
+LOOP_STYLE = {"open": ":", "closed": "-", "closed-ilc": "-"}  # Fig. 11: open loop dotted, closed loop solid
+# A run's "loop" in the report is its mode: open, closed (the paper's PI) or closed-<kind> for
+# another closed-loop controller (controller.kind in /meta), so that runs of different controllers
+# are compared, never pooled.
+LOOPS = ("open", "closed", "closed-ilc")
 QUANTITIES = {
     "tip": "tip",
     "tip_true": "tip (true)",
@@ -138,7 +145,8 @@ class RunData:
 
     @property
     def loop(self) -> str:
-        return self.log.loop
+        """The run's mode: open, closed (PI) or closed-<controller kind> (see LOOPS)."""
+        return run_mode(self.log.loop, (self.log.meta.get("controller") or {}).get("kind", "pi"))
 
     @property
     def plant(self) -> str:
@@ -239,6 +247,16 @@ def _group(runs: Sequence[RunData], key: Callable[[RunData], tuple[Any, ...]]) -
     return groups
 
 
+def run_mode(loop: str, kind: str) -> str:
+    """open, closed (the paper's PI) or closed-<kind>."""
+    return f"{loop}-{kind}" if loop == "closed" and kind not in ("pi", "", None) else loop
+
+
+def paper_loop(mode: str) -> str:
+    """The paper's column for a mode: every closed-loop controller is compared with its closed loop."""
+    return "closed" if mode.startswith("closed") else mode
+
+
 def _loop_order(loop: str) -> int:
     return LOOPS.index(loop) if loop in LOOPS else len(LOOPS)
 
@@ -267,8 +285,8 @@ def tracking_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
             row: dict[str, Any] = {"experiment": exp, "plant": plant, "trajectory": traj, "loop": loop, "quantity": q}
             row.update(box_stats(values))
             row["runs"] = [r.name for r in members]
-            row["paper_median"] = paper_median(exp, traj, loop) if q == "tip" else None
-            row["paper_max_non_outlier"] = paper_max_non_outlier(exp, traj, loop) if q == "tip" else None
+            row["paper_median"] = paper_median(exp, traj, paper_loop(loop)) if q == "tip" else None
+            row["paper_max_non_outlier"] = paper_max_non_outlier(exp, traj, paper_loop(loop)) if q == "tip" else None
             rows.append(row)
     return rows
 
@@ -330,8 +348,8 @@ def exp1_rows(runs: Sequence[RunData]) -> tuple[list[dict[str, Any]], list[dict[
             "worst_point_desired": worst["desired"] if worst else None,
             "worst_point_mean": worst["mean"] if worst else None,
             "runs": [r.name for r in members],
-            "paper_mean": paper["mean_error_mm"].get(loop),
-            "paper_max": paper["max_error_mm"].get(loop),
+            "paper_mean": paper["mean_error_mm"].get(paper_loop(loop)),
+            "paper_max": paper["max_error_mm"].get(paper_loop(loop)),
             "paper_worst_point": paper["open_loop_worst_point"] if loop == "open" else None,
         }
         if err_true is not None:
@@ -519,7 +537,7 @@ def fig_boxplots(members: Sequence[RunData], trajectories: list[str], quantities
                 data.append(v)
                 labels.append(loop)
                 colors.append(_loop_color(loop))
-                papers.append(paper_median(members[0].experiment, traj, loop) if q == "tip" else None)
+                papers.append(paper_median(members[0].experiment, traj, paper_loop(loop)) if q == "tip" else None)
             if data:
                 bp = ax.boxplot(data, whis=1.5, widths=0.5, sym="+")
                 ax.set_xticks(np.arange(1, len(labels) + 1))
@@ -671,6 +689,56 @@ def fig_error_time(members: Sequence[RunData], trajectories: list[str], title: s
     return fig
 
 
+def lap_errors(r: RunData, traj: str, quantity: str = "tip") -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    """(laps, error per lap): the median over a lap's scored steps of `traj`; Exp 1 ("points"):
+    the mean over a repetition's holds (their last steps), as the paper scores them."""
+    e = r.error(quantity)
+    m = r.mask(traj) & np.isfinite(e)
+    if traj == "points":
+        m &= r.hold_last
+    laps = np.unique(r.lap[m])
+    stat = np.mean if traj == "points" else np.median
+    return laps, np.array([float(stat(e[m & (r.lap == j)])) for j in laps])
+
+
+def fig_error_per_lap(members: Sequence[RunData], trajectories: list[str], title: str) -> Any:
+    """Tip error per lap (Exp 1: per repetition), one line per mode, the noise-free truth dashed
+    where the plant logs it, the paper's figure for the closed loop as a grey line."""
+    n = len(trajectories)
+    cols = min(n, 2)
+    rows = math.ceil(n / cols)
+    fig = new_figure(5.0 * cols, 3.4 * rows + 0.6)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    for ax, traj in zip(axes, trajectories):
+        loops = _by_loop(members, traj)
+        for loop in _loops_sorted(loops):
+            r = loops[loop]
+            laps, med = lap_errors(r, traj)
+            ax.plot(laps + 1, med, color=_loop_color(loop), marker="o", ms=3, lw=1.0, label=f"{loop} loop")
+            if r.has("tip_true"):
+                laps_t, med_t = lap_errors(r, traj, "tip_true")
+                ax.plot(laps_t + 1, med_t, color=_loop_color(loop), ls="--", lw=0.9, label=f"{loop} loop, truth")
+        exp = members[0].experiment
+        ref = (
+            PAPER["experiment_1"]["mean_error_mm"].get("closed")
+            if traj == "points"
+            else paper_median(exp, traj, "closed")
+        )
+        if ref is not None:
+            ax.axhline(float(ref), color="grey", lw=1.0, ls=":", label="paper, closed loop")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_title(traj if traj != "points" else "all points (mean per repetition)")
+        ax.set_xlabel("lap" if traj != "points" else "repetition")
+        ax.set_ylabel("tip error (mm)" + ("" if traj == "points" else ", median"))
+        ax.set_ylim(bottom=0)
+        ax.grid(True, alpha=0.3)
+        _legend(ax, fontsize=7, loc="upper right")
+    for ax in axes[n:]:
+        ax.set_visible(False)
+    fig.suptitle(title)
+    return fig
+
+
 def figures_for(runs: Sequence[RunData], folder: Path) -> list[FigureFile]:
     """Every figure, per experiment × plant."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -731,6 +799,14 @@ def figures_for(runs: Sequence[RunData], folder: Path) -> list[FigureFile]:
                         f"{label}, {traj}: commanded pressures, open vs closed loop (paper Fig. 11)",
                     )
                 )
+        out.append(
+            save_figure(
+                fig_error_per_lap(members, trajectories, f"{label}: tip error per lap"),
+                folder,
+                f"{stem}-error-lap",
+                f"{label}: tip error per lap (Exp 1: per repetition), every controller, with the truth",
+            )
+        )
         out.append(
             save_figure(
                 fig_error_time(members, trajectories, f"{label}: tip error over time"),
@@ -1086,13 +1162,13 @@ def summary_text(result: dict[str, Any]) -> str:
     lines = []
     for row in result["tables"]["exp1"]:
         lines.append(
-            f"exp1 {row['plant']} {row['loop']:6s} holds {row['n_holds']:4d}  mean {_f(row['mean'])} mm "
+            f"exp1 {row['plant']} {row['loop']:10s} holds {row['n_holds']:4d}  mean {_f(row['mean'])} mm "
             f"(paper {_f(row['paper_mean'], 1)})  max {_f(row['max'])} mm (paper {_f(row['paper_max'], 1)})  "
             f"worst {_f(row['worst_point_desired'])} {_f(row['worst_point_mean'])} mm"
         )
     for row in result["tables"]["tracking"]:
         lines.append(
-            f"{row['experiment']} {row['plant']} {row['trajectory']:4s} {row['loop']:6s} {QUANTITIES[row['quantity']]:22s} "
+            f"{row['experiment']} {row['plant']} {row['trajectory']:4s} {row['loop']:10s} {QUANTITIES[row['quantity']]:22s} "
             f"n {row['n']:5d}  median {_f(row['median'])} [{_f(row['p25'])}, {_f(row['p75'])}]  "
             f"max non-outlier {_f(row['max_non_outlier'])}  outliers {row['outliers']}  paper median {_f(row['paper_median'], 1)}"
         )
