@@ -6,6 +6,8 @@
 # short or interrupted, is renamed *.incomplete-DATE and rerun). Usage:
 #   scripts/campaign-jobs.sh [PLANT] [WORKERS] [OUT_DIR] [EXPERIMENTS...]
 #   defaults: virtual 2 logs/virtual exp2 exp1 exp3 (all laps of the protocols)
+# Environment: LOOPS (default "open closed"), CONTROLLER (e.g. ilc: the closed loop's
+# --controller), CALIBRATION (--calibration FILE for the controller's model).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 plant=${1:-virtual}; workers=${2:-2}; out=${3:-logs/$plant}; shift $(( $# < 3 ? $# : 3 ))
@@ -18,15 +20,17 @@ for exp in "${exps[@]}"; do
     exp2) trajs=(C30 C40 R20 R30) ;;
     exp3) trajs=(C80 R60) ;;
   esac
-  for loop in open closed; do  # open-loop runs first: they are the faster ones
+  for loop in ${LOOPS:-open closed}; do  # open-loop runs first: they are the faster ones
     for t in "${trajs[@]}"; do jobs+=("$exp $t $loop"); done
   done
 done
 run_one() {
   set -euo pipefail
   exp=$1; t=$2; loop=$3; plant=$4; out=$5
-  stem="$exp-$loop"; tflag=()
+  stem="$exp-$loop"; tflag=(); extra=()
   [ "$t" != all ] && { stem="$exp-$t-$loop"; tflag=(--trajectory "$t"); }
+  [ -n "${CONTROLLER:-}" ] && [ "$loop" = closed ] && extra+=(--controller "$CONTROLLER")
+  [ -n "${CALIBRATION:-}" ] && extra+=(--calibration "$CALIBRATION")
   f="$out/$stem.mcap"
   if [ -f "$f" ]; then
     # a finished run has its JSON summary with "interrupted": false; any other log was cut short
@@ -36,7 +40,7 @@ run_one() {
   fi
   start=$(date +%s)
   NUMBA_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_NUM_THREADS=1 .venv/bin/softbot run "$exp" --"$loop"-loop \
-    --plant "$plant" "${tflag[@]}" --out "$f" --no-progress --json > "$out/$stem.json" 2> "$out/$stem.err" \
+    --plant "$plant" "${tflag[@]}" "${extra[@]}" --jobs 1 --out "$f" --no-progress --json > "$out/$stem.json" 2> "$out/$stem.err" \
     && echo "$stem: $(( $(date +%s) - start )) s" >> "$out/times.txt" \
     || echo "$stem: FAILED after $(( $(date +%s) - start )) s" >> "$out/times.txt"
 }
