@@ -16,6 +16,7 @@ from softbot.control.pi import PIController
 from softbot.errors import UserError
 from softbot.experiment.protocol import (
     ControllerConfig,
+    Exp1Config,
     Exp2Config,
     Target,
     TrajectorySpec,
@@ -185,6 +186,34 @@ def test_pi_ignores_the_phase_and_ilc_is_selectable():
     assert parsed.controller.kind == "ilc" and parsed.controller.learning.filter_steps == 1.5
     with pytest.raises(UserError, match="learning_rate"):
         experiment_from_dict({"protocol": protocol, "controller": {"learning": {"learning_rate": -1}}}, "t", "exp2")
+
+
+def test_residual_gains_replace_the_pi_gains_and_cut_the_noise_on_holds():
+    """Exp 1-like holds through the lag plant with tracker noise: once the table holds each point's
+    correction, a residual PI without K_p passes less noise into the command than the paper's
+    gains, so the true error at the holds' ends is smaller; the gains are range-checked."""
+    points = tuple((10.0 * np.cos(a), 10.0 * np.sin(a), 55.0) for a in np.linspace(0, 2 * np.pi, 10, endpoint=False))
+    proto = Exp1Config(points=points, hold_steps=20, repetitions=5)
+
+    def hold_truth(learning: LearningGains) -> float:
+        ctrl, plant = LearningController(learning=learning, dt=DT), LagPlant(noise=0.25, seed=3)
+        y_m, errs = REST.copy(), []
+        for tg in targets(proto):
+            y_m = plant.step(ctrl.update(tg.desired, y_m, False, tg), tg.desired)
+            if tg.scored and tg.lap >= 1:
+                errs.append(float(np.linalg.norm(plant.truth - tg.desired)))
+        return float(np.mean(errs))
+
+    quiet = LearningGains(residual_kp=(0.0, 0.0, 0.0))  # (over seeds 0-5: 0.66-0.81 of the default)
+    assert LearningController(learning=quiet, dt=DT).pi.gains.kp == (0.0, 0.0, 0.0)
+    assert LearningController(learning=quiet, dt=DT).pi.gains.ki == (2.0, 2.0, 2.0)  # unset: the PI's
+    assert LearningController(dt=DT).pi.gains.kp == (0.5, 0.5, 0.5)  # default: the PI's gains
+    assert hold_truth(quiet) < 0.85 * hold_truth(LearningGains())
+    protocol = experiment_to_dict(default_experiment("exp1"))["protocol"]
+    with pytest.raises(UserError, match=r"controller\.learning\.residual_ki\[2\]"):
+        experiment_from_dict(
+            {"protocol": protocol, "controller": {"learning": {"residual_ki": [1, 1, -2]}}}, "t", "exp1"
+        )
 
 
 # ------------------------------------------------------------------------------------------

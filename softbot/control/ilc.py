@@ -62,13 +62,13 @@ Anti-windup and missing samples.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from softbot.config import check
 from softbot.control.mismatch import AffineMismatch
-from softbot.control.pi import Array, ControllerState, Phase, PIController, PIGains, _t3, _vec3
+from softbot.control.pi import MAX_KI, MAX_KP, Array, ControllerState, Phase, PIController, PIGains, _t3, _vec3
 
 
 @dataclass(frozen=True)
@@ -78,6 +78,9 @@ class LearningGains:
     learning_rate γ (per lap, dimensionless), filter_steps σ of the smoothing along the path
     (control steps; 0 = none), hold_window: last steps of an Exp 1 hold averaged, correction_limit_mm: |C| per axis,
     regression: the affine regression's feed-forward where the table has no entry.
+    residual_kp, residual_ki: the residual PI's gains (None: the controller's `gains`, the
+    paper's PI's). A lower K_p passes less tracker noise into the command where the table
+    already holds the correction (Exp 1's holds: docs/control.md).
     """
 
     learning_rate: float = 0.6
@@ -85,6 +88,8 @@ class LearningGains:
     hold_window: int = 5
     correction_limit_mm: float = 20.0
     regression: bool = True
+    residual_kp: tuple[float, float, float] | None = None
+    residual_ki: tuple[float, float, float] | None = None
 
     def __post_init__(self) -> None:
         check(
@@ -103,6 +108,17 @@ class LearningGains:
             "correction_limit_mm",
             f"must be a finite number > 0 mm, got {self.correction_limit_mm!r}",
         )
+        for name, high in (("residual_kp", MAX_KP), ("residual_ki", MAX_KI)):  # the PI's bounds
+            vals = getattr(self, name)
+            if vals is None:
+                continue
+            check(len(vals) == 3, name, f"expected 3 values (x, y, z), got {len(vals)}")
+            for i, v in enumerate(vals):
+                check(
+                    math.isfinite(v) and 0.0 <= v <= high,
+                    f"{name}[{i}]",
+                    f"must be a finite number between 0 and {high:g}, got {v!r}",
+                )
 
 
 def smooth_circular(d: Array, sigma: float) -> Array:
@@ -137,7 +153,12 @@ class LearningController:
     """y_u = y_d + C(phase) + PI(residual), C learned lap over lap (module docstring)."""
 
     def __init__(self, gains: PIGains = PIGains(), learning: LearningGains = LearningGains(), dt: float = 0.1):
-        self.pi = PIController(gains, dt)
+        residual = replace(
+            gains,
+            kp=gains.kp if learning.residual_kp is None else learning.residual_kp,
+            ki=gains.ki if learning.residual_ki is None else learning.residual_ki,
+        )
+        self.pi = PIController(residual, dt)
         self.learning = learning
         self.reset()
 
