@@ -68,7 +68,18 @@ import numpy as np
 
 from softbot.config import check
 from softbot.control.mismatch import AffineMismatch
-from softbot.control.pi import MAX_KI, MAX_KP, Array, ControllerState, Phase, PIController, PIGains, _t3, _vec3
+from softbot.control.pi import (
+    MAX_KI,
+    MAX_KP,
+    Array,
+    ControllerState,
+    Phase,
+    PIController,
+    PIGains,
+    _t3,
+    _vec3,
+    check_gains,
+)
 
 
 @dataclass(frozen=True)
@@ -109,16 +120,8 @@ class LearningGains:
             f"must be a finite number > 0 mm, got {self.correction_limit_mm!r}",
         )
         for name, high in (("residual_kp", MAX_KP), ("residual_ki", MAX_KI)):  # the PI's bounds
-            vals = getattr(self, name)
-            if vals is None:
-                continue
-            check(len(vals) == 3, name, f"expected 3 values (x, y, z), got {len(vals)}")
-            for i, v in enumerate(vals):
-                check(
-                    math.isfinite(v) and 0.0 <= v <= high,
-                    f"{name}[{i}]",
-                    f"must be a finite number between 0 and {high:g}, got {v!r}",
-                )
+            if getattr(self, name) is not None:
+                check_gains(getattr(self, name), name, high)
 
 
 def smooth_circular(d: Array, sigma: float) -> Array:

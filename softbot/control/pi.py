@@ -53,6 +53,17 @@ MAX_KI = 1000.0  # 1/s
 MAX_INTEGRAL_MM = 1000.0
 
 
+def check_gains(vals: tuple[float, ...], name: str, high: float) -> None:
+    """Range check of a per-axis gain (x, y, z): three finite numbers in [0, high]."""
+    check(len(vals) == 3, name, f"expected 3 values (x, y, z), got {len(vals)}")
+    for i, v in enumerate(vals):
+        check(
+            math.isfinite(v) and 0.0 <= v <= high,
+            f"{name}[{i}]",
+            f"must be a finite number between 0 and {high:g}, got {v!r}",
+        )
+
+
 @dataclass(frozen=True)
 class PIGains:
     """Diagonal PI gains per axis (x, y, z): kp dimensionless, ki in 1/s, integral_limit_mm in mm.
@@ -65,15 +76,8 @@ class PIGains:
     integral_limit_mm: float = 15.0
 
     def __post_init__(self) -> None:
-        for name, high in (("kp", MAX_KP), ("ki", MAX_KI)):
-            vals = getattr(self, name)
-            check(len(vals) == 3, name, f"expected 3 values (x, y, z), got {len(vals)}")
-            for i, v in enumerate(vals):
-                check(
-                    math.isfinite(v) and 0.0 <= v <= high,
-                    f"{name}[{i}]",
-                    f"must be a finite number between 0 and {high:g}, got {v!r}",
-                )
+        check_gains(self.kp, "kp", MAX_KP)
+        check_gains(self.ki, "ki", MAX_KI)
         check(
             math.isfinite(self.integral_limit_mm) and 0.0 < self.integral_limit_mm <= MAX_INTEGRAL_MM,
             "integral_limit_mm",
