@@ -70,6 +70,24 @@ def _rotation_derivatives(a: NDArray[np.float64]) -> list[NDArray[np.float64]]:
     return [(rotation_matrix(a + h * e) - rotation_matrix(a - h * e)) / (2 * h) for e in np.eye(2)]
 
 
+@dataclass(frozen=True)
+class _MountingDerivatives:
+    R: NDArray[np.float64]
+    dR: list[NDArray[np.float64]]  # ∂R/∂a_x, ∂R/∂a_y
+
+    def rows(self, prm: StaticParams, kpa, y_r, W, dE, dG) -> NDArray[np.float64]:
+        """∂y/∂x (3, len x) of one effector y = R y_r + o: y_r its robot-frame position, W = ∂y_r/∂p,
+        dE = ∂y_r/∂E, dG = ∂y_r/∂ĝ."""
+        n = len(prm.gains)
+        J = np.zeros((3, 6 + n))
+        J[:, 0] = self.R @ dE * prm.young_kpa  # x[0] = ln E
+        J[:, 1 : 1 + n] = self.R @ W * kpa[None, :]  # the gains scale the pressures
+        for i, dRi in enumerate(self.dR):  # the rotation moves the point and turns gravity
+            J[:, 1 + n + i] = dRi @ y_r + self.R @ (dG @ (dRi.T @ EXPERIMENT_GRAVITY))
+        J[:, 3 + n :] = np.eye(3)
+        return J
+
+
 class HoldPredictor:
     """The reduced model's predictions of every hold's tracker positions as a function of x, with
     their Jacobian; each hold warm-starts from its own last equilibrium."""
@@ -81,18 +99,13 @@ class HoldPredictor:
         self.n_pairs = len(holds[0].kpa)
         self.states: dict[int, Any] = {}
 
-    @property
-    def rows_per_hold(self) -> int:
-        return 6 if self.use_middle else 3
-
     def predict(self, x: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(y, ∂y/∂x): the positions of all holds (tip, and middle on two modules) in the experiment frame."""
         prm = StaticParams.unpack(x, self.n_pairs)
         R = rotation_matrix(prm.rotation_rad)
-        dR = _rotation_derivatives(prm.rotation_rad)
-        dg = [d.T @ EXPERIMENT_GRAVITY for d in dR]  # ∂ĝ/∂a_i, ĝ = Rᵀ e_z
         self.model.set_young(prm.young_kpa)
         self.model.set_gravity_direction(R.T @ EXPERIMENT_GRAVITY)
+        frame = _MountingDerivatives(R, _rotation_derivatives(prm.rotation_rad))
         ys, jacs = [], []
         for h in self.holds:
             res = solve_warm(self.model, self.states, h.index, prm.gains * h.kpa)
@@ -102,15 +115,8 @@ class HoldPredictor:
             if self.use_middle:
                 outputs.append(("middle", res.middle, lin.W_ea_middle))
             for key, y_r, W in outputs:
-                dE, dG = sens[key]
-                J = np.zeros((3, len(x)))
-                J[:, 0] = R @ dE * prm.young_kpa
-                J[:, 1 : 1 + self.n_pairs] = R @ W * h.kpa[None, :]
-                for i in range(2):
-                    J[:, 1 + self.n_pairs + i] = dR[i] @ y_r + R @ (dG @ dg[i])
-                J[:, 3 + self.n_pairs :] = np.eye(3)
                 ys.append(R @ y_r + prm.offset_mm)
-                jacs.append(J)
+                jacs.append(frame.rows(prm, h.kpa, y_r, W, *sens[key]))
         return np.concatenate(ys), np.concatenate(jacs)
 
     def observed(self) -> NDArray[np.float64]:
