@@ -81,17 +81,18 @@ def register(app: typer.Typer) -> None:
             data = read_identification(from_log)
             path = out or default_out(data.plant, data.n_modules)
             _refuse_existing(path, force, "--out")
-        else:
+            start = find_calibration(data.n_modules, calibration)
+        else:  # every input checked before the run
             path = out or default_out(plant.value, modules)
             _refuse_existing(path, force, "--out")
             if log is not None:
                 _refuse_existing(log, force, "--log")
+            start = find_calibration(modules, calibration)
             run = _run(plant.value, modules, seed, rig, mesh, log, force, config, not (as_json or no_progress))
             if run.interrupted:
                 typer.echo(f"softbot: interrupted; log {run.log} closed, pressures vented, nothing fitted", err=True)
                 raise SystemExit(130)
             data = read_identification(run.log)
-        start = find_calibration(data.n_modules, calibration)
         result = identify_log(data, model_mesh or start.mesh or "medium", start.young_kpa, say)
         doc = identification_document(result, list(sys.argv))
         write_document(doc, path, force=force)
@@ -116,9 +117,10 @@ def _run(
     config: str,
     progress: bool,
 ) -> Any:
-    from softbot.experiment.identification import IdentifyRunOptions, run_identification
+    from softbot.experiment.identification import IdentifyRunOptions, load_identify_protocol, run_identification
     from softbot.plants import make_plant
 
+    load_identify_protocol(config)  # a bad protocol file stops here, before the plant starts
     plant = make_plant(kind, modules, seed, rig, mesh=mesh)
     opts = IdentifyRunOptions(seed=seed, out=log, force=force, progress=progress, protocol_file=config)
     return run_identification(plant, opts)
