@@ -99,15 +99,18 @@ def test_the_protocol_ramps_between_holds_and_steps_each_channel():
     proto, _ = load_identify_protocol()
     for n in (1, 2):
         holds = hold_list(proto, n)
-        steps = [h for h in holds if h.kind == "step"]
-        assert [h.channel for h in steps] == [k for k in range(3 * n) for _ in range(2)]
-        last, seen = np.zeros(3 * n), {}
+        low, high = proto.holds(n).step_low_kpa, proto.holds(n).step_high_kpa
+        last, seen, jumps = np.zeros(3 * n), {}, []
         for s in schedule(proto, n):
+            change = s.command - last
             if s.hold.kind == "hold":  # ramped: no command changes by more than the ramp rate
-                assert np.max(np.abs(s.command - last)) <= proto.ramp_kpa_per_step + 1e-9
+                assert np.max(np.abs(change)) <= proto.ramp_kpa_per_step + 1e-9
+            else:
+                jumps += [(k, np.sign(c)) for k, c in enumerate(change) if abs(c) == high - low]
             assert np.all(np.isnan(s.target.desired))  # pressures only: no target positions
             seen.setdefault(s.hold.index, []).append(s.target.scored)
             last = s.command
+        assert sorted(jumps) == sorted((k, d) for k in range(3 * n) for d in (-1.0, 1.0))  # each channel up, down
         assert all(sum(v) == proto.sample_steps for v in seen.values()) and len(seen) == len(holds)
 
 

@@ -41,7 +41,7 @@ _NO_TARGET = np.full(3, np.nan)  # /desired carries no position: the run command
 @dataclass(frozen=True)
 class HoldSet:
     """The holds of one robot size: pressure combinations (kPa, one per pair) and the channel steps
-    (each channel low → high → low, the others at low)."""
+    (each channel low → high → low at once, one channel high at a time, the others at low)."""
 
     holds_kpa: tuple[tuple[float, ...], ...]
     step_low_kpa: float = 0.0
@@ -60,7 +60,7 @@ class HoldSet:
 class IdentifyProtocol:
     dt: float = 0.1
     ramp_kpa_per_step: float = 40.0
-    hold_steps: int = 8
+    hold_steps: int = 7
     sample_steps: int = 4
     one_module: HoldSet = field(default_factory=lambda: HoldSet(((0.0, 0.0, 0.0),)))
     two_modules: HoldSet = field(default_factory=lambda: HoldSet(((0.0,) * 6,)))
@@ -94,23 +94,24 @@ class Hold:
     index: int
     kind: Literal["hold", "step"]
     kpa: tuple[float, ...]
-    channel: int | None = None  # the stepped channel (kind "step")
+    channel: int | None = None  # kind "step": the channel stepped up (the last step: stepped down)
 
     def describe(self) -> dict[str, Any]:
         return {"index": self.index, "kind": self.kind, "kpa": list(self.kpa), "channel": self.channel}
 
 
 def hold_list(proto: IdentifyProtocol, n_modules: int) -> list[Hold]:
-    """The holds in run order: the static holds, then for each channel a step up and back down."""
+    """The holds in run order: the steps' base (at rest when the base is 0), the channel steps —
+    channel k steps up as channel k − 1 steps down, the last one back down to the base — then the
+    static holds."""
     hs = proto.holds(n_modules)
-    out = [Hold(i, "hold", tuple(float(p) for p in h)) for i, h in enumerate(hs.holds_kpa)]
     n = 3 * n_modules
     base = (hs.step_low_kpa,) * n
-    out.append(Hold(len(out), "hold", base))  # ramp to the steps' base and settle there
-    for k in range(n):
-        up = tuple(hs.step_high_kpa if j == k else hs.step_low_kpa for j in range(n))
-        out.append(Hold(len(out), "step", up, k))
-        out.append(Hold(len(out), "step", base, k))
+    out = [Hold(0, "hold", base)]
+    for k in range(n + 1):
+        kpa = tuple(hs.step_high_kpa if j == k else hs.step_low_kpa for j in range(n))
+        out.append(Hold(len(out), "step", kpa, min(k, n - 1)))
+    out += [Hold(len(out) + i, "hold", tuple(float(p) for p in h)) for i, h in enumerate(hs.holds_kpa)]
     return out
 
 
