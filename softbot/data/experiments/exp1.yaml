@@ -43,6 +43,8 @@ controller:
     hold_window: 5          # Exp 1: last steps of a hold averaged into the point's correction
     correction_limit_mm: 20.0 # |learned correction| <= this, per axis, mm
     regression: true        # an affine fit of the correction on the target, used where the table has no entry yet
+    residual_kp: [0.0, 0.0, 0.0]  # the residual PI's gains (default: the PI's): on a hold the table holds the
+    residual_ki: [1.0, 1.0, 1.0]  # correction, and K_p only passes tracker noise on (sweep-learning-exp1)
   qp:                       # inverse kinematics QP (docs/design.md §11)
     p_min_kpa: 0.0          # lowest pair pressure, kPa
     p_max_kpa: 250.0        # highest pair pressure, kPa (at most 400, the regulator range)
