@@ -292,11 +292,19 @@ def default_experiment(name: str) -> ExperimentFile:
 TWO_MODULE_DAMPING = 1e-3
 
 
+#: Exp 1's residual PI of the `ilc` controller: on a hold whose correction the table holds, K_p
+#: only passes tracker noise on (docs/control.md §3.3, sweep-learning-exp1).
+EXP1_LEARNING = LearningGains(residual_kp=(0.0, 0.0, 0.0), residual_ki=(1.0, 1.0, 1.0))
+
+
 def default_controller(name: str) -> ControllerConfig:
     """The default controller of experiment `name`: the same for all, but that two-module
-    experiments damp the QP step (TWO_MODULE_DAMPING)."""
+    experiments damp the QP step (TWO_MODULE_DAMPING) and Exp 1's `ilc` has its own residual
+    gains (EXP1_LEARNING)."""
     if PROTOCOLS[name]().modules == 2:
         return ControllerConfig(qp=QPSettings(damping=TWO_MODULE_DAMPING))
+    if name == "exp1":
+        return ControllerConfig(learning=EXP1_LEARNING)
     return ControllerConfig()
 
 
