@@ -252,6 +252,15 @@ def run_mode(loop: str, kind: str) -> str:
     return f"{loop}-{kind}" if loop == "closed" and kind not in ("pi", "", None) else loop
 
 
+def mode_label(mode: str) -> str:
+    """How figures name a mode: open loop, closed loop (PI), closed loop (<kind>)."""
+    if mode == "closed":
+        return "closed loop (PI)"
+    if mode.startswith("closed-"):
+        return f"closed loop ({mode.removeprefix('closed-')})"
+    return f"{mode} loop"
+
+
 def paper_loop(mode: str) -> str:
     """The paper's column for a mode: every closed-loop controller is compared with its closed loop."""
     return "closed" if mode.startswith("closed") else mode
@@ -452,7 +461,12 @@ def fig_xy_tracking(members: Sequence[RunData], trajectories: list[str], title: 
             if r is sim_src and "/simulated" in r.pos:
                 sim = r.pos["/simulated"][lap]
                 ax.plot(
-                    sim[:, 0], sim[:, 1], color=COLORS["simulated"], lw=1.0, ls="--", label=f"simulated ({loop} loop)"
+                    sim[:, 0],
+                    sim[:, 1],
+                    color=COLORS["simulated"],
+                    lw=1.0,
+                    ls="--",
+                    label=f"simulated ({mode_label(loop)})",
                 )
             if "/measured" in r.pos:
                 meas = r.pos["/measured"][lap]
@@ -463,7 +477,7 @@ def fig_xy_tracking(members: Sequence[RunData], trajectories: list[str], title: 
                     lw=1.0,
                     marker=".",
                     ms=3,
-                    label=f"measured, {loop} loop",
+                    label=f"measured, {mode_label(loop)}",
                 )
         ax.set_title(f"{traj}, first lap")
         ax.set_xlabel("x (mm)")
@@ -502,11 +516,11 @@ def fig_xy_points(members: Sequence[RunData], title: str) -> Any:
                 marker="o",
                 facecolors="none",
                 edgecolors=COLORS["simulated"],
-                label=f"simulated ({loop} loop)",
+                label=f"simulated ({mode_label(loop)})",
             )
         if "/measured" in r.pos:
             p = r.pos["/measured"][m]
-            ax.scatter(p[:, 0], p[:, 1], s=8, color=_loop_color(loop), label=f"measured, {loop} loop")
+            ax.scatter(p[:, 0], p[:, 1], s=8, color=_loop_color(loop), label=f"measured, {mode_label(loop)}")
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -596,7 +610,7 @@ def fig_point_errors(members: Sequence[RunData], title: str) -> Any:
             means,
             width,
             color=_loop_color(loop),
-            label=f"{loop} loop",
+            label=mode_label(loop),
         )
     ticks = sorted(labels)
     ax.set_xticks(ticks)
@@ -644,7 +658,12 @@ def fig_pressures(members: Sequence[RunData], traj: str, title: str) -> Any | No
             t, kpa = series[loop]
             if k < kpa.shape[1]:
                 ax.plot(
-                    t, kpa[:, k], color=_loop_color(loop), ls=LOOP_STYLE.get(loop, "-"), lw=1.2, label=f"{loop} loop"
+                    t,
+                    kpa[:, k],
+                    color=_loop_color(loop),
+                    ls=LOOP_STYLE.get(loop, "-"),
+                    lw=1.2,
+                    label=mode_label(loop),
                 )
         module = f", module {k // 3 + 1}" if n_pairs > 3 else ""
         ax.set_title(f"pair {k}{module}")
@@ -672,7 +691,7 @@ def fig_error_time(members: Sequence[RunData], trajectories: list[str], title: s
             if not m.any():
                 continue
             e = r.error("tip")
-            ax.plot(trel[m], e[m], color=_loop_color(loop), lw=0.9, label=f"{loop} loop")
+            ax.plot(trel[m], e[m], color=_loop_color(loop), lw=0.9, label=mode_label(loop))
             if not bounds_done:
                 lap = r.lap[m]
                 starts = trel[m][np.r_[True, lap[1:] != lap[:-1]]]
@@ -714,10 +733,10 @@ def fig_error_per_lap(members: Sequence[RunData], trajectories: list[str], title
         for loop in _loops_sorted(loops):
             r = loops[loop]
             laps, med = lap_errors(r, traj)
-            ax.plot(laps + 1, med, color=_loop_color(loop), marker="o", ms=3, lw=1.0, label=f"{loop} loop")
+            ax.plot(laps + 1, med, color=_loop_color(loop), marker="o", ms=3, lw=1.0, label=mode_label(loop))
             if r.has("tip_true"):
                 laps_t, med_t = lap_errors(r, traj, "tip_true")
-                ax.plot(laps_t + 1, med_t, color=_loop_color(loop), ls="--", lw=0.9, label=f"{loop} loop, truth")
+                ax.plot(laps_t + 1, med_t, color=_loop_color(loop), ls="--", lw=0.9, label=f"{mode_label(loop)}, truth")
         exp = members[0].experiment
         ref = (
             PAPER["experiment_1"]["mean_error_mm"].get("closed")
