@@ -4,6 +4,8 @@ one log per trajectory, one summary; a failed job is named and the others' logs 
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -48,22 +50,14 @@ def test_trajectories_run_as_jobs_with_one_log_each(run_main, tmp_path, tiny_exp
         assert not log.truncated and log.meta["trajectory"] == name
         assert log.messages["/events"][-1]["event"] == "experiment_end"
     assert not out.exists()
-    # a job is exactly `softbot run … --trajectory T` (same seed, same plant and controller)
-    code, stdout, _ = run_main(
-        "run",
-        "exp2",
-        "--config",
-        str(tiny_exp2),
-        "--trajectory",
-        "C40",
-        "--out",
-        str(tmp_path / "one.mcap"),
-        "--json",
-        *COMMON,
-    )
-    assert code == 0
-    one = json.loads(stdout)["trajectories"]["C40"]
-    assert one["median_mm"] == pytest.approx(s["trajectories"]["C40"]["median_mm"], abs=1e-6)
+    # a job is exactly `softbot run … --trajectory T` (same seed, same plant and controller), run
+    # the way a job runs: its own process, the default warning filters (this test process turns
+    # warnings into errors, which moves round-off by ~1e-6 mm through the solvers' tolerance)
+    one_log = tmp_path / "one.mcap"
+    args = ["run", "exp2", "--config", str(tiny_exp2), "--trajectory", "C40", "--out", str(one_log), "--json", *COMMON]
+    done = subprocess.run([sys.executable, "-m", "softbot", *args], capture_output=True, text=True, check=True)
+    one = json.loads(done.stdout)["trajectories"]["C40"]
+    assert one["median_mm"] == pytest.approx(s["trajectories"]["C40"]["median_mm"], abs=1e-9)
 
 
 def test_a_failed_job_is_named_and_the_other_logs_are_intact(run_main, tmp_path, tiny_exp2):
