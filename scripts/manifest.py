@@ -28,7 +28,11 @@ def sha256(path: Path) -> str:
 
 
 def commit_of(path: Path) -> str | None:
-    """The commit that added `path` to git, else the checkout's HEAD (a log just made)."""
+    """The commit named in `commit.txt` beside the log (written when the run started), else the
+    commit that added `path` to git, else the checkout's HEAD (a log just made)."""
+    note = path.parent / "commit.txt"
+    if note.is_file() and note.read_text().split():
+        return note.read_text().split()[0]
 
     def git(*args: str) -> str:
         return subprocess.run(["git", *args], capture_output=True, text=True).stdout.strip()
@@ -39,6 +43,8 @@ def commit_of(path: Path) -> str | None:
 def entry(log: Path) -> dict:
     meta = read_log(log).meta
     summary = log.with_suffix(".json")
+    if not summary.is_file():  # a job of `softbot run --jobs`: the run's summary, without the -<T> suffix
+        summary = log.with_name(log.stem.rsplit("-", 1)[0] + ".json")
     return {
         "log": str(log),
         "sha256": sha256(log),
