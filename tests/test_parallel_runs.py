@@ -50,14 +50,15 @@ def test_trajectories_run_as_jobs_with_one_log_each(run_main, tmp_path, tiny_exp
         assert not log.truncated and log.meta["trajectory"] == name
         assert log.messages["/events"][-1]["event"] == "experiment_end"
     assert not out.exists()
-    # a job is exactly `softbot run … --trajectory T` (same seed, same plant and controller), run
-    # the way a job runs: its own process, the default warning filters (this test process turns
-    # warnings into errors, which moves round-off by ~1e-6 mm through the solvers' tolerance)
+    # a job is `softbot run … --trajectory T` (same seed, same plant and controller), run the way a
+    # job runs, in a process of its own. Equal to the solvers' tolerance, not to the bit: the
+    # reduced model's Newton refreshes its tangent by measured cost (numerics.newton.CostModel),
+    # so two runs may take different iteration paths to the same equilibrium (measured: 1.7e-6 mm)
     one_log = tmp_path / "one.mcap"
     args = ["run", "exp2", "--config", str(tiny_exp2), "--trajectory", "C40", "--out", str(one_log), "--json", *COMMON]
     done = subprocess.run([sys.executable, "-m", "softbot", *args], capture_output=True, text=True, check=True)
     one = json.loads(done.stdout)["trajectories"]["C40"]
-    assert one["median_mm"] == pytest.approx(s["trajectories"]["C40"]["median_mm"], abs=1e-9)
+    assert one["median_mm"] == pytest.approx(s["trajectories"]["C40"]["median_mm"], abs=1e-4)
 
 
 def test_a_failed_job_is_named_and_the_other_logs_are_intact(run_main, tmp_path, tiny_exp2):
