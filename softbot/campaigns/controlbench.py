@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from softbot.experiment.timing import percentiles
 from softbot.mesh.presets import EXPERIMENT_MESH
 
 Progress = Callable[[str], None]
@@ -76,12 +77,7 @@ class _ModelEcho:
 
 
 def _stats(a: np.ndarray) -> dict[str, float]:
-    return {
-        "median": float(np.median(a)),
-        "p99": float(np.percentile(a, 99)),
-        "max": float(a.max()),
-        "mean": float(a.mean()),
-    }
+    return {**percentiles(list(a)), "mean": float(a.mean())}
 
 
 def run_loop(model, exp, ys: np.ndarray, loop: str) -> dict[str, Any]:

@@ -4,6 +4,7 @@ satisfy it)."""
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -26,6 +27,24 @@ class StaticResult:
     tolerance: float
     converged: bool
     seconds: float
+
+    @classmethod
+    def of_newton(
+        cls, x: NDArray[np.float64], observers: dict[str, Any], res: Any, tol: float, t0: float
+    ) -> StaticResult:
+        """The result of a Newton solve `res` (its iterations, residual, convergence) at positions x,
+        the effectors read by `observers` ("tip", and "middle" on two modules), timed from t0."""
+        mid = observers.get("middle")
+        return cls(
+            x,
+            observers["tip"](x),
+            mid(x) if mid else None,
+            res.iterations,
+            res.residual,
+            tol,
+            res.converged,
+            time.perf_counter() - t0,
+        )
 
 
 @dataclass

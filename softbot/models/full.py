@@ -176,17 +176,7 @@ class FullModel:
         self.x = res.state
         if warm_start:
             self._start.record(fresh, time.perf_counter() - t0)
-        mid = self.observers.get("middle")
-        return StaticResult(
-            res.state,
-            self.observers["tip"](res.state),
-            mid(res.state) if mid else None,
-            res.iterations,
-            res.residual,
-            tol,
-            res.converged,
-            time.perf_counter() - t0,
-        )
+        return StaticResult.of_newton(res.state, self.observers, res, tol, t0)
 
     def solve_reference(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
         """The same equilibrium by plain Newton: a fresh tangent and factorisation at every iteration,
@@ -208,17 +198,7 @@ class FullModel:
             self.config.max_iterations,
         )
         self._x_reference = out.state
-        mid = self.observers.get("middle")
-        return StaticResult(
-            out.state,
-            self.observers["tip"](out.state),
-            mid(out.state) if mid else None,
-            out.iterations,
-            out.residual,
-            self.tolerance(),
-            out.converged,
-            time.perf_counter() - t0,
-        )
+        return StaticResult.of_newton(out.state, self.observers, out, self.tolerance(), t0)
 
     def reset(self) -> None:
         self.x = self.mesh.nodes.copy()

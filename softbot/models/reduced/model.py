@@ -246,17 +246,7 @@ class ReducedModel:
     def _result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
         ev = self._eval
         x = ev.frames.x if ev is not None and ev.state is res.state else self.beam.positions(res.state)
-        mid = self.observers.get("middle")
-        return StaticResult(
-            x.copy(),
-            self.observers["tip"](x),
-            mid(x) if mid else None,
-            res.iterations,
-            res.residual,
-            tol,
-            res.converged,
-            time.perf_counter() - t0,
-        )
+        return StaticResult.of_newton(x.copy(), self.observers, res, tol, t0)
 
     def _pressures(self) -> NDArray[np.float64]:
         return self.system.pressures_kpa * KPA  # N/mm²
@@ -341,18 +331,7 @@ class ReducedModel:
 
         res = newton(start, self.evaluate_reference, step, self.beam.retract, tol, self.config.max_iterations)
         self.state = res.state
-        x = self.beam.positions(res.state)
-        mid = self.observers.get("middle")
-        return StaticResult(
-            x,
-            self.observers["tip"](x),
-            mid(x) if mid else None,
-            res.iterations,
-            res.residual,
-            tol,
-            res.converged,
-            time.perf_counter() - t0,
-        )
+        return StaticResult.of_newton(self.beam.positions(res.state), self.observers, res, tol, t0)
 
     # --- statics -------------------------------------------------------------------------------
     def tolerance(self) -> float:
