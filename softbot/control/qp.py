@@ -71,6 +71,7 @@ from functools import lru_cache
 from typing import Literal
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 from scipy import sparse
 
@@ -229,6 +230,16 @@ def _structure(n: int) -> tuple[NDArray[np.int64], NDArray[np.int64], sparse.csc
     return rows, cols, P_template, A
 
 
+@lru_cache(maxsize=1)
+def _clarabel_settings():
+    """clarabel's default settings, quiet (built once: the solver copies them)."""
+    import clarabel
+
+    st = clarabel.DefaultSettings()
+    st.verbose = False
+    return st
+
+
 def _clarabel_solve(
     P: Array, q: Array, lo: Array, hi: Array
 ) -> tuple[Array | None, NDArray[np.bool_] | None, str, int]:
@@ -243,10 +254,8 @@ def _clarabel_solve(
     rows, cols, Ps, A = _structure(n)
     Ps.data[:] = P[rows, cols]
     b = np.concatenate([hi, -lo])
-    st = clarabel.DefaultSettings()
-    st.verbose = False
     try:
-        solver = clarabel.DefaultSolver(Ps, q, A, b, [clarabel.NonnegativeConeT(2 * n)], st)
+        solver = clarabel.DefaultSolver(Ps, q, A, b, [clarabel.NonnegativeConeT(2 * n)], _clarabel_settings())
         sol = solver.solve()
     except BaseException as e:  # noqa: BLE001 - pyo3 panics derive from BaseException
         if isinstance(e, (KeyboardInterrupt, SystemExit, GeneratorExit)):
@@ -276,13 +285,28 @@ def _binding(P: Array, q: Array, x: Array, lo: Array, hi: Array) -> tuple[NDArra
     exceeds 1e-9·(max|P|·max|bound| + max|q|) in the outward direction (round-off level
     after the exact polish, so a genuinely binding bound is never missed).
     """
-    g = P @ x + q
-    scale = max(1.0, float(np.max(np.abs(lo))), float(np.max(np.abs(hi))))
-    xtol = 1e-9 * scale
-    gtol = 1e-9 * (float(np.abs(P).max()) * scale + float(np.abs(q).max()) + 1e-300)
-    at_lo = (x <= lo + xtol) & (g > gtol)
-    at_hi = (x >= hi - xtol) & (g < -gtol)
+    at_lo, at_hi = np.empty(len(q), dtype=np.bool_), np.empty(len(q), dtype=np.bool_)
+    _binding_kernel(P, q, x, lo, hi, at_lo, at_hi)
     return at_lo, at_hi
+
+
+@njit(cache=True)
+def _binding_kernel(P, q, x, lo, hi, at_lo, at_hi):
+    n = len(q)
+    scale, pmax, qmax = 1.0, 0.0, 0.0
+    for i in range(n):
+        scale = max(scale, abs(lo[i]), abs(hi[i]))
+        qmax = max(qmax, abs(q[i]))
+        for j in range(n):
+            pmax = max(pmax, abs(P[i, j]))
+    xtol = 1e-9 * scale
+    gtol = 1e-9 * (pmax * scale + qmax + 1e-300)
+    for i in range(n):
+        g = q[i]
+        for j in range(n):
+            g += P[i, j] * x[j]
+        at_lo[i] = x[i] <= lo[i] + xtol and g > gtol
+        at_hi[i] = x[i] >= hi[i] - xtol and g < -gtol
 
 
 def _solve_sym(A: Array, b: Array) -> Array:
@@ -359,23 +383,99 @@ def _polish(
     """Exact solution for a guessed active set: fix those variables on their bounds, solve
     P_FF x_F = −(q_F + P_FB x_B) for the rest; None unless the result satisfies the KKT
     conditions (feasible, free gradient ≈ 0, multipliers of the fixed bounds non-negative)."""
-    lower = lower & ~upper  # both flagged only for a collapsed box (lo = hi): either will do
-    fixed = upper | lower
-    x = np.where(upper, hi, lo).astype(float)
-    free = ~fixed
-    if free.any():
-        rhs = -(q[free] + P[np.ix_(free, fixed)] @ x[fixed])
-        x[free] = _solve_sym(P[np.ix_(free, free)], rhs)
-    scale = max(1.0, float(np.max(np.abs(lo))), float(np.max(np.abs(hi))))
+    x = np.empty(len(q))
+    ok = _polish_kernel(P, q, lo, hi, upper, lower & ~upper, x)  # both flagged (lo = hi): upper
+    return x if ok else None
+
+
+@njit(cache=True)
+def _polish_kernel(P, q, lo, hi, upper, lower, x):
+    """_polish in place (compiled: n ≤ 12 variables, where numpy's per-call overhead is the cost).
+    Returns False when the guessed active set does not satisfy the KKT conditions."""
+    n = len(q)
+    free = np.empty(n, dtype=np.int64)
+    nf = 0
+    for i in range(n):
+        if upper[i]:
+            x[i] = hi[i]
+        elif lower[i]:
+            x[i] = lo[i]
+        else:
+            x[i] = lo[i]
+            free[nf] = i
+            nf += 1
+    if nf > 0:
+        A = np.empty((nf, nf))
+        b = np.empty(nf)
+        for a in range(nf):
+            i = free[a]
+            acc = q[i]
+            for j in range(n):
+                if upper[j] or lower[j]:
+                    acc += P[i, j] * x[j]
+            b[a] = -acc
+            for c in range(nf):
+                A[a, c] = P[i, free[c]]
+        L = np.zeros((nf, nf))  # Cholesky when A is positive definite (ε > 0), else least squares
+        pd = True
+        for a in range(nf):
+            for c in range(a + 1):
+                acc = A[a, c]
+                for k in range(c):
+                    acc -= L[a, k] * L[c, k]
+                if a == c:
+                    if acc <= 0.0:
+                        pd = False
+                        break
+                    L[a, a] = np.sqrt(acc)
+                else:
+                    L[a, c] = acc / L[c, c]
+            if not pd:
+                break
+        if pd:
+            y = np.empty(nf)
+            for a in range(nf):
+                acc = b[a]
+                for k in range(a):
+                    acc -= L[a, k] * y[k]
+                y[a] = acc / L[a, a]
+            for a in range(nf - 1, -1, -1):
+                acc = y[a]
+                for k in range(a + 1, nf):
+                    acc -= L[k, a] * x[free[k]]
+                x[free[a]] = acc / L[a, a]
+        else:
+            sol = np.linalg.lstsq(A, b, rcond=1e-13)[0]
+            for a in range(nf):
+                x[free[a]] = sol[a]
+    scale = 1.0
+    for i in range(n):
+        scale = max(scale, abs(lo[i]), abs(hi[i]))
     xtol = 1e-9 * scale
-    if np.any(x < lo - xtol) or np.any(x > hi + xtol):
-        return None
-    x = _clip(x, lo, hi)
-    g = P @ x + q
-    gtol = 1e-8 * (float(np.abs(P).max()) * scale + float(np.abs(q).max()) + 1e-300)
-    if np.any(np.abs(g[free]) > gtol) or np.any(g[upper] > gtol) or np.any(g[lower] < -gtol):
-        return None
-    return x
+    for i in range(n):
+        if x[i] < lo[i] - xtol or x[i] > hi[i] + xtol:
+            return False
+        x[i] = min(max(x[i], lo[i]), hi[i])
+    pmax = 0.0
+    qmax = 0.0
+    for i in range(n):
+        qmax = max(qmax, abs(q[i]))
+        for j in range(n):
+            pmax = max(pmax, abs(P[i, j]))
+    gtol = 1e-8 * (pmax * scale + qmax + 1e-300)
+    for i in range(n):
+        g = q[i]
+        for j in range(n):
+            g += P[i, j] * x[j]
+        if upper[i]:
+            if g > gtol:
+                return False
+        elif lower[i]:
+            if g < -gtol:
+                return False
+        elif abs(g) > gtol:
+            return False
+    return True
 
 
 def _solve_box(P: Array, q: Array, lo: Array, hi: Array, pscale: float, x0: Array) -> tuple[Array, str, int]:
@@ -424,9 +524,10 @@ def solve_pressures(
         raise ValueError(f"y and y_u must have shape ({m},), got {y.shape} and {y_u.shape}")
     if lam.shape != (n,) or W_aa.shape != (n, n):
         raise ValueError(f"lam must be ({n},) and W_aa ({n}, {n}), got {lam.shape} and {W_aa.shape}")
-    for name, a in (("y", y), ("W_ea", W_ea), ("W_aa", W_aa), ("lam", lam), ("y_u", y_u)):
-        if not np.all(np.isfinite(a)):
-            raise ValueError(f"{name} contains non-finite values")
+    if not math.isfinite(float(y.sum() + W_ea.sum() + W_aa.sum() + lam.sum() + y_u.sum())):
+        for name, a in (("y", y), ("W_ea", W_ea), ("W_aa", W_aa), ("lam", lam), ("y_u", y_u)):
+            if not np.all(np.isfinite(a)):  # (a finite sum rules all of them out at once)
+                raise ValueError(f"{name} contains non-finite values")
 
     W_aa = 0.5 * (W_aa + W_aa.T)
     y_free = y - W_ea @ lam

@@ -90,6 +90,7 @@ def modified_newton(
     secant: Callable[[Any, np.ndarray, np.ndarray, np.ndarray], Any] | None = None,
     tangent_cost: float | None = None,
     eager_tangent: bool = False,
+    eager_margin: float = 0.3,
 ) -> NewtonResult:
     """Newton with tangent (factorisation) reuse: `residual(state) -> r` is cheap, `tangent(state)`
     (the exact tangent, or its factorisation, at a state) is the expensive part and is refreshed
@@ -103,10 +104,12 @@ def modified_newton(
     With `tangent_cost` (a tangent evaluation's cost in residual evaluations) the refresh is
     instead decided by cost: refresh when the steps still needed at the observed contraction,
     log(tol/‖r‖)/log(ratio), exceed tangent_cost + 1.
-    `eager_tangent`: when the last contraction predicts that the next (reused-tangent) step
-    converges, evaluate the tangent at the trial together with its residual (for a caller that
-    needs the tangent at the solution anyway and whose `tangent(state)` also caches the
-    residual there); if the step does not converge, that fresh tangent is used.
+    `eager_tangent`: when the last contraction, repeated, predicts the next step to land below
+    `eager_margin`·tol, evaluate the tangent at the trial together with its residual (for a caller
+    that needs the tangent at the solution anyway and whose `tangent(state)` also caches the
+    residual there); if the step does not converge, that fresh tangent is used. The margin keeps
+    a step predicted to land just at tol (a coin flip) on a residual evaluation: a tangent at a
+    state that then needs one more step is wasted.
     `secant(T, d, r_old, r_new) -> T'` (optional) updates a reused tangent after each accepted step
     d (a Broyden update: T' d = T d + r_old − r_new, for cheap dense tangents), which turns the
     linear phase of modified Newton superlinear without new tangent evaluations.
@@ -122,6 +125,9 @@ def modified_newton(
             return True
         return np.log(tol / n_new) / np.log(max(ratio, 1e-12)) > tangent_cost + 1.0
 
+    def eager() -> bool:  # the next step predicted to converge, with the caller wanting its tangent
+        return eager_tangent and len(history) >= 2 and history[-1] ** 2 / history[-2] <= eager_margin * tol
+
     r = residual(state)
     history = [float(np.linalg.norm(r))]
     T, fresh = (tangent0, False) if tangent0 is not None else (tangent(state), True)
@@ -136,7 +142,7 @@ def modified_newton(
             trial = retract(state, d)
             T_trial = None
             try:
-                if eager_tangent and len(history) >= 2 and rn * rn / history[-2] <= tol:
+                if eager():
                     T_trial = tangent(trial)
                     refreshes += 1
                 r_t = residual(trial)
@@ -159,9 +165,13 @@ def modified_newton(
             refreshes += 1
             continue
         alpha, accepted, fallback = 1.0, None, None
+        T_full = None  # the eager tangent at the full step's trial
         while alpha >= 1.0 / 64:
             trial = retract(state, alpha * d)
             try:
+                if alpha == 1.0 and eager():
+                    T_full = tangent(trial)
+                    refreshes += 1
                 r_t = residual(trial)
             except ConvergenceError:
                 alpha *= 0.5
@@ -179,10 +189,12 @@ def modified_newton(
             accepted = fallback
         if secant is not None:
             T = secant(T, accepted[3] * d, r, accepted[1])
-        state, r, n_new, _ = accepted
+        state, r, n_new, alpha = accepted
         history.append(n_new)
         it += 1
-        if want_refresh(n_new, rn):
+        if T_full is not None and alpha == 1.0:
+            T, fresh = T_full, True
+        elif want_refresh(n_new, rn):
             T, fresh = tangent(state), True
             refreshes += 1
         else:

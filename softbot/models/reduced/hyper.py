@@ -61,12 +61,15 @@ class TrainingSet:
 
     Pressures: rest, each pair alone at `p_max_kpa`, and `n_random` seeded sets in which each pair
     is at 0 with probability ⅓ and else uniform in [0, p_max] (the protocols command 0–250 kPa,
-    QPSettings.p_max_kpa). `tolerance`: the fit stops at ‖A ξ − b‖ ≤ tolerance ‖b‖."""
+    QPSettings.p_max_kpa). `tolerance`: the fit stops at ‖A ξ − b‖ ≤ tolerance ‖b‖. Measured on
+    `medium`, one module: 1e-5 keeps 481 elements (tips within 0.0025 mm of the plain model in the
+    calibration tests), 1e-4 keeps 350 (0.0075 mm), 3e-4 keeps 302 (0.025 mm); the element kernel's
+    cost is proportional to the count, and the accuracy requirement is 0.05 mm."""
 
     n_random: int = 16
     seed: int = 0
     p_max_kpa: float = 250.0
-    tolerance: float = 1e-5
+    tolerance: float = 1e-4
     max_candidates: int = 6000
 
     def pressures(self, n_pairs: int) -> list[NDArray[np.float64]]:

@@ -89,17 +89,42 @@ class _ElementSet:
 class _Tangent:
     """Exact reduced tangent at a state for given pressures (dense, n_q ≤ a few hundred), with its
     LU factorisation made on first use (compiled: fem.kernels.lu_factor_dense — numpy/scipy
-    LAPACK through a threaded OpenBLAS measured 3–100 ms per small solve inside the loop)."""
+    LAPACK through a threaded OpenBLAS measured 3–100 ms per small solve inside the loop).
+
+    `secant` returns the Broyden-updated tangent T' = T + (y − T d) dᵀ/dᵀd without a new
+    factorisation: its solves apply the update's inverse (Sherman–Morrison),
+    H' = H + (d − H y) dᵀ H / dᵀ H y, i.e. z ← z + p (dᵀ z) per update after the LU solve."""
 
     state: BeamState | None
     pressures_kpa: NDArray[np.float64]
-    T: NDArray[np.float64]
+    T: NDArray[np.float64]  # the exact tangent the updates start from
     _lu: tuple | None = None
+    updates: tuple = ()  # (d, y, p) per secant update
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
         if self._lu is None:
             self._lu = kernels.lu_factor_dense(self.T)
-        return kernels.lu_solve_dense(self._lu[0], self._lu[1], np.ascontiguousarray(b, dtype=np.float64))
+        z = kernels.lu_solve_dense(self._lu[0], self._lu[1], np.ascontiguousarray(b, dtype=np.float64))
+        for d, _, p in self.updates:
+            z = z + np.multiply.outer(p, d @ z)
+        return z
+
+    def secant(self, d: NDArray[np.float64], y: NDArray[np.float64]) -> _Tangent:
+        """The tangent updated so that T' d = y (belonging to no state); unchanged where the
+        update would be singular (dᵀ H y ≈ 0)."""
+        Hy = self.solve(y)
+        den = float(d @ Hy)
+        if not abs(den) > 1e-12 * float(np.linalg.norm(d) * np.linalg.norm(Hy)):
+            return _Tangent(None, self.pressures_kpa, self.T, self._lu, self.updates)
+        return _Tangent(None, self.pressures_kpa, self.T, self._lu, (*self.updates, (d, y, (d - Hy) / den)))
+
+    @property
+    def matrix(self) -> NDArray[np.float64]:
+        """The (updated) tangent as a dense matrix."""
+        T = self.T
+        for d, y, _ in self.updates:
+            T = kernels.broyden_update(T, d, y)
+        return T
 
 
 class ReducedModel:
@@ -291,15 +316,15 @@ class ReducedModel:
         """Broyden update of a reused tangent (τ = −r): T' = T + ((r_old − r_new) − T d) dᵀ/dᵀd.
         The result belongs to no state, so it is never mistaken for the exact tangent."""
         t0 = time.perf_counter()
-        T = kernels.broyden_update(tg.T, np.ascontiguousarray(d), np.ascontiguousarray(r_old - r_new))
+        out = tg.secant(np.ascontiguousarray(d), np.ascontiguousarray(r_old - r_new))
         self.timings["linear_solve"] += time.perf_counter() - t0
-        return _Tangent(None, tg.pressures_kpa, T)
+        return out
 
     def _step(self, tg: _Tangent, r: NDArray[np.float64]) -> NDArray[np.float64]:
         t0 = time.perf_counter()
         d = tg.solve(r)
         if not np.all(np.isfinite(d)):
-            d = np.asarray(np.linalg.lstsq(tg.T, r, rcond=None)[0], dtype=np.float64)
+            d = np.asarray(np.linalg.lstsq(tg.matrix, r, rcond=None)[0], dtype=np.float64)
         self.timings["linear_solve"] += time.perf_counter() - t0
         return d
 
@@ -386,11 +411,13 @@ class ReducedModel:
                 ev0 = self._eval
                 trial = self._retract(q0, inc)
                 try:
-                    ok = np.linalg.norm(self._timed_residual(trial)) < np.linalg.norm(r0)
+                    r_trial = self._timed_residual(trial)
+                    ok = np.linalg.norm(r_trial) < np.linalg.norm(r0)
                 except ConvergenceError:
                     ok = False
-                if ok:
+                if ok:  # the step q0 -> trial is a secant of the tangent: Newton starts with it
                     start = trial
+                    tangent0 = self._secant(tangent0, inc, r0, r_trial)
                 else:  # start at q0: modified_newton's own first step d1 has its safeguards
                     self._eval = ev0
         res = modified_newton(
