@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -141,7 +142,7 @@ def test_file_for_another_experiment_is_rejected(tmp_path):
 
 def test_make_controller():
     c = default_experiment("exp2").controller
-    assert isinstance(make_controller(c, 0.1), PIController)
+    assert isinstance(make_controller(replace(c, kind="pi"), 0.1), PIController)
     assert isinstance(make_controller(c, 0.1, loop="open"), OpenLoop)
     assert isinstance(
         make_controller(

@@ -23,6 +23,7 @@ from softbot.experiment.protocol import (
     default_experiment,
     experiment_from_dict,
     experiment_to_dict,
+    load_experiment,
     make_controller,
     targets,
     with_controller,
@@ -173,7 +174,10 @@ def test_pi_ignores_the_phase_and_ilc_is_selectable():
     for y_m in ([0.0, 0.0, 50.0], [1.0, 1.5, 54.0], None, [0.9, 2.2, 55.1]):
         m = None if y_m is None else np.array(y_m)
         np.testing.assert_array_equal(a.update(tg.desired, m), b.update(tg.desired, m, False, tg))
-    assert isinstance(make_controller(ControllerConfig(), DT), PIController)
+    assert isinstance(make_controller(ControllerConfig(), DT), LearningController)  # the default
+    assert isinstance(make_controller(ControllerConfig(kind="pi"), DT), PIController)
+    assert default_experiment("exp2").controller.kind == "ilc"
+    assert load_experiment("exp1").controller.kind == "ilc"
     ilc = make_controller(ControllerConfig(kind="ilc", learning=LearningGains(learning_rate=0.3)), DT)
     assert isinstance(ilc, LearningController) and ilc.learning.learning_rate == 0.3
     assert with_controller(default_experiment("exp2"), "ilc").controller.kind == "ilc"

@@ -1,6 +1,6 @@
 """`softbot bench --control`: the controller's step on the plain and the hyper-reduced model.
 
-What is timed is `ControlLoop.step` without the plant (docs/design.md §10): the PI update, the
+What is timed is `ControlLoop.step` without the plant (docs/design.md §10): the controller's update, the
 linearisation (tip, W_ea, W_aa), the QP and the model's solve at the new pressures — everything
 the controller does in its 0.1 s period. The targets are the Table II scenario's
 (bench.scenario: C40, two modules C80, after the lead-in); the controller's model is built as a run
@@ -8,7 +8,7 @@ builds it (calibration.setup.controller_setup: calibrated E, linear material) on
 once with every element (`plain`) and once hyper-reduced (`hyper`, its fit read from the cache
 or trained first; the fit is not timed). Two loops per model:
 
-- `closed`: the PI closed loop of the experiment file, measuring the model's own tip (a plant that
+- `closed`: the closed loop of the experiment file (its default `ilc`), measuring the model's own tip (a plant that
   is the controller's model: the loop's arithmetic without a plant's cost);
 - `open`: the Table II scenario itself (open loop), whose steps/s is Table II's figure.
 
@@ -107,7 +107,7 @@ def run_loop(model, exp, ys: np.ndarray, loop: str) -> dict[str, Any]:
         meas = plant.step(rec.command_kpa, dt)
         its[k] = rec.solver["newton_iterations"]
         tips[k], commands[k] = rec.simulated, rec.command_kpa
-    step_ms = parts.sum(axis=1)  # PI + (linearisation + QP) + solve, without the echo plant
+    step_ms = parts.sum(axis=1)  # controller + (linearisation + QP) + solve, without the echo plant
     return {
         "loop": loop,
         "steps": n,
@@ -262,7 +262,9 @@ def human(r: dict[str, Any]) -> str:
             f"p99 <= {t['control_step_p99_ms']:g} ms; hyper open loop >= {t['hyper_table_ii_fps']:g} steps/s"
             + (f"; hyper vs plain tip on the same commands: max {tip['max']:.4f} mm" if tip else "")
         )
-    lines.append("(step = PI + linearisation + QP + solve; 'closed': PI on the model's own tip; 'open': Table II)")
+    lines.append(
+        "(step = controller + linearisation + QP + solve; 'closed': the closed loop on the model's own tip; 'open': Table II)"
+    )
     rig = r.get("rig")
     if rig:
         from softbot.experiment.timing import describe

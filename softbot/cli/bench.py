@@ -73,7 +73,7 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option(
                 "--control",
-                help="The controller's step (PI + linearisation + QP + solve) on the plain and the hyper-reduced model, 1 and 2 modules (--modules ignored; --steps default 500).",
+                help="The controller's step (controller + linearisation + QP + solve) on the plain and the hyper-reduced model, 1 and 2 modules (--modules ignored; --steps default 500).",
             ),
         ] = False,
         rig_repetitions: Annotated[

@@ -39,12 +39,15 @@ def register(app: typer.Typer) -> None:
         closed_loop: Annotated[
             Optional[bool],
             typer.Option(
-                "--closed-loop/--open-loop", help="PI closed loop or open loop (default: the experiment file's)."
+                "--closed-loop/--open-loop",
+                help="Closed loop (--controller) or open loop (default: the experiment file's).",
             ),
         ] = None,
         controller: Annotated[
             Optional[str],
-            typer.Option("--controller", help="Closed-loop controller: pi (the paper's) | ilc (learned per lap)."),
+            typer.Option(
+                "--controller", help="Closed-loop controller: ilc (learned per lap; the default) | pi (the paper's)."
+            ),
         ] = None,
         trajectory: Annotated[
             Optional[str], typer.Option("--trajectory", help="Run one trajectory only (e.g. C40).")

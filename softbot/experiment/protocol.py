@@ -230,13 +230,13 @@ CONTROLLERS = ("pi", "ilc")
 @dataclass(frozen=True)
 class ControllerConfig:
     """loop: 'closed' or 'open' (y_u = y_d); a CLI --open-loop/--closed-loop flag overrides it.
-    kind: the closed loop — 'pi' (the paper's PI, eq. 11) or 'ilc' (a correction learned per path
-    phase lap over lap, a PI on the residual: softbot.control.ilc); `softbot run --controller`
-    overrides it. gains: PI gains per axis (ilc: its residual PI); learning: the ilc's learning
+    kind: the closed loop — 'ilc' (the default: a correction learned per path phase lap over lap,
+    a PI on the residual: softbot.control.ilc) or 'pi' (the paper's PI, eq. 11); `softbot run
+    --controller` overrides it. gains: PI gains per axis (ilc: its residual PI); learning: the ilc's learning
     rate and filter; qp: inverse-QP bounds and weights in kPa."""
 
     loop: Literal["closed", "open"] = "closed"
-    kind: Literal["pi", "ilc"] = "pi"
+    kind: Literal["pi", "ilc"] = "ilc"
     gains: PIGains = field(default_factory=PIGains)
     learning: LearningGains = field(default_factory=LearningGains)
     qp: QPSettings = field(default_factory=QPSettings)

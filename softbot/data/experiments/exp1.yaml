@@ -32,7 +32,7 @@ protocol:
 
 controller:
   loop: closed              # closed | open (y_u = y_d); --open-loop/--closed-loop override
-  kind: pi                  # closed loop: pi (paper eq. 11) | ilc (learned per path phase, PI on the residual); --controller overrides
+  kind: ilc                 # closed loop: ilc (learned per path phase, PI on the residual; the default) | pi (paper eq. 11); --controller overrides
   gains:                    # y_u = y_d + kp·e + ki·∫e dt, e = y_d − y_m, per axis [x, y, z]
     kp: [0.5, 0.5, 0.5]     # proportional gain, dimensionless
     ki: [2.0, 2.0, 2.0]     # integral gain, 1/s

@@ -256,6 +256,31 @@ def increment(ta, Ra, tb, Rb, out):
 
 
 @njit(cache=True)
+def minus_pressure_terms(a, V, p, out):
+    """out = a − Σ_k p_k V_k over flattened arrays (a, out (m,), V (n_pairs, m)): the group loads
+    and the tangent at the current pressures from their pressure-independent parts."""
+    for i in range(a.shape[0]):
+        s = a[i]
+        for k in range(V.shape[0]):
+            s -= p[k] * V[k, i]
+        out[i] = s
+
+
+@njit(cache=True)
+def gravity(R_g, mass, mass_offset, g, F_out, M_out):
+    """Group force −m_γ g and moment term −(R_γ Σ m u) ⊗ g of gravity g (RigidGroups.gravity)."""
+    for k in range(R_g.shape[0]):
+        c = np.zeros(3)
+        for i in range(3):
+            for j in range(3):
+                c[i] += R_g[k, i, j] * mass_offset[k, j]
+        for i in range(3):
+            F_out[k, i] = -mass[k] * g[i]
+            for j in range(3):
+                M_out[k, i, j] = -c[i] * g[j]
+
+
+@njit(cache=True)
 def generalized(T_g, cols, F, M, out):
     """out (n_q,) = Σ_γ T_γᵀ (F_γ, vee(M_γᵀ − M_γ)) (RigidGroups.generalized)."""
     out[:] = 0.0

@@ -443,7 +443,8 @@ class HyperReducedModel(ReducedModel):
         self._rot_dofs = np.ascontiguousarray(np.concatenate([grp.cols[:, 3:6], grp.cols[:, 9:12]], axis=1))
         self._pairs = np.ascontiguousarray(grp.pairs)
         self._chunks = 1
-        self._mass_offset = np.ascontiguousarray(grp.mass_offset[:, :, None])
+        self._mass = np.ascontiguousarray(grp.mass, dtype=np.float64)
+        self._mass_offset = np.ascontiguousarray(grp.mass_offset, dtype=np.float64)
         self._eval = None
         self._tangent = None
 
@@ -542,16 +543,16 @@ class HyperReducedModel(ReducedModel):
     def _gravity(
         self, fr: GroupFrames, g: NDArray[np.float64] | None = None
     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        g = self._gvec if g is None else g
-        c = np.matmul(fr.R, self._mass_offset)[:, :, 0]  # Σ m u per group
-        return -self.groups.mass[:, None] * g[None, :], -c[:, :, None] * g[None, None, :]
-
-    def _group_loads(self, ev) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        p = self._pressures()
-        n = len(p)
-        F = ev.F_el + ev.F_w - (p @ ev.F_v.reshape(n, -1)).reshape(ev.F_el.shape)
-        M = ev.M_el + ev.M_w - (p @ ev.M_v.reshape(n, -1)).reshape(ev.M_el.shape)
+        G = len(fr.R)
+        F, M = np.empty((G, 3)), np.empty((G, 3, 3))
+        g = np.ascontiguousarray(self._gvec if g is None else g, dtype=np.float64)
+        compiled.gravity(fr.R, self._mass, self._mass_offset, g, F, M)
         return F, M
+
+    def _minus_pressure(self, a: NDArray[np.float64], V: NDArray[np.float64], p: NDArray[np.float64]):
+        out = np.empty_like(a)
+        compiled.minus_pressure_terms(a.reshape(-1), V.reshape(len(p), -1), p, out.reshape(-1))
+        return out
 
     def _result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
         ev = self._eval

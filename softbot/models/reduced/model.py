@@ -276,11 +276,13 @@ class ReducedModel:
     def _pressures(self) -> NDArray[np.float64]:
         return self.system.pressures_kpa * KPA  # N/mm²
 
+    def _minus_pressure(self, a: NDArray[np.float64], V: NDArray[np.float64], p: NDArray[np.float64]):
+        """a − Σ_k p_k V_k (V: one term per actuator pair, each shaped like a)."""
+        return a - np.tensordot(p, V, axes=1)
+
     def _group_loads(self, ev: _Evaluation) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         p = self._pressures()
-        F = ev.F_el + ev.F_w - np.tensordot(p, ev.F_v, axes=1)
-        M = ev.M_el + ev.M_w - np.tensordot(p, ev.M_v, axes=1)
-        return F, M
+        return self._minus_pressure(ev.F_el + ev.F_w, ev.F_v, p), self._minus_pressure(ev.M_el + ev.M_w, ev.M_v, p)
 
     def residual(self, state: BeamState) -> NDArray[np.float64]:
         """r = −Jᵀ g at `state` for the current pressures."""
@@ -301,7 +303,7 @@ class ReducedModel:
         t0 = time.perf_counter()
         pk = self._pressures()
         assert ev.K_el is not None and ev.K_v is not None  # with_tangent=True computed them
-        Kp = ev.K_el - np.tensordot(pk, ev.K_v, axes=1)
+        Kp = self._minus_pressure(ev.K_el, ev.K_v, pk)
         _, M = self._group_loads(ev)
         T = self._assemble_tangent(state, ev.frames, Kp, M)
         self.timings["projection"] += time.perf_counter() - t0
