@@ -40,6 +40,17 @@ def commit_of(path: Path) -> str | None:
     return git("log", "--diff-filter=A", "--format=%H", "-1", "--", str(path)) or git("rev-parse", "HEAD") or None
 
 
+def relative(obj, root: str):
+    """`obj` with every string path under `root` (the checkout) written relative to it."""
+    if isinstance(obj, str):
+        return obj[len(root) :] if obj.startswith(root) else obj
+    if isinstance(obj, list):
+        return [relative(v, root) for v in obj]
+    if isinstance(obj, dict):
+        return {k: relative(v, root) for k, v in obj.items()}
+    return obj
+
+
 def entry(log: Path) -> dict:
     meta = read_log(log).meta
     summary = log.with_suffix(".json")
@@ -64,7 +75,7 @@ def main() -> None:
     ap.add_argument("--copy-summaries", type=Path, default=None, help="also copy each run's JSON summary here")
     a = ap.parse_args()
     logs = sorted(p for d in a.dirs for p in d.glob("*.mcap"))
-    entries = [entry(p) for p in logs]
+    entries = [relative(entry(p), str(Path.cwd()) + "/") for p in logs]
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps({"logs": entries}, indent=1) + "\n")
     if a.copy_summaries:
