@@ -29,11 +29,14 @@ class ControlLoop:
         self.unreachable_steps = 0
 
     def start(self) -> None:
-        """The model at rest, no pressure commanded."""
+        """The model at rest, no pressure commanded, and one QP solved there (its compiled parts
+        and the solver load before the first period, not inside it)."""
         self.command[:] = 0.0
         self.saturated = self.unreachable = False
         self.model.reset()
         self.model.solve(self.command)
+        lin = self.model.linearization()
+        solve_pressures(lin.tip, lin.W_ea, lin.W_aa, self.command, lin.tip, self.qp_settings)
 
     def step(self, target: Target, meas: Measurement, plant: Plant, dt: float) -> tuple[StepRecord, Measurement]:
         """Compute and send the command for `target` given the last measurement `meas`; returns
