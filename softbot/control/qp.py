@@ -309,14 +309,36 @@ def _binding_kernel(P, q, x, lo, hi, at_lo, at_hi):
         at_hi[i] = x[i] >= hi[i] - xtol and g < -gtol
 
 
-def _solve_sym(A: Array, b: Array) -> Array:
-    """A x = b for a symmetric positive semi-definite A: Cholesky when A is positive definite
-    (the usual case, ε > 0), else the least-squares solution."""
-    try:
-        L = np.linalg.cholesky(A)
-    except np.linalg.LinAlgError:
-        return np.asarray(np.linalg.lstsq(A, b, rcond=1e-13)[0], dtype=np.float64)
-    return np.asarray(np.linalg.solve(L.T, np.linalg.solve(L, b)), dtype=np.float64)
+@njit(cache=True)
+def _solve_sym(A, b):
+    """A x = b for a symmetric positive semi-definite A (n ≤ 12): Cholesky when A is positive
+    definite (the usual case, ε > 0), else the least-squares solution."""
+    n = len(b)
+    L = np.zeros((n, n))
+    for a in range(n):
+        for c in range(a + 1):
+            acc = A[a, c]
+            for k in range(c):
+                acc -= L[a, k] * L[c, k]
+            if a == c:
+                if acc <= 0.0:
+                    return np.linalg.lstsq(A, b, rcond=1e-13)[0]
+                L[a, a] = np.sqrt(acc)
+            else:
+                L[a, c] = acc / L[c, c]
+    y = np.empty(n)
+    for a in range(n):
+        acc = b[a]
+        for k in range(a):
+            acc -= L[a, k] * y[k]
+        y[a] = acc / L[a, a]
+    x = np.empty(n)
+    for a in range(n - 1, -1, -1):
+        acc = y[a]
+        for k in range(a + 1, n):
+            acc -= L[k, a] * x[k]
+        x[a] = acc / L[a, a]
+    return x
 
 
 def active_set_box_qp(
@@ -331,50 +353,87 @@ def active_set_box_qp(
     arc x(t) = clip(x + t d) with Armijo backtracking. If d is not a descent direction, or the
     search fails, a projected-gradient step of length 1/L (L = ‖P‖_F ≥ ‖P‖₂) is used instead. Stops when the projected gradient
     ‖x − clip(x − g/L)‖ ≤ 1e-10·max|bound| or no step decreases the objective beyond round-off.
-    Returns (x, iterations, converged).
+    Returns (x, iterations, converged). Compiled (_active_set_kernel): for n ≤ 12 numpy's
+    per-call overhead was the whole cost.
     """
+    P, q = np.ascontiguousarray(P, dtype=np.float64), np.ascontiguousarray(q, dtype=np.float64)
+    lo, hi = np.ascontiguousarray(lo, dtype=np.float64), np.ascontiguousarray(hi, dtype=np.float64)
+    x = _clip(np.zeros(len(q)) if x0 is None else np.asarray(x0, dtype=np.float64), lo, hi)
+    it, converged = _active_set_kernel(P, q, lo, hi, x, max_iter)
+    return x, int(it), bool(converged)
+
+
+@njit(cache=True)
+def _pg_norm(P, q, x, lo, hi, L):
+    """‖x − clip(x − (Px + q)/L)‖: the projected-gradient step's length."""
+    s = 0.0
+    for i in range(len(q)):
+        g = q[i]
+        for j in range(len(q)):
+            g += P[i, j] * x[j]
+        d = x[i] - min(max(x[i] - g / L, lo[i]), hi[i])
+        s += d * d
+    return np.sqrt(s)
+
+
+@njit(cache=True)
+def _active_set_kernel(P, q, lo, hi, x, max_iter):
     n = len(q)
-    x = _clip(np.zeros(n) if x0 is None else np.asarray(x0, float), lo, hi)
-    L = max(float(np.sqrt(np.sum(P * P))), 1e-300)
-    scale = max(1.0, float(np.max(np.abs(lo))), float(np.max(np.abs(hi))))
+    L = max(np.sqrt(np.sum(P * P)), 1e-300)
+    scale = max(1.0, np.max(np.abs(lo)), np.max(np.abs(hi)))
     tol = 1e-10 * scale
-    f = _objective(P, q, x)
+    f = 0.5 * x @ P @ x + q @ x
     for it in range(1, max_iter + 1):
         g = P @ x + q
-        if np.linalg.norm(x - _clip(x - g / L, lo, hi)) <= tol:
-            return x, it - 1, True
+        w = _pg_norm(P, q, x, lo, hi, L)
+        if w <= tol:
+            return it - 1, True
         # ε-active set (Bertsekas): variables within ε_k = min(ε0, w_k) of a bound with an outward
         # gradient take a diagonally scaled gradient step (the projection puts them on the bound);
         # the others take the Newton step of the reduced problem, so clipping near a bound cannot
         # distort the Newton direction.
-        w = float(np.linalg.norm(x - _clip(x - g / L, lo, hi)))
         eps_k = min(1e-3 * scale, w)
-        near = ((x <= lo + eps_k) & (g > 0)) | ((x >= hi - eps_k) & (g < 0))
-        free = ~near
-        diag = np.maximum(np.diag(P), 1e-12 * L)
-        d = np.where(near, -g / diag, 0.0)
-        if free.any():
-            d[free] = _solve_sym(P[np.ix_(free, free)], -g[free])
+        d = np.zeros(n)
+        free = np.empty(n, dtype=np.int64)
+        nf = 0
+        for i in range(n):
+            if (x[i] <= lo[i] + eps_k and g[i] > 0) or (x[i] >= hi[i] - eps_k and g[i] < 0):
+                d[i] = -g[i] / max(P[i, i], 1e-12 * L)
+            else:
+                free[nf] = i
+                nf += 1
+        if nf > 0:
+            A = np.empty((nf, nf))
+            b = np.empty(nf)
+            for a in range(nf):
+                b[a] = -g[free[a]]
+                for c in range(nf):
+                    A[a, c] = P[free[a], free[c]]
+            dF = _solve_sym(A, b)
+            for a in range(nf):
+                d[free[a]] = dF[a]
         if not g @ d < 0.0:
             d = -g / L
         # round-off level of the objective, so the line search cannot stall on noise
-        ftol = 1e-13 * (abs(f) + float(np.abs(q) @ np.abs(x)) + float(np.abs(x) @ np.abs(P) @ np.abs(x)))
+        ftol = 1e-13 * (abs(f) + np.abs(q) @ np.abs(x) + np.abs(x) @ np.abs(P) @ np.abs(x))
         t = 1.0
+        ok = False
         for _ in range(40):
-            x_new = _clip(x + t * d, lo, hi)
-            f_new = _objective(P, q, x_new)
-            if f_new <= f + 1e-4 * float(g @ (x_new - x)) + ftol:
+            x_new = np.minimum(np.maximum(x + t * d, lo), hi)
+            f_new = 0.5 * x_new @ P @ x_new + q @ x_new
+            if f_new <= f + 1e-4 * (g @ (x_new - x)) + ftol:
+                ok = True
                 break
             t *= 0.5
-        else:  # no decrease along d: projected-gradient step
-            x_new = _clip(x - g / L, lo, hi)
-            f_new = _objective(P, q, x_new)
-        if f_new > f + ftol or np.linalg.norm(x_new - x) <= 1e-15 * scale:
+        if not ok:  # no decrease along d: projected-gradient step
+            x_new = np.minimum(np.maximum(x - g / L, lo), hi)
+            f_new = 0.5 * x_new @ P @ x_new + q @ x_new
+        if f_new > f + ftol or np.sqrt(np.sum((x_new - x) ** 2)) <= 1e-15 * scale:
             # no progress: converged only if the projected gradient vanishes
-            g_new = P @ x + q
-            return x, it, bool(np.linalg.norm(x - _clip(x - g_new / L, lo, hi)) <= tol)
-        x, f = x_new, f_new
-    return x, max_iter, False
+            return it, _pg_norm(P, q, x, lo, hi, L) <= tol
+        x[:] = x_new
+        f = f_new
+    return max_iter, False
 
 
 def _polish(
@@ -416,38 +475,9 @@ def _polish_kernel(P, q, lo, hi, upper, lower, x):
             b[a] = -acc
             for c in range(nf):
                 A[a, c] = P[i, free[c]]
-        L = np.zeros((nf, nf))  # Cholesky when A is positive definite (ε > 0), else least squares
-        pd = True
+        sol = _solve_sym(A, b)
         for a in range(nf):
-            for c in range(a + 1):
-                acc = A[a, c]
-                for k in range(c):
-                    acc -= L[a, k] * L[c, k]
-                if a == c:
-                    if acc <= 0.0:
-                        pd = False
-                        break
-                    L[a, a] = np.sqrt(acc)
-                else:
-                    L[a, c] = acc / L[c, c]
-            if not pd:
-                break
-        if pd:
-            y = np.empty(nf)
-            for a in range(nf):
-                acc = b[a]
-                for k in range(a):
-                    acc -= L[a, k] * y[k]
-                y[a] = acc / L[a, a]
-            for a in range(nf - 1, -1, -1):
-                acc = y[a]
-                for k in range(a + 1, nf):
-                    acc -= L[k, a] * x[free[k]]
-                x[free[a]] = acc / L[a, a]
-        else:
-            sol = np.linalg.lstsq(A, b, rcond=1e-13)[0]
-            for a in range(nf):
-                x[free[a]] = sol[a]
+            x[free[a]] = sol[a]
     scale = 1.0
     for i in range(n):
         scale = max(scale, abs(lo[i]), abs(hi[i]))
