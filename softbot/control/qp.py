@@ -341,6 +341,19 @@ def _solve_sym(A, b):
     return x
 
 
+@njit(cache=True)
+def _solve_free(P, rhs, free):
+    """P_FF x_F = rhs_F on the variables `free` (indices)."""
+    nf = len(free)
+    A = np.empty((nf, nf))
+    b = np.empty(nf)
+    for a in range(nf):
+        b[a] = rhs[free[a]]
+        for c in range(nf):
+            A[a, c] = P[free[a], free[c]]
+    return _solve_sym(A, b)
+
+
 def active_set_box_qp(
     P: Array, q: Array, lo: Array, hi: Array, x0: Array | None = None, max_iter: int = 200
 ) -> tuple[Array, int, bool]:
@@ -403,13 +416,7 @@ def _active_set_kernel(P, q, lo, hi, x, max_iter):
                 free[nf] = i
                 nf += 1
         if nf > 0:
-            A = np.empty((nf, nf))
-            b = np.empty(nf)
-            for a in range(nf):
-                b[a] = -g[free[a]]
-                for c in range(nf):
-                    A[a, c] = P[free[a], free[c]]
-            dF = _solve_sym(A, b)
+            dF = _solve_free(P, -g, free[:nf])
             for a in range(nf):
                 d[free[a]] = dF[a]
         if not g @ d < 0.0:
@@ -464,18 +471,14 @@ def _polish_kernel(P, q, lo, hi, upper, lower, x):
             free[nf] = i
             nf += 1
     if nf > 0:
-        A = np.empty((nf, nf))
-        b = np.empty(nf)
-        for a in range(nf):
-            i = free[a]
+        rhs = np.empty(n)  # −(q + P_FB x_B), the fixed variables' share moved to the right
+        for i in range(n):
             acc = q[i]
             for j in range(n):
                 if upper[j] or lower[j]:
                     acc += P[i, j] * x[j]
-            b[a] = -acc
-            for c in range(nf):
-                A[a, c] = P[i, free[c]]
-        sol = _solve_sym(A, b)
+            rhs[i] = -acc
+        sol = _solve_free(P, rhs, free[:nf])
         for a in range(nf):
             x[free[a]] = sol[a]
     scale = 1.0
