@@ -16,6 +16,7 @@ base:
   mesh: coarse              # controller model and plant mesh preset
 
 parameters:                 # grid: every combination, the last key fastest
+  controller.kind: [pi]     # the paper's PI (the experiment files' default is ilc)
   controller.gains.kp:      # proportional gain per axis [x, y, z], dimensionless
     - [0.25, 0.25, 0.25]
     - [0.5, 0.5, 0.5]
