@@ -275,6 +275,26 @@ def test_reduced_warm_started_steps_track_the_reference(coarse):
         assert np.linalg.norm(res.tip - res_ref.tip) < 1e-8
 
 
+def test_secant_updates_keep_the_factorisation_and_solve_the_updated_matrix():
+    """Broyden updates of the reduced tangent by Sherman–Morrison: solves agree with a dense solve
+    of the primal update T' = T + (y − T d) dᵀ/dᵀd, which maps d to y, with no new LU."""
+    from softbot.models.reduced.model import _Tangent
+
+    rng = np.random.default_rng(3)
+    n = 12
+    tg = _Tangent(None, np.zeros(3), rng.normal(size=(n, n)) + n * np.eye(n))
+    b = rng.normal(size=(n, 2))
+    tg.solve(b)
+    lu = tg._lu
+    for _ in range(3):
+        d, y = rng.normal(size=n), rng.normal(size=n) + 5.0 * rng.normal(size=n)
+        tg = tg.secant(d, y)
+        assert tg._lu is lu and tg.state is None
+        np.testing.assert_allclose(tg.matrix @ d, y, rtol=1e-10, atol=1e-10)
+    np.testing.assert_allclose(tg.solve(b), np.linalg.solve(tg.matrix, b), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(tg.solve(b[:, 0]), np.linalg.solve(tg.matrix, b[:, 0]), rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize("kind, budget", [("reduced", 4), ("full", 16)])
 def test_failed_newton_falls_back_to_load_steps(coarse, kind, budget):
     """A 200 kPa jump from rest with a small iteration budget fails in one step (the full model
