@@ -242,7 +242,8 @@ def run_reduced(tmp_path, model, rig, kind: str, proto: Exp2Config):
     exp = replace(with_controller(default_experiment("exp2"), kind), protocol=proto)
     out = tmp_path / f"{kind}.mcap"
     plant = make_plant("reduced", 1, 0, rig)
-    run_experiment(exp, plant, RunOptions(loop="closed", out=out, progress=False, mesh="coarse"), model=model)
+    summary = run_experiment(exp, plant, RunOptions(loop="closed", out=out, progress=False, mesh="coarse"), model=model)
+    assert summary.controller == kind  # the run's summary names the closed loop that ran
     log = read_log(out)
     des = {m["step"]: m for m in log.messages["/desired"]}
     laps: dict[int, list[float]] = {}

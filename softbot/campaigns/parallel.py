@@ -136,11 +136,12 @@ def combine(
             }
         )
     failed = [j for j in jobs if j["status"] == "failed"]
+    loop = first.loop or first.experiment["controller"]["loop"]
     return {
         "log": None,
         "logs": {j["trajectory"]: j["log"] for j in jobs},
         "experiment": first.experiment.get("experiment"),
-        "loop": first.loop,
+        "loop": loop,
         "plant": first.plant_kind,
         "steps": sum(int(j["steps"] or 0) for j in jobs),
         "seconds": seconds,
@@ -150,6 +151,7 @@ def combine(
         "unreachable_steps": sum(int(results.get(s.id, {}).get("unreachable_steps", 0)) for s in specs),
         "points": None,
         "timing": None,  # per job, in each log's /solver
+        "controller": first.experiment["controller"]["kind"] if loop == "closed" else None,
         "jobs": jobs,
     }
 

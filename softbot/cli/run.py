@@ -158,7 +158,9 @@ def _human(s: dict) -> str:
     from softbot.experiment.timing import describe as timing_lines
 
     lines = [
-        f"{s['experiment']} {s['loop']} loop on the {s['plant']} plant: {s['steps']} steps in {s['seconds']:.1f} s"
+        f"{s['experiment']} {s['loop']} loop"
+        + (f" ({s['controller']})" if s.get("controller") else "")
+        + f" on the {s['plant']} plant: {s['steps']} steps in {s['seconds']:.1f} s"
         + (" (interrupted)" if s["interrupted"] else "")
     ]
     lines.append(f"{'trajectory':<12}{'median':>9}{'p25':>9}{'p75':>9}{'max':>9}{'n':>7}{'paper':>9}   [mm]")

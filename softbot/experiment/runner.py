@@ -77,6 +77,7 @@ class RunSummary:
     unreachable_steps: int
     points: list[dict[str, Any]] | None = None
     timing: dict[str, Any] | None = None  # experiment/timing.py: control step, fixed-rate periods
+    controller: str | None = None  # the closed loop's controller kind (ilc, pi); None in open loop
 
 
 def controller_model(n_modules: int, mesh: str | None = None, calibration: str | None = None, kind: str = "plain"):
@@ -256,6 +257,7 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model: A
         loop.unreachable_steps,
         points,
         timing.summary(),
+        exp.controller.kind if opts.loop == "closed" else None,
     )
     raise_on_failure(reason, message, confirmed, path)
     return summary
