@@ -192,7 +192,8 @@ def _drive(
         scorer.add(tg, rec.measured)
         timing.add(rec.solver)
         progress.update(tg.step, tg.trajectory, tg.lap, scorer.running(tg.trajectory))
-    progress.update(max(pos.step, 0), current[0] or "", current[1] or 0, None, force=True)
+    last = scorer.running(current[0]) if current[0] else None  # the final line keeps the last error
+    progress.update(max(pos.step, 0), current[0] or "", current[1] or 0, last, force=True)
 
 
 def _stop(plant: Plant, log: StepLog, n_pairs: int, pos: _Position, reason: str, message: str | None) -> bool:
