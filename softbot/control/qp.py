@@ -291,14 +291,21 @@ def _binding(P: Array, q: Array, x: Array, lo: Array, hi: Array) -> tuple[NDArra
 
 
 @njit(cache=True)
-def _binding_kernel(P, q, x, lo, hi, at_lo, at_hi):
-    n = len(q)
+def _scales(P, q, lo, hi):
+    """(max(1, max|bound|), max|P|, max|q|): what the round-off tolerances are relative to."""
     scale, pmax, qmax = 1.0, 0.0, 0.0
-    for i in range(n):
+    for i in range(len(q)):
         scale = max(scale, abs(lo[i]), abs(hi[i]))
         qmax = max(qmax, abs(q[i]))
-        for j in range(n):
+        for j in range(len(q)):
             pmax = max(pmax, abs(P[i, j]))
+    return scale, pmax, qmax
+
+
+@njit(cache=True)
+def _binding_kernel(P, q, x, lo, hi, at_lo, at_hi):
+    n = len(q)
+    scale, pmax, qmax = _scales(P, q, lo, hi)
     xtol = 1e-9 * scale
     gtol = 1e-9 * (pmax * scale + qmax + 1e-300)
     for i in range(n):
@@ -377,14 +384,11 @@ def active_set_box_qp(
 
 
 @njit(cache=True)
-def _pg_norm(P, q, x, lo, hi, L):
-    """‖x − clip(x − (Px + q)/L)‖: the projected-gradient step's length."""
+def _pg_norm(x, g, lo, hi, L):
+    """‖x − clip(x − g/L)‖ (g the gradient at x): the projected-gradient step's length."""
     s = 0.0
-    for i in range(len(q)):
-        g = q[i]
-        for j in range(len(q)):
-            g += P[i, j] * x[j]
-        d = x[i] - min(max(x[i] - g / L, lo[i]), hi[i])
+    for i in range(len(x)):
+        d = x[i] - min(max(x[i] - g[i] / L, lo[i]), hi[i])
         s += d * d
     return np.sqrt(s)
 
@@ -398,7 +402,7 @@ def _active_set_kernel(P, q, lo, hi, x, max_iter):
     f = 0.5 * x @ P @ x + q @ x
     for it in range(1, max_iter + 1):
         g = P @ x + q
-        w = _pg_norm(P, q, x, lo, hi, L)
+        w = _pg_norm(x, g, lo, hi, L)
         if w <= tol:
             return it - 1, True
         # ε-active set (Bertsekas): variables within ε_k = min(ε0, w_k) of a bound with an outward
@@ -437,7 +441,7 @@ def _active_set_kernel(P, q, lo, hi, x, max_iter):
             f_new = 0.5 * x_new @ P @ x_new + q @ x_new
         if f_new > f + ftol or np.sqrt(np.sum((x_new - x) ** 2)) <= 1e-15 * scale:
             # no progress: converged only if the projected gradient vanishes
-            return it, _pg_norm(P, q, x, lo, hi, L) <= tol
+            return it, w <= tol  # x (and its gradient g) unchanged since w was measured
         x[:] = x_new
         f = f_new
     return max_iter, False
@@ -481,20 +485,12 @@ def _polish_kernel(P, q, lo, hi, upper, lower, x):
         sol = _solve_free(P, rhs, free[:nf])
         for a in range(nf):
             x[free[a]] = sol[a]
-    scale = 1.0
-    for i in range(n):
-        scale = max(scale, abs(lo[i]), abs(hi[i]))
+    scale, pmax, qmax = _scales(P, q, lo, hi)
     xtol = 1e-9 * scale
     for i in range(n):
         if x[i] < lo[i] - xtol or x[i] > hi[i] + xtol:
             return False
         x[i] = min(max(x[i], lo[i]), hi[i])
-    pmax = 0.0
-    qmax = 0.0
-    for i in range(n):
-        qmax = max(qmax, abs(q[i]))
-        for j in range(n):
-            pmax = max(pmax, abs(P[i, j]))
     gtol = 1e-8 * (pmax * scale + qmax + 1e-300)
     for i in range(n):
         g = q[i]
@@ -522,7 +518,8 @@ def _solve_box(P: Array, q: Array, lo: Array, hi: Array, pscale: float, x0: Arra
         if xp is None:  # wrong guess (degenerate bound): let the active-set routine finish
             xp, it2, _ = active_set_box_qp(P, q, lo, hi, x0=x, max_iter=50)
             iters += it2
-        if _objective(P, q, xp) <= _objective(P, q, x) + 1e-12 * (abs(_objective(P, q, x)) + 1.0):
+        f = _objective(P, q, x)
+        if _objective(P, q, xp) <= f + 1e-12 * (abs(f) + 1.0):
             x = xp
         return x, status, iters
     x, it2, converged = active_set_box_qp(P, q, lo, hi, x0=x0)

@@ -549,11 +549,6 @@ class HyperReducedModel(ReducedModel):
         compiled.gravity(fr.R, self._mass, self._mass_offset, g, F, M)
         return F, M
 
-    def _minus_pressure(self, a: NDArray[np.float64], V: NDArray[np.float64], p: NDArray[np.float64]):
-        out = np.empty_like(a)
-        compiled.minus_pressure_terms(a.reshape(-1), V.reshape(len(p), -1), p, out.reshape(-1))
-        return out
-
     def _result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
         ev = self._eval
         fr = ev.frames if ev is not None and ev.state is res.state else self._frames(res.state)

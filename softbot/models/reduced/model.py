@@ -34,6 +34,7 @@ from softbot.fem.tet import lame
 from softbot.mesh.tetmesh import TetMesh
 from softbot.models.base import Linearization, StaticResult
 from softbot.models.effectors import observers
+from softbot.models.reduced import compiled
 from softbot.models.reduced.beam import BeamMapping, BeamState
 from softbot.models.reduced.projection import GroupFrames, RigidGroups
 from softbot.models.reduced.rotations import log_so3
@@ -277,8 +278,13 @@ class ReducedModel:
         return self.system.pressures_kpa * KPA  # N/mm²
 
     def _minus_pressure(self, a: NDArray[np.float64], V: NDArray[np.float64], p: NDArray[np.float64]):
-        """a − Σ_k p_k V_k (V: one term per actuator pair, each shaped like a)."""
-        return a - np.tensordot(p, V, axes=1)
+        """a − Σ_k p_k V_k (V: one term per actuator pair, each shaped like a; compiled: a numpy
+        tensordot was ~25 µs of call overhead, several times per Newton iteration)."""
+        out = np.empty_like(a)
+        compiled.minus_pressure_terms(
+            np.ascontiguousarray(a).reshape(-1), np.ascontiguousarray(V).reshape(len(p), -1), p, out.reshape(-1)
+        )
+        return out
 
     def _group_loads(self, ev: _Evaluation) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         p = self._pressures()
