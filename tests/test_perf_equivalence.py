@@ -456,3 +456,31 @@ def test_extrapolated_starts_are_closer_and_land_on_the_same_equilibria(coarse, 
             after = positions(m)
             ratios.append(np.linalg.norm(g - after) / np.linalg.norm(before - after))
     assert max(ratios) < 0.3, ratios
+
+
+def test_after_a_hard_solve_the_controller_model_starts_at_the_extrapolation(coarse):
+    """With the exact tangent at hand (a controller linearises at every solution) the solve's first
+    step is exact, but on a hard stretch of the path — the lead-in's ramp from rest — the
+    extrapolation of the last solutions is far closer. A solve that needs HARD_ITERATIONS or more
+    marks the path as hard; the next one then starts at the extrapolation if its residual is at
+    most half the first step's, and lands on the same equilibrium."""
+    from softbot.models.reduced.model import HARD_ITERATIONS
+
+    models = {on: ReducedModel(coarse, MechanicsConfig()) for on in (True, False)}
+    ramp = [k * np.array([4.0, 12.0, 12.0]) for k in range(1, 6)]
+    tips = {}
+    for on, m in models.items():
+        m.extrapolate = on
+        m.solve(np.zeros(3))
+        for i, p in enumerate(ramp):
+            if i == len(ramp) - 1:
+                m._extrapolating = True  # as after a hard solve
+            m.linearization()
+            tips[on] = m.solve(p).tip
+    on, off = models[True], models[False]
+    assert on.last_newton.history[0] < 0.1 * off.last_newton.history[0]
+    assert on._extrapolating  # started at the extrapolation: the path stays marked
+    assert np.linalg.norm(tips[True] - tips[False]) < 1e-4
+    off.linearization()
+    off.solve(np.array([150.0, 20.0, 20.0]))  # a jump: a hard solve from the exact first step
+    assert off.last_newton.iterations >= HARD_ITERATIONS and off._extrapolating

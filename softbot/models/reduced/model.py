@@ -50,6 +50,9 @@ from softbot.numerics.newton import (
 )
 from softbot.units import KPA
 
+# a solve that needed this many Newton iterations marks the path as hard (see _solve_once)
+HARD_ITERATIONS = 5
+
 
 @dataclass
 class _Evaluation:
@@ -168,6 +171,7 @@ class ReducedModel:
         self.predictor = True  # second-order predictor from the previous solve (solve.RemainderPredictor)
         self._predictor = RemainderPredictor()
         self._trajectory = TrajectoryPredictor()  # extrapolated start (solve.TrajectoryPredictor)
+        self._extrapolating = False  # the path is hard: try the extrapolation with the exact tangent too
         self.extrapolate = True
         self._cost = CostModel(initial=4.0)  # tangent pass / residual pass, measured as it runs
         self.timings: dict[str, float] = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
@@ -388,46 +392,28 @@ class ReducedModel:
     def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
         t0 = time.perf_counter()
         self.system.set_pressures(np.asarray(pressures_kpa, float))
-        start = self.state if warm_start else self.beam.rest_state()
+        q0 = self.state if warm_start else self.beam.rest_state()
         tol = self.tolerance()
         tangent0 = None
-        if self._eval is not None and self._eval.state is start and self._eval.K_el is not None:
-            tangent0 = self.tangent(start)  # exact at the start under the new pressures: no element pass
-        q0, d1 = start, None
-        # without the exact tangent at the start (a plant, not a controller that linearises at every
-        # solution, whose exact first step below is better): start at the extrapolation of the last
-        # solutions if it beats the last one (measured, C40 pressures: 3.5 -> 1.4 iterations per step)
-        guess = None
-        if warm_start and self.extrapolate and tangent0 is None:
+        if self._eval is not None and self._eval.state is q0 and self._eval.K_el is not None:
+            tangent0 = self.tangent(q0)  # exact at the start under the new pressures: no element pass
+        r0 = self._timed_residual(q0)
+        start, d1, n_start = q0, None, float(np.linalg.norm(r0))
+        if tangent0 is not None and self.predictor:  # the exact first step costs no element pass
+            start, tangent0, d1, n_start = self._first_step_start(q0, tangent0, r0)
+        # Start at the extrapolation of the last solutions if it beats the start so far: always
+        # without the exact tangent (a plant; measured, C40 pressures: 3.5 -> 1.4 iterations per
+        # step); with it (a controller that linearises at every solution, whose exact first step
+        # is better on a smooth path) while the path is hard, i.e. the last solve needed
+        # HARD_ITERATIONS or more or started at the extrapolation (the lead-in's ramp from rest:
+        # measured 6-8 -> 1-5 iterations per step, one residual more per step only there).
+        plant, hard = tangent0 is None, self._extrapolating
+        self._extrapolating = False
+        if warm_start and self.extrapolate and (plant or hard):
             guess = self._extrapolated(self.system.pressures_kpa)
-        if guess is not None:
-            n0 = np.linalg.norm(self.residual(q0))
-            ev0 = self._eval
-            try:
-                ok = np.linalg.norm(self._timed_residual(guess)) < n0
-            except ConvergenceError:
-                ok = False
-            if ok:
-                start = guess
-            else:
-                self._eval = ev0
-        if start is q0 and tangent0 is not None and self.predictor:  # the exact first step costs no element pass
-            r0 = self.residual(q0)
-            d1 = tangent0.solve(r0)
-            inc = self._predictor.increment(d1)
-            if inc is not d1:  # a remainder was added: keep it only if it beats the plain step
-                ev0 = self._eval
-                trial = self._retract(q0, inc)
-                try:
-                    r_trial = self._timed_residual(trial)
-                    ok = np.linalg.norm(r_trial) < np.linalg.norm(r0)
-                except ConvergenceError:
-                    ok = False
-                if ok:  # the step q0 -> trial is a secant of the tangent: Newton starts with it
-                    start = trial
-                    tangent0 = self._secant(tangent0, inc, r0, r_trial)
-                else:  # start at q0: modified_newton's own first step d1 has its safeguards
-                    self._eval = ev0
+            if guess is not None and self._beats(guess, (1.0 if plant else 0.5) * n_start, timed=plant):
+                start, d1 = guess, None
+                self._extrapolating = not plant
         res = modified_newton(
             start,
             self._timed_residual,
@@ -444,6 +430,7 @@ class ReducedModel:
         if d1 is not None:
             self._predictor.remember(d1, self._increment(q0, res.state))
         self._trajectory.remember(self.system.pressures_kpa, res.state)
+        self._extrapolating |= not plant and res.iterations >= HARD_ITERATIONS
         self.last_newton = res
         self.state = res.state
         return self._result(res, tol, t0)
@@ -452,6 +439,33 @@ class ReducedModel:
         self.state = self.beam.rest_state()
         self._predictor.reset()
         self._trajectory.reset()
+        self._extrapolating = False
+
+    def _first_step_start(self, q0: BeamState, tangent0: _Tangent, r0: NDArray[np.float64]):
+        """The exact first step d1 = T⁻¹r from q0 plus the predictor's remainder (solve.
+        RemainderPredictor), kept if it beats q0: then it is a secant of the tangent and Newton
+        starts with it. Returns (start, tangent, d1, ‖r(start)‖)."""
+        n0 = float(np.linalg.norm(r0))
+        d1 = tangent0.solve(r0)
+        inc = self._predictor.increment(d1)
+        if inc is not d1:  # a remainder was added: keep it only if it beats the plain step
+            trial = self._retract(q0, inc)
+            if self._beats(trial, n0):
+                r_trial = self.residual(trial)
+                return trial, self._secant(tangent0, inc, r0, r_trial), d1, float(np.linalg.norm(r_trial))
+        return q0, tangent0, d1, n0  # start at q0: modified_newton's own first step has its safeguards
+
+    def _beats(self, state: BeamState, bound: float, timed: bool = True) -> bool:
+        """‖r(state)‖ < bound (an admissible state); the evaluation is kept only if so. `timed`:
+        its cost goes to the cost model of the tangent refreshes (CostModel)."""
+        ev0 = self._eval
+        try:
+            if np.linalg.norm((self._timed_residual if timed else self.residual)(state)) < bound:
+                return True
+        except ConvergenceError:
+            pass
+        self._eval = ev0
+        return False
 
     def _timed_residual(self, state: BeamState) -> NDArray[np.float64]:
         n = self.passes["force"]
