@@ -19,10 +19,11 @@ from softbot.errors import UserError
 
 EXPERIMENTS = "experiments"
 CALIBRATION = "calibration"
+HYPER = "hyper"  # fitted hyper-reductions of the shipped calibrations (models/reduced/hyper.py)
 
 
 def data_dir(folder: str) -> Path:
-    """The shipped data folder `folder` (`experiments` or `calibration`) as a file-system path."""
+    """The shipped data folder `folder` (`experiments`, `calibration` or `hyper`) as a file-system path."""
     return Path(str(resources.files("softbot") / "data" / folder))
 
 

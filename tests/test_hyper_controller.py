@@ -36,7 +36,12 @@ def bent(model, scale: float = 0.7):
 
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("hyper-cache")
+    """An empty cache and no shipped fits: the fits of this module are trained here."""
+    from softbot.models.reduced import hyper as hyper_mod
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(hyper_mod, "SHIPPED", tmp_path_factory.mktemp("no-shipped-fits"))
+        yield tmp_path_factory.mktemp("hyper-cache")
 
 
 def controller_mechanics(n: int) -> MechanicsConfig:

@@ -70,3 +70,22 @@ def test_model_setup_defaults_and_overrides():
     assert plant_young("virtual", 1, None) == (100.0, "paper (full FEM)")
     assert plant_young("reduced", 2, None)[0] == find_calibration(2).young_kpa
     assert plant_young("reduced", 1, 77.0) == (77.0, "rig file")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mesh", ["coarse", "medium"])
+def test_the_shipped_calibrations_come_with_their_hyper_reduced_fits(mesh, tmp_path, monkeypatch):
+    """`softbot run`'s default controller model (hyper-reduced, shipped calibration) trains
+    nothing on the named meshes: the fits it asks for are shipped. A change of the training, the
+    fitting code, a calibration or a mesh preset that changes the key fails here until the fits
+    are regenerated (their file names are the keys)."""
+    from softbot.models.reduced import hyper
+
+    monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(tmp_path))  # an empty cache
+    monkeypatch.setattr(hyper, "training_states", lambda *a, **k: pytest.fail("trained"))
+    for n in (1, 2):
+        model = controller_setup(n, mesh, controller_model="hyper").build()
+        info = model.describe()
+        assert info["cache"] == str(hyper.SHIPPED / f"hyper-{info['key']}.npz")
+        assert 0 < info["elements"] < info["elements_total"]
+    assert not list(tmp_path.iterdir())  # nothing written to the cache

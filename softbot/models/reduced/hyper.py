@@ -20,7 +20,8 @@ triangles and the node positions. Here every per-step term is reduced:
   group (compiled.py).
 
 The fit is paid once: `HyperReduction.load`/`save` keep it in an .npz keyed by the mesh arrays,
-the material, E, the frame spacing and the training set (`reduction_key`), under `cache_dir()`.
+the material, E, the frame spacing and the training set (`reduction_key`), under `cache_dir()`;
+the fits of the shipped calibrations on the named meshes come with the package (`SHIPPED`).
 """
 
 from __future__ import annotations
@@ -51,6 +52,7 @@ from softbot.models.reduced.model import ReducedModel
 from softbot.models.reduced.projection import GroupFrames
 from softbot.models.system import MechanicsConfig
 from softbot.numerics.newton import NewtonResult
+from softbot.resources import HYPER, data_dir
 
 FORMAT_VERSION = 2  # of the cached fit; a change of the training or fitting code bumps it
 
@@ -130,6 +132,12 @@ class HyperReduction:
                 float(meta["seconds"]),
                 dict(meta["info"]),
             )
+
+
+# fits shipped with the package: the shipped calibrations on the `coarse` and `medium` meshes, so
+# that a run with the default controller model trains nothing (tests/test_hyper_controller.py
+# checks that they are the fits those setups ask for)
+SHIPPED = data_dir(HYPER)
 
 
 def cache_dir() -> Path:
@@ -354,14 +362,16 @@ def fitted_reduction(
     the same key, else trained on a plain ReducedModel, fitted and stored there."""
     model = ReducedModel(mesh, config, frame_spacing)
     key = reduction_key(mesh, config, model.frame_z, training)
-    path = None if cache is None else Path(cache) / f"hyper-{key}.npz"
-    if path is not None and path.exists():
-        try:
-            red = HyperReduction.load(path)
-            red.info["cache"] = str(path)
-            return red
-        except (OSError, ValueError, KeyError):  # an unreadable file is refitted and replaced
-            pass
+    name = f"hyper-{key}.npz"
+    path = None if cache is None else Path(cache) / name
+    for found in (path, SHIPPED / name):
+        if found is not None and found.exists():
+            try:
+                red = HyperReduction.load(found)
+                red.info["cache"] = str(found)
+                return red
+            except (OSError, ValueError, KeyError):  # an unreadable file is refitted (and replaced)
+                pass
     t0 = time.perf_counter()
     red = fit(model, training_states(model, training), training)
     red.info.update(training=asdict(training), training_seconds=time.perf_counter() - t0, key=key)
