@@ -135,8 +135,8 @@ class HyperReduction:
 
 
 # fits shipped with the package: the shipped calibrations on the `coarse` and `medium` meshes, so
-# that a run with the default controller model trains nothing (tests/test_hyper_controller.py
-# checks that they are the fits those setups ask for)
+# that a run with the default controller model trains nothing (tests/test_setup.py checks that
+# they are the fits those setups ask for)
 SHIPPED = data_dir(HYPER)
 
 

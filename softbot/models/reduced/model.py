@@ -411,7 +411,7 @@ class ReducedModel:
         self._extrapolating = False
         if warm_start and self.extrapolate and (plant or hard):
             guess = self._extrapolated(self.system.pressures_kpa)
-            if guess is not None and self._beats(guess, (1.0 if plant else 0.5) * n_start, timed=plant):
+            if guess is not None and self._residual_below(guess, (1.0 if plant else 0.5) * n_start, plant) is not None:
                 start, d1 = guess, None
                 self._extrapolating = not plant
         res = modified_newton(
@@ -450,22 +450,23 @@ class ReducedModel:
         inc = self._predictor.increment(d1)
         if inc is not d1:  # a remainder was added: keep it only if it beats the plain step
             trial = self._retract(q0, inc)
-            if self._beats(trial, n0):
-                r_trial = self.residual(trial)
+            r_trial = self._residual_below(trial, n0)
+            if r_trial is not None:
                 return trial, self._secant(tangent0, inc, r0, r_trial), d1, float(np.linalg.norm(r_trial))
         return q0, tangent0, d1, n0  # start at q0: modified_newton's own first step has its safeguards
 
-    def _beats(self, state: BeamState, bound: float, timed: bool = True) -> bool:
-        """‖r(state)‖ < bound (an admissible state); the evaluation is kept only if so. `timed`:
-        its cost goes to the cost model of the tangent refreshes (CostModel)."""
+    def _residual_below(self, state: BeamState, bound: float, timed: bool = True) -> NDArray[np.float64] | None:
+        """r(state) if ‖r‖ < bound at an admissible state (its evaluation then kept), else None.
+        `timed`: its cost goes to the cost model of the tangent refreshes (CostModel)."""
         ev0 = self._eval
         try:
-            if np.linalg.norm((self._timed_residual if timed else self.residual)(state)) < bound:
-                return True
+            r = (self._timed_residual if timed else self.residual)(state)
+            if np.linalg.norm(r) < bound:
+                return r
         except ConvergenceError:
             pass
         self._eval = ev0
-        return False
+        return None
 
     def _timed_residual(self, state: BeamState) -> NDArray[np.float64]:
         n = self.passes["force"]
