@@ -168,6 +168,27 @@ def test_an_identified_calibration_makes_the_controller_model_mounted(tmp_path, 
             controller_setup(1, calibration=str(cal))
 
 
+@pytest.mark.slow
+def test_an_identified_calibration_mounts_the_hyper_reduced_model_too(tmp_path, mesh1, monkeypatch):
+    """The run's default controller model on an identified calibration: mounted outputs, node
+    positions mapped only when read (the hyper-reduced result computes them lazily)."""
+    from softbot.models.reduced.hyper import HyperReducedModel
+
+    monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(tmp_path))
+    cal = tmp_path / "cal.yaml"
+    mount = {"rotation_deg": [1.5, -0.5], "offset_mm": [0.2, -0.1, 0.3]}
+    doc = {"young_kpa": 31.0, "pair_gains": [1.05, 0.95, 1.0], "mounting": mount, "settings": {"modules": 1}}
+    cal.write_text(yaml.safe_dump(doc))
+    setup = controller_setup(1, "coarse", str(cal), "hyper")
+    model = setup.build(mesh1)
+    assert isinstance(model, MountedModel) and isinstance(model.model, HyperReducedModel)
+    res = model.solve(np.array([80.0, 0.0, 20.0]))
+    m, inner = Mounting((1.5, -0.5), (0.2, -0.1, 0.3)), model.model
+    positions = inner.beam.positions(inner.state)
+    assert np.allclose(res.x, m.apply(positions), atol=1e-12)
+    assert np.allclose(res.tip, m.apply(inner.observers["tip"](positions)), atol=1e-9)
+
+
 def test_identify_never_overwrites_a_calibration_without_force(tmp_path):
     out = tmp_path / "cal.yaml"
     out.write_text("young_kpa: 1.0\n")

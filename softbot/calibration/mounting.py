@@ -10,13 +10,13 @@ targets and the tracker are (as the simulated rigs map theirs, plants/simulated.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from softbot.models.base import Linearization, StaticResult
+from softbot.models.base import Linearization, StaticResult, mapped
 from softbot.models.reduced.rotations import exp_so3
 
 EXPERIMENT_GRAVITY = np.array([0.0, 0.0, 1.0])  # the robot hangs (docs/design.md §3)
@@ -68,9 +68,7 @@ class MountedModel:
         return getattr(self.model, name)
 
     def solve(self, pressures_kpa: NDArray[np.float64], *args: Any, **kwargs: Any) -> StaticResult:
-        res = self.model.solve(pressures_kpa, *args, **kwargs)
-        m = self.mounting
-        return replace(res, x=m.apply(res.x), tip=m.apply(res.tip), middle=m.apply_optional(res.middle))
+        return mapped(self.model.solve(pressures_kpa, *args, **kwargs), self.mounting.apply)
 
     def reset(self) -> None:
         self.model.reset()

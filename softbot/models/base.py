@@ -47,6 +47,41 @@ class StaticResult:
         )
 
 
+class LazyResult(StaticResult):
+    """A StaticResult whose node positions x are computed on first access (by `positions()`): a
+    model whose per-step work does not scale with the mesh reads them only when asked."""
+
+    def __init__(self, positions: Callable[[], NDArray[np.float64]], *args: Any) -> None:
+        self._positions = positions
+        self._x: NDArray[np.float64] | None = None
+        super().__init__(None, *args)  # type: ignore[arg-type]
+
+    @property  # type: ignore[override]
+    def x(self) -> NDArray[np.float64]:
+        if self._x is None:
+            self._x = self._positions()
+        return self._x
+
+    @x.setter
+    def x(self, value) -> None:
+        self._x = value
+
+
+def mapped(res: StaticResult, point_map: Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> StaticResult:
+    """`res` with its points (tip, middle, and lazily the node positions) mapped by `point_map`."""
+    mid = None if res.middle is None else point_map(res.middle)
+    return LazyResult(
+        lambda: point_map(res.x),
+        point_map(res.tip),
+        mid,
+        res.iterations,
+        res.residual,
+        res.tolerance,
+        res.converged,
+        res.seconds,
+    )
+
+
 @dataclass
 class Linearization:
     """Sensitivities at the current equilibrium, in user units (mm, kPa)."""

@@ -43,7 +43,7 @@ from softbot.errors import ConvergenceError
 from softbot.fem import kernels
 from softbot.fem.tet import lame
 from softbot.mesh.tetmesh import TetMesh
-from softbot.models.base import StaticResult, solve_ramped
+from softbot.models.base import LazyResult, StaticResult, solve_ramped
 from softbot.models.loadcases import calibration_cases
 from softbot.models.reduced import compiled
 from softbot.models.reduced.beam import BeamState
@@ -391,25 +391,6 @@ class _Frames(GroupFrames):
     Mseg: NDArray[np.float64] = field(default_factory=lambda: np.zeros((0, 3, 3)))
 
 
-class _LazyResult(StaticResult):
-    """A StaticResult whose node positions x are computed from the state on first access."""
-
-    def __init__(self, positions, *args) -> None:
-        self._positions = positions
-        self._x: NDArray[np.float64] | None = None
-        super().__init__(None, *args)  # type: ignore[arg-type]
-
-    @property  # type: ignore[override]
-    def x(self) -> NDArray[np.float64]:
-        if self._x is None:
-            self._x = self._positions()
-        return self._x
-
-    @x.setter
-    def x(self, value) -> None:
-        self._x = value
-
-
 @dataclass(frozen=True)
 class _GroupPoints:
     """An effector as one weighted point per group: y = c + Σ_γ w_γ (t_γ + R_γ r_γ)."""
@@ -563,7 +544,7 @@ class HyperReducedModel(ReducedModel):
         ev = self._eval
         fr = ev.frames if ev is not None and ev.state is res.state else self._frames(res.state)
         state = res.state
-        return _LazyResult(
+        return LazyResult(
             lambda: self.beam.positions(state),
             self._point("tip", fr),
             self._point("middle", fr) if "middle" in self._points else None,
