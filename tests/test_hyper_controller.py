@@ -255,14 +255,16 @@ def test_controller_setup_builds_the_chosen_model(monkeypatch, cache):
 
 
 @pytest.mark.slow
-def test_run_with_the_hyper_controller_model_records_it_in_meta(run_main, tmp_path, monkeypatch, cache):
+def test_run_uses_the_hyper_controller_model_by_default_and_records_it_in_meta(run_main, tmp_path, monkeypatch, cache):
+    from softbot.experiment.runner import RunOptions
     from softbot.logs.mcap import read_log
 
+    assert RunOptions().controller_model == "hyper"
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(cache))
     out = tmp_path / "hyper.mcap"
     code, _, err = run_main(
         "run", "exp2", "--plant", "reduced", "--trajectory", "C40", "--laps", "1", "--mesh", "coarse",
-        "--model-mesh", "coarse", "--controller-model", "hyper", "--out", str(out), "--no-progress",
+        "--model-mesh", "coarse", "--out", str(out), "--no-progress",
     )  # fmt: skip
     assert code == 0, err
     meta = read_log(out).meta

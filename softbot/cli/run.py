@@ -100,9 +100,9 @@ def register(app: typer.Typer) -> None:
             ControllerModelKind,
             typer.Option(
                 "--controller-model",
-                help="The controller's reduced model: plain (every element) or hyper (hyper-reduced; its fit is cached).",
+                help="The controller's reduced model: hyper (hyper-reduced, the default; its fit is shipped or cached) or plain (every element).",
             ),
-        ] = ControllerModelKind.plain,
+        ] = ControllerModelKind.hyper,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         live: Annotated[
             bool,

@@ -55,7 +55,7 @@ class RunOptions:
     force: bool = False
     mesh: str | None = None  # the controller model's mesh (None: the mesh its calibration was made on)
     calibration: str | None = None  # the controller model's calibration file (None: the search path)
-    controller_model: str = "plain"  # the controller's reduced model: plain or hyper (calibration/setup.py)
+    controller_model: str = "hyper"  # the controller's reduced model: hyper or plain (calibration/setup.py)
     progress: bool = True
     log_dir: Path = Path("logs")
     command: list[str] = field(default_factory=lambda: list(sys.argv))
