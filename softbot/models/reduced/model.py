@@ -406,7 +406,7 @@ class ReducedModel:
         # step); with it (a controller that linearises at every solution, whose exact first step
         # is better on a smooth path) while the path is hard, i.e. the last solve needed
         # HARD_ITERATIONS or more or started at the extrapolation (the lead-in's ramp from rest:
-        # measured 6-8 -> 1-5 iterations per step, one residual more per step only there).
+        # measured 6-8 -> at most 6 iterations per step, one residual more per step only there).
         plant, hard = tangent0 is None, self._extrapolating
         self._extrapolating = False
         if warm_start and self.extrapolate and (plant or hard):
