@@ -91,6 +91,7 @@ def modified_newton(
     tangent_cost: float | None = None,
     eager_tangent: bool = False,
     eager_margin: float = 0.3,
+    r0: np.ndarray | None = None,
 ) -> NewtonResult:
     """Newton with tangent (factorisation) reuse: `residual(state) -> r` is cheap, `tangent(state)`
     (the exact tangent, or its factorisation, at a state) is the expensive part and is refreshed
@@ -113,6 +114,7 @@ def modified_newton(
     `secant(T, d, r_old, r_new) -> T'` (optional) updates a reused tangent after each accepted step
     d (a Broyden update: T' d = T d + r_old − r_new, for cheap dense tangents), which turns the
     linear phase of modified Newton superlinear without new tangent evaluations.
+    `r0` is the residual at `state` if the caller has it.
     The result's `tangent` is the last tangent used (not necessarily at the returned state)."""
 
     def want_refresh(n_new: float, n_old: float) -> bool:
@@ -128,7 +130,7 @@ def modified_newton(
     def eager() -> bool:  # the next step predicted to converge, with the caller wanting its tangent
         return eager_tangent and len(history) >= 2 and history[-1] ** 2 / history[-2] <= eager_margin * tol
 
-    r = residual(state)
+    r = residual(state) if r0 is None else r0
     history = [float(np.linalg.norm(r))]
     T, fresh = (tangent0, False) if tangent0 is not None else (tangent(state), True)
     refreshes = 0 if tangent0 is not None else 1

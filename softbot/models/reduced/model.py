@@ -398,22 +398,25 @@ class ReducedModel:
         if self._eval is not None and self._eval.state is q0 and self._eval.K_el is not None:
             tangent0 = self.tangent(q0)  # exact at the start under the new pressures: no element pass
         r0 = self._timed_residual(q0)
-        start, d1, n_start = q0, None, float(np.linalg.norm(r0))
+        start, r_start, d1 = q0, r0, None
         if tangent0 is not None and self.predictor:  # the exact first step costs no element pass
-            start, tangent0, d1, n_start = self._first_step_start(q0, tangent0, r0)
+            start, r_start, tangent0, d1 = self._first_step_start(q0, r0, tangent0)
         # Start at the extrapolation of the last solutions if it beats the start so far: always
         # without the exact tangent (a plant; measured, C40 pressures: 3.5 -> 1.4 iterations per
         # step); with it (a controller that linearises at every solution, whose exact first step
         # is better on a smooth path) while the path is hard, i.e. the last solve needed
         # HARD_ITERATIONS or more or started at the extrapolation (the lead-in's ramp from rest:
         # measured 6-8 -> at most 6 iterations per step, one residual more per step only there).
-        plant, hard = tangent0 is None, self._extrapolating
+        exact, hard = tangent0 is not None, self._extrapolating
         self._extrapolating = False
-        if warm_start and self.extrapolate and (plant or hard):
-            guess = self._extrapolated(self.system.pressures_kpa)
-            if guess is not None and self._residual_below(guess, (1.0 if plant else 0.5) * n_start, plant) is not None:
-                start, d1 = guess, None
-                self._extrapolating = not plant
+        wanted = warm_start and self.extrapolate and (hard or not exact)
+        guess = self._extrapolated(self.system.pressures_kpa) if wanted else None
+        if guess is not None:
+            bound = (0.5 if exact else 1.0) * float(np.linalg.norm(r_start))
+            r_guess = self._residual_below(guess, bound, timed=not exact)
+            if r_guess is not None:
+                start, r_start, d1 = guess, r_guess, None
+                self._extrapolating = exact
         res = modified_newton(
             start,
             self._timed_residual,
@@ -426,11 +429,12 @@ class ReducedModel:
             secant=self._secant,
             tangent_cost=self._cost.ratio,
             eager_tangent=self._linearized,
+            r0=r_start,
         )
         if d1 is not None:
             self._predictor.remember(d1, self._increment(q0, res.state))
         self._trajectory.remember(self.system.pressures_kpa, res.state)
-        self._extrapolating |= not plant and res.iterations >= HARD_ITERATIONS
+        self._extrapolating |= exact and res.iterations >= HARD_ITERATIONS
         self.last_newton = res
         self.state = res.state
         return self._result(res, tol, t0)
@@ -441,19 +445,18 @@ class ReducedModel:
         self._trajectory.reset()
         self._extrapolating = False
 
-    def _first_step_start(self, q0: BeamState, tangent0: _Tangent, r0: NDArray[np.float64]):
+    def _first_step_start(self, q0: BeamState, r0: NDArray[np.float64], tangent0: _Tangent):
         """The exact first step d1 = T⁻¹r from q0 plus the predictor's remainder (solve.
         RemainderPredictor), kept if it beats q0: then it is a secant of the tangent and Newton
-        starts with it. Returns (start, tangent, d1, ‖r(start)‖)."""
-        n0 = float(np.linalg.norm(r0))
+        starts with it. Returns (start, r(start), tangent, d1)."""
         d1 = tangent0.solve(r0)
         inc = self._predictor.increment(d1)
         if inc is not d1:  # a remainder was added: keep it only if it beats the plain step
             trial = self._retract(q0, inc)
-            r_trial = self._residual_below(trial, n0)
+            r_trial = self._residual_below(trial, float(np.linalg.norm(r0)))
             if r_trial is not None:
-                return trial, self._secant(tangent0, inc, r0, r_trial), d1, float(np.linalg.norm(r_trial))
-        return q0, tangent0, d1, n0  # start at q0: modified_newton's own first step has its safeguards
+                return trial, r_trial, self._secant(tangent0, inc, r0, r_trial), d1
+        return q0, r0, tangent0, d1  # start at q0: modified_newton's own first step has its safeguards
 
     def _residual_below(self, state: BeamState, bound: float, timed: bool = True) -> NDArray[np.float64] | None:
         """r(state) if ‖r‖ < bound at an admissible state (its evaluation then kept), else None.
