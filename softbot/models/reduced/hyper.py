@@ -358,8 +358,9 @@ def fitted_reduction(
     training: TrainingSet = TrainingSet(),
     cache: Path | None = None,
 ) -> HyperReduction:
-    """The reduction for a mesh and mechanics: read from `cache` (a directory) if it holds one for
-    the same key, else trained on a plain ReducedModel, fitted and stored there."""
+    """The reduction for a mesh and mechanics: read from `cache` (a directory) or from the shipped
+    fits (`SHIPPED`) if either holds one for the same key, else trained on a plain ReducedModel,
+    fitted and stored in `cache`."""
     model = ReducedModel(mesh, config, frame_spacing)
     key = reduction_key(mesh, config, model.frame_z, training)
     name = f"hyper-{key}.npz"
