@@ -162,7 +162,8 @@ def test_unreachable_target_gives_nearest_bounded_solution():
     res = solve_pressures(y, W_ea, W_aa, lam, y_u, s)
     assert res.unreachable and res.saturated
     assert res.residual_mm > 30.0
-    assert res.bounded_residual_mm == pytest.approx(res.residual_mm)
+    # the regularisation's trade is ignored by the test: a little less than the step's residual
+    assert res.residual_mm - 0.5 < res.bounded_residual_mm <= res.residual_mm
     # pushing towards +x is pair 1 and 2 (bend towards 300° and 60°); pair 0 bends towards −x
     assert res.active[0] == "min"
     f = objective(W_ea, W_aa, y, lam, y_u, res.epsilon_eff)
@@ -185,6 +186,21 @@ def test_unreachable_flag_ignores_rate_limit():
     res = solve_pressures(REST, W_ea, W_aa, lam, np.array([80.0, 0.0, 40.0]))
     assert res.rate_limited and res.unreachable
     assert res.bounded_residual_mm < res.residual_mm
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_reachability_ignores_the_regularisations_residual(n):
+    """A target the pressures reach exactly, high in the range: the regularised step stops short
+    of it by more than the tolerance, but the target is reachable and not flagged."""
+    W_ea, W_aa = one_module_like(n)
+    s = QPSettings(epsilon=0.05, dp_max_kpa=400.0)
+    goal_p = np.linspace(200.0, 240.0, n)
+    y_u = REST + W_ea @ goal_p
+    res = solve_pressures(y_u, W_ea, W_aa, goal_p, y_u, s)  # already there
+    assert res.residual_mm > 2 * s.unreachable_tol_mm  # the energy term pulls the step back
+    assert not res.unreachable and res.bounded_residual_mm < 1e-6
+    far = solve_pressures(y_u, W_ea, W_aa, goal_p, y_u + np.array([0.0, 0.0, 10.0]), s)
+    assert far.unreachable  # 10 mm more elongation needs pressures above the range
 
 
 def test_two_modules_underdetermined_regularisation_picks_least_energy():

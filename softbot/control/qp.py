@@ -55,11 +55,12 @@ report Solved/AlmostSolved (or raises) the same box QP is solved by the active-s
 
 Flags. A bound is *binding* when the solution sits on it and the objective gradient g = Pλ' + q
 pushes outward (positive multiplier). `saturated`: a p_min/p_max bound binds. `rate_limited`: a
-rate bound binds. `unreachable`: the residual of the problem with the pressure bounds only (rate
-limit ignored — where the robot could get to in a few steps) exceeds `unreachable_tol_mm`; the
-residual itself is `bounded_residual_mm` (that problem, a diagnostic, is solved by the active-set
-routine alone, warm-started at the step's answer). Both are judged on the linearised model at
-the current state, the only model the controller has.
+rate bound binds. `unreachable`: the least-squares residual min ‖y_free + W_ea λ' − y_u‖ over the
+pressure bounds alone (no rate limit — where the robot could get to in a few steps — and no
+regularisation, which trades residual for energy) exceeds `unreachable_tol_mm`; the residual
+itself is `bounded_residual_mm` (that problem, a diagnostic, is solved by the active-set routine
+alone, warm-started at the step's answer). Both are judged on the linearised model at the
+current state, the only model the controller has.
 """
 
 from __future__ import annotations
@@ -83,6 +84,8 @@ Array = NDArray[np.float64]
 REGULATOR_MAX_KPA = 400.0
 #: Upper bound of the relative weights epsilon and damping (both are scaled by ‖W_eaᵀW_ea‖).
 MAX_WEIGHT = 1e3
+#: Relative ridge of the reachability test's least-squares problem (its minimiser unique for n > m).
+REACH_RIDGE = 1e-9
 
 
 @dataclass(frozen=True)
@@ -532,6 +535,24 @@ def _solve_box(P: Array, q: Array, lo: Array, hi: Array, pscale: float, x0: Arra
 # --------------------------------------------------------------------------------------------
 
 
+def _reach_residual(
+    WtW: Array, q0: Array, offset: Array, W_ea: Array, x: Array, settings: QPSettings
+) -> tuple[float, int]:
+    """The smallest predicted residual ‖offset + W_ea λ'‖ over the pressure bounds (rate limit,
+    damping and regularisation ignored), and the active-set iterations it took.
+
+    A diagnostic, not the step: the regularisation trades residual for energy, and near the
+    pressure range's edge that trade alone can exceed the tolerance (0.55 mm measured at an Exp 1
+    point reached to 0.1 mm), so the least-squares problem itself decides reachability. A ridge of
+    1e-9 ‖W_eaᵀW_ea‖ makes its minimiser unique when n > m; it moves the residual by round-off.
+    """
+    n = len(x)
+    lo, hi = np.full(n, settings.p_min_kpa), np.full(n, settings.p_max_kpa)
+    P = WtW + (REACH_RIDGE * _norm(WtW, settings.epsilon_norm)) * np.eye(n)
+    xb, iters, _ = active_set_box_qp(P, q0, lo, hi, x0=_clip(x, lo, hi), max_iter=50)
+    return float(np.linalg.norm(offset + W_ea @ xb)), iters
+
+
 def solve_pressures(
     y: Array, W_ea: Array, W_aa: Array, lam: Array, y_u: Array, settings: QPSettings = QPSettings()
 ) -> QPResult:
@@ -580,14 +601,10 @@ def solve_pressures(
 
     predicted = y_free + W_ea @ x
     residual = float(np.linalg.norm(predicted - y_u))
-    if rate_limited or rho > 0.0:  # reachability: the undamped problem, pressure bounds only
-        plo = np.full(n, settings.p_min_kpa)
-        phi = np.full(n, settings.p_max_kpa)
-        # a diagnostic, not the step: the exact minimiser by the active-set routine, from x
-        xb, it_b, _ = active_set_box_qp(P0, q0, plo, phi, x0=_clip(x, plo, phi), max_iter=50)
+    if rate_limited or rho > 0.0 or eps > 0.0:
+        bounded_residual, it_b = _reach_residual(WtW, q0, y_free - y_u, W_ea, x, settings)
         iters += it_b
-        bounded_residual = float(np.linalg.norm(y_free + W_ea @ xb - y_u))
-    else:  # rate bounds not binding, no damping: x also solves the pressure-bounded problem
+    else:  # x already solves the pressure-bounded least-squares problem
         bounded_residual = residual
     return QPResult(
         pressures=x,
