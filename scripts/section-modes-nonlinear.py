@@ -1,0 +1,236 @@
+"""Probe (not used by softbot): the beam-reduced model with deformable sections, at large loads.
+
+Each beam frame k carries, beside its pose (t_k, R_k), M section amplitudes c_k; a node tied to
+the point between frames k and k+1 at parameter s (docs/design.md §7) sits at
+
+    x_n = t_b + R_b (r_n + Φ_n c_b),   c_b = (1 − s) c_k + s c_{k+1},
+
+Φ_n (3 × M) the section modes in the section's own frame: the uniform in-plane strain of the
+section (dilatation, two shears) and one chamber shape per pair (the full FEM's linear response
+to that pair's pressure at module 1's mid-height layer, its mean and linear part removed, the
+same shape at every layer by nearest node in the section plane). The forces are the full FEM's
+(fibers included) at x = A(q); Newton in q with the exact tangent JᵀKJ − G (G: the mapping's
+geometric term, analytic for the rigid part, the rotation × amplitude cross terms below; checked
+against finite differences with `--check`).
+
+The paper's three calibration tests at E (`--young`, default 100 kPa) are compared with the full
+FEM at 100 kPa (the targets of the shipped calibration on `medium`, or a fresh solve).
+
+    .venv/bin/python scripts/section-modes-nonlinear.py [--modules 1] [--mesh medium]
+        [--young 100,93] [--spacing 5] [--rigid] [--check]
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import replace
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import yaml
+
+from softbot.mesh.resolve import resolve_mesh
+from softbot.models.full import FullModel
+from softbot.models.loadcases import calibration_cases
+from softbot.models.reduced.beam import BeamMapping, BeamState, _point_frames, _segments, _velocity_map
+from softbot.models.reduced.rotations import exp_so3
+from softbot.models.system import MechanicsConfig
+from softbot.resources import data_dir
+from softbot.units import KPA
+
+
+def chamber_shapes(mesh, poisson: float) -> np.ndarray:
+    """(N, 3, 3): each pair of module 1's in-section response shape, at every node."""
+    full = FullModel(mesh, MechanicsConfig(material="linear", poisson=poisson, gravity=False))
+    X, free = mesh.nodes, full.assembler.free
+    full.system.set_pressures(np.zeros(mesh.n_pairs))
+    _, K = full.evaluate(X.copy())
+    lu = spla.splu(K.tocsc())
+    Ha = full.system.pair_volume_gradients(X).reshape(mesh.n_pairs, -1)[:3, free] * KPA
+    z = np.round(X[:, 2], 6)
+    layers = np.unique(z)
+    ref = np.flatnonzero(z == layers[np.argmin(abs(layers - 0.5 * mesh.geometry.module_length))])
+    d = X[ref] - X[ref].mean(axis=0)
+    linear = np.column_stack([np.ones(len(ref)), d[:, 0], d[:, 1]])
+    nearest = np.argmin(((X[:, None, :2] - X[None, ref, :2]) ** 2).sum(axis=-1), axis=1)
+    shapes = []
+    for h in Ha:
+        u = np.zeros(mesh.n_nodes * 3)
+        u[free] = lu.solve(h)
+        s = u.reshape(-1, 3)[ref]
+        s = s - linear @ np.linalg.lstsq(linear, s, rcond=None)[0]
+        shapes.append((s / np.abs(s).max())[nearest])
+    return np.stack(shapes, axis=2)
+
+
+class SectionBeam:
+    """x = A(t, R, c) over the full FEM's forces; q = [frames' (δt, δθ) | amplitudes]."""
+
+    def __init__(self, mesh, cfg: MechanicsConfig, shapes: np.ndarray | None, spacing: float | None):
+        self.full = FullModel(mesh, cfg)
+        geom = mesh.geometry if spacing is None else replace(mesh.geometry, frame_spacing=spacing)
+        self.beam = BeamMapping(mesh.nodes, geom.frame_z())
+        r, n = self.beam.offsets, mesh.n_nodes
+        modes = []
+        if shapes is not None:
+            for ux, uy in ((r[:, 0], r[:, 1]), (r[:, 0], -r[:, 1]), (r[:, 1], r[:, 0])):
+                m = np.zeros((n, 3))
+                m[:, 0], m[:, 1] = ux / 10.0, uy / 10.0
+                modes.append(m)
+            modes += [shapes[:, :, j] for j in range(shapes.shape[2])]
+        self.Phi = np.stack(modes, axis=2) if modes else np.zeros((n, 3, 0))
+        self.M, self.F = self.Phi.shape[2], self.beam.n_frames
+        self.k, self.s = self.beam.frame_of_node, self.beam.s_of_node
+        self.nb = self.beam.n_dofs
+        self.nq = self.nb + (self.F - 1) * self.M
+        self.free = self.full.assembler.free
+
+    def rest(self) -> tuple[BeamState, np.ndarray]:
+        return self.beam.rest_state(), np.zeros((self.F, self.M))
+
+    def retract(self, state: BeamState, c: np.ndarray, dq: np.ndarray) -> tuple[BeamState, np.ndarray]:
+        c = c.copy()
+        c[1:] += dq[self.nb :].reshape(self.F - 1, self.M)
+        return self.beam.retract(state, dq[: self.nb]), c
+
+    def _frames(self, state: BeamState, c: np.ndarray):
+        cb = (1 - self.s)[:, None] * c[self.k] + self.s[:, None] * c[self.k + 1]
+        off = self.beam.offsets + np.einsum("nim,nm->ni", self.Phi, cb)
+        self.beam._offsets_t = np.ascontiguousarray(off.T)  # the rigid map about the deformed offsets
+        seg = _segments(state)
+        pf = _point_frames(seg, self.k, self.s, self.beam._offsets_t)
+        Rb = state.R[self.k] @ exp_so3(pf.psi.T)
+        return seg, pf, np.einsum("nij,njm->nim", Rb, self.Phi)  # R_b Φ_n (N, 3, M)
+
+    def positions(self, state: BeamState, c: np.ndarray) -> np.ndarray:
+        self._frames(state, c)
+        return self.beam.positions(state)
+
+    def _amplitude_slots(self):
+        """(rows' node mask, amplitude column, weight) of the two frames of each node."""
+        for kk, w in ((self.k, 1 - self.s), (self.k + 1, self.s)):
+            ok = kk >= 1
+            yield ok, self.nb + (kk[ok] - 1)[:, None] * self.M + np.arange(self.M)[None, :], w[ok]
+
+    def jacobian(self, state: BeamState, c: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix]:
+        _, _, RPhi = self._frames(state, c)
+        x, n = self.beam.positions(state), self.full.mesh.n_nodes
+        J = sp.hstack([self.beam.jacobian(state), sp.csr_matrix((3 * n, self.nq - self.nb))]).tocsr()
+        for ok, cols, w in self._amplitude_slots():
+            nodes = np.flatnonzero(ok)
+            rows = 3 * nodes[:, None, None] + np.arange(3)[None, :, None]
+            vals = w[:, None, None] * RPhi[ok]
+            shape = vals.shape
+            J = J + sp.csr_matrix(
+                (
+                    vals.ravel(),
+                    (np.broadcast_to(rows, shape).ravel(), np.broadcast_to(cols[:, None, :], shape).ravel()),
+                ),
+                shape=J.shape,
+            )
+        return x, J.tocsr()
+
+    def geometric(self, state: BeamState, c: np.ndarray, f: np.ndarray) -> np.ndarray:
+        """G = ∂(J(q)ᵀ f)/∂q at fixed nodal forces f (N, 3). Beside the rigid term (about the
+        deformed offsets), ∂(R_bΦ_n)/∂θ = [ω_b]^ R_bΦ_n with ω_b = (I − B) a + B b gives the
+        amplitude × rotation blocks w (v_nm × f_n)ᵀ [(I − B) | B] and their transposes."""
+        seg, pf, RPhi = self._frames(state, c)
+        G = np.zeros((self.nq, self.nq))
+        G[: self.nb, : self.nb] = self.beam.geometric_stiffness(state, f)
+        if self.M == 0:
+            return G
+        B = _velocity_map(seg, self.k, self.s, pf).transpose(2, 0, 1)
+        vxf = np.cross(RPhi.transpose(0, 2, 1), f[:, None, :])  # (N, M, 3)
+        for ok, cols, w in self._amplitude_slots():
+            for fk, W in ((self.k, np.eye(3) - B), (self.k + 1, B)):
+                sel = fk[ok] >= 1
+                blk = w[sel, None, None] * np.einsum("nmi,nij->nmj", vxf[ok][sel], W[ok][sel])
+                rot = 6 * (fk[ok][sel] - 1)[:, None] + 3 + np.arange(3)[None, :]
+                np.add.at(G, (cols[sel][:, :, None], rot[:, None, :]), blk)
+                np.add.at(G, (rot[:, None, :], cols[sel][:, :, None]), blk)
+        return G
+
+    def solve(self, state: BeamState, c: np.ndarray, p: np.ndarray, rtol: float = 1e-7, max_iter: int = 60):
+        """Equilibrium at pressures p from (state, c): Newton with backtracking on ‖Jᵀr‖."""
+        self.full.system.set_pressures(np.asarray(p, dtype=float))
+        g0 = None
+        for it in range(max_iter):
+            x, J = self.jacobian(state, c)
+            r, K = self.full.evaluate(x)
+            Jf = J[self.free]
+            g = Jf.T @ r
+            g0 = np.linalg.norm(g) if g0 is None else g0
+            if np.linalg.norm(g) <= rtol * g0:
+                return state, c, x, it
+            rf = np.zeros(3 * len(x))
+            rf[self.free] = r
+            dq = np.linalg.solve((Jf.T @ (K @ Jf)).toarray() - self.geometric(state, c, rf.reshape(-1, 3)), g)
+            step = 1.0
+            while True:
+                st2, c2 = self.retract(state, c, step * dq)
+                x2, J2 = self.jacobian(st2, c2)
+                if np.linalg.norm(J2[self.free].T @ self.full.residual(x2)) < np.linalg.norm(g) or step < 0.1:
+                    break
+                step *= 0.5
+            state, c = st2, c2
+        raise RuntimeError(f"no equilibrium at {p} kPa in {max_iter} iterations")
+
+
+def check(model: SectionBeam) -> None:
+    rng = np.random.default_rng(0)
+    st, c = model.retract(*model.rest(), rng.normal(size=model.nq) * 0.05)
+    f = rng.normal(size=(model.full.mesh.n_nodes, 3))
+    _, J = model.jacobian(st, c)
+    G = model.geometric(st, c, f)
+    e = 1e-6
+    Jfd, Gfd = np.zeros(J.shape), np.zeros(G.shape)
+    for j in range(model.nq):
+        d = np.zeros(model.nq)
+        d[j] = e
+        plus, minus = model.retract(st, c, d), model.retract(st, c, -d)
+        Jfd[:, j] = (model.positions(*plus).ravel() - model.positions(*minus).ravel()) / (2 * e)
+        Gfd[:, j] = (model.jacobian(*plus)[1].T @ f.ravel() - model.jacobian(*minus)[1].T @ f.ravel()) / (2 * e)
+    print(
+        f"finite differences: J {np.abs(J.toarray() - Jfd).max() / np.abs(Jfd).max():.1e}, G {np.abs(G - Gfd).max() / np.abs(Gfd).max():.1e} (relative)"
+    )
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--modules", type=int, default=1)
+    ap.add_argument("--mesh", default="medium")
+    ap.add_argument("--young", default="100")
+    ap.add_argument("--poisson", type=float, default=0.45)
+    ap.add_argument("--spacing", type=float, default=None, help="frame spacing, mm (default: the geometry's)")
+    ap.add_argument("--rigid", action="store_true", help="no section modes (the model as it is)")
+    ap.add_argument("--check", action="store_true", help="finite-difference check of J and G (coarse)")
+    args = ap.parse_args()
+    mesh = resolve_mesh(args.modules, args.mesh)
+    shapes = None if args.rigid else chamber_shapes(mesh, args.poisson)
+    cases = calibration_cases(args.modules)
+    if args.check:
+        check(SectionBeam(mesh, MechanicsConfig(material="linear", young_kpa=30.0), shapes, args.spacing))
+        return
+    if args.mesh == "medium":
+        shipped = yaml.safe_load((data_dir("calibration") / f"reduced-{args.modules}module.yaml").read_text())
+        targets = {name: np.asarray(v) for name, v in shipped["targets_mm"].items()}
+    else:
+        full = FullModel(mesh, MechanicsConfig(material="linear", poisson=args.poisson))
+        targets = {}
+        for name, p in cases.items():
+            full.reset()
+            targets[name] = full.solve(p, warm_start=False).tip
+    for young in (float(e) for e in args.young.split(",")):
+        cfg = MechanicsConfig(material="linear", young_kpa=young, poisson=args.poisson)
+        model = SectionBeam(mesh, cfg, shapes, args.spacing)
+        cells = []
+        for name, p in cases.items():
+            _, _, x, it = model.solve(*model.rest(), p)
+            tip = model.full.observers["tip"](x)
+            cells.append(f"{name} {np.linalg.norm(tip - targets[name]):.3f} mm ({it} its)")
+        print(f"E {young:g} kPa, {model.nq} coordinates: tip − full FEM's: " + ", ".join(cells), flush=True)
+
+
+if __name__ == "__main__":
+    main()
