@@ -29,12 +29,13 @@ lint: install-test
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 
+# The suite on every core, one test file per worker (a file's fixtures are built once).
 test: lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist loadfile
 
 # The inner loop: everything but the tests marked slow (under a minute).
 test-fast: install-test
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(BIN)/python -m pytest -q -n auto --dist loadfile -m "not slow"
 
 # The paper-scale Experiments 1-3, open and closed loop, on the full-FEM virtual rig, two runs at a
 # time; then the manifest (command, commit, sha256 of each log) and the summaries into docs/results/.
