@@ -59,7 +59,8 @@ rate bound binds. `unreachable`: the least-squares residual min ‖y_free + W_ea
 pressure bounds alone (no rate limit — where the robot could get to in a few steps — and no
 regularisation, which trades residual for energy) exceeds `unreachable_tol_mm`; the residual
 itself is `bounded_residual_mm` (that problem, a diagnostic, is solved by the active-set routine
-alone, warm-started at the step's answer). Both are judged on the linearised model at the
+alone, warm-started at the step's answer; where the step's own residual is within the tolerance
+it is that residual, an upper bound, as the step's pressures lie in the pressure box). Both are judged on the linearised model at the
 current state, the only model the controller has.
 """
 
@@ -601,10 +602,10 @@ def solve_pressures(
 
     predicted = y_free + W_ea @ x
     residual = float(np.linalg.norm(predicted - y_u))
-    if rate_limited or rho > 0.0 or eps > 0.0:
+    if residual > settings.unreachable_tol_mm and (rate_limited or rho > 0.0 or eps > 0.0):
         bounded_residual, it_b = _reach_residual(WtW, q0, y_free - y_u, W_ea, x, settings)
         iters += it_b
-    else:  # x already solves the pressure-bounded least-squares problem
+    else:  # x solves the least-squares problem, or (in the pressure box) is within the tolerance
         bounded_residual = residual
     return QPResult(
         pressures=x,
