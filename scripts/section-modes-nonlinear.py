@@ -155,8 +155,8 @@ class SectionBeam:
         """Equilibrium at pressures p from (state, c): Newton with backtracking on ‖Jᵀr‖."""
         self.full.system.set_pressures(np.asarray(p, dtype=float))
         g0 = None
+        x, J = self.jacobian(state, c)
         for it in range(max_iter):
-            x, J = self.jacobian(state, c)
             r, K = self.full.evaluate(x)
             Jf = J[self.free]
             g = Jf.T @ r
@@ -169,8 +169,8 @@ class SectionBeam:
             step = 1.0
             while True:
                 st2, c2 = self.retract(state, c, step * dq)
-                x2, J2 = self.jacobian(st2, c2)
-                if np.linalg.norm(J2[self.free].T @ self.full.residual(x2)) < np.linalg.norm(g) or step < 0.1:
+                x, J = self.jacobian(st2, c2)  # kept: the next iteration's mapping
+                if np.linalg.norm(J[self.free].T @ self.full.residual(x)) < np.linalg.norm(g) or step < 0.1:
                     break
                 step *= 0.5
             state, c = st2, c2

@@ -60,8 +60,8 @@ pressure bounds alone (no rate limit — where the robot could get to in a few s
 regularisation, which trades residual for energy) exceeds `unreachable_tol_mm`; the residual
 itself is `bounded_residual_mm` (that problem, a diagnostic, is solved by the active-set routine
 alone, warm-started at the step's answer; where the step's own residual is within the tolerance
-it is that residual, an upper bound, as the step's pressures lie in the pressure box). Both are judged on the linearised model at the
-current state, the only model the controller has.
+it is that residual, an upper bound, as the step's pressures lie in the pressure box). Both are
+judged on the linearised model at the current state, the only model the controller has.
 """
 
 from __future__ import annotations
@@ -536,11 +536,10 @@ def _solve_box(P: Array, q: Array, lo: Array, hi: Array, pscale: float, x0: Arra
 # --------------------------------------------------------------------------------------------
 
 
-def _reach_residual(
-    WtW: Array, q0: Array, offset: Array, W_ea: Array, x: Array, settings: QPSettings
-) -> tuple[float, int]:
+def _reach_residual(W_ea: Array, WtW: Array, offset: Array, x: Array, settings: QPSettings) -> tuple[float, int]:
     """The smallest predicted residual ‖offset + W_ea λ'‖ over the pressure bounds (rate limit,
-    damping and regularisation ignored), and the active-set iterations it took.
+    damping and regularisation ignored), from the step's answer x, and the active-set iterations
+    it took.
 
     A diagnostic, not the step: the regularisation trades residual for energy, and near the
     pressure range's edge that trade alone can exceed the tolerance (0.55 mm measured at an Exp 1
@@ -550,7 +549,7 @@ def _reach_residual(
     n = len(x)
     lo, hi = np.full(n, settings.p_min_kpa), np.full(n, settings.p_max_kpa)
     P = WtW + (REACH_RIDGE * _norm(WtW, settings.epsilon_norm)) * np.eye(n)
-    xb, iters, _ = active_set_box_qp(P, q0, lo, hi, x0=_clip(x, lo, hi), max_iter=50)
+    xb, iters, _ = active_set_box_qp(P, W_ea.T @ offset, lo, hi, x0=_clip(x, lo, hi), max_iter=50)
     return float(np.linalg.norm(offset + W_ea @ xb)), iters
 
 
@@ -587,7 +586,8 @@ def solve_pressures(
     WtW = W_ea.T @ W_ea
     P0 = WtW + eps * W_aa
     P0 = 0.5 * (P0 + P0.T)
-    q0 = W_ea.T @ (y_free - y_u)
+    offset = y_free - y_u
+    q0 = W_ea.T @ offset
     rho = settings.damping * _norm(WtW, settings.epsilon_norm)
     P, q = (P0 + rho * np.eye(n), q0 - rho * lam) if rho > 0.0 else (P0, q0)
     pscale = max(settings.p_max_kpa, 1.0)
@@ -603,7 +603,7 @@ def solve_pressures(
     predicted = y_free + W_ea @ x
     residual = float(np.linalg.norm(predicted - y_u))
     if residual > settings.unreachable_tol_mm and (rate_limited or rho > 0.0 or eps > 0.0):
-        bounded_residual, it_b = _reach_residual(WtW, q0, y_free - y_u, W_ea, x, settings)
+        bounded_residual, it_b = _reach_residual(W_ea, WtW, offset, x, settings)
         iters += it_b
     else:  # x solves the least-squares problem, or (in the pressure box) is within the tolerance
         bounded_residual = residual
