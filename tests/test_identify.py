@@ -7,6 +7,7 @@ import contextlib
 import io
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -95,8 +96,13 @@ def test_the_lag_fit_recovers_a_time_constant_and_a_dead_time():
     assert fit.residual_rms_kpa < 1e-4
 
 
-def test_the_protocol_ramps_between_holds_and_steps_each_channel():
+@pytest.mark.parametrize("two_module_hold", [None, (3, 1)])
+def test_the_protocol_ramps_between_holds_and_steps_each_channel(two_module_hold):
     proto, _ = load_identify_protocol()
+    if two_module_hold:  # hold timing is per robot size: the other size keeps its own
+        hold, sample = two_module_hold
+        proto = replace(proto, two_modules=replace(proto.two_modules, hold_steps=hold, sample_steps=sample))
+        assert proto.one_module.hold_steps != hold
     for n in (1, 2):
         holds = hold_list(proto, n)
         low, high = proto.holds(n).step_low_kpa, proto.holds(n).step_high_kpa
@@ -108,10 +114,22 @@ def test_the_protocol_ramps_between_holds_and_steps_each_channel():
             else:
                 jumps += [(k, np.sign(c)) for k, c in enumerate(change) if abs(c) == high - low]
             assert np.all(np.isnan(s.target.desired))  # pressures only: no target positions
-            seen.setdefault(s.hold.index, []).append(s.target.scored)
+            if s.target.phase == "hold":
+                seen.setdefault(s.hold.index, []).append(s.target.scored)
             last = s.command
         assert sorted(jumps) == sorted((k, d) for k in range(3 * n) for d in (-1.0, 1.0))  # each channel up, down
-        assert all(sum(v) == proto.sample_steps for v in seen.values()) and len(seen) == len(holds)
+        hs = proto.holds(n)  # every hold of a robot size lasts its hold_steps, its last sample_steps scored
+        assert len(seen) == len(holds)
+        assert all(v == [False] * (hs.hold_steps - hs.sample_steps) + [True] * hs.sample_steps for v in seen.values())
+
+
+def test_a_hold_sampled_longer_than_it_lasts_is_refused(tmp_path):
+    bad = tmp_path / "identify.yaml"
+    bad.write_text(
+        "experiment: identify\nprotocol:\n  two_modules: {holds_kpa: [[0, 0, 0, 0, 0, 0]], hold_steps: 3, sample_steps: 5}\n"
+    )
+    with pytest.raises(UserError, match=r"protocol\.two_modules\.sample_steps: must be in 1 … hold_steps"):
+        load_identify_protocol(bad)
 
 
 @pytest.mark.parametrize("modules", [1, 2])

@@ -40,15 +40,20 @@ _NO_TARGET = np.full(3, np.nan)  # /desired carries no position: the run command
 
 @dataclass(frozen=True)
 class HoldSet:
-    """The holds of one robot size: pressure combinations (kPa, one per pair) and the channel steps
-    (each channel low → high → low at once, one channel high at a time, the others at low)."""
+    """The holds of one robot size: pressure combinations (kPa, one per pair), the channel steps
+    (each channel low → high → low at once, one channel high at a time, the others at low), and how
+    long every hold lasts: `hold_steps` periods, of which the last `sample_steps` make its sample."""
 
     holds_kpa: tuple[tuple[float, ...], ...]
     step_low_kpa: float = 0.0
     step_high_kpa: float = 100.0
+    hold_steps: int = 7
+    sample_steps: int = 4
 
     def __post_init__(self) -> None:
         check(len(self.holds_kpa) > 0, "holds_kpa", "needs at least one hold")
+        check(self.hold_steps >= 1, "hold_steps", "must be ≥ 1")
+        check(1 <= self.sample_steps <= self.hold_steps, "sample_steps", "must be in 1 … hold_steps")
         n = len(self.holds_kpa[0])
         for i, h in enumerate(self.holds_kpa):
             check(len(h) == n, f"holds_kpa[{i}]", f"has {len(h)} pressures, the first hold {n}")
@@ -60,16 +65,12 @@ class HoldSet:
 class IdentifyProtocol:
     dt: float = 0.1
     ramp_kpa_per_step: float = 40.0
-    hold_steps: int = 7
-    sample_steps: int = 4
     one_module: HoldSet = field(default_factory=lambda: HoldSet(((0.0, 0.0, 0.0),)))
     two_modules: HoldSet = field(default_factory=lambda: HoldSet(((0.0,) * 6,)))
 
     def __post_init__(self) -> None:
         check(math.isfinite(self.dt) and self.dt > 0, "dt", f"must be > 0 s, got {self.dt}")
         check(self.ramp_kpa_per_step > 0, "ramp_kpa_per_step", "must be > 0")
-        check(self.hold_steps >= 1, "hold_steps", "must be ≥ 1")
-        check(1 <= self.sample_steps <= self.hold_steps, "sample_steps", "must be in 1 … hold_steps")
         check(len(self.one_module.holds_kpa[0]) == 3, "one_module.holds_kpa", "needs 3 pressures per hold")
         check(len(self.two_modules.holds_kpa[0]) == 6, "two_modules.holds_kpa", "needs 6 pressures per hold")
 
@@ -127,7 +128,7 @@ class IdStep:
 
 def schedule(proto: IdentifyProtocol, n_modules: int) -> Iterator[IdStep]:
     """Every control period of the run, in order (the ramps, then each hold's steps)."""
-    step, last = 0, np.zeros(3 * n_modules)
+    step, last, hs = 0, np.zeros(3 * n_modules), proto.holds(n_modules)
     for hold in hold_list(proto, n_modules):
         goal = np.asarray(hold.kpa, float)
         n_ramp = (
@@ -137,9 +138,9 @@ def schedule(proto: IdentifyProtocol, n_modules: int) -> Iterator[IdStep]:
             cmd = last + (goal - last) * i / (n_ramp + 1)
             yield IdStep(_target(step, proto.dt, hold.index, "lead_in", False, False), cmd, hold, False)
             step += 1
-        for k in range(proto.hold_steps):
-            sample = k >= proto.hold_steps - proto.sample_steps
-            tg = _target(step, proto.dt, hold.index, "hold", sample, k == proto.hold_steps - 1)
+        for k in range(hs.hold_steps):
+            sample = k >= hs.hold_steps - hs.sample_steps
+            tg = _target(step, proto.dt, hold.index, "hold", sample, k == hs.hold_steps - 1)
             yield IdStep(tg, goal.copy(), hold, k == 0)
             step += 1
         last = goal
@@ -187,7 +188,10 @@ def identification_meta(
         "seed": opts.seed,
         "dt": proto.dt,
         "protocol": {**to_dict(proto), "file": protocol_file},
-        "identification": {"holds": [h.describe() for h in hold_list(proto, n)], "sample_steps": proto.sample_steps},
+        "identification": {
+            "holds": [h.describe() for h in hold_list(proto, n)],
+            "sample_steps": proto.holds(n).sample_steps,
+        },
         "steps": count_steps(proto, n),
     }
 
