@@ -5,25 +5,33 @@ the point between frames k and k+1 at parameter s (docs/design.md §7) sits at
 
     x_n = t_b + R_b (r_n + Φ_n c_b),   c_b = (1 − s) c_k + s c_{k+1},
 
-Φ_n (3 × M) the section modes in the section's own frame: the uniform in-plane strain of the
-section (dilatation, two shears) and one chamber shape per pair (the full FEM's linear response
-to that pair's pressure at module 1's mid-height layer, its mean and linear part removed, the
-same shape at every layer by nearest node in the section plane). The forces are the full FEM's
-(fibers included) at x = A(q); Newton in q with the exact tangent JᵀKJ − G (G: the mapping's
-geometric term, analytic for the rigid part, the rotation × amplitude cross terms below; checked
-against finite differences with `--check`).
+Φ_n (3 × M) the section modes in the section's own frame (`--basis`, comma-separated):
+
+- `affine`: the uniform in-plane strain of the section (dilatation, two shears);
+- `anticlastic`: the in-plane field of bending's Poisson strain about either axis
+  (u_x = xy, u_y = (y² − x²)/2 and its rotation by 90°);
+- `chambers`, `chambers@P`: one shape per pair, the full FEM's tangent response to that pair's
+  pressure at module 1's mid-height layer — at rest, or at the equilibrium under P kPa in every
+  pair — its mean and linear part removed, the same shape at every layer (nearest node in plane);
+- `podK`: the K leading POD modes of what the pairs' rest responses leave in each layer once its
+  rigid motion and the modes listed before it are taken out, shared by every layer.
+
+`--frames layers` puts a frame at every mesh layer (the finest axial resolution the mesh has),
+`--frames beam` keeps the model's frames (every 5 mm). The forces are the full FEM's (fibers
+included) at x = A(q); Newton in q with the exact tangent JᵀKJ − G (G: the mapping's geometric
+term, analytic for the rigid part, the rotation × amplitude cross terms below; checked against
+finite differences with `--check`).
 
 The paper's three calibration tests at E (`--young`, default 100 kPa) are compared with the full
 FEM at 100 kPa (the targets of the shipped calibration on `medium`, or a fresh solve).
 
     .venv/bin/python scripts/section-modes-nonlinear.py [--modules 1] [--mesh medium]
-        [--young 100,93] [--spacing 5] [--rigid] [--check]
+        [--young 100,98] [--frames layers|beam] [--basis affine,anticlastic,...] [--rigid] [--check]
 """
 
 from __future__ import annotations
 
 import argparse
-from dataclasses import replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -40,14 +48,37 @@ from softbot.resources import data_dir
 from softbot.units import KPA
 
 
-def chamber_shapes(mesh, poisson: float) -> np.ndarray:
-    """(N, 3, 3): each pair of module 1's in-section response shape, at every node."""
+def _layers(mesh) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
+    """The free layers' nodes, the fullest layer (the reference), each node's nearest reference node in plane."""
+    X = mesh.nodes
+    z = np.round(X[:, 2], 6)
+    layers = [np.flatnonzero(z == L) for L in np.unique(z[z > 1e-9])]
+    ref = max(layers, key=len)
+    nearest = np.argmin(((X[:, None, :2] - X[None, ref, :2]) ** 2).sum(axis=-1), axis=1)
+    return layers, ref, nearest
+
+
+def pair_responses(mesh, poisson: float, level_kpa: float = 0.0) -> tuple[np.ndarray, list[np.ndarray]]:
+    """The full FEM's tangent response (N, 3) to each pair's pressure (per kPa), at rest or at the
+    equilibrium under `level_kpa` in every pair (fibers in, no gravity), and that equilibrium."""
     full = FullModel(mesh, MechanicsConfig(material="linear", poisson=poisson, gravity=False))
-    X, free = mesh.nodes, full.assembler.free
-    full.system.set_pressures(np.zeros(mesh.n_pairs))
-    _, K = full.evaluate(X.copy())
+    if level_kpa > 0:
+        full.solve(np.full(mesh.n_pairs, level_kpa), warm_start=False)
+    x, free = full.x.copy(), full.assembler.free
+    _, K = full.evaluate(x)
     lu = spla.splu(K.tocsc())
-    Ha = full.system.pair_volume_gradients(X).reshape(mesh.n_pairs, -1)[:3, free] * KPA
+    out = []
+    for h in full.system.pair_volume_gradients(x).reshape(mesh.n_pairs, -1)[:, free] * KPA:
+        u = np.zeros(mesh.n_nodes * 3)
+        u[free] = lu.solve(h)
+        out.append(u.reshape(-1, 3))
+    return x, out
+
+
+def chamber_shapes(mesh, poisson: float, level_kpa: float = 0.0) -> np.ndarray:
+    """(N, 3, 3): each of module 1's pairs' in-section response shape (at module 1's mid-height
+    layer, its mean and linear part removed, scaled to 1), at every node by nearest node in plane."""
+    X = mesh.nodes
     z = np.round(X[:, 2], 6)
     layers = np.unique(z)
     ref = np.flatnonzero(z == layers[np.argmin(abs(layers - 0.5 * mesh.geometry.module_length))])
@@ -55,31 +86,71 @@ def chamber_shapes(mesh, poisson: float) -> np.ndarray:
     linear = np.column_stack([np.ones(len(ref)), d[:, 0], d[:, 1]])
     nearest = np.argmin(((X[:, None, :2] - X[None, ref, :2]) ** 2).sum(axis=-1), axis=1)
     shapes = []
-    for h in Ha:
-        u = np.zeros(mesh.n_nodes * 3)
-        u[free] = lu.solve(h)
-        s = u.reshape(-1, 3)[ref]
-        s = s - linear @ np.linalg.lstsq(linear, s, rcond=None)[0]
-        shapes.append((s / np.abs(s).max())[nearest])
+    for u in pair_responses(mesh, poisson, level_kpa)[1][:3]:
+        sh = u[ref] - linear @ np.linalg.lstsq(linear, u[ref], rcond=None)[0]
+        shapes.append((sh / np.abs(sh).max())[nearest])
     return np.stack(shapes, axis=2)
+
+
+def pod_shapes(mesh, poisson: float, offsets: np.ndarray, Phi: np.ndarray, k: int) -> np.ndarray:
+    """(N, 3, k): the leading POD modes of what every pair's rest response leaves in each layer once
+    the layer's rigid motion (linearised) and the modes Φ are taken out; shared by every layer."""
+    layers, ref, nearest = _layers(mesh)
+    rows = []
+    for u in pair_responses(mesh, poisson)[1]:
+        for idx in layers:
+            r = offsets[idx]
+            rot = np.stack([np.cross(np.eye(3)[a], r).ravel() for a in range(3)], axis=1)
+            A = np.hstack([np.tile(np.eye(3), (len(idx), 1)), rot, Phi[idx].reshape(3 * len(idx), Phi.shape[2])])
+            b = u[idx].ravel()
+            v = np.zeros((len(ref), 3))
+            v[nearest[idx]] = (b - A @ np.linalg.lstsq(A, b, rcond=None)[0]).reshape(-1, 3)
+            rows.append(v.ravel())
+    modes = np.linalg.svd(np.asarray(rows), full_matrices=False)[2][:k].reshape(k, len(ref), 3)
+    modes = modes / np.abs(modes).max(axis=(1, 2))[:, None, None]
+    return np.stack([m[nearest] for m in modes], axis=2)
+
+
+def section_modes(mesh, poisson: float, offsets: np.ndarray, basis: list[str]) -> np.ndarray:
+    """(N, 3, M): the modes of `basis` in order (module docstring)."""
+    a, b = offsets[:, 0] / 5.0, offsets[:, 1] / 5.0
+    modes: list[np.ndarray] = []
+
+    def planar(ux, uy):
+        m = np.zeros((mesh.n_nodes, 3))
+        m[:, 0], m[:, 1] = ux, uy
+        modes.append(m)
+
+    for name in basis:
+        if name == "affine":
+            planar(a / 2, b / 2), planar(a / 2, -b / 2), planar(b / 2, a / 2)
+        elif name == "anticlastic":
+            planar(a * b, 0.5 * (b * b - a * a)), planar(0.5 * (a * a - b * b), a * b)
+        elif name.startswith("chambers"):
+            level = float(name.partition("@")[2] or 0.0)
+            modes += list(chamber_shapes(mesh, poisson, level).transpose(2, 0, 1))
+        elif name.startswith("pod"):
+            Phi = np.stack(modes, axis=2) if modes else np.zeros((mesh.n_nodes, 3, 0))
+            modes += list(pod_shapes(mesh, poisson, offsets, Phi, int(name[3:])).transpose(2, 0, 1))
+        else:
+            raise SystemExit(f"unknown section mode set {name!r}")
+    return np.stack(modes, axis=2) if modes else np.zeros((mesh.n_nodes, 3, 0))
+
+
+def frame_heights(mesh, frames: str) -> np.ndarray:
+    if frames == "beam":
+        return mesh.geometry.frame_z()
+    z = np.unique(np.round(mesh.nodes[:, 2], 6))
+    return z[z >= 0]
 
 
 class SectionBeam:
     """x = A(t, R, c) over the full FEM's forces; q = [frames' (δt, δθ) | amplitudes]."""
 
-    def __init__(self, mesh, cfg: MechanicsConfig, shapes: np.ndarray | None, spacing: float | None):
+    def __init__(self, mesh, cfg: MechanicsConfig, basis: list[str], frames: str = "layers"):
         self.full = FullModel(mesh, cfg)
-        geom = mesh.geometry if spacing is None else replace(mesh.geometry, frame_spacing=spacing)
-        self.beam = BeamMapping(mesh.nodes, geom.frame_z())
-        r, n = self.beam.offsets, mesh.n_nodes
-        modes = []
-        if shapes is not None:
-            for ux, uy in ((r[:, 0], r[:, 1]), (r[:, 0], -r[:, 1]), (r[:, 1], r[:, 0])):
-                m = np.zeros((n, 3))
-                m[:, 0], m[:, 1] = ux / 10.0, uy / 10.0
-                modes.append(m)
-            modes += [shapes[:, :, j] for j in range(shapes.shape[2])]
-        self.Phi = np.stack(modes, axis=2) if modes else np.zeros((n, 3, 0))
+        self.beam = BeamMapping(mesh.nodes, frame_heights(mesh, frames))
+        self.Phi = section_modes(mesh, cfg.poisson, self.beam.offsets, basis)
         self.M, self.F = self.Phi.shape[2], self.beam.n_frames
         self.k, self.s = self.beam.frame_of_node, self.beam.s_of_node
         self.nb = self.beam.n_dofs
@@ -196,21 +267,25 @@ def check(model: SectionBeam) -> None:
     )
 
 
+BASIS = "affine,anticlastic,chambers,pod3,chambers@100,chambers@200"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--modules", type=int, default=1)
     ap.add_argument("--mesh", default="medium")
     ap.add_argument("--young", default="100")
     ap.add_argument("--poisson", type=float, default=0.45)
-    ap.add_argument("--spacing", type=float, default=None, help="frame spacing, mm (default: the geometry's)")
-    ap.add_argument("--rigid", action="store_true", help="no section modes (the model as it is)")
+    ap.add_argument("--frames", choices=("layers", "beam"), default="layers")
+    ap.add_argument("--basis", default=BASIS, help=f"section modes, comma-separated (default {BASIS})")
+    ap.add_argument("--rigid", action="store_true", help="no section modes, the model's frames (the model as it is)")
     ap.add_argument("--check", action="store_true", help="finite-difference check of J and G (coarse)")
     args = ap.parse_args()
     mesh = resolve_mesh(args.modules, args.mesh)
-    shapes = None if args.rigid else chamber_shapes(mesh, args.poisson)
+    basis, frames = ([], "beam") if args.rigid else (args.basis.split(","), args.frames)
     cases = calibration_cases(args.modules)
     if args.check:
-        check(SectionBeam(mesh, MechanicsConfig(material="linear", young_kpa=30.0), shapes, args.spacing))
+        check(SectionBeam(mesh, MechanicsConfig(material="linear", young_kpa=30.0), basis, frames))
         return
     if args.mesh == "medium":
         shipped = yaml.safe_load((data_dir("calibration") / f"reduced-{args.modules}module.yaml").read_text())
@@ -223,7 +298,7 @@ def main() -> None:
             targets[name] = full.solve(p, warm_start=False).tip
     for young in (float(e) for e in args.young.split(",")):
         cfg = MechanicsConfig(material="linear", young_kpa=young, poisson=args.poisson)
-        model = SectionBeam(mesh, cfg, shapes, args.spacing)
+        model = SectionBeam(mesh, cfg, basis, frames)
         cells = []
         for name, p in cases.items():
             _, _, x, it = model.solve(*model.rest(), p)
