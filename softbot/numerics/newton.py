@@ -487,7 +487,7 @@ class TrajectoryPredictor:
     def predict(self, pressures: np.ndarray) -> np.ndarray | None:
         """The combined solution (vectors in a linear space), or None."""
         w = self.weights(pressures)
-        return sum(wi * x for wi, (_, x) in zip(w, self.history)) if w is not None else None
+        return np.sum([wi * x for wi, (_, x) in zip(w, self.history)], axis=0) if w is not None else None
 
     def remember(self, pressures: np.ndarray, solution: np.ndarray) -> None:
         self.history = [(pressures.copy(), solution.copy())] + self.history[: self.depth - 1]

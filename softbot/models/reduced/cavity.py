@@ -47,8 +47,8 @@ def moment_tensors(
         tris = np.where(better[:, None], np.roll(tris, -rot, axis=1), tris)
     rh = np.concatenate([np.ones((len(offsets), 1)), offsets], axis=1)  # r̂_n
     index: dict[tuple[int, int, int, int], list[int]] = defaultdict(list)
-    for t, (k, key) in enumerate(zip(tri_pair.tolist(), g.tolist())):
-        index[(int(k),) + tuple(key)].append(t)
+    for t, (k, (g0, g1, g2)) in enumerate(zip(tri_pair.tolist(), g.tolist())):
+        index[(int(k), int(g0), int(g1), int(g2))].append(t)
     keys = sorted(index)
     C = np.zeros((len(keys), 4, 4, 4))
     for i, key in enumerate(keys):

@@ -494,7 +494,7 @@ class ReducedModel:
         if w is None:
             return None
         h = cast(list[BeamState], [q for _, q in self._trajectory.history])  # the reduced model's states
-        return self._retract(h[0], sum(wj * self._increment(h[0], q) for wj, q in zip(w[1:], h[1:])))
+        return self._retract(h[0], np.sum([wj * self._increment(h[0], q) for wj, q in zip(w[1:], h[1:])], axis=0))
 
     # --- second-order predictor --------------------------------------------------------------------
     def _increment(self, a: BeamState, b: BeamState) -> NDArray[np.float64]:
