@@ -27,6 +27,10 @@ FEM at 100 kPa (the targets of the shipped calibration on `medium`, or a fresh s
 
     .venv/bin/python scripts/section-modes-nonlinear.py [--modules 1] [--mesh medium]
         [--young 100,98] [--frames layers|beam] [--basis affine,anticlastic,...] [--rigid] [--check]
+        [--path RUN.mcap --every 4]
+
+`--path` compares the tips along a run's commanded pressures instead (e.g. the log of
+`softbot run exp2 --open-loop --trajectory C40 --laps 1 --plant reduced`), and the small-load W_ea.
 """
 
 from __future__ import annotations
@@ -38,10 +42,12 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import yaml
 
+from softbot.logs.mcap import read_log
 from softbot.mesh.resolve import resolve_mesh
 from softbot.models.full import FullModel
 from softbot.models.loadcases import calibration_cases
 from softbot.models.reduced.beam import BeamMapping, BeamState, _point_frames, _segments, _velocity_map
+from softbot.models.reduced.model import ReducedModel
 from softbot.models.reduced.rotations import exp_so3
 from softbot.models.system import MechanicsConfig
 from softbot.resources import data_dir
@@ -270,6 +276,52 @@ def check(model: SectionBeam) -> None:
 BASIS = "affine,anticlastic,chambers,pod3,chambers@100,chambers@200"
 
 
+def compare_path(mesh, models: dict[float, SectionBeam], log: str, every: int, poisson: float) -> None:
+    """Tip distance to the full FEM (E = 100 kPa) along a run's commanded pressures (every `every`-th
+    step), for the rigid model at the shipped `medium` calibration's E and each enriched model, all
+    three warm-started along the path; first the small-load W_ea (tip per kPa at rest, 5 kPa steps)."""
+
+    def lin(young: float) -> MechanicsConfig:
+        return MechanicsConfig(material="linear", young_kpa=young, poisson=poisson)
+
+    shipped = yaml.safe_load((data_dir("calibration") / f"reduced-{mesh.geometry.n_modules}module.yaml").read_text())
+    full, rigid = FullModel(mesh, lin(100.0)), ReducedModel(mesh, lin(shipped["young_kpa"]))
+
+    def enriched_tip(m: SectionBeam, start, p):
+        st, c, x, _ = m.solve(*start, p)
+        return (st, c), m.full.observers["tip"](x)
+
+    n, cols = mesh.n_pairs, {}
+    for name, tip in (("full", lambda p: full.solve(p, warm_start=False).tip), ("rigid", lambda p: rigid.solve(p).tip)):
+        cols[name] = np.array([tip(5.0 * e) - tip(0.0 * e) for e in np.eye(n)]).T / 5.0
+    for young, m in models.items():
+        cols[f"E {young:g}"] = (
+            np.array(
+                [enriched_tip(m, m.rest(), 5.0 * e)[1] - enriched_tip(m, m.rest(), 0.0 * e)[1] for e in np.eye(n)]
+            ).T
+            / 5.0
+        )
+    for name, W in cols.items():
+        print(
+            f"W_ea {name}: relative difference to the full FEM's {np.linalg.norm(W - cols['full']) / np.linalg.norm(cols['full']):.4f}"
+        )
+    pressures = np.array([m["kpa"] for m in read_log(log).messages["/pressure/command"]])[::every]
+    full.reset()
+    starts = {young: m.rest() for young, m in models.items()}
+    dist: dict[str, list[float]] = {"rigid": [], **{f"E {young:g}": [] for young in models}}
+    for p in pressures:
+        tf = full.solve(p).tip
+        dist["rigid"].append(float(np.linalg.norm(rigid.solve(p).tip - tf)))
+        for young, m in models.items():
+            starts[young], tip = enriched_tip(m, starts[young], p)
+            dist[f"E {young:g}"].append(float(np.linalg.norm(tip - tf)))
+    for name, d in dist.items():
+        v = np.asarray(d)
+        print(
+            f"path {name}: tip − full FEM's median {np.median(v):.3f} mm, p90 {np.percentile(v, 90):.3f}, max {v.max():.3f} ({len(v)} points)"
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--modules", type=int, default=1)
@@ -280,12 +332,23 @@ def main() -> None:
     ap.add_argument("--basis", default=BASIS, help=f"section modes, comma-separated (default {BASIS})")
     ap.add_argument("--rigid", action="store_true", help="no section modes, the model's frames (the model as it is)")
     ap.add_argument("--check", action="store_true", help="finite-difference check of J and G (coarse)")
+    ap.add_argument("--path", help="a run log: compare the tips along its commanded pressures instead")
+    ap.add_argument("--every", type=int, default=4, help="with --path: every n-th step")
     args = ap.parse_args()
     mesh = resolve_mesh(args.modules, args.mesh)
     basis, frames = ([], "beam") if args.rigid else (args.basis.split(","), args.frames)
     cases = calibration_cases(args.modules)
     if args.check:
         check(SectionBeam(mesh, MechanicsConfig(material="linear", young_kpa=30.0), basis, frames))
+        return
+    if args.path:
+        models = {
+            float(e): SectionBeam(
+                mesh, MechanicsConfig(material="linear", young_kpa=float(e), poisson=args.poisson), basis, frames
+            )
+            for e in args.young.split(",")
+        }
+        compare_path(mesh, models, args.path, args.every, args.poisson)
         return
     if args.mesh == "medium":
         shipped = yaml.safe_load((data_dir("calibration") / f"reduced-{args.modules}module.yaml").read_text())
