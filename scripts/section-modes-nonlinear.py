@@ -54,19 +54,14 @@ from softbot.resources import data_dir
 from softbot.units import KPA
 
 
-def _layers(mesh) -> tuple[list[np.ndarray], np.ndarray, np.ndarray]:
-    """The free layers' nodes, the fullest layer (the reference), each node's nearest reference node in plane."""
-    X = mesh.nodes
-    z = np.round(X[:, 2], 6)
-    layers = [np.flatnonzero(z == L) for L in np.unique(z[z > 1e-9])]
-    ref = max(layers, key=len)
-    nearest = np.argmin(((X[:, None, :2] - X[None, ref, :2]) ** 2).sum(axis=-1), axis=1)
-    return layers, ref, nearest
+def _nearest(X: np.ndarray, ref: np.ndarray) -> np.ndarray:
+    """Each node's nearest node of the layer `ref` in the section plane."""
+    return np.argmin(((X[:, None, :2] - X[None, ref, :2]) ** 2).sum(axis=-1), axis=1)
 
 
-def pair_responses(mesh, poisson: float, level_kpa: float = 0.0) -> tuple[np.ndarray, list[np.ndarray]]:
+def pair_responses(mesh, poisson: float, level_kpa: float = 0.0) -> list[np.ndarray]:
     """The full FEM's tangent response (N, 3) to each pair's pressure (per kPa), at rest or at the
-    equilibrium under `level_kpa` in every pair (fibers in, no gravity), and that equilibrium."""
+    equilibrium under `level_kpa` in every pair (fibers in, no gravity)."""
     full = FullModel(mesh, MechanicsConfig(material="linear", poisson=poisson, gravity=False))
     if level_kpa > 0:
         full.solve(np.full(mesh.n_pairs, level_kpa), warm_start=False)
@@ -78,32 +73,36 @@ def pair_responses(mesh, poisson: float, level_kpa: float = 0.0) -> tuple[np.nda
         u = np.zeros(mesh.n_nodes * 3)
         u[free] = lu.solve(h)
         out.append(u.reshape(-1, 3))
-    return x, out
+    return out
 
 
-def chamber_shapes(mesh, poisson: float, level_kpa: float = 0.0) -> np.ndarray:
-    """(N, 3, 3): each of module 1's pairs' in-section response shape (at module 1's mid-height
-    layer, its mean and linear part removed, scaled to 1), at every node by nearest node in plane."""
+def chamber_shapes(mesh, responses: list[np.ndarray]) -> list[np.ndarray]:
+    """Each of module 1's pairs' in-section response shape (N, 3): at module 1's mid-height layer,
+    its mean and linear part removed, scaled to 1, at every node by nearest node in plane."""
     X = mesh.nodes
     z = np.round(X[:, 2], 6)
     layers = np.unique(z)
     ref = np.flatnonzero(z == layers[np.argmin(abs(layers - 0.5 * mesh.geometry.module_length))])
     d = X[ref] - X[ref].mean(axis=0)
     linear = np.column_stack([np.ones(len(ref)), d[:, 0], d[:, 1]])
-    nearest = np.argmin(((X[:, None, :2] - X[None, ref, :2]) ** 2).sum(axis=-1), axis=1)
+    nearest = _nearest(X, ref)
     shapes = []
-    for u in pair_responses(mesh, poisson, level_kpa)[1][:3]:
+    for u in responses[:3]:
         sh = u[ref] - linear @ np.linalg.lstsq(linear, u[ref], rcond=None)[0]
         shapes.append((sh / np.abs(sh).max())[nearest])
-    return np.stack(shapes, axis=2)
+    return shapes
 
 
-def pod_shapes(mesh, poisson: float, offsets: np.ndarray, Phi: np.ndarray, k: int) -> np.ndarray:
-    """(N, 3, k): the leading POD modes of what every pair's rest response leaves in each layer once
-    the layer's rigid motion (linearised) and the modes Φ are taken out; shared by every layer."""
-    layers, ref, nearest = _layers(mesh)
+def pod_shapes(mesh, responses: list[np.ndarray], offsets: np.ndarray, Phi: np.ndarray, k: int) -> list[np.ndarray]:
+    """The k leading POD modes (N, 3) of what every pair's response leaves in each layer once the
+    layer's rigid motion (linearised) and the modes Φ are taken out; shared by every layer."""
+    X = mesh.nodes
+    z = np.round(X[:, 2], 6)
+    layers = [np.flatnonzero(z == L) for L in np.unique(z[z > 1e-9])]
+    ref = max(layers, key=len)  # the fullest layer (the caps'), so every node has its own place
+    nearest = _nearest(X, ref)
     rows = []
-    for u in pair_responses(mesh, poisson)[1]:
+    for u in responses:
         for idx in layers:
             r = offsets[idx]
             rot = np.stack([np.cross(np.eye(3)[a], r).ravel() for a in range(3)], axis=1)
@@ -114,18 +113,26 @@ def pod_shapes(mesh, poisson: float, offsets: np.ndarray, Phi: np.ndarray, k: in
             rows.append(v.ravel())
     modes = np.linalg.svd(np.asarray(rows), full_matrices=False)[2][:k].reshape(k, len(ref), 3)
     modes = modes / np.abs(modes).max(axis=(1, 2))[:, None, None]
-    return np.stack([m[nearest] for m in modes], axis=2)
+    return [m[nearest] for m in modes]
 
 
-def section_modes(mesh, poisson: float, offsets: np.ndarray, basis: list[str]) -> np.ndarray:
-    """(N, 3, M): the modes of `basis` in order (module docstring)."""
+def section_modes(mesh, poisson: float, basis: list[str]) -> np.ndarray:
+    """(N, 3, M): the modes of `basis` in order (module docstring); each pressure level's pair
+    responses are solved once."""
+    offsets = mesh.nodes * np.array([1.0, 1.0, 0.0])  # r_n: the node's offset from the axis at its height
     a, b = offsets[:, 0] / 5.0, offsets[:, 1] / 5.0
     modes: list[np.ndarray] = []
+    responses: dict[float, list[np.ndarray]] = {}
 
     def planar(ux, uy):
         m = np.zeros((mesh.n_nodes, 3))
         m[:, 0], m[:, 1] = ux, uy
         modes.append(m)
+
+    def at(level: float) -> list[np.ndarray]:
+        if level not in responses:
+            responses[level] = pair_responses(mesh, poisson, level)
+        return responses[level]
 
     for name in basis:
         if name == "affine":
@@ -133,11 +140,9 @@ def section_modes(mesh, poisson: float, offsets: np.ndarray, basis: list[str]) -
         elif name == "anticlastic":
             planar(a * b, 0.5 * (b * b - a * a)), planar(0.5 * (a * a - b * b), a * b)
         elif name.startswith("chambers"):
-            level = float(name.partition("@")[2] or 0.0)
-            modes += list(chamber_shapes(mesh, poisson, level).transpose(2, 0, 1))
+            modes += chamber_shapes(mesh, at(float(name.partition("@")[2] or 0.0)))
         elif name.startswith("pod"):
-            Phi = np.stack(modes, axis=2) if modes else np.zeros((mesh.n_nodes, 3, 0))
-            modes += list(pod_shapes(mesh, poisson, offsets, Phi, int(name[3:])).transpose(2, 0, 1))
+            modes += pod_shapes(mesh, at(0.0), offsets, np.stack(modes, axis=2), int(name[3:]))
         else:
             raise SystemExit(f"unknown section mode set {name!r}")
     return np.stack(modes, axis=2) if modes else np.zeros((mesh.n_nodes, 3, 0))
@@ -153,10 +158,10 @@ def frame_heights(mesh, frames: str) -> np.ndarray:
 class SectionBeam:
     """x = A(t, R, c) over the full FEM's forces; q = [frames' (δt, δθ) | amplitudes]."""
 
-    def __init__(self, mesh, cfg: MechanicsConfig, basis: list[str], frames: str = "layers"):
+    def __init__(self, mesh, cfg: MechanicsConfig, Phi: np.ndarray, frame_z: np.ndarray):
         self.full = FullModel(mesh, cfg)
-        self.beam = BeamMapping(mesh.nodes, frame_heights(mesh, frames))
-        self.Phi = section_modes(mesh, cfg.poisson, self.beam.offsets, basis)
+        self.beam = BeamMapping(mesh.nodes, frame_z)
+        self.Phi = Phi
         self.M, self.F = self.Phi.shape[2], self.beam.n_frames
         self.k, self.s = self.beam.frame_of_node, self.beam.s_of_node
         self.nb = self.beam.n_dofs
@@ -291,16 +296,12 @@ def compare_path(mesh, models: dict[float, SectionBeam], log: str, every: int, p
         st, c, x, _ = m.solve(*start, p)
         return (st, c), m.full.observers["tip"](x)
 
-    n, cols = mesh.n_pairs, {}
-    for name, tip in (("full", lambda p: full.solve(p, warm_start=False).tip), ("rigid", lambda p: rigid.solve(p).tip)):
-        cols[name] = np.array([tip(5.0 * e) - tip(0.0 * e) for e in np.eye(n)]).T / 5.0
-    for young, m in models.items():
-        cols[f"E {young:g}"] = (
-            np.array(
-                [enriched_tip(m, m.rest(), 5.0 * e)[1] - enriched_tip(m, m.rest(), 0.0 * e)[1] for e in np.eye(n)]
-            ).T
-            / 5.0
-        )
+    tips = {"full": lambda p: full.solve(p, warm_start=False).tip, "rigid": lambda p: rigid.solve(p).tip}
+    tips |= {f"E {young:g}": lambda p, m=m: enriched_tip(m, m.rest(), p)[1] for young, m in models.items()}
+    cols = {}
+    for name, tip in tips.items():
+        at_rest = tip(np.zeros(mesh.n_pairs))
+        cols[name] = np.array([tip(5.0 * e) - at_rest for e in np.eye(mesh.n_pairs)]).T / 5.0
     for name, W in cols.items():
         print(
             f"W_ea {name}: relative difference to the full FEM's {np.linalg.norm(W - cols['full']) / np.linalg.norm(cols['full']):.4f}"
@@ -337,19 +338,21 @@ def main() -> None:
     args = ap.parse_args()
     mesh = resolve_mesh(args.modules, args.mesh)
     basis, frames = ([], "beam") if args.rigid else (args.basis.split(","), args.frames)
-    cases = calibration_cases(args.modules)
+    Phi, frame_z = section_modes(mesh, args.poisson, basis), frame_heights(mesh, frames)  # once for every E
+
+    def model(young: float) -> SectionBeam:
+        return SectionBeam(
+            mesh, MechanicsConfig(material="linear", young_kpa=young, poisson=args.poisson), Phi, frame_z
+        )
+
+    youngs = [float(e) for e in args.young.split(",")]
     if args.check:
-        check(SectionBeam(mesh, MechanicsConfig(material="linear", young_kpa=30.0), basis, frames))
+        check(model(30.0))
         return
     if args.path:
-        models = {
-            float(e): SectionBeam(
-                mesh, MechanicsConfig(material="linear", young_kpa=float(e), poisson=args.poisson), basis, frames
-            )
-            for e in args.young.split(",")
-        }
-        compare_path(mesh, models, args.path, args.every, args.poisson)
+        compare_path(mesh, {young: model(young) for young in youngs}, args.path, args.every, args.poisson)
         return
+    cases = calibration_cases(args.modules)
     if args.mesh == "medium":
         shipped = yaml.safe_load((data_dir("calibration") / f"reduced-{args.modules}module.yaml").read_text())
         targets = {name: np.asarray(v) for name, v in shipped["targets_mm"].items()}
@@ -359,15 +362,14 @@ def main() -> None:
         for name, p in cases.items():
             full.reset()
             targets[name] = full.solve(p, warm_start=False).tip
-    for young in (float(e) for e in args.young.split(",")):
-        cfg = MechanicsConfig(material="linear", young_kpa=young, poisson=args.poisson)
-        model = SectionBeam(mesh, cfg, basis, frames)
+    for young in youngs:
+        m = model(young)
         cells = []
         for name, p in cases.items():
-            _, _, x, it = model.solve(*model.rest(), p)
-            tip = model.full.observers["tip"](x)
+            _, _, x, it = m.solve(*m.rest(), p)
+            tip = m.full.observers["tip"](x)
             cells.append(f"{name} {np.linalg.norm(tip - targets[name]):.3f} mm ({it} its)")
-        print(f"E {young:g} kPa, {model.nq} coordinates: tip − full FEM's: " + ", ".join(cells), flush=True)
+        print(f"E {young:g} kPa, {m.nq} coordinates: tip − full FEM's: " + ", ".join(cells), flush=True)
 
 
 if __name__ == "__main__":
