@@ -46,11 +46,21 @@ def find(folder: str, name_or_path: str | Path, what: str = "file") -> Path:
     raise UserError(f"{path}: no such file, and no shipped {what} of that name (shipped: {', '.join(files)})")
 
 
-def user_calibration_path(n_modules: int) -> Path:
-    """Where `softbot calibrate` writes by default: ./calibration/reduced-<n>module.yaml."""
-    return Path("calibration") / f"reduced-{n_modules}module.yaml"
+def calibration_name(n_modules: int, kinematics: str = "rigid") -> str:
+    """reduced-<n>module.yaml (rigid sections) or reduced-<kinematics>-<n>module.yaml."""
+    return (
+        f"reduced-{n_modules}module.yaml" if kinematics == "rigid" else f"reduced-{kinematics}-{n_modules}module.yaml"
+    )
 
 
-def calibration_search(n_modules: int) -> list[Path]:
+def user_calibration_path(n_modules: int, kinematics: str = "rigid") -> Path:
+    """Where `softbot calibrate` writes by default: ./calibration/<calibration_name>."""
+    return Path("calibration") / calibration_name(n_modules, kinematics)
+
+
+def calibration_search(n_modules: int, kinematics: str = "rigid") -> list[Path]:
     """The default calibration files, in the order they are tried."""
-    return [user_calibration_path(n_modules), data_dir(CALIBRATION) / f"reduced-{n_modules}module.yaml"]
+    return [
+        user_calibration_path(n_modules, kinematics),
+        data_dir(CALIBRATION) / calibration_name(n_modules, kinematics),
+    ]

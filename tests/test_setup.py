@@ -89,3 +89,30 @@ def test_the_shipped_calibrations_come_with_their_hyper_reduced_fits(mesh, tmp_p
         assert info["cache"] == str(hyper.SHIPPED / f"hyper-{info['key']}.npz")
         assert 0 < info["elements"] < info["elements_total"]
     assert not list(tmp_path.iterdir())  # nothing written to the cache
+
+
+def test_the_reduced_kinematics_has_its_own_calibration_and_no_hyper_reduction(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rigid = _write(tmp_path / "rigid.yaml", young=30.0)
+    sections = tmp_path / "calibration" / "reduced-sections-1module.yaml"
+    sections.parent.mkdir(parents=True)
+    basis = ["affine", "chambers"]
+    sections.write_text(
+        yaml.safe_dump(
+            {"young_kpa": 99.0, "settings": {"modules": 1, "mesh": "coarse", "kinematics": "sections", "basis": basis}}
+        )
+    )
+    setup = controller_setup(1, controller_model=None, kinematics="sections")  # found by its own name
+    assert setup.calibration.path == sections.relative_to(tmp_path) and setup.mechanics.young_kpa == 99.0
+    assert setup.controller_model == "plain" and setup.basis == tuple(basis)
+    assert controller_setup(1, controller_model=None).controller_model == "hyper"  # rigid: the shipped one
+    with pytest.raises(UserError, match="a calibration of the rigid reduced model, not the sections one"):
+        controller_setup(1, calibration=str(rigid), kinematics="sections")
+    with pytest.raises(UserError, match="a calibration of the sections reduced model, not the rigid one"):
+        controller_setup(1, calibration=str(sections))
+    with pytest.raises(UserError, match="no hyper-reduction"):
+        controller_setup(1, controller_model="hyper", kinematics="sections")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump({"young_kpa": 1.0, "settings": {"kinematics": "bendy"}}))
+    with pytest.raises(UserError, match="settings.kinematics"):
+        read_calibration(bad)

@@ -150,11 +150,12 @@ def calibrate_against_full(
     young0: float = 100.0,
     tol: float = 1e-6,
     progress: Callable[[str], None] | None = None,
+    kinematics: str = "rigid",
 ) -> tuple[CalibrationResult, dict[str, Any]]:
-    """Fit the reduced model's E to the full FEM (E = 100 kPa, fibers, linear) in the three tests."""
+    """Fit the reduced model's E (rigid or deformable sections) to the full FEM (E = 100 kPa,
+    fibers, linear) in the three tests."""
     from softbot.mesh.resolve import resolve_mesh
     from softbot.models.full import FullModel
-    from softbot.models.reduced.model import ReducedModel
     from softbot.models.system import MechanicsConfig
 
     m = resolve_mesh(n_modules, mesh, _geometry(n_modules, frame_spacing))
@@ -171,7 +172,7 @@ def calibrate_against_full(
             progress(
                 f"full FEM {name}: tip {np.round(res.tip, 3).tolist()} ({res.iterations} Newton iterations, {res.seconds:.1f} s)"
             )
-    reduced = ReducedModel(m, MechanicsConfig(young_kpa=young0), frame_spacing=frame_spacing)
+    reduced = reduced_model(m, young0, kinematics, frame_spacing)
     result = _fit_reduced(reduced, cases, targets, young0, tol, progress)
     settings = {
         "against": "full",
@@ -180,7 +181,11 @@ def calibrate_against_full(
         "nodes": m.n_nodes,
         "tetrahedra": int(len(m.tets)),
         "frames": int(len(reduced.frame_z)),
-        "frame_spacing_mm": float(m.geometry.frame_spacing if frame_spacing is None else frame_spacing),
+        "frame_spacing_mm": (
+            None
+            if kinematics == "sections"
+            else float(m.geometry.frame_spacing if frame_spacing is None else frame_spacing)
+        ),  # sections: a frame at every mesh layer
         "full_model": {
             "young_kpa": FULL_YOUNG_KPA,
             "material": "linear",
@@ -190,8 +195,31 @@ def calibrate_against_full(
         "reduced_model": {"material": "linear", "gravity": True},
         "cases_kpa": {k: v.tolist() for k, v in cases.items()},
         "tolerance": tol,
+        **_kinematics_settings(reduced),
     }
     return result, settings
+
+
+def reduced_model(mesh: Any, young_kpa: float, kinematics: str = "rigid", frame_spacing: float | None = None) -> Any:
+    """The reduced model to calibrate: rigid sections (ReducedModel) or deformable ones
+    (SectionModel, its section modes cached under hyper.cache_dir())."""
+    from softbot.models.system import MechanicsConfig
+
+    if kinematics == "sections":
+        from softbot.models.reduced.deformable import SectionModel
+        from softbot.models.reduced.hyper import cache_dir
+
+        return SectionModel(mesh, MechanicsConfig(young_kpa=young_kpa), cache=cache_dir())
+    from softbot.models.reduced.model import ReducedModel
+
+    return ReducedModel(mesh, MechanicsConfig(young_kpa=young_kpa), frame_spacing=frame_spacing)
+
+
+def _kinematics_settings(model: Any) -> dict[str, Any]:
+    """What a calibration file records of the model's kinematics (read back by store.Calibration)."""
+    if getattr(model, "kinematics", "rigid") == "sections":
+        return {"kinematics": "sections", "basis": list(model.basis)}
+    return {"kinematics": "rigid"}
 
 
 def _geometry(n_modules: int, frame_spacing: float | None):
@@ -209,6 +237,7 @@ def calibrate_against_log(
     max_samples: int = 40,
     tol: float = 1e-6,
     progress: Callable[[str], None] | None = None,
+    kinematics: str = "rigid",
 ) -> tuple[CalibrationResult, dict[str, Any]]:
     """Fit the reduced model's E to the measured tip positions and applied pressures of a logged run.
 
@@ -220,8 +249,6 @@ def calibrate_against_log(
     from softbot.calibration.store import find_calibration
     from softbot.logs.mcap import read_log
     from softbot.mesh.resolve import resolve_mesh
-    from softbot.models.reduced.model import ReducedModel
-    from softbot.models.system import MechanicsConfig
 
     log = read_log(path)
     n_modules = int(log.meta.get("n_modules", 1))
@@ -242,9 +269,9 @@ def calibrate_against_log(
     pick = np.unique(np.linspace(0, len(steps) - 1, min(max_samples, len(steps))).round().astype(int))
     cases = {f"step {steps[i]}": press[steps[i]] for i in pick}
     targets = {f"step {steps[i]}": measured[steps[i]] for i in pick}
-    E0 = young0 if young0 is not None else find_calibration(n_modules).young_kpa
+    E0 = young0 if young0 is not None else find_calibration(n_modules, kinematics=kinematics).young_kpa
     m = resolve_mesh(n_modules, mesh)
-    reduced = ReducedModel(m, MechanicsConfig(young_kpa=E0))
+    reduced = reduced_model(m, E0, kinematics)
     result = _fit_reduced(reduced, cases, targets, E0, tol, progress)
     settings = {
         "against": str(path),
@@ -256,5 +283,6 @@ def calibrate_against_log(
         "fitted": ["young_kpa"],
         "not_fitted": ["pair efficiencies", "mounting tilt", "tracker offset"],
         "tolerance": tol,
+        **_kinematics_settings(reduced),
     }
     return result, settings

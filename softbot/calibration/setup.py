@@ -4,7 +4,10 @@ mesh and calibration.
 - The controller's model (`controller_setup`): the beam-reduced model, corotational linear
   material, the calibrated E, on the mesh its calibration was made on unless told otherwise;
   `controller_model` "plain" (every element, the default) or "hyper" (the hyper-reduced model,
-  models/reduced/hyper.py, its fit cached under hyper.cache_dir()). An identified calibration
+  models/reduced/hyper.py, its fit cached under hyper.cache_dir()); `kinematics` "rigid" (the
+  beam's rigid cross-sections, the default) or "sections" (deformable cross-sections,
+  models/reduced/deformable.py; plain only, its calibration reduced-sections-<n>module.yaml and
+  its section modes cached beside the hyper-reductions). An identified calibration
   (`softbot identify`) also gives the material, the pair gains and the mounting: gravity along
   Rᵀ e_z in the model, and its outputs mapped into the experiment frame (calibration/mounting.py
   MountedModel).
@@ -23,7 +26,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal, cast
 
 from softbot.calibration.mounting import MountedModel, Mounting
-from softbot.calibration.store import Calibration, find_calibration
+from softbot.calibration.store import KINEMATICS, Calibration, find_calibration
 from softbot.config import to_dict
 from softbot.errors import UserError
 from softbot.mesh.presets import EXPERIMENT_MESH, get_preset, is_preset
@@ -50,12 +53,18 @@ class ModelSetup:
     frame_spacing: float | None = None
     mounting: Mounting | None = None  # identified: the model's outputs mapped into the experiment frame
     controller_model: ControllerModel = "plain"  # reduced only: every element, or hyper-reduced
+    kinematics: str = "rigid"  # reduced only: rigid or deformable ("sections") cross-sections
+    basis: tuple[str, ...] = ()  # sections: the section modes (() = the robot size's default)
 
     def __post_init__(self) -> None:
         if self.controller_model not in CONTROLLER_MODELS:
             raise UserError(
                 f"controller model must be one of {', '.join(CONTROLLER_MODELS)}, got {self.controller_model!r}"
             )
+        if self.kinematics not in KINEMATICS:
+            raise UserError(f"reduced kinematics must be one of {', '.join(KINEMATICS)}, got {self.kinematics!r}")
+        if self.kinematics == "sections" and self.controller_model == "hyper":
+            raise UserError("the deformable-section model has no hyper-reduction: use --controller-model plain with it")
 
     def build_mesh(self) -> TetMesh:
         return resolve_mesh(self.n_modules, self.mesh)
@@ -67,6 +76,12 @@ class ModelSetup:
         m = mesh if mesh is not None else self.build_mesh()
         if self.kind == "full":
             return FullModel(m, self.mechanics, solver=solver)
+        if self.kinematics == "sections":
+            from softbot.models.reduced.deformable import SectionModel
+            from softbot.models.reduced.hyper import cache_dir
+
+            sections = SectionModel(m, self.mechanics, basis=self.basis or None, cache=cache_dir())
+            return sections if self.mounting is None else MountedModel(sections, self.mounting)
         if self.controller_model == "hyper":
             from softbot.models.reduced.hyper import HyperReducedModel, cache_dir
 
@@ -92,6 +107,9 @@ class ModelSetup:
             d.update(nodes=mesh.n_nodes, tetrahedra=int(len(mesh.tets)))
         if self.kind == "reduced":
             d["controller_model"] = self.controller_model
+            d["kinematics"] = self.kinematics
+            if model is not None and hasattr(model, "basis"):
+                d["section_modes"] = model.describe()
             if model is not None and hasattr(model, "reduction"):
                 d["reduction"] = model.describe()
         if self.calibration is not None:
@@ -107,12 +125,20 @@ def mesh_spec(mesh: str) -> dict[str, Any] | str:
 
 
 def controller_setup(
-    n_modules: int, mesh: str | None = None, calibration: str | None = None, controller_model: str = "plain"
+    n_modules: int,
+    mesh: str | None = None,
+    calibration: str | None = None,
+    controller_model: str | None = "plain",
+    kinematics: str = "rigid",
 ) -> ModelSetup:
-    """The controller's model: reduced (plain or hyper-reduced), calibrated E (the calibration is
-    required); linear unless an identified calibration gives the material, its pair gains and
-    mounting."""
-    cal = find_calibration(n_modules, calibration)
+    """The controller's model: reduced (plain or hyper-reduced; None: hyper with rigid sections,
+    plain with deformable ones), calibrated E (the calibration of that kinematics is required);
+    linear unless an identified calibration gives the material, its pair gains and mounting."""
+    if kinematics not in KINEMATICS:
+        raise UserError(f"reduced kinematics must be one of {', '.join(KINEMATICS)}, got {kinematics!r}")
+    if controller_model is None:
+        controller_model = "hyper" if kinematics == "rigid" else "plain"
+    cal = find_calibration(n_modules, calibration, kinematics)
     chosen = mesh or cal.mesh or EXPERIMENT_MESH
     source = str(cal.path) if chosen == (cal.mesh or chosen) else f"{cal.path} (made on {cal.mesh}, used on {chosen})"
     return ModelSetup(
@@ -124,6 +150,8 @@ def controller_setup(
         cal,
         mounting=cal.mounting,
         controller_model=cast(ControllerModel, controller_model),  # checked in __post_init__
+        kinematics=kinematics,
+        basis=cal.basis,
     )
 
 
@@ -136,13 +164,15 @@ def model_setup(
     mesh: str | None = None,
     calibration: str | None = None,
     frame_spacing: float | None = None,
+    kinematics: str = "rigid",
     **mechanics: Any,
 ) -> ModelSetup:
     """A model for one static solve or a benchmark. The full model defaults to the `default` mesh
-    and E = 100 kPa; the reduced model to its calibration's E and mesh. `young_kpa` overrides E."""
+    and E = 100 kPa; the reduced model (rigid or deformable sections, `kinematics`) to its
+    calibration's E and mesh. `young_kpa` overrides E."""
     cal = None
     if kind == "reduced" and (young_kpa is None or mesh is None):
-        cal = find_calibration(n_modules, calibration)
+        cal = find_calibration(n_modules, calibration, kinematics)
     if young_kpa is not None:
         E, source = young_kpa, "command line"
     elif kind == "full":
@@ -154,7 +184,8 @@ def model_setup(
     mech = MechanicsConfig(material=material, young_kpa=E, gravity=gravity)  # type: ignore[arg-type]
     if mechanics:
         mech = replace(mech, **mechanics)
-    return ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing)
+    basis = cal.basis if cal is not None else ()
+    return ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing, kinematics=kinematics, basis=basis)
 
 
 def plant_young(

@@ -30,6 +30,10 @@ from softbot.resources import calibration_search
 if TYPE_CHECKING:
     from softbot.calibration.identify import IdentificationResult
 
+KINEMATICS = (
+    "rigid",
+    "sections",
+)  # the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
 IDENTIFIED_KEYS = ("material", "pair_gains", "mounting", "actuators", "provenance")
 
 
@@ -45,6 +49,8 @@ class Calibration:
     material: str = "linear"
     pair_gains: tuple[float, ...] = ()  # () = all 1
     mounting: Mounting | None = None  # None: the robot frame is the experiment frame
+    kinematics: str = "rigid"  # the reduced model it was fitted for (settings.kinematics)
+    basis: tuple[str, ...] = ()  # its section modes (settings.basis; () = the size's default)
 
     def meta(self) -> dict[str, Any]:
         """What a run's /meta records of it."""
@@ -105,6 +111,14 @@ class CalibrationFile:
         )
         mesh = self.settings.get("mesh")
         check(mesh is None or isinstance(mesh, str), "settings.mesh", f"must be a mesh name, got {mesh!r}")
+        kin = self.settings.get("kinematics", "rigid")
+        check(kin in KINEMATICS, "settings.kinematics", f"must be one of {', '.join(KINEMATICS)}, got {kin!r}")
+        basis = self.settings.get("basis", [])
+        check(
+            isinstance(basis, list) and all(isinstance(b, str) for b in basis),
+            "settings.basis",
+            f"must be a list of section mode sets, got {basis!r}",
+        )
 
 
 def read_calibration(path: str | Path) -> Calibration:
@@ -127,6 +141,8 @@ def read_calibration(path: str | Path) -> Calibration:
         _material(p, data.get("material", "linear")),
         _gains(p, data.get("pair_gains"), modules),
         _mounting(p, data.get("mounting")),
+        cal.settings.get("kinematics", "rigid"),
+        tuple(cal.settings.get("basis", [])),
     )
 
 
@@ -165,24 +181,31 @@ def _mounting(p: Path, value: Any) -> Mounting | None:
     return Mounting((rot[0], rot[1]), (off[0], off[1], off[2]))
 
 
-def find_calibration(n_modules: int, path: str | Path | None = None) -> Calibration:
-    """The calibration for an `n_modules` robot: `path`, else the first file of the search path.
-    UserError when there is none, or when the file was made for another module count."""
+def find_calibration(n_modules: int, path: str | Path | None = None, kinematics: str = "rigid") -> Calibration:
+    """The calibration of the `kinematics` reduced model for an `n_modules` robot: `path`, else the
+    first file of the search path. UserError when there is none, or when the file was made for
+    another module count or kinematics."""
     if path is not None:
         cal = read_calibration(path)
     else:
-        found = next((p for p in calibration_search(n_modules) if p.is_file()), None)
+        search = calibration_search(n_modules, kinematics)
+        found = next((p for p in search if p.is_file()), None)
         if found is None:
-            looked = ", ".join(str(p) for p in calibration_search(n_modules))
+            flag = "" if kinematics == "rigid" else f" --reduced-kinematics {kinematics}"
             raise UserError(
-                f"no calibration for {n_modules} module(s) (looked in {looked}); "
-                f"run `softbot calibrate --modules {n_modules}` or pass --calibration FILE"
+                f"no calibration for {n_modules} module(s) (looked in {', '.join(map(str, search))}); "
+                f"run `softbot calibrate --modules {n_modules}{flag}` or pass --calibration FILE"
             )
         cal = read_calibration(found)
     if cal.n_modules is not None and cal.n_modules != n_modules:
         raise UserError(
             f"{cal.path}: calibrated for {cal.n_modules} module(s), not {n_modules}; "
             f"pass --calibration with a {n_modules}-module file"
+        )
+    if cal.kinematics != kinematics:
+        raise UserError(
+            f"{cal.path}: a calibration of the {cal.kinematics} reduced model, not the {kinematics} one "
+            f"(--reduced-kinematics {cal.kinematics}, or a calibration made with --reduced-kinematics {kinematics})"
         )
     return cal
 

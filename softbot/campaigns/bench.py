@@ -329,9 +329,11 @@ def bench(
     solver: str = "auto",
     progress: Progress | None = None,
     hyper: bool = False,
+    sections: bool = False,
 ) -> dict[str, Any]:
     """Table II: both models on one mesh; every field of the JSON output. `hyper` adds the
-    hyper-reduced model (reduced/hyper.py) as a third row — an addition, not the default."""
+    hyper-reduced model (reduced/hyper.py), `sections` the deformable-section model
+    (reduced/deformable.py, at its own calibration's E) as further rows — additions, not the default."""
     from softbot.mesh.presets import get_preset, is_preset
     from softbot.mesh.resolve import resolve_mesh
 
@@ -365,6 +367,18 @@ def bench(
         }
         results["hyper"] = []
         runs.append(("hyper", hm))
+    if sections:
+        from softbot.calibration.setup import model_setup
+
+        setup = model_setup("reduced", n_modules, kinematics="sections")
+        sm = replace(setup, mechanics=replace(setup.mechanics, rtol=mech.rtol)).build(m)
+        info["sections"] = {
+            "young_kpa": setup.mechanics.young_kpa,
+            "young_source": setup.young_source,
+            **sm.describe(),
+        }
+        results["sections"] = []
+        runs.append(("sections", sm))
     for r in range(repeat):
         for kind, model in runs:
             if progress:
@@ -380,6 +394,9 @@ def bench(
             "std": float(np.std(sh, ddof=1)) if repeat > 1 else None,
             "runs": sh.round(3).tolist(),
         }
+    if sections:
+        ratio = out_models["sections"]["step_ms"]["median"] / out_models["reduced"]["step_ms"]["median"]
+        extra["sections_step_ratio_to_rigid"] = {"median": float(ratio), "target": 2.0}
     plain = out_models["reduced"]
     control = {
         "what": "one control step on the reduced model: linearization + QP + solve (the PI update, "

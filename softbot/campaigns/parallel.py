@@ -86,6 +86,7 @@ def job_specs(
             calibration=opts.calibration,
             force=opts.force,
             controller_model=opts.controller_model,
+            reduced_kinematics=opts.reduced_kinematics,
         )
         for i, name in enumerate(names)
     ]
@@ -189,7 +190,7 @@ def run(
     names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
     if not names:
         return asdict(run_experiment(exp, make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh), opts))
-    setup = controller_setup(n_modules, opts.mesh, opts.calibration, opts.controller_model)
+    setup = controller_setup(n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics)
     config = virtual_rig_config(rig)
     config = replace(config, mesh=mesh or config.mesh)
     resolve_mesh(n_modules, config.mesh)  # a bad --mesh is an error here, not in every job

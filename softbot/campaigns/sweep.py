@@ -455,7 +455,8 @@ class RunSpec:
     standalone: bool = False
     calibration: str | None = None
     force: bool = True
-    controller_model: str = "plain"  # standalone: the controller's reduced model, plain or hyper
+    controller_model: str | None = "plain"  # standalone: the controller's reduced model, plain or hyper
+    reduced_kinematics: str = "rigid"  # standalone: its cross-sections, rigid or sections
 
     @property
     def hash(self) -> str:
@@ -649,6 +650,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             mesh=spec.mesh,
             calibration=spec.calibration,
             controller_model=spec.controller_model,
+            reduced_kinematics=spec.reduced_kinematics,
             progress=False,
             command=list(spec.command),
         )

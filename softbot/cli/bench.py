@@ -53,6 +53,13 @@ def register(app: typer.Typer) -> None:
         hyper: Annotated[
             bool, typer.Option("--hyper", help="Also time the hyper-reduced model (an extra row; trains first).")
         ] = False,
+        sections: Annotated[
+            bool,
+            typer.Option(
+                "--sections",
+                help="Also time the deformable-section reduced model (an extra row, at its calibration's E).",
+            ),
+        ] = False,
         force: Annotated[bool, typer.Option("--force", help="Let --plot replace an existing file.")] = False,
         plant: Annotated[
             bool,
@@ -120,8 +127,8 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--laps must be >= 1, got {laps}")
         if not 0 <= rig_repetitions <= 100:
             raise UserError(f"--rig-repetitions must be between 0 and 100, got {rig_repetitions}")
-        if sum((plant, control, scaling or hyper)) > 1:
-            raise UserError("--plant, --control and --scaling/--hyper are separate benchmarks: choose one")
+        if sum((plant, control, scaling or hyper or sections)) > 1:
+            raise UserError("--plant, --control and --scaling/--hyper/--sections are separate benchmarks: choose one")
         progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         if control:
             from softbot.campaigns.controlbench import control_bench, human
@@ -140,7 +147,7 @@ def register(app: typer.Typer) -> None:
             result = run_scaling(modules, steps or 100, meshes, solver, plot, progress)
             emit(result, as_json, _human_scaling)
         else:
-            result = run_bench(modules, steps or 1000, mesh, repeat, solver, progress, hyper=hyper)
+            result = run_bench(modules, steps or 1000, mesh, repeat, solver, progress, hyper=hyper, sections=sections)
             emit(result, as_json, _human)
 
 
@@ -180,6 +187,15 @@ def _human(r: dict) -> str:
             + (
                 f"   (extra mode: {h['elements']} of {h['elements_total']} tets, speedup {r['speedup_hyper']['mean']:.1f}, "
                 f"calibration tips within {max(h['tip_difference_to_plain_mm'].values()):.3g} mm of the plain model)"
+            )
+        )
+    if "sections" in models:
+        s = models["sections"]
+        lines.append(
+            _row("sections", s, None)
+            + (
+                f"   (extra mode: {s['dofs']} dofs, {s['section_modes']} section modes per frame; median step "
+                f"{r['sections_step_ratio_to_rigid']['median']:.2f}× the rigid model's)"
             )
         )
     lines += [

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot.cli.common import emit
+from softbot.cli.common import KINEMATICS_HELP, ReducedKinematics, emit
 from softbot.mesh.presets import EXPERIMENT_MESH
 
 
@@ -24,7 +24,7 @@ def register(app: typer.Typer) -> None:
             Optional[Path],
             typer.Option(
                 "--out",
-                help="Calibration file to write (default calibration/reduced-<n>module.yaml when --against full; an existing file is kept unless --force).",
+                help="Calibration file to write (default calibration/reduced-<n>module.yaml, with --reduced-kinematics sections reduced-sections-<n>module.yaml, when --against full; an existing file is kept unless --force).",
             ),
         ] = None,
         mesh: Annotated[
@@ -34,6 +34,9 @@ def register(app: typer.Typer) -> None:
             Optional[float], typer.Option("--frames", help="Frame spacing of the reduced model, mm (default 5).")
         ] = None,
         young0: Annotated[Optional[float], typer.Option("--young0", help="Starting E, kPa.")] = None,
+        reduced_kinematics: Annotated[
+            ReducedKinematics, typer.Option("--reduced-kinematics", help=KINEMATICS_HELP)
+        ] = ReducedKinematics.rigid,
         tol: Annotated[float, typer.Option("--tol", help="Stop when the relative change of E is below this.")] = 1e-6,
         force: Annotated[bool, typer.Option("--force", help="Replace the calibration file if it exists.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
@@ -53,19 +56,22 @@ def register(app: typer.Typer) -> None:
         check_number(young0, "--young0", 1e-3, 1e6)
         if frames is not None and not (0.5 <= frames <= 55.0):
             raise UserError(f"--frames: spacing must be in 0.5 … 55 mm, got {frames}")
+        kinematics = reduced_kinematics.value
+        if kinematics == "sections" and frames is not None:
+            raise UserError("--frames: the deformable-section model has a frame at every mesh layer")
         log = None
         if against != "full":
             log = Path(against)
             if not log.is_file():
                 raise UserError(f"--against: {against}: neither 'full' nor an existing log file")
-        path = out if out is not None or log is not None else user_calibration_path(modules)
+        path = out if out is not None or log is not None else user_calibration_path(modules, kinematics)
         if path is not None:  # before the fit: a path that cannot be written fails now, not after it
             check_output_file(Path(path), "--out" if out is not None else "calibration file", force=force)
         say = None if as_json else (lambda msg: print(msg, file=sys.stderr, flush=True))
         if log is None:
-            result, settings = calibrate_against_full(modules, mesh, frames, young0 or 100.0, tol, say)
+            result, settings = calibrate_against_full(modules, mesh, frames, young0 or 100.0, tol, say, kinematics)
         else:
-            result, settings = calibrate_against_log(log, mesh, young0, tol=tol, progress=say)
+            result, settings = calibrate_against_log(log, mesh, young0, tol=tol, progress=say, kinematics=kinematics)
         if path is not None:
             write_calibration(result, Path(path), settings, force=force)
         payload = {

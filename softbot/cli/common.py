@@ -12,12 +12,26 @@ import json
 import math
 import sys
 from collections.abc import Callable
+from enum import Enum
 from typing import Any
 
 import numpy as np
 import typer
 
 from softbot.errors import UserError
+
+
+class ReducedKinematics(str, Enum):
+    """The reduced model's cross-sections: rigid (the paper's beam) or deformable (section modes)."""
+
+    rigid = "rigid"
+    sections = "sections"
+
+
+KINEMATICS_HELP = (
+    "The reduced model's cross-sections: rigid (the paper's beam, the default) or sections "
+    "(deformable cross-sections, no Poisson locking; its own calibration, reduced-sections-<n>module.yaml)."
+)
 
 JsonOpt = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else.")
 

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot.cli.common import emit
+from softbot.cli.common import KINEMATICS_HELP, ReducedKinematics, emit
 from softbot.paper_results import PAPER, paper_median
 
 
@@ -97,12 +97,15 @@ def register(app: typer.Typer) -> None:
             ),
         ] = None,
         controller_model: Annotated[
-            ControllerModelKind,
+            Optional[ControllerModelKind],
             typer.Option(
                 "--controller-model",
-                help="The controller's reduced model: hyper (hyper-reduced, the default; its fit is shipped or cached) or plain (every element).",
+                help="The controller's reduced model: hyper (hyper-reduced, the default with rigid sections; its fit is shipped or cached) or plain (every element; the only one with --reduced-kinematics sections).",
             ),
-        ] = ControllerModelKind.hyper,
+        ] = None,
+        reduced_kinematics: Annotated[
+            ReducedKinematics, typer.Option("--reduced-kinematics", help=KINEMATICS_HELP)
+        ] = ReducedKinematics.rigid,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         live: Annotated[
             bool,
@@ -140,7 +143,8 @@ def register(app: typer.Typer) -> None:
             force=force,
             mesh=model_mesh,
             calibration=calibration,
-            controller_model=controller_model.value,
+            controller_model=controller_model.value if controller_model is not None else None,
+            reduced_kinematics=reduced_kinematics.value,
             progress=not no_progress and not as_json,
             live_port=port if live else None,
         )

@@ -55,7 +55,10 @@ class RunOptions:
     force: bool = False
     mesh: str | None = None  # the controller model's mesh (None: the mesh its calibration was made on)
     calibration: str | None = None  # the controller model's calibration file (None: the search path)
-    controller_model: str = "hyper"  # the controller's reduced model: hyper or plain (calibration/setup.py)
+    controller_model: str | None = (
+        "hyper"  # the controller's reduced model: hyper or plain (None: the kinematics' default)
+    )
+    reduced_kinematics: str = "rigid"  # its cross-sections: rigid or deformable ("sections"; calibration/setup.py)
     progress: bool = True
     log_dir: Path = Path("logs")
     command: list[str] = field(default_factory=lambda: list(sys.argv))
@@ -80,11 +83,17 @@ class RunSummary:
     controller: str | None = None  # the closed loop's controller kind (ilc, pi); None in open loop
 
 
-def controller_model(n_modules: int, mesh: str | None = None, calibration: str | None = None, kind: str = "plain"):
-    """The controller's model (docs/design.md §10): reduced (`kind` plain or hyper), linear
-    material, calibrated E, nominal geometry, on the mesh the calibration was made on unless
-    `mesh` says otherwise."""
-    setup = controller_setup(n_modules, mesh, calibration, kind)
+def controller_model(
+    n_modules: int,
+    mesh: str | None = None,
+    calibration: str | None = None,
+    kind: str | None = "plain",
+    kinematics: str = "rigid",
+):
+    """The controller's model (docs/design.md §10): reduced (`kind` plain or hyper; `kinematics`
+    rigid or deformable sections), linear material, calibrated E, nominal geometry, on the mesh the
+    calibration was made on unless `mesh` says otherwise."""
+    setup = controller_setup(n_modules, mesh, calibration, kind, kinematics)
     return setup.build(), setup
 
 
@@ -221,7 +230,9 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model: A
     proto = exp.protocol
     setup = None
     if model is None:
-        model, setup = controller_model(proto.modules, opts.mesh, opts.calibration, opts.controller_model)
+        model, setup = controller_model(
+            proto.modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics
+        )
     n_pairs = 3 * proto.modules
     loop = ControlLoop(make_controller(exp.controller, proto.dt, opts.loop), model, exp.controller.qp, n_pairs)
     total = count_steps(exp, opts.trajectory, opts.laps)

@@ -32,9 +32,9 @@ from softbot.mesh.tetmesh import TetMesh
 from softbot.models.base import Linearization, StaticResult
 from softbot.models.effectors import observers
 from softbot.models.reduced.section_modes import DEFAULT_BASIS, section_modes
-from softbot.models.reduced.sections import SectionMapping, SectionState
+from softbot.models.reduced.sections import SectionMapping, SectionState, project_csr
 from softbot.models.system import ForceSystem, MechanicsConfig
-from softbot.numerics.newton import newton, solve_with_load_steps
+from softbot.numerics.newton import modified_newton, solve_with_load_steps
 from softbot.units import KPA
 
 FloatArray = NDArray[np.float64]
@@ -79,6 +79,7 @@ class SectionModel:
         self.assembler = Assembler(mesh.n_nodes, mesh.fixed, self.system.conns)
         self.compiled = CompiledAssembly(self.assembler, self.system)
         self.free = self.assembler.free
+        self._row_of_node = self.assembler.dof_to_free.reshape(-1, 3)
         if np.isin(np.flatnonzero(self.mapping.frame_of_node > 0), mesh.fixed).any():
             raise ValueError("a fixed node rides on a moving frame")
         self.observers = observers(mesh)
@@ -94,8 +95,13 @@ class SectionModel:
         return self.mapping.n_dofs
 
     def describe(self) -> dict:
-        return {"kinematics": self.kinematics, "basis": list(self.basis), "frames": int(self.mapping.n_frames),
-                "section_modes": int(self.mapping.n_modes), "dofs": int(self.n_dofs)}
+        return {
+            "kinematics": self.kinematics,
+            "basis": list(self.basis),
+            "frames": int(self.mapping.n_frames),
+            "section_modes": int(self.mapping.n_modes),
+            "dofs": int(self.n_dofs),
+        }
 
     # --- residual and tangent ------------------------------------------------------------------
     def _evaluate(self, state: SectionState, with_tangent: bool) -> _Point:
@@ -107,17 +113,37 @@ class SectionModel:
         x = self.mapping.positions(state, u)
         g, K = self.compiled.assemble(x, with_tangent)
         t1 = time.perf_counter()
-        r = np.zeros(3 * self.mesh.n_nodes)
-        r[self.free] = -(g - self.system.weights).ravel()[self.free]
-        r = r.reshape(-1, 3)
+        flat = np.zeros(3 * self.mesh.n_nodes)
+        flat[self.free] = -(g - self.system.weights).ravel()[self.free]
+        r = flat.reshape(-1, 3)
         pt = _Point(state, u, RPhi, x, r, self.mapping.generalized(u, RPhi, r))
         if with_tangent:
-            J = self.mapping.jacobian(u, RPhi)[self.free]
-            pt.T = np.asarray((J.T @ (K @ J)).todense()) - self.mapping.geometric(state, u, r)
+            pt.T = self._stiffness(K, self.mapping.node_blocks(u, RPhi)) - self.mapping.geometric(state, u, r)
         self.timings["elements"] += t1 - t0
         self.timings["projection"] += time.perf_counter() - t1
         self._point = pt
         return pt
+
+    def _stiffness(self, K, blocks: FloatArray) -> FloatArray:
+        """Jᵀ K J (dense) from the free-dof CSR K and J's node blocks (sections.project_csr)."""
+        mp = self.mapping
+        T = np.zeros((mp.n_dofs, mp.n_dofs))
+        bad = project_csr(
+            K.indptr,
+            K.indices,
+            K.data,
+            self._row_of_node,
+            self.free // 3,
+            self.free % 3,
+            mp.frame_of_node,
+            mp.frame_ptr,
+            mp.frame_nodes,
+            blocks,
+            T,
+        )
+        if bad:
+            raise ValueError(f"{bad} stiffness couplings between frames that are not neighbours")
+        return T
 
     def tolerance(self) -> float:
         """rtol · ‖Jᵀ load at rest‖₂ (as ReducedModel.tolerance)."""
@@ -138,25 +164,36 @@ class SectionModel:
         return solve_with_load_steps(self, "state", self.mapping.rest_state, pressures_kpa, warm_start)
 
     def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
+        """Modified Newton (numerics.newton.modified_newton): the last solve's tangent is reused
+        at the start (only the cavity terms changed with the pressures) and refreshed when the
+        contraction is slow; the tangent at the solution is evaluated with the last trial's
+        residual (the linearisation needs it)."""
         t0 = time.perf_counter()
+        last = self._point if warm_start and self._point is not None and self._point.T is not None else None
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         self._point = None
         start = self.state if warm_start else self.mapping.rest_state()
-
-        def evaluate(s: SectionState):
-            pt = self._evaluate(s, True)
-            return pt.rho, pt
-
-        def step(pt: _Point, rho: FloatArray) -> FloatArray:
-            t = time.perf_counter()
-            d = pt.solve(rho)
-            self.timings["linear_solve"] += time.perf_counter() - t
-            return d
-
         tol = self.tolerance()
-        res = newton(start, evaluate, step, self.mapping.retract, tol, self.config.max_iterations)
+        res = modified_newton(
+            start,
+            lambda s: self._evaluate(s, False).rho,
+            lambda s: self._evaluate(s, True),
+            self._step,
+            self.mapping.retract,
+            tol,
+            self.config.max_iterations,
+            tangent0=last,
+            eager_tangent=True,
+        )
         self.state = res.state
+        self.last_newton = res
         return StaticResult.of_newton(self._evaluate(res.state, False).x.copy(), self.observers, res, tol, t0)
+
+    def _step(self, pt: _Point, rho: FloatArray) -> FloatArray:
+        t = time.perf_counter()
+        d = pt.solve(rho)
+        self.timings["linear_solve"] += time.perf_counter() - t
+        return d
 
     def reset(self) -> None:
         self.state = self.mapping.rest_state()
@@ -222,4 +259,3 @@ class SectionModel:
         self.system.weights = gravity_load(self.system.masses, d) if self.config.gravity else 0.0 * self.system.weights
         self._load_basis = None
         self._point = None
-

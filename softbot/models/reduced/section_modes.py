@@ -62,8 +62,15 @@ def pair_responses(mesh: TetMesh, config: MechanicsConfig, level_kpa: float = 0.
     equilibrium under `level_kpa` in every pair (linear material, fibers, no gravity)."""
     from softbot.models.full import FullModel
 
-    full = FullModel(mesh, MechanicsConfig(material="linear", poisson=config.poisson, gravity=False,
-                                           fiber_stiffness_n_per_mm=config.fiber_stiffness_n_per_mm))
+    full = FullModel(
+        mesh,
+        MechanicsConfig(
+            material="linear",
+            poisson=config.poisson,
+            gravity=False,
+            fiber_stiffness_n_per_mm=config.fiber_stiffness_n_per_mm,
+        ),
+    )
     if level_kpa > 0:
         from softbot.models.base import solve_ramped
 
@@ -146,9 +153,11 @@ def build_modes(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...]) 
 
     for name in basis:
         if name == "affine":
-            planar(a / 2, b / 2), planar(a / 2, -b / 2), planar(b / 2, a / 2)
+            for ux, uy in ((a / 2, b / 2), (a / 2, -b / 2), (b / 2, a / 2)):
+                planar(ux, uy)
         elif name == "anticlastic":
-            planar(a * b, 0.5 * (b * b - a * a)), planar(0.5 * (a * a - b * b), a * b)
+            for ux, uy in ((a * b, 0.5 * (b * b - a * a)), (0.5 * (a * a - b * b), a * b)):
+                planar(ux, uy)
         elif name.startswith("chambers"):
             modes += chamber_shapes(mesh, at(float(name.partition("@")[2] or 0.0)))
         else:

@@ -4,7 +4,7 @@ A frame sits at every layer of a layered mesh (every rest height that carries no
 frame 0 is the clamp and never moves. Every node n rides on the frame k = k_n of its layer (nodes
 below the clamp on frame 0) and sits at
 
-    x_n = t_k + R_k (r_n + Φ_n c_k),    r_n = (X_n, Y_n, 0),
+    x_n = t_k + R_k (r_n + Φ_n c_k),    r_n = X_n − (0, 0, z_k),
 
 where c_k (M,) are the section amplitudes of frame k and Φ_n (3 × M) the section modes at node n
 in the section's own frame (section_modes.py). With rigid sections (M = 0) this is the rigid
@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+from numba import njit, prange
 from numpy.typing import NDArray
 
 from softbot.errors import UserError
@@ -89,15 +90,20 @@ class SectionMapping:
         self.n_dofs = (self.n_frames - 1) * self.width
         z = np.round(self.nodes[:, 2], LAYER_DECIMALS)
         self.frame_of_node = np.where(z < 0, 0, np.searchsorted(self.frame_z, z)).astype(np.int64)
-        self.offsets = self.nodes * np.array([1.0, 1.0, 0.0])
-        self.moving = np.flatnonzero(self.frame_of_node > 0)  # nodes with columns
+        self.offsets = self.nodes.copy()  # r_n: from the frame's rest origin (0, 0, z_k)
+        self.offsets[:, 2] -= self.frame_z[self.frame_of_node]
+        # the moving nodes (frames 1…) sorted by frame: frame k's are frame_nodes[frame_ptr[k]:frame_ptr[k + 1]]
+        self.frame_nodes = np.argsort(self.frame_of_node, kind="stable").astype(np.int64)
+        self.frame_ptr = np.searchsorted(self.frame_of_node[self.frame_nodes], np.arange(self.n_frames + 1)).astype(
+            np.int64
+        )
+        self.moving = self.frame_nodes[self.frame_ptr[1] :]
         # J's sparsity: node n's rows 3n..3n+2 × frame k's D columns
         k = self.frame_of_node[self.moving]
         cols = (k - 1)[:, None] * self.width + np.arange(self.width)[None, :]  # (n, D)
         rows = 3 * self.moving[:, None] + np.arange(3)[None, :]  # (n, 3)
         self._rows = np.broadcast_to(rows[:, :, None], (len(k), 3, self.width)).ravel()
         self._cols = np.broadcast_to(cols[:, None, :], (len(k), 3, self.width)).ravel()
-        self._vec = cols.ravel()  # where each node's D values go in a generalised vector
 
     # --- states -------------------------------------------------------------------------------------
     def rest_state(self) -> SectionState:
@@ -135,17 +141,17 @@ class SectionMapping:
         return state.t[self.frame_of_node] + u
 
     def node_blocks(self, u: FloatArray, RPhi: FloatArray) -> FloatArray:
-        """J_n = [I | −[u]^ | R Φ_n] of the moving nodes, (n, 3, D)."""
+        """J_n = [I | −[u]^ | R Φ_n], (N, 3, D); zero on the clamp's frame 0."""
+        blocks = np.zeros((self.n_nodes, 3, self.width))
         m = self.moving
-        blocks = np.empty((len(m), 3, self.width))
-        blocks[:, :, :3] = np.eye(3)
-        blocks[:, :, 3:6] = -_hat(u[m])
-        blocks[:, :, 6:] = RPhi[m]
+        blocks[m, :, :3] = np.eye(3)
+        blocks[m, :, 3:6] = -_hat(u[m])
+        blocks[m, :, 6:] = RPhi[m]
         return blocks
 
     def jacobian(self, u: FloatArray, RPhi: FloatArray) -> sp.csr_matrix:
         """J (3N × n_q), CSR."""
-        vals = self.node_blocks(u, RPhi).ravel()
+        vals = self.node_blocks(u, RPhi)[self.moving].ravel()
         return sp.csr_matrix((vals, (self._rows, self._cols)), shape=(3 * self.n_nodes, self.n_dofs))
 
     def generalized(self, u: FloatArray, RPhi: FloatArray, f: FloatArray) -> FloatArray:
@@ -157,8 +163,8 @@ class SectionMapping:
         per = np.concatenate(
             [cols, np.cross(u[m][:, :, None], cols, axis=1), np.einsum("nim,nij->nmj", RPhi[m], cols)], axis=1
         )  # (n, D, m)
-        out = np.zeros((self.n_dofs, per.shape[2]))
-        np.add.at(out, self._vec, per.reshape(-1, per.shape[2]))
+        starts = self.frame_ptr[1:-1] - self.frame_ptr[1]
+        out = np.add.reduceat(per, starts, axis=0).reshape(self.n_dofs, per.shape[2])  # per frame, in order
         return out[:, 0] if f.ndim == 2 else out
 
     def geometric(self, state: SectionState, u: FloatArray, f: FloatArray) -> FloatArray:
@@ -168,12 +174,11 @@ class SectionMapping:
         nf = self.n_frames - 1
         uf = u[m][:, :, None] * f[m][:, None, :]  # u fᵀ (n, 3, 3)
         uf -= np.einsum("ni,ni->n", u[m], f[m])[:, None, None] * np.eye(3)
-        G_rr = np.zeros((nf, 3, 3))
-        np.add.at(G_rr, k, uf)
-        w = np.einsum("nji,nj->ni", state.R[self.frame_of_node[m]], f[m])  # Rᵀ f
+        starts = self.frame_ptr[1:-1] - self.frame_ptr[1]
+        G_rr = np.add.reduceat(uf, starts, axis=0)
+        w = np.einsum("nji,nj->ni", state.R[k + 1], f[m])  # Rᵀ f
         wPhi = np.cross(w[:, :, None], self.modes[m], axis=1)  # [w]^ Φ (n, 3, M)
-        S = np.zeros((nf, 3, self.n_modes))
-        np.add.at(S, k, wPhi)
+        S = np.add.reduceat(wPhi, starts, axis=0)
         G_tc = -np.einsum("kij,kjm->kim", state.R[1:], S)
         D = self.width
         blocks = np.zeros((nf, D, D))
@@ -184,3 +189,48 @@ class SectionMapping:
         for i in range(nf):
             G[i * D : (i + 1) * D, i * D : (i + 1) * D] = blocks[i]
         return G
+
+
+@njit(cache=True, parallel=True)
+def project_csr(
+    indptr, indices, data, row_of_node, node_of_col, comp_of_col, frame_of_node, frame_ptr, frame_nodes, L, T
+):
+    """T += Jᵀ K J for K in CSR over the free dofs and J's node blocks L (N, 3, D) (zero on frame 0),
+    frame by frame (each frame writes its own rows of T: no races). Per node a of frame k:
+    Y_s = Σ_b K_ab L_b over the neighbours b on frame k − 1 + s, then T_(k, k−1+s) += L_aᵀ Y_s.
+    Returns the number of couplings beyond the neighbouring frames (the layering assumption)."""
+    D = L.shape[2]
+    nf = frame_ptr.shape[0] - 2  # free frames 1..nf
+    bad = np.zeros(nf, dtype=np.int64)
+    for k in prange(1, nf + 1):
+        Y = np.zeros((3, 3, D))
+        for idx in range(frame_ptr[k], frame_ptr[k + 1]):
+            a = frame_nodes[idx]
+            Y[:] = 0.0
+            for al in range(3):
+                i = row_of_node[a, al]
+                for nz in range(indptr[i], indptr[i + 1]):
+                    j = indices[nz]
+                    b = node_of_col[j]
+                    fb = frame_of_node[b]
+                    if fb == 0:
+                        continue
+                    s = fb - k + 1
+                    if s < 0 or s > 2:
+                        bad[k - 1] += 1
+                        continue
+                    v = data[nz]
+                    be = comp_of_col[j]
+                    for q in range(D):
+                        Y[s, al, q] += v * L[b, be, q]
+            r0 = (k - 1) * D
+            for s in range(3):
+                f = k - 1 + s
+                if f < 1 or f > nf:
+                    continue
+                c0 = (f - 1) * D
+                for p in range(D):
+                    l0, l1, l2 = L[a, 0, p], L[a, 1, p], L[a, 2, p]
+                    for q in range(D):
+                        T[r0 + p, c0 + q] += l0 * Y[s, 0, q] + l1 * Y[s, 1, q] + l2 * Y[s, 2, q]
+    return bad.sum()
