@@ -81,7 +81,7 @@ def test_rigid_sections_reproduce_the_rigid_beam_at_rest_and_in_rigid_motion(mes
 
 @pytest.fixture(scope="module")
 def learned(mesh1):
-    return SectionModel(mesh1, MechanicsConfig(young_kpa=100.0), basis=LEARNED)
+    return SectionModel(mesh1, MechanicsConfig(young_kpa=100.0, rtol=1e-10), basis=LEARNED)
 
 
 def test_deformable_sections_free_the_model_of_locking(mesh1, learned):

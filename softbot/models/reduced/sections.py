@@ -129,10 +129,18 @@ class SectionMapping:
     # --- the mapping ---------------------------------------------------------------------------------
     def arms(self, state: SectionState) -> tuple[FloatArray, FloatArray]:
         """(u (N, 3), R_k Φ_n (N, 3, M)): each node's arm from its frame and its rotated modes."""
-        k = self.frame_of_node
-        local = self.offsets + np.einsum("nim,nm->ni", self.modes, state.c[k])
-        Rn = state.R[k]
-        return np.einsum("nij,nj->ni", Rn, local), np.einsum("nij,njm->nim", Rn, self.modes)
+        u = np.empty((self.n_nodes, 3))
+        RPhi = np.empty((self.n_nodes, 3, self.n_modes))
+        arms_kernel(
+            self.frame_of_node,
+            self.offsets,
+            self.modes,
+            np.ascontiguousarray(state.R),
+            np.ascontiguousarray(state.c),
+            u,
+            RPhi,
+        )
+        return u, RPhi
 
     def positions(self, state: SectionState, u: FloatArray | None = None) -> FloatArray:
         """x = A(q), (N, 3)."""
@@ -156,15 +164,9 @@ class SectionMapping:
 
     def generalized(self, u: FloatArray, RPhi: FloatArray, f: FloatArray) -> FloatArray:
         """Jᵀ f (n_q,) for nodal vectors f (N, 3) (or (N, 3, m) columns: (n_q, m))."""
-        m = self.moving
-        cols = f[m]
-        if cols.ndim == 2:
-            cols = cols[:, :, None]
-        per = np.concatenate(
-            [cols, np.cross(u[m][:, :, None], cols, axis=1), np.einsum("nim,nij->nmj", RPhi[m], cols)], axis=1
-        )  # (n, D, m)
-        starts = self.frame_ptr[1:-1] - self.frame_ptr[1]
-        out = np.add.reduceat(per, starts, axis=0).reshape(self.n_dofs, per.shape[2])  # per frame, in order
+        cols = f if f.ndim == 3 else f[:, :, None]
+        out = np.zeros((self.n_dofs, cols.shape[2]))
+        generalized_kernel(self.frame_ptr, self.frame_nodes, u, RPhi, np.ascontiguousarray(cols, dtype=np.float64), out)
         return out[:, 0] if f.ndim == 2 else out
 
     def geometric(self, state: SectionState, u: FloatArray, f: FloatArray) -> FloatArray:
@@ -234,3 +236,44 @@ def project_csr(
                     for q in range(D):
                         T[r0 + p, c0 + q] += l0 * Y[s, 0, q] + l1 * Y[s, 1, q] + l2 * Y[s, 2, q]
     return bad.sum()
+
+
+@njit(cache=True, parallel=True)
+def arms_kernel(frame_of_node, offsets, modes, R, c, u, RPhi):
+    """u_n = R_k (r_n + Φ_n c_k), RPhi_n = R_k Φ_n for every node (in place)."""
+    M = modes.shape[2]
+    for n in prange(offsets.shape[0]):
+        k = frame_of_node[n]
+        loc = np.empty(3)
+        for i in range(3):
+            v = offsets[n, i]
+            for m in range(M):
+                v += modes[n, i, m] * c[k, m]
+            loc[i] = v
+        for i in range(3):
+            u[n, i] = R[k, i, 0] * loc[0] + R[k, i, 1] * loc[1] + R[k, i, 2] * loc[2]
+            for m in range(M):
+                RPhi[n, i, m] = R[k, i, 0] * modes[n, 0, m] + R[k, i, 1] * modes[n, 1, m] + R[k, i, 2] * modes[n, 2, m]
+
+
+@njit(cache=True, parallel=True)
+def generalized_kernel(frame_ptr, frame_nodes, u, RPhi, f, out):
+    """out[(k−1)D : kD, j] = Σ_{n on frame k} J_nᵀ f_n[:, j] = (Σ f, Σ u × f, Σ (RΦ)ᵀ f) per free frame;
+    f (N, 3, m), out (n_q, m) zeroed."""
+    M = RPhi.shape[2]
+    D = 6 + M
+    nf = frame_ptr.shape[0] - 2
+    for k in prange(1, nf + 1):
+        r0 = (k - 1) * D
+        for idx in range(frame_ptr[k], frame_ptr[k + 1]):
+            n = frame_nodes[idx]
+            for j in range(f.shape[2]):
+                f0, f1, f2 = f[n, 0, j], f[n, 1, j], f[n, 2, j]
+                out[r0, j] += f0
+                out[r0 + 1, j] += f1
+                out[r0 + 2, j] += f2
+                out[r0 + 3, j] += u[n, 1] * f2 - u[n, 2] * f1
+                out[r0 + 4, j] += u[n, 2] * f0 - u[n, 0] * f2
+                out[r0 + 5, j] += u[n, 0] * f1 - u[n, 1] * f0
+                for m in range(M):
+                    out[r0 + 6 + m, j] += RPhi[n, 0, m] * f0 + RPhi[n, 1, m] * f1 + RPhi[n, 2, m] * f2
