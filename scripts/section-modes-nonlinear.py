@@ -5,16 +5,10 @@ the point between frames k and k+1 at parameter s (docs/design.md §7) sits at
 
     x_n = t_b + R_b (r_n + Φ_n c_b),   c_b = (1 − s) c_k + s c_{k+1},
 
-Φ_n (3 × M) the section modes in the section's own frame (`--basis`, comma-separated):
-
-- `affine`: the uniform in-plane strain of the section (dilatation, two shears);
-- `anticlastic`: the in-plane field of bending's Poisson strain about either axis
-  (u_x = xy, u_y = (y² − x²)/2 and its rotation by 90°);
-- `chambers`, `chambers@P`: one shape per pair, the full FEM's tangent response to that pair's
-  pressure at module 1's mid-height layer — at rest, or at the equilibrium under P kPa in every
-  pair — its mean and linear part removed, the same shape at every layer (nearest node in plane);
-- `podK`: the K leading POD modes of what the pairs' rest responses leave in each layer once its
-  rigid motion and the modes listed before it are taken out, shared by every layer.
+Φ_n (3 × M) the section modes in the section's own frame (`--basis`, comma-separated; the mode
+sets of softbot/models/reduced/section_modes.py: affine, anticlastic, chambers, chambers@P, podK).
+softbot's deformable-section model (`--reduced-kinematics sections`) is this with `--frames
+layers`; the probe also runs the section modes on the model's 5-mm frames, interpolated.
 
 `--frames layers` puts a frame at every mesh layer (the finest axial resolution the mesh has),
 `--frames beam` keeps the model's frames (every 5 mm). The forces are the full FEM's (fibers
@@ -39,7 +33,6 @@ import argparse
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 import yaml
 
 from softbot.logs.mcap import read_log
@@ -49,103 +42,9 @@ from softbot.models.loadcases import calibration_cases
 from softbot.models.reduced.beam import BeamMapping, BeamState, _point_frames, _segments, _velocity_map
 from softbot.models.reduced.model import ReducedModel
 from softbot.models.reduced.rotations import exp_so3
+from softbot.models.reduced.section_modes import build_modes
 from softbot.models.system import MechanicsConfig
 from softbot.resources import data_dir
-from softbot.units import KPA
-
-
-def _nearest(X: np.ndarray, ref: np.ndarray) -> np.ndarray:
-    """Each node's nearest node of the layer `ref` in the section plane."""
-    return np.argmin(((X[:, None, :2] - X[None, ref, :2]) ** 2).sum(axis=-1), axis=1)
-
-
-def pair_responses(mesh, poisson: float, level_kpa: float = 0.0) -> list[np.ndarray]:
-    """The full FEM's tangent response (N, 3) to each pair's pressure (per kPa), at rest or at the
-    equilibrium under `level_kpa` in every pair (fibers in, no gravity)."""
-    full = FullModel(mesh, MechanicsConfig(material="linear", poisson=poisson, gravity=False))
-    if level_kpa > 0:
-        full.solve(np.full(mesh.n_pairs, level_kpa), warm_start=False)
-    x, free = full.x.copy(), full.assembler.free
-    _, K = full.evaluate(x)
-    lu = spla.splu(K.tocsc())
-    out = []
-    for h in full.system.pair_volume_gradients(x).reshape(mesh.n_pairs, -1)[:, free] * KPA:
-        u = np.zeros(mesh.n_nodes * 3)
-        u[free] = lu.solve(h)
-        out.append(u.reshape(-1, 3))
-    return out
-
-
-def chamber_shapes(mesh, responses: list[np.ndarray]) -> list[np.ndarray]:
-    """Each of module 1's pairs' in-section response shape (N, 3): at module 1's mid-height layer,
-    its mean and linear part removed, scaled to 1, at every node by nearest node in plane."""
-    X = mesh.nodes
-    z = np.round(X[:, 2], 6)
-    layers = np.unique(z)
-    ref = np.flatnonzero(z == layers[np.argmin(abs(layers - 0.5 * mesh.geometry.module_length))])
-    d = X[ref] - X[ref].mean(axis=0)
-    linear = np.column_stack([np.ones(len(ref)), d[:, 0], d[:, 1]])
-    nearest = _nearest(X, ref)
-    shapes = []
-    for u in responses[:3]:
-        sh = u[ref] - linear @ np.linalg.lstsq(linear, u[ref], rcond=None)[0]
-        shapes.append((sh / np.abs(sh).max())[nearest])
-    return shapes
-
-
-def pod_shapes(mesh, responses: list[np.ndarray], offsets: np.ndarray, Phi: np.ndarray, k: int) -> list[np.ndarray]:
-    """The k leading POD modes (N, 3) of what every pair's response leaves in each layer once the
-    layer's rigid motion (linearised) and the modes Φ are taken out; shared by every layer."""
-    X = mesh.nodes
-    z = np.round(X[:, 2], 6)
-    layers = [np.flatnonzero(z == L) for L in np.unique(z[z > 1e-9])]
-    ref = max(layers, key=len)  # the fullest layer (the caps'), so every node has its own place
-    nearest = _nearest(X, ref)
-    rows = []
-    for u in responses:
-        for idx in layers:
-            r = offsets[idx]
-            rot = np.stack([np.cross(np.eye(3)[a], r).ravel() for a in range(3)], axis=1)
-            A = np.hstack([np.tile(np.eye(3), (len(idx), 1)), rot, Phi[idx].reshape(3 * len(idx), Phi.shape[2])])
-            b = u[idx].ravel()
-            v = np.zeros((len(ref), 3))
-            v[nearest[idx]] = (b - A @ np.linalg.lstsq(A, b, rcond=None)[0]).reshape(-1, 3)
-            rows.append(v.ravel())
-    modes = np.linalg.svd(np.asarray(rows), full_matrices=False)[2][:k].reshape(k, len(ref), 3)
-    modes = modes / np.abs(modes).max(axis=(1, 2))[:, None, None]
-    return [m[nearest] for m in modes]
-
-
-def section_modes(mesh, poisson: float, basis: list[str]) -> np.ndarray:
-    """(N, 3, M): the modes of `basis` in order (module docstring); each pressure level's pair
-    responses are solved once."""
-    offsets = mesh.nodes * np.array([1.0, 1.0, 0.0])  # r_n: the node's offset from the axis at its height
-    a, b = offsets[:, 0] / 5.0, offsets[:, 1] / 5.0
-    modes: list[np.ndarray] = []
-    responses: dict[float, list[np.ndarray]] = {}
-
-    def planar(ux, uy):
-        m = np.zeros((mesh.n_nodes, 3))
-        m[:, 0], m[:, 1] = ux, uy
-        modes.append(m)
-
-    def at(level: float) -> list[np.ndarray]:
-        if level not in responses:
-            responses[level] = pair_responses(mesh, poisson, level)
-        return responses[level]
-
-    for name in basis:
-        if name == "affine":
-            planar(a / 2, b / 2), planar(a / 2, -b / 2), planar(b / 2, a / 2)
-        elif name == "anticlastic":
-            planar(a * b, 0.5 * (b * b - a * a)), planar(0.5 * (a * a - b * b), a * b)
-        elif name.startswith("chambers"):
-            modes += chamber_shapes(mesh, at(float(name.partition("@")[2] or 0.0)))
-        elif name.startswith("pod"):
-            modes += pod_shapes(mesh, at(0.0), offsets, np.stack(modes, axis=2), int(name[3:]))
-        else:
-            raise SystemExit(f"unknown section mode set {name!r}")
-    return np.stack(modes, axis=2) if modes else np.zeros((mesh.n_nodes, 3, 0))
 
 
 def frame_heights(mesh, frames: str) -> np.ndarray:
@@ -338,7 +237,8 @@ def main() -> None:
     args = ap.parse_args()
     mesh = resolve_mesh(args.modules, args.mesh)
     basis, frames = ([], "beam") if args.rigid else (args.basis.split(","), args.frames)
-    Phi, frame_z = section_modes(mesh, args.poisson, basis), frame_heights(mesh, frames)  # once for every E
+    Phi = build_modes(mesh, MechanicsConfig(poisson=args.poisson), tuple(basis))  # once for every E
+    frame_z = frame_heights(mesh, frames)
 
     def model(young: float) -> SectionBeam:
         return SectionBeam(

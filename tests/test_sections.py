@@ -172,3 +172,19 @@ def test_calibrated_and_run_from_the_command_line(run_main, tmp_path, monkeypatc
     assert meta["model"]["kinematics"] == "sections" and meta["model"]["controller_model"] == "plain"
     code, _, err = run_main(*common, "--out", str(tmp_path / "other.mcap"), "--controller-model", "hyper")
     assert code == 2 and "no hyper-reduction" in err
+
+
+def test_the_band_solver_equals_a_dense_solve(learned):
+    from softbot.models.reduced.sections import band_lu, band_solve
+
+    m = learned
+    m.reset()
+    m.solve(np.array([60.0, 0.0, 20.0]), warm_start=False)
+    pt = m._evaluate(m.state, True)
+    bw = 2 * m.mapping.width - 1
+    i, j = np.nonzero(pt.T)
+    assert np.abs(i - j).max() <= bw  # neighbouring frames only
+    LU = pt.T.copy()
+    assert band_lu(LU, bw) > 1e-8
+    b = np.random.default_rng(0).normal(size=(m.n_dofs, 2))
+    assert np.allclose(band_solve(LU, bw, b), np.linalg.solve(pt.T, b), rtol=1e-9, atol=1e-12)

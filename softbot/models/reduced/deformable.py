@@ -1,4 +1,4 @@
-"""The reduced model with deformable cross-sections (docs/design.md §7.3): no Poisson locking.
+"""The reduced model with deformable cross-sections (docs/design.md §7): no Poisson locking.
 
 The rigid beam sections forbid the in-plane strain a ν = 0.45 material needs, so the rigid
 reduced model bends about three times too stiffly and its calibrated E is a third of the
@@ -32,12 +32,16 @@ from softbot.mesh.tetmesh import TetMesh
 from softbot.models.base import Linearization, StaticResult
 from softbot.models.effectors import observers
 from softbot.models.reduced.section_modes import DEFAULT_BASIS, section_modes
-from softbot.models.reduced.sections import SectionMapping, SectionState, project_csr
+from softbot.models.reduced.sections import SectionMapping, SectionState, band_lu, band_solve, project_csr
 from softbot.models.system import ForceSystem, MechanicsConfig
 from softbot.numerics.newton import modified_newton, solve_with_load_steps
 from softbot.units import KPA
 
 FloatArray = NDArray[np.float64]
+
+
+# below this relative pivot the band LU without pivoting is not trusted (LAPACK's pivoting LU instead)
+MIN_RELATIVE_PIVOT = 1e-10
 
 
 @dataclass
@@ -51,13 +55,20 @@ class _Point:
     r: FloatArray  # (N, 3) force imbalance w − g (zero on fixed dofs)
     rho: FloatArray  # Jᵀ r
     T: FloatArray | None = None  # Jᵀ K J − G(r)
+    bandwidth: int = 0
     _lu: tuple | None = None
 
     def solve(self, b: FloatArray) -> FloatArray:
+        """T⁻¹ b; T's band LU (n·bw² work) made on first use, LAPACK's if a pivot is tiny."""
         assert self.T is not None
         if self._lu is None:
-            self._lu = sla.lu_factor(self.T, check_finite=False)
-        return np.asarray(sla.lu_solve(self._lu, b, check_finite=False))
+            LU = self.T.copy()
+            ok = band_lu(LU, self.bandwidth) > MIN_RELATIVE_PIVOT
+            self._lu = ("band", LU) if ok else ("dense", sla.lu_factor(self.T, check_finite=False))
+        B = np.ascontiguousarray(b, dtype=np.float64).reshape(len(b), -1)
+        kind, factors = self._lu
+        X = band_solve(factors, self.bandwidth, B) if kind == "band" else sla.lu_solve(factors, B, check_finite=False)
+        return np.asarray(X).reshape(b.shape)
 
 
 class SectionModel:
@@ -116,7 +127,7 @@ class SectionModel:
         flat = np.zeros(3 * self.mesh.n_nodes)
         flat[self.free] = -(g - self.system.weights).ravel()[self.free]
         r = flat.reshape(-1, 3)
-        pt = _Point(state, u, RPhi, x, r, self.mapping.generalized(u, RPhi, r))
+        pt = _Point(state, u, RPhi, x, r, self.mapping.generalized(u, RPhi, r), bandwidth=2 * self.mapping.width - 1)
         if with_tangent:
             pt.T = self._stiffness(K, self.mapping.node_blocks(u, RPhi)) - self.mapping.geometric(state, u, r)
         self.timings["elements"] += t1 - t0

@@ -1,4 +1,4 @@
-"""The section modes Φ of the deformable-section kinematics (sections.py; docs/design.md §7.3).
+"""The section modes Φ of the deformable-section kinematics (sections.py; docs/design.md §7).
 
 Each mode is an in-plane-and-axial displacement field of a cross-section, the same at every
 layer (by nearest node in the section plane), named by the mode sets of `basis`:
@@ -38,7 +38,7 @@ from softbot.units import KPA
 FloatArray = NDArray[np.float64]
 
 FORMAT_VERSION = 1  # of the cached basis; a change of the construction below bumps it
-# per robot size, the basis the measurements of docs/design.md §7.3 chose
+# per robot size, the basis the measurements of docs/design.md §7 chose
 DEFAULT_BASIS = {
     1: ("affine", "anticlastic", "chambers", "pod3", "chambers@100", "chambers@200"),
     2: ("affine", "anticlastic", "chambers", "pod3"),

@@ -1,4 +1,4 @@
-"""Beam mapping with deformable cross-sections (docs/design.md §7.3): x = A(q), J = ∂A/∂q, G.
+"""Beam mapping with deformable cross-sections (docs/design.md §7): x = A(q), J = ∂A/∂q, G.
 
 A frame sits at every layer of a layered mesh (every rest height that carries nodes, z ≥ 0);
 frame 0 is the clamp and never moves. Every node n rides on the frame k = k_n of its layer (nodes
@@ -277,3 +277,47 @@ def generalized_kernel(frame_ptr, frame_nodes, u, RPhi, f, out):
                 out[r0 + 5, j] += u[n, 0] * f1 - u[n, 1] * f0
                 for m in range(M):
                     out[r0 + 6 + m, j] += RPhi[n, 0, m] * f0 + RPhi[n, 1, m] * f1 + RPhi[n, 2, m] * f2
+
+
+@njit(cache=True)
+def band_lu(A, bw):
+    """In-place LU without pivoting of a matrix whose entries vanish beyond `bw` off the diagonal
+    (Jᵀ K J − G over neighbouring frames: bw = 2D − 1); n·bw² work instead of n³. Returns the
+    smallest |pivot| relative to the largest diagonal entry (tiny: use a pivoting solver)."""
+    n = A.shape[0]
+    scale = 0.0
+    for i in range(n):
+        scale = max(scale, abs(A[i, i]))
+    smallest = np.inf
+    for k in range(n):
+        piv = A[k, k]
+        smallest = min(smallest, abs(piv) / scale)
+        if piv == 0.0:
+            return 0.0
+        last = min(n, k + bw + 1)
+        for i in range(k + 1, last):
+            f = A[i, k] / piv
+            A[i, k] = f
+            if f != 0.0:
+                for j in range(k + 1, last):
+                    A[i, j] -= f * A[k, j]
+    return smallest
+
+
+@njit(cache=True)
+def band_solve(LU, bw, B):
+    """Solve A X = B from band_lu's factors; B (n, m), returns X (n, m)."""
+    n = LU.shape[0]
+    X = B.copy()
+    for c in range(X.shape[1]):
+        for i in range(n):
+            s = X[i, c]
+            for j in range(max(0, i - bw), i):
+                s -= LU[i, j] * X[j, c]
+            X[i, c] = s
+        for i in range(n - 1, -1, -1):
+            s = X[i, c]
+            for j in range(i + 1, min(n, i + bw + 1)):
+                s -= LU[i, j] * X[j, c]
+            X[i, c] = s / LU[i, i]
+    return X
