@@ -171,25 +171,8 @@ class SectionMapping:
 
     def geometric(self, state: SectionState, u: FloatArray, f: FloatArray) -> FloatArray:
         """G = ∂(J(q)ᵀ f)/∂q at fixed f (N, 3): block-diagonal over the frames, (n_q, n_q)."""
-        m = self.moving
-        k = self.frame_of_node[m] - 1
-        nf = self.n_frames - 1
-        uf = u[m][:, :, None] * f[m][:, None, :]  # u fᵀ (n, 3, 3)
-        uf -= np.einsum("ni,ni->n", u[m], f[m])[:, None, None] * np.eye(3)
-        starts = self.frame_ptr[1:-1] - self.frame_ptr[1]
-        G_rr = np.add.reduceat(uf, starts, axis=0)
-        w = np.einsum("nji,nj->ni", state.R[k + 1], f[m])  # Rᵀ f
-        wPhi = np.cross(w[:, :, None], self.modes[m], axis=1)  # [w]^ Φ (n, 3, M)
-        S = np.add.reduceat(wPhi, starts, axis=0)
-        G_tc = -np.einsum("kij,kjm->kim", state.R[1:], S)
-        D = self.width
-        blocks = np.zeros((nf, D, D))
-        blocks[:, 3:6, 3:6] = G_rr
-        blocks[:, 3:6, 6:] = G_tc
-        blocks[:, 6:, 3:6] = np.swapaxes(G_tc, 1, 2)
         G = np.zeros((self.n_dofs, self.n_dofs))
-        for i in range(nf):
-            G[i * D : (i + 1) * D, i * D : (i + 1) * D] = blocks[i]
+        geometric_kernel(self.frame_ptr, self.frame_nodes, np.ascontiguousarray(state.R), u, self.modes, f, G)
         return G
 
 
@@ -321,3 +304,37 @@ def band_solve(LU, bw, B):
                 s -= LU[i, j] * X[j, c]
             X[i, c] = s / LU[i, i]
     return X
+
+
+@njit(cache=True, parallel=True)
+def geometric_kernel(frame_ptr, frame_nodes, R, u, modes, f, out):
+    """out += G, the block-diagonal geometric term (module docstring) of forces f (N, 3)."""
+    M = modes.shape[2]
+    D = 6 + M
+    nf = frame_ptr.shape[0] - 2
+    for k in prange(1, nf + 1):
+        r0 = (k - 1) * D
+        Grr = np.zeros((3, 3))
+        S = np.zeros((3, M))
+        for idx in range(frame_ptr[k], frame_ptr[k + 1]):
+            n = frame_nodes[idx]
+            fu = u[n, 0] * f[n, 0] + u[n, 1] * f[n, 1] + u[n, 2] * f[n, 2]
+            for i in range(3):
+                for j in range(3):
+                    Grr[i, j] += u[n, i] * f[n, j]
+                Grr[i, i] -= fu
+            w0 = R[k, 0, 0] * f[n, 0] + R[k, 1, 0] * f[n, 1] + R[k, 2, 0] * f[n, 2]  # w = Rᵀ f
+            w1 = R[k, 0, 1] * f[n, 0] + R[k, 1, 1] * f[n, 1] + R[k, 2, 1] * f[n, 2]
+            w2 = R[k, 0, 2] * f[n, 0] + R[k, 1, 2] * f[n, 1] + R[k, 2, 2] * f[n, 2]
+            for m in range(M):  # S += w × Φ_n[:, m]
+                p0, p1, p2 = modes[n, 0, m], modes[n, 1, m], modes[n, 2, m]
+                S[0, m] += w1 * p2 - w2 * p1
+                S[1, m] += w2 * p0 - w0 * p2
+                S[2, m] += w0 * p1 - w1 * p0
+        for i in range(3):
+            for j in range(3):
+                out[r0 + 3 + i, r0 + 3 + j] += Grr[i, j]
+            for m in range(M):  # G_θc = −R S, G_cθ = its transpose
+                v = -(R[k, i, 0] * S[0, m] + R[k, i, 1] * S[1, m] + R[k, i, 2] * S[2, m])
+                out[r0 + 3 + i, r0 + 6 + m] += v
+                out[r0 + 6 + m, r0 + 3 + i] += v
