@@ -134,8 +134,6 @@ def controller_setup(
     """The controller's model: reduced (plain or hyper-reduced; None: hyper with rigid sections,
     plain with deformable ones), calibrated E (the calibration of that kinematics is required);
     linear unless an identified calibration gives the material, its pair gains and mounting."""
-    if kinematics not in KINEMATICS:
-        raise UserError(f"reduced kinematics must be one of {', '.join(KINEMATICS)}, got {kinematics!r}")
     if controller_model is None:
         controller_model = "hyper" if kinematics == "rigid" else "plain"
     cal = find_calibration(n_modules, calibration, kinematics)

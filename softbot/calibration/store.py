@@ -30,10 +30,8 @@ from softbot.resources import calibration_search
 if TYPE_CHECKING:
     from softbot.calibration.identify import IdentificationResult
 
-KINEMATICS = (
-    "rigid",
-    "sections",
-)  # the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
+# the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
+KINEMATICS = ("rigid", "sections")
 IDENTIFIED_KEYS = ("material", "pair_gains", "mounting", "actuators", "provenance")
 
 
