@@ -157,6 +157,15 @@ def test_calibrated_and_run_from_the_command_line(run_main, tmp_path, monkeypatc
     assert 80.0 < fit["young_kpa"] < 120.0 and max(fit["errors_after_mm"].values()) < 0.25
     assert yaml.safe_load(cal.read_text())["settings"]["kinematics"] == "sections"
     assert list((tmp_path / "cache").glob("sections-*.npz"))  # the section modes, built once and kept
+    tips = {}
+    for model, extra in (("full", []), ("reduced", ["--reduced-kinematics", "sections", "--calibration", str(cal)])):
+        code, out, err = run_main(
+            "simulate", "--model", model, "--mesh", "coarse", "--pressure", "120,0,40", "--json", *extra
+        )
+        assert code == 0, err
+        tips[model] = np.array(json.loads(out)["tip"])
+    assert json.loads(out)["kinematics"] == "sections"
+    assert np.linalg.norm(tips["reduced"] - tips["full"]) < 0.25  # a load case it was not fitted on
     exp = yaml.safe_load((data_dir("experiments") / "exp2.yaml").read_text())
     exp["protocol"].update(lead_in_steps=3, laps=1, trajectories=exp["protocol"]["trajectories"][:1])
     exp["protocol"]["trajectories"][0]["steps_per_lap"] = 6

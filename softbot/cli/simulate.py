@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot.cli.common import check_number, emit, parse_pressures
+from softbot.cli.common import KINEMATICS_HELP, ReducedKinematics, check_number, emit, parse_pressures
 from softbot.errors import UserError
 
 
@@ -45,6 +45,9 @@ def register(app: typer.Typer) -> None:
         frames: Annotated[
             Optional[float], typer.Option("--frames", help="Reduced model: frame spacing, mm (default 5).")
         ] = None,
+        reduced_kinematics: Annotated[
+            ReducedKinematics, typer.Option("--reduced-kinematics", help=KINEMATICS_HELP)
+        ] = ReducedKinematics.rigid,
         no_gravity: Annotated[bool, typer.Option("--no-gravity", help="Switch gravity off.")] = False,
         max_pressure: Annotated[float, typer.Option("--max-pressure", help="Pressure limit, kPa.")] = 250.0,
         solver: Annotated[
@@ -72,6 +75,8 @@ def register(app: typer.Typer) -> None:
         p = parse_pressures(pressure, 3 * modules, max_pressure)
         if young is not None and not (0 < young <= 1e6):
             raise UserError(f"--young: must be a positive number of kPa (at most 1e6), got {young}")
+        if frames is not None and reduced_kinematics is ReducedKinematics.sections:
+            raise UserError("--frames: the deformable-section model has a frame at every mesh layer")
         if frames is not None and model is Model.full:
             raise UserError("--frames applies to --model reduced only")
         if frames is not None and not (0.5 <= frames <= 55.0):
@@ -85,7 +90,15 @@ def register(app: typer.Typer) -> None:
         if export is not None:
             check_output_file(export, "--export", force=force, create_folders=False)
         setup = model_setup(
-            model.value, modules, young, material.value, not no_gravity, mesh, calibration, frame_spacing=frames
+            model.value,
+            modules,
+            young,
+            material.value,
+            not no_gravity,
+            mesh,
+            calibration,
+            frame_spacing=frames,
+            kinematics=reduced_kinematics.value,
         )
         progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         out = solve_static(setup, p, solver_name, export, progress, force)

@@ -62,6 +62,7 @@ def solve_static(
         out["middle"] = res.middle.tolist()
     if setup.kind == "reduced":
         out["frames"] = len(model.frame_z)
+        out["kinematics"] = setup.kinematics
     else:
         out["linear_solver"] = model.solver
     if export is not None:  # written under a temporary name, renamed into place
