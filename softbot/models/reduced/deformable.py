@@ -21,7 +21,6 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import cast
 
 import numpy as np
 import scipy.linalg as sla
@@ -35,7 +34,7 @@ from softbot.models.effectors import observers
 from softbot.models.reduced.section_modes import DEFAULT_BASIS, section_modes
 from softbot.models.reduced.sections import SectionMapping, SectionState, band_lu, band_solve, project_csr
 from softbot.models.system import ForceSystem, MechanicsConfig
-from softbot.numerics.newton import CostModel, TrajectoryPredictor, modified_newton, solve_with_load_steps
+from softbot.numerics.newton import modified_newton, solve_with_load_steps
 from softbot.units import KPA
 
 FloatArray = NDArray[np.float64]
@@ -100,8 +99,6 @@ class SectionModel:
         self._point: _Point | None = None
         self._load_basis: tuple[FloatArray, FloatArray] | None = None
         self.load_step_retries = 0
-        self._trajectory = TrajectoryPredictor()
-        self._cost = CostModel(initial=4.0)  # a tangent ≈ 4 residuals on `medium` (measured), until timed
         self.timings = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
 
     @property
@@ -178,65 +175,30 @@ class SectionModel:
         return solve_with_load_steps(self, "state", self.mapping.rest_state, pressures_kpa, warm_start)
 
     def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
-        """Modified Newton (numerics.newton.modified_newton) from the last solution, or from the
-        extrapolation of the last ones along the pressure path (TrajectoryPredictor) when its
-        residual is smaller; the last solve's tangent is reused at the start (only the cavity
-        terms changed with the pressures) and refreshed by the measured cost of a tangent
-        against a residual; the tangent at the solution is evaluated with the last trial's
+        """Modified Newton (numerics.newton.modified_newton): the last solve's tangent is reused
+        at the start (only the cavity terms changed with the pressures) and refreshed when the
+        contraction is slow; the tangent at the solution is evaluated with the last trial's
         residual (the linearisation needs it)."""
         t0 = time.perf_counter()
         last = self._point if warm_start and self._point is not None and self._point.T is not None else None
-        p = np.asarray(pressures_kpa, float)
-        self.system.set_pressures(p)
+        self.system.set_pressures(np.asarray(pressures_kpa, float))
         self._point = None
         start = self.state if warm_start else self.mapping.rest_state()
-        r0 = self._residual(start)
-        guess = self._extrapolated(p) if warm_start else None
-        if guess is not None:
-            r_guess = self._residual(guess)
-            if np.linalg.norm(r_guess) < np.linalg.norm(r0):
-                start, r0 = guess, r_guess
         tol = self.tolerance()
         res = modified_newton(
             start,
-            self._residual,
-            self._tangent,
+            lambda s: self._evaluate(s, False).rho,
+            lambda s: self._evaluate(s, True),
             self._step,
             self.mapping.retract,
             tol,
             self.config.max_iterations,
             tangent0=last,
-            tangent_cost=self._cost.ratio,
             eager_tangent=True,
-            r0=r0,
         )
         self.state = res.state
         self.last_newton = res
-        self._trajectory.remember(p, res.state)
         return StaticResult.of_newton(self._evaluate(res.state, False).x.copy(), self.observers, res, tol, t0)
-
-    def _residual(self, state: SectionState) -> FloatArray:
-        t = time.perf_counter()
-        fresh = not (self._point is not None and self._point.state is state)
-        rho = self._evaluate(state, False).rho
-        if fresh:
-            self._cost.add_residual(time.perf_counter() - t)
-        return rho
-
-    def _tangent(self, state: SectionState) -> _Point:
-        t = time.perf_counter()
-        pt = self._evaluate(state, True)
-        self._cost.add_tangent(time.perf_counter() - t)
-        return pt
-
-    def _extrapolated(self, pressures: NDArray[np.float64]) -> SectionState | None:
-        """The trajectory predictor's affine combination of the last solutions, on the frames."""
-        w = self._trajectory.weights(pressures)
-        if w is None:
-            return None
-        h = cast(list[SectionState], [q for _, q in self._trajectory.history])
-        inc = np.sum([wj * self.mapping.increment(h[0], q) for wj, q in zip(w[1:], h[1:])], axis=0)
-        return self.mapping.retract(h[0], inc)
 
     def _step(self, pt: _Point, rho: FloatArray) -> FloatArray:
         t = time.perf_counter()
@@ -247,7 +209,6 @@ class SectionModel:
     def reset(self) -> None:
         self.state = self.mapping.rest_state()
         self._point = None
-        self._trajectory.reset()
 
     # --- sensitivities --------------------------------------------------------------------------
     def _rows(self, pt: _Point, key: str) -> FloatArray:
