@@ -158,7 +158,7 @@ class SectionMapping:
         return blocks
 
     def jacobian(self, u: FloatArray, RPhi: FloatArray) -> sp.csr_matrix:
-        """J (3N × n_q), CSR."""
+        """J (3N × n_q), CSR: the reference of the compiled products (tests)."""
         vals = self.node_blocks(u, RPhi)[self.moving].ravel()
         return sp.csr_matrix((vals, (self._rows, self._cols)), shape=(3 * self.n_nodes, self.n_dofs))
 
