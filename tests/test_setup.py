@@ -110,8 +110,7 @@ def test_the_reduced_kinematics_has_its_own_calibration_and_no_hyper_reduction(t
         controller_setup(1, calibration=str(rigid), kinematics="sections")
     with pytest.raises(UserError, match="a calibration of the sections reduced model, not the rigid one"):
         controller_setup(1, calibration=str(sections))
-    with pytest.raises(UserError, match="no hyper-reduction"):
-        controller_setup(1, controller_model="hyper", kinematics="sections")
+    assert controller_setup(1, controller_model="hyper", kinematics="sections").controller_model == "hyper"
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"young_kpa": 1.0, "settings": {"kinematics": "bendy"}}))
     with pytest.raises(UserError, match="settings.kinematics"):

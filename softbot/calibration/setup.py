@@ -6,8 +6,8 @@ mesh and calibration.
   `controller_model` "plain" (every element, the default) or "hyper" (the hyper-reduced model,
   models/reduced/hyper.py, its fit cached under hyper.cache_dir()); `kinematics` "rigid" (the
   beam's rigid cross-sections, the default) or "sections" (deformable cross-sections,
-  models/reduced/deformable.py; plain only, its calibration reduced-sections-<n>module.yaml and
-  its section modes cached beside the hyper-reductions). An identified calibration
+  models/reduced/deformable.py, hyper-reduced in deformable_hyper.py; its calibration
+  reduced-sections-<n>module.yaml, its section modes and fits cached beside the hyper-reductions). An identified calibration
   (`softbot identify`) also gives the material, the pair gains and the mounting: gravity along
   Rᵀ e_z in the model, and its outputs mapped into the experiment frame (calibration/mounting.py
   MountedModel).
@@ -63,14 +63,12 @@ class ModelSetup:
             )
         if self.kinematics not in KINEMATICS:
             raise UserError(f"reduced kinematics must be one of {', '.join(KINEMATICS)}, got {self.kinematics!r}")
-        if self.kinematics == "sections" and self.controller_model == "hyper":
-            raise UserError("the deformable-section model has no hyper-reduction: use --controller-model plain with it")
 
     def build_mesh(self) -> TetMesh:
         return resolve_mesh(self.n_modules, self.mesh)
 
     def build(self, mesh: TetMesh | None = None, solver: str = "auto") -> Any:
-        """The model (FullModel, ReducedModel or HyperReducedModel) on `mesh` (default: this
+        """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel or HyperSectionModel) on `mesh` (default: this
         setup's mesh). The hyper-reduced model's fit is read from (or, the first time, trained and
         written to) hyper.cache_dir()."""
         m = mesh if mesh is not None else self.build_mesh()
@@ -78,9 +76,11 @@ class ModelSetup:
             return FullModel(m, self.mechanics, solver=solver)
         if self.kinematics == "sections":
             from softbot.models.reduced.deformable import SectionModel
+            from softbot.models.reduced.deformable_hyper import HyperSectionModel
             from softbot.models.reduced.hyper import cache_dir
 
-            sections = SectionModel(m, self.mechanics, basis=self.basis or None, cache=cache_dir())
+            cls = HyperSectionModel if self.controller_model == "hyper" else SectionModel
+            sections = cls(m, self.mechanics, basis=self.basis or None, cache=cache_dir())
             return sections if self.mounting is None else MountedModel(sections, self.mounting)
         if self.controller_model == "hyper":
             from softbot.models.reduced.hyper import HyperReducedModel, cache_dir

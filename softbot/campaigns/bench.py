@@ -371,14 +371,14 @@ def bench(
         from softbot.calibration.setup import model_setup
 
         setup = model_setup("reduced", n_modules, kinematics="sections")
-        sm = replace(setup, mechanics=replace(setup.mechanics, rtol=mech.rtol)).build(m)
-        info["sections"] = {
-            "young_kpa": setup.mechanics.young_kpa,
-            "young_source": setup.young_source,
-            **sm.describe(),
-        }
-        results["sections"] = []
-        runs.append(("sections", sm))
+        setup = replace(setup, mechanics=replace(setup.mechanics, rtol=mech.rtol))
+        for kind, controller_model in (("sections", "plain"), ("sections_hyper", "hyper"))[: 1 + hyper]:
+            if progress and controller_model == "hyper":
+                progress("hyper-reduced sections model: training (plain-model equilibria, NNLS weights) on first use")
+            sm = replace(setup, controller_model=controller_model).build(m)
+            info[kind] = {"young_kpa": setup.mechanics.young_kpa, "young_source": setup.young_source, **sm.describe()}
+            results[kind] = []
+            runs.append((kind, sm))
     for r in range(repeat):
         for kind, model in runs:
             if progress:
@@ -397,6 +397,9 @@ def bench(
     if sections:
         ratio = out_models["sections"]["step_ms"]["median"] / out_models["reduced"]["step_ms"]["median"]
         extra["sections_step_ratio_to_rigid"] = {"median": float(ratio), "target": 2.0}
+    if sections and hyper:
+        ratio = out_models["sections_hyper"]["step_ms"]["median"] / out_models["hyper"]["step_ms"]["median"]
+        extra["sections_hyper_step_ratio_to_rigid_hyper"] = {"median": float(ratio), "target": 2.0}
     plain = out_models["reduced"]
     control = {
         "what": "one control step on the reduced model: linearization + QP + solve (the PI update, "

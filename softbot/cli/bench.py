@@ -57,7 +57,7 @@ def register(app: typer.Typer) -> None:
             bool,
             typer.Option(
                 "--sections",
-                help="Also time the deformable-section reduced model (an extra row, at its calibration's E).",
+                help="Also time the deformable-section reduced model (an extra row, at its calibration's E; with --hyper its hyper-reduced variant too).",
             ),
         ] = False,
         force: Annotated[bool, typer.Option("--force", help="Let --plot replace an existing file.")] = False,
@@ -196,6 +196,15 @@ def _human(r: dict) -> str:
             + (
                 f"   (extra mode: {s['dofs']} dofs, {s['section_modes']} section modes per frame; median step "
                 f"{r['sections_step_ratio_to_rigid']['median']:.2f}× the rigid model's)"
+            )
+        )
+    if "sections_hyper" in models:
+        s = models["sections_hyper"]
+        lines.append(
+            _row("sect.hyper", s, None)
+            + (
+                f"   (extra mode: {s['elements']} of {s['elements_total']} tets; median step "
+                f"{r['sections_hyper_step_ratio_to_rigid_hyper']['median']:.2f}× the rigid hyper-reduced model's)"
             )
         )
     lines += [

@@ -6,7 +6,7 @@ Jacobian and solved in q): both call `local()` and get per-element forces and ta
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -55,11 +55,17 @@ class ForceSystem:
     mesh: TetMesh
     config: MechanicsConfig
     fibers: bool = True  # the full model has fiber springs; the reduced model does not need them
+    # a sampled mesh (ECSW): each tet's weight on its volume, and the nodal masses (None: the mesh's own)
+    element_weights: NDArray[np.float64] | None = None
+    nodal_masses: NDArray[np.float64] | None = None
     conns: list[NDArray[np.int64]] = field(init=False)
 
     def __post_init__(self) -> None:
         mesh, cfg = self.mesh, self.config
         self.rest = rest_data(mesh.nodes, mesh.tets)
+        if self.element_weights is not None:
+            w = np.repeat(np.asarray(self.element_weights, dtype=float), self.rest.points)
+            self.rest = replace(self.rest, volume=self.rest.volume * w)
         self.material = self._material(cfg.young_kpa)
         self.conns = [mesh.tets]
         self.springs = None
@@ -79,7 +85,11 @@ class ForceSystem:
             eff = np.asarray(cfg.pair_efficiency, dtype=float)
         self.efficiency = eff
         # ρ ∫ N_a dV (t): lumped on linear tets; consistent, negative at the corners, on 10-node ones
-        self.masses = cfg.density_kg_m3 * 1e-12 * self.rest.nodal_volumes(mesh.tets, mesh.n_nodes)
+        self.masses = (
+            cfg.density_kg_m3 * 1e-12 * self.rest.nodal_volumes(mesh.tets, mesh.n_nodes)
+            if self.nodal_masses is None
+            else np.asarray(self.nodal_masses, dtype=float)
+        )
         direction = np.asarray(cfg.gravity_direction, float)
         self.weights = (
             gravity_load(self.masses, direction / np.linalg.norm(direction))

@@ -85,17 +85,21 @@ class SectionModel:
     ):
         self.mesh, self.config = mesh, config
         self.basis = tuple(basis) if basis is not None else DEFAULT_BASIS[mesh.geometry.n_modules]
-        self.mapping = SectionMapping(mesh.nodes, section_modes(mesh, config, self.basis, cache))
-        self.system = ForceSystem(mesh, config, fibers=True)
-        self.assembler = Assembler(mesh.n_nodes, mesh.fixed, self.system.conns)
-        self.compiled = CompiledAssembly(self.assembler, self.system)
+        self.full_mapping = SectionMapping(mesh.nodes, section_modes(mesh, config, self.basis, cache))
+        self._attach(mesh, self.full_mapping, ForceSystem(mesh, config, fibers=True), observers(mesh))
+
+    def _attach(self, body: TetMesh, mapping: SectionMapping, system: ForceSystem, obs: dict) -> None:
+        """Set the mesh the forces are evaluated on (`body`: the whole mesh, or a sampled one —
+        deformable_hyper.py), its mapping, force system and effector observers."""
+        self.body, self.mapping, self.system, self.observers = body, mapping, system, obs
+        self.assembler = Assembler(body.n_nodes, body.fixed, system.conns)
+        self.compiled = CompiledAssembly(self.assembler, system)
         self.free = self.assembler.free
         self._row_of_node = self.assembler.dof_to_free.reshape(-1, 3)
-        if np.isin(np.flatnonzero(self.mapping.frame_of_node > 0), mesh.fixed).any():
+        if np.isin(np.flatnonzero(mapping.frame_of_node > 0), body.fixed).any():
             raise ValueError("a fixed node rides on a moving frame")
-        self.observers = observers(mesh)
-        self.frame_z = self.mapping.frame_z
-        self.state = self.mapping.rest_state()
+        self.frame_z = mapping.frame_z
+        self.state = mapping.rest_state()
         self._point: _Point | None = None
         self._load_basis: tuple[FloatArray, FloatArray] | None = None
         self.load_step_retries = 0
@@ -124,7 +128,7 @@ class SectionModel:
         x = self.mapping.positions(state, u)
         g, K = self.compiled.assemble(x, with_tangent)
         t1 = time.perf_counter()
-        flat = np.zeros(3 * self.mesh.n_nodes)
+        flat = np.zeros(3 * self.body.n_nodes)
         flat[self.free] = -(g - self.system.weights).ravel()[self.free]
         r = flat.reshape(-1, 3)
         pt = _Point(state, u, RPhi, x, r, self.mapping.generalized(u, RPhi, r), bandwidth=2 * self.mapping.width - 1)
@@ -161,7 +165,7 @@ class SectionModel:
         if self._load_basis is None:
             rest = self.mapping.rest_state()
             u, RPhi = self.mapping.arms(rest)
-            Ha = self.system.pair_volume_gradients(self.mesh.nodes)
+            Ha = self.system.pair_volume_gradients(self.body.nodes)
             per_pair = self.mapping.generalized(u, RPhi, np.moveaxis(Ha, 0, -1)).T * KPA
             self._load_basis = (per_pair, self.mapping.generalized(u, RPhi, self.system.weights))
         per_pair, weights = self._load_basis
@@ -198,6 +202,9 @@ class SectionModel:
         )
         self.state = res.state
         self.last_newton = res
+        return self._result(res, tol, t0)
+
+    def _result(self, res, tol: float, t0: float) -> StaticResult:
         return StaticResult.of_newton(self._evaluate(res.state, False).x.copy(), self.observers, res, tol, t0)
 
     def _step(self, pt: _Point, rho: FloatArray) -> FloatArray:
@@ -214,7 +221,7 @@ class SectionModel:
     def _rows(self, pt: _Point, key: str) -> FloatArray:
         """(3, n_q): d(effector)/dq (the mean of its nodes)."""
         nodes = self.observers[key].nodes
-        F = np.zeros((self.mesh.n_nodes, 3, 3))
+        F = np.zeros((self.body.n_nodes, 3, 3))
         F[nodes] = np.eye(3) / len(nodes)
         return self.mapping.generalized(pt.u, pt.RPhi, F).T
 
@@ -244,12 +251,12 @@ class SectionModel:
         """Per effector: (d y/dE (3,), d y/dĝ (3, 3) at fixed weight magnitude), as ReducedModel's."""
         pt = self._evaluate(self.state, True)
         g_el = self.assembler.vector([self.system.elastic_local(pt.x)]).reshape(-1, 3)
-        g_el[self.mesh.fixed] = 0.0
+        g_el[self.body.fixed] = 0.0
         rhs = [-self.mapping.generalized(pt.u, pt.RPhi, g_el) / self.system.young_kpa]
         g = STANDARD_GRAVITY if self.config.gravity else 0.0
         for e in np.eye(3):
             w = gravity_load(self.system.masses, e, g)
-            w[self.mesh.fixed] = 0.0
+            w[self.body.fixed] = 0.0
             rhs.append(self.mapping.generalized(pt.u, pt.RPhi, w))
         dq = pt.solve(np.stack(rhs, axis=1))
         out = {}

@@ -206,34 +206,15 @@ def element_contributions(model: ReducedModel, state) -> NDArray[np.float64]:
 
 
 @numba.njit(cache=True)
-def _correlations(A, r, out):
-    """out = Aᵀ r (compiled, one thread: numpy's gemv through a threaded OpenBLAS measured ~40 ms
-    per call at any size on a loaded machine)."""
+def _rows_times(P, k, x, out):
+    """out = P[:k]ᵀ x[:k] (compiled, one thread: numpy's gemv through a threaded OpenBLAS measured
+    ~40 ms per call at any size on a loaded machine)."""
     out[:] = 0.0
-    for i in range(A.shape[0]):
-        ri = r[i]
-        for j in range(A.shape[1]):
-            out[j] += A[i, j] * ri
-
-
-@numba.njit(cache=True)
-def _columns_times(AP, k, x, out):
-    """out = AP[:, :k] @ x[:k]."""
-    for i in range(AP.shape[0]):
-        s = 0.0
-        for j in range(k):
-            s += AP[i, j] * x[j]
-        out[i] = s
-
-
-@numba.njit(cache=True)
-def _columns_dot(AP, k, a, out):
-    """out[:k] = AP[:, :k]ᵀ a."""
-    out[:k] = 0.0
-    for i in range(AP.shape[0]):
-        ai = a[i]
-        for j in range(k):
-            out[j] += AP[i, j] * ai
+    for s in range(k):
+        xs = x[s]
+        if xs != 0.0:
+            for j in range(P.shape[1]):
+                out[j] += xs * P[s, j]
 
 
 def _cholesky_delete(L: NDArray[np.float64], i: int) -> NDArray[np.float64]:
@@ -252,58 +233,65 @@ def _cholesky_delete(L: NDArray[np.float64], i: int) -> NDArray[np.float64]:
 
 def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
     """Lawson–Hanson active-set NNLS, stopped as soon as ‖A ξ − b‖ ≤ tolerance ‖b‖ (ECSW's sparse
-    solution: each outer step adds the column most correlated with the residual). The active
-    columns and the Cholesky factor of their Gram matrix are kept: one row is appended per added
-    column, and a leaving column is removed by Givens rotations; a column numerically dependent on
-    the active ones is skipped. The products run compiled (no threaded BLAS call, see
-    _correlations)."""
+    solution: each outer step adds the column most correlated with the residual). It works on the
+    Gram matrix AᵀA (one matrix product; then every step costs O(n k), not O(m n), for k active
+    columns): the correlations are Aᵀb − (AᵀA)_P ξ_P, with the active columns of AᵀA kept in a
+    buffer; the Cholesky factor of their Gram block gains one row per added column and loses a
+    leaving one by Givens rotations; a column numerically dependent on the active ones is skipped.
+    ‖A ξ − b‖² = bᵀb − ξ_Pᵀ(Aᵀb)_P (ξ_P solves the active least-squares problem) decides while it
+    is above round-off; the residual itself confirms."""
     m, n = A.shape
     A = np.ascontiguousarray(A, dtype=np.float64)
+    G = A.T @ A
+    c = A.T @ b
+    bb = float(b @ b)
     x = np.zeros(n)
     active: list[int] = []
+    slot: list[int] = []  # the row of PG that holds G[active[i]]; rows of columns that left are reused
+    free: list[int] = []
     skip = np.zeros(n, dtype=bool)
     cap = min(m, n)
-    AP = np.zeros((m, cap))
+    PG = np.zeros((cap, n))
+    xs = np.zeros(cap)  # ξ by PG row
     Lbuf = np.zeros((cap, cap))
     w = np.empty(n)
-    g = np.empty(cap)
-    Ax = np.empty(m)
-    nb = float(np.linalg.norm(b))
-    r = b.copy()
-    k = 0
+    k = rows = 0
 
-    def ls(L: NDArray[np.float64]) -> NDArray[np.float64]:
-        rhs = np.empty(len(active))
-        _columns_dot(AP, len(active), b, rhs)
-        y = solve_triangular(L, rhs, lower=True, check_finite=False)
-        return solve_triangular(L.T, y, lower=False, check_finite=False)
+    def converged() -> bool:
+        xa = x[active]
+        if bb - float(xa @ c[active]) > max(tolerance**2, 1e-12) * bb:  # ξ_P solves G_PP ξ_P = c_P
+            return False
+        return float(np.linalg.norm(A[:, active] @ xa - b)) <= tolerance * np.sqrt(bb)
 
-    while float(np.linalg.norm(r)) > tolerance * nb and k < cap:
-        _correlations(A, r, w)
-        wd = w
-        wd[active] = -np.inf
-        wd[skip] = -np.inf
-        j = int(np.argmax(wd))
-        if not wd[j] > 0.0:
+    while k < cap and not converged():
+        _rows_times(PG, rows, xs, w)
+        w = c - w
+        w[active] = -np.inf
+        w[skip] = -np.inf
+        j = int(np.argmax(w))
+        if not w[j] > 0.0:
             break
-        a = np.ascontiguousarray(A[:, j])
-        _columns_dot(AP, k, a, g)
-        ell = solve_triangular(Lbuf[:k, :k], g[:k], lower=True, check_finite=False) if k else g[:0]
-        aa = float(a @ a)
-        d2 = aa - float(ell @ ell)
-        if d2 <= 1e-12 * aa:
+        g = G[active, j]
+        ell = solve_triangular(Lbuf[:k, :k], g, lower=True, check_finite=False) if k else g[:0]
+        d2 = G[j, j] - float(ell @ ell)
+        if d2 <= 1e-12 * G[j, j]:
             skip[j] = True
             continue
-        AP[:, k] = a
+        if free:
+            r = free.pop()
+        else:
+            r, rows = rows, rows + 1
+        PG[r] = G[j]
         Lbuf[k, :k] = ell
         Lbuf[k, k] = np.sqrt(d2)
         Lbuf[:k, k] = 0.0
         k += 1
         active.append(j)
+        slot.append(r)
         while True:
-            z = ls(Lbuf[:k, :k])
+            L = Lbuf[:k, :k]
+            z = solve_triangular(L.T, solve_triangular(L, c[active], lower=True, check_finite=False), check_finite=False)
             if np.all(z > 0.0):
-                x[:] = 0.0
                 x[active] = z
                 break
             xa = x[active]
@@ -311,18 +299,19 @@ def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float
             step = float(np.min(xa[neg] / (xa[neg] - z[neg])))
             xa = xa + step * (z - xa)
             keep = xa > 1e-14 * max(float(xa.max()), 1e-300)
-            L = Lbuf[:k, :k].copy()
+            L = L.copy()
             for i in np.flatnonzero(~keep)[::-1]:
                 L = _cholesky_delete(L, int(i))
             kept = np.flatnonzero(keep)
-            AP[:, : len(kept)] = AP[:, kept]
             k = len(kept)
             Lbuf[:k, :k] = L
-            x[:] = 0.0
+            x[active] = 0.0
+            free += [slot[i] for i in np.flatnonzero(~keep)]
             active = [active[i] for i in kept]
+            slot = [slot[i] for i in kept]
             x[active] = xa[keep]
-        _columns_times(AP, k, np.ascontiguousarray(x[active]), Ax)
-        r = b - Ax
+        xs[:] = 0.0
+        xs[slot] = x[active]
     return x
 
 
