@@ -7,7 +7,9 @@ its calibration's E (`--young-rigid`, `--young-sections` override) on the same m
 - the tip distance to the full FEM along the commanded pressures of a run log (every `--every`-th
   step), every model warm-started along the path: median, p90, max.
 
-    .venv/bin/python scripts/sections-compare.py LOG.mcap [--every 4] [--mesh medium] [--json]
+    .venv/bin/python scripts/sections-compare.py LOG.mcap [--every 4] [--mesh medium] [--hyper] [--json]
+
+`--hyper` adds the hyper-reduced deformable-section model (its fit shipped or cached, else trained).
 
 LOG: e.g. `softbot run exp2 --open-loop --trajectory C40 --laps 1 --plant reduced --out C40.mcap`
 (one module) or `softbot run exp3 --open-loop --trajectory C80 --laps 1 --plant reduced` (two).
@@ -45,16 +47,21 @@ def main() -> None:
     ap.add_argument("--mesh", default="medium")
     ap.add_argument("--young-rigid", type=float)
     ap.add_argument("--young-sections", type=float)
+    ap.add_argument("--hyper", action="store_true", help="also the hyper-reduced deformable-section model")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     log = read_log(args.log)
     n_modules = int(log.meta.get("n_modules", 1))
     mesh = resolve_mesh(n_modules, args.mesh)
     models = {"full": model_setup("full", n_modules, FULL_YOUNG_KPA, mesh=args.mesh).build(mesh)}
-    for kin, young in (("rigid", args.young_rigid), ("sections", args.young_sections)):
+    kinds = [("rigid", "rigid", "plain", args.young_rigid), ("sections", "sections", "plain", args.young_sections)]
+    if args.hyper:
+        kinds.append(("sections_hyper", "sections", "hyper", args.young_sections))
+    for name, kin, controller_model, young in kinds:
         setup = model_setup("reduced", n_modules, young, mesh=args.mesh, kinematics=kin)
         setup = replace(setup, mechanics=replace(setup.mechanics, rtol=models["full"].config.rtol))
-        models[kin] = setup.build(mesh)
+        models[name] = replace(setup, controller_model=controller_model).build(mesh)
+    reduced = [k for k in models if k != "full"]
     W = {name: small_load_W(m, mesh.n_pairs) for name, m in models.items()}
     out: dict = {
         "log": args.log,
@@ -62,11 +69,11 @@ def main() -> None:
         "mesh": args.mesh,
         "young_kpa": {k: m.system.young_kpa for k, m in models.items()},
         "W_ea_relative_difference": {
-            k: float(np.linalg.norm(W[k] - W["full"]) / np.linalg.norm(W["full"])) for k in ("rigid", "sections")
+            k: float(np.linalg.norm(W[k] - W["full"]) / np.linalg.norm(W["full"])) for k in reduced
         },
     }
     pressures = np.array([m["kpa"] for m in log.messages["/pressure/command"]])[:: args.every]
-    dist: dict[str, list[float]] = {"rigid": [], "sections": []}
+    dist: dict[str, list[float]] = {k: [] for k in reduced}
     for p in pressures:
         ref = models["full"].solve(p).tip
         for k in dist:
@@ -80,10 +87,10 @@ def main() -> None:
         print(json.dumps(out, indent=1))
         return
     print(f"{args.log}: {len(pressures)} points, E {out['young_kpa']}")
-    for k in ("rigid", "sections"):
+    for k in reduced:
         path = out["path_mm"][k]
         print(
-            f"{k:>9}: W_ea {out['W_ea_relative_difference'][k]:.4f} relative; tip − full FEM median "
+            f"{k:>14}: W_ea {out['W_ea_relative_difference'][k]:.4f} relative; tip − full FEM median "
             f"{path['median']:.3f} mm, p90 {path['p90']:.3f}, max {path['max']:.3f}"
         )
 

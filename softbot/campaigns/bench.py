@@ -368,11 +368,12 @@ def bench(
         results["hyper"] = []
         runs.append(("hyper", hm))
     if sections:
-        from softbot.calibration.setup import model_setup
+        from softbot.calibration.setup import ControllerModel, model_setup
 
         setup = model_setup("reduced", n_modules, kinematics="sections")
         setup = replace(setup, mechanics=replace(setup.mechanics, rtol=mech.rtol))
-        for kind, controller_model in (("sections", "plain"), ("sections_hyper", "hyper"))[: 1 + hyper]:
+        kinds: tuple[tuple[str, ControllerModel], ...] = (("sections", "plain"), ("sections_hyper", "hyper"))
+        for kind, controller_model in kinds[: 1 + hyper]:
             if progress and controller_model == "hyper":
                 progress("hyper-reduced sections model: training (plain-model equilibria, NNLS weights) on first use")
             sm = replace(setup, controller_model=controller_model).build(m)

@@ -100,7 +100,7 @@ def register(app: typer.Typer) -> None:
             Optional[ControllerModelKind],
             typer.Option(
                 "--controller-model",
-                help="The controller's reduced model: hyper (hyper-reduced, the default with rigid sections; its fit is shipped or cached) or plain (every element; the only one with --reduced-kinematics sections).",
+                help="The controller's reduced model: hyper (hyper-reduced, the default; its fit is shipped or cached) or plain (every element).",
             ),
         ] = None,
         reduced_kinematics: Annotated[

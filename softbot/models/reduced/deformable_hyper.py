@@ -65,7 +65,9 @@ def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...]
     return h.hexdigest()[:20]
 
 
-def element_contributions(model: SectionModel, state: SectionState, elements: NDArray[np.int64]) -> FloatArray:
+def element_contributions(
+    model: SectionModel, state: SectionState, elements: NDArray[np.int64]
+) -> tuple[FloatArray, FloatArray]:
     """(n_q, len(elements)): τ_e = Σ_a J_aᵀ g_e,a, each listed element's generalised elastic force,
     and (n_q,) their sum over every element of the mesh."""
     mp = model.mapping
@@ -152,7 +154,9 @@ def sampled_body(
     F = mapping.n_frames
     frame_mass = np.bincount(mapping.frame_of_node, weights=masses, minlength=F)
     w = masses / frame_mass[mapping.frame_of_node]
-    mean = np.stack([np.bincount(mapping.frame_of_node, weights=w * mapping.offsets[:, i], minlength=F) for i in range(3)], 1)
+    mean = np.stack(
+        [np.bincount(mapping.frame_of_node, weights=w * mapping.offsets[:, i], minlength=F) for i in range(3)], 1
+    )
     modes = np.einsum("n,nij->nij", w, mapping.modes)
     frame_modes = np.zeros((F,) + mapping.modes.shape[1:])
     np.add.at(frame_modes, mapping.frame_of_node, modes)
@@ -168,8 +172,8 @@ def sampled_body(
         mesh.geometry,
     )
     body_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
-    body_modes = np.concatenate([mapping.modes[nodes], frame_modes])
-    body_masses = np.concatenate([np.zeros(len(nodes)), frame_mass])
+    body_modes: FloatArray = np.concatenate([mapping.modes[nodes], frame_modes])
+    body_masses: FloatArray = np.concatenate([np.zeros(len(nodes)), frame_mass])
     return body, body_modes, body_masses, reduction.weights, body_obs
 
 

@@ -290,7 +290,9 @@ def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float
         slot.append(r)
         while True:
             L = Lbuf[:k, :k]
-            z = solve_triangular(L.T, solve_triangular(L, c[active], lower=True, check_finite=False), check_finite=False)
+            z = solve_triangular(
+                L.T, solve_triangular(L, c[active], lower=True, check_finite=False), check_finite=False
+            )
             if np.all(z > 0.0):
                 x[active] = z
                 break
