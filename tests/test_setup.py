@@ -91,7 +91,7 @@ def test_the_shipped_calibrations_come_with_their_hyper_reduced_fits(mesh, tmp_p
     assert not list(tmp_path.iterdir())  # nothing written to the cache
 
 
-def test_the_reduced_kinematics_has_its_own_calibration_and_no_hyper_reduction(tmp_path, monkeypatch):
+def test_the_reduced_kinematics_has_its_own_calibration(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     rigid = _write(tmp_path / "rigid.yaml", young=30.0)
     sections = tmp_path / "calibration" / "reduced-sections-1module.yaml"

@@ -7,10 +7,10 @@ mesh and calibration.
   models/reduced/hyper.py, its fit cached under hyper.cache_dir()); `kinematics` "rigid" (the
   beam's rigid cross-sections, the default) or "sections" (deformable cross-sections,
   models/reduced/deformable.py, hyper-reduced in deformable_hyper.py; its calibration
-  reduced-sections-<n>module.yaml, its section modes and fits cached beside the hyper-reductions). An identified calibration
-  (`softbot identify`) also gives the material, the pair gains and the mounting: gravity along
-  Rᵀ e_z in the model, and its outputs mapped into the experiment frame (calibration/mounting.py
-  MountedModel).
+  reduced-sections-<n>module.yaml, its section modes and fits cached beside the
+  hyper-reductions). An identified calibration (`softbot identify`) also gives the material,
+  the pair gains and the mounting: gravity along Rᵀ e_z in the model, and its outputs mapped
+  into the experiment frame (calibration/mounting.py MountedModel).
 - A model for `simulate` and `bench` (`model_setup`): the full FEM at the paper's E = 100 kPa, or
   the reduced model at its calibrated E; `--young` overrides either.
 - A simulated plant's E (`plant_young`): the rig file's, else the full FEM's 100 kPa for the
@@ -68,9 +68,9 @@ class ModelSetup:
         return resolve_mesh(self.n_modules, self.mesh)
 
     def build(self, mesh: TetMesh | None = None, solver: str = "auto") -> Any:
-        """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel or HyperSectionModel) on `mesh` (default: this
-        setup's mesh). The hyper-reduced model's fit is read from (or, the first time, trained and
-        written to) hyper.cache_dir()."""
+        """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel or
+        HyperSectionModel) on `mesh` (default: this setup's mesh). A hyper-reduced model's fit is
+        read from (or, the first time, trained and written to) hyper.cache_dir()."""
         m = mesh if mesh is not None else self.build_mesh()
         if self.kind == "full":
             return FullModel(m, self.mechanics, solver=solver)
@@ -131,8 +131,9 @@ def controller_setup(
     controller_model: str | None = "plain",
     kinematics: str = "rigid",
 ) -> ModelSetup:
-    """The controller's model: reduced (plain or hyper-reduced; None: hyper-reduced), calibrated E (the calibration of that kinematics is required);
-    linear unless an identified calibration gives the material, its pair gains and mounting."""
+    """The controller's model: reduced (plain or hyper-reduced; None: hyper-reduced), calibrated E
+    (the calibration of that kinematics is required); linear unless an identified calibration
+    gives the material, its pair gains and mounting."""
     if controller_model is None:
         controller_model = "hyper"
     cal = find_calibration(n_modules, calibration, kinematics)
