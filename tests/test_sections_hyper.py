@@ -86,5 +86,5 @@ def test_the_shipped_calibrations_come_with_their_fits():
     for n in (1, 2):
         setup = controller_setup(n, kinematics="sections", controller_model=None)
         assert setup.controller_model == "hyper"
-        key = reduction_key(resolve_mesh(n, setup.mesh), setup.mechanics, setup.basis or DEFAULT_BASIS[n], TRAINING)
+        key = reduction_key(resolve_mesh(n, setup.mesh), setup.mechanics, setup.basis or DEFAULT_BASIS[n], TRAINING[n])
         assert (SHIPPED / f"sections-hyper-{key}.npz").exists(), n

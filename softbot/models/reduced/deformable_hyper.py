@@ -46,9 +46,11 @@ FloatArray = NDArray[np.float64]
 
 FORMAT_VERSION = 1  # of the cached fit; a change of the training or fitting code bumps it
 SOLVER = MechanicsConfig()  # the Newton settings, which the key leaves out
-# the fit stops at the candidates' NNLS optimum: on `medium`, one module, 2826 of 35676 tets at a
-# relative residual of 2.9e-3 (calibration-test tips within 0.02 / 0.13 / 0.12 mm of the plain model)
-TRAINING = TrainingSet(tolerance=1e-3)
+# per robot size: the fit stops at the candidates' NNLS optimum, which their number per frame decides
+# (on `medium`, one module, 6000 candidates: 2827 of 35676 tets kept at a relative residual of
+# 2.9e-3, calibration-test tips within 0.02 / 0.13 / 0.12 mm of the plain model; two modules, 6000
+# of 71352 candidates: 1.7e-2 and 0.97 mm on one pair, hence twice the candidates there)
+TRAINING = {1: TrainingSet(tolerance=1e-3), 2: TrainingSet(tolerance=1e-3, max_candidates=12000)}
 
 
 def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...], training: TrainingSet) -> str:
@@ -87,7 +89,7 @@ def element_contributions(
     return out, total
 
 
-def fit(model: SectionModel, states, training: TrainingSet = TRAINING) -> HyperReduction:
+def fit(model: SectionModel, states, training: TrainingSet) -> HyperReduction:
     """ECSW weights by sparse NNLS on the per-element generalised forces of the training states
     (rows scaled per state to a unit total; a seeded random subset of candidate elements)."""
     t0 = time.perf_counter()
@@ -113,11 +115,13 @@ def fitted_reduction(
     mesh: TetMesh,
     config: MechanicsConfig,
     basis: tuple[str, ...],
-    training: TrainingSet = TRAINING,
+    training: TrainingSet | None = None,
     cache: Path | None = None,
 ) -> HyperReduction:
     """The reduction from `cache` or the shipped fits (hyper.SHIPPED) if either holds one for the
-    same key, else trained on a plain SectionModel, fitted and stored in `cache`."""
+    same key, else trained on a plain SectionModel, fitted and stored in `cache`. `training`:
+    default TRAINING of the robot size."""
+    training = training or TRAINING[mesh.geometry.n_modules]
     key = reduction_key(mesh, config, basis, training)
     name = f"sections-hyper-{key}.npz"
     path = None if cache is None else Path(cache) / name
@@ -186,7 +190,7 @@ class HyperSectionModel(SectionModel):
         config: MechanicsConfig = MechanicsConfig(),
         basis: tuple[str, ...] | None = None,
         reduction: HyperReduction | None = None,
-        training: TrainingSet = TRAINING,
+        training: TrainingSet | None = None,
         cache: Path | None = None,
     ):
         self.mesh, self.config = mesh, config
