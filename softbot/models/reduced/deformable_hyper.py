@@ -37,7 +37,13 @@ from softbot.mesh.tetmesh import Cavity, TetMesh
 from softbot.models.base import LazyResult, StaticResult
 from softbot.models.effectors import PointObserver, observers
 from softbot.models.reduced.deformable import SectionModel
-from softbot.models.reduced.hyper import SHIPPED, HyperReduction, TrainingSet, sparse_nnls, training_states
+from softbot.models.reduced.hyper import (
+    HyperReduction,
+    TrainingSet,
+    cached_reduction,
+    sparse_nnls,
+    training_states,
+)
 from softbot.models.reduced.section_modes import DEFAULT_BASIS, section_modes
 from softbot.models.reduced.sections import SectionMapping, SectionState
 from softbot.models.system import ForceSystem, MechanicsConfig
@@ -123,24 +129,12 @@ def fitted_reduction(
     default TRAINING of the robot size."""
     training = training or TRAINING[mesh.geometry.n_modules]
     key = reduction_key(mesh, config, basis, training)
-    name = f"sections-hyper-{key}.npz"
-    path = None if cache is None else Path(cache) / name
-    for found in (path, SHIPPED / name):
-        if found is not None and found.exists():
-            try:
-                red = HyperReduction.load(found)
-                red.info["cache"] = str(found)
-                return red
-            except (OSError, ValueError, KeyError):  # an unreadable file is refitted (and replaced)
-                pass
-    t0 = time.perf_counter()
-    plain = SectionModel(mesh, config, basis, cache)
-    red = fit(plain, training_states(plain, training), training)  # type: ignore[arg-type]
-    red.info.update(training=asdict(training), training_seconds=time.perf_counter() - t0, key=key)
-    if path is not None:
-        red.save(path)
-        red.info["cache"] = str(path)
-    return red
+
+    def train() -> HyperReduction:
+        plain = SectionModel(mesh, config, basis, cache)
+        return fit(plain, training_states(plain, training), training)  # type: ignore[arg-type]
+
+    return cached_reduction(f"sections-hyper-{key}.npz", cache, train, training, key)
 
 
 def sampled_body(

@@ -30,6 +30,7 @@ import hashlib
 import json
 import os
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -354,7 +355,16 @@ def fitted_reduction(
     fitted and stored in `cache`."""
     model = ReducedModel(mesh, config, frame_spacing)
     key = reduction_key(mesh, config, model.frame_z, training)
-    name = f"hyper-{key}.npz"
+    return cached_reduction(
+        f"hyper-{key}.npz", cache, lambda: fit(model, training_states(model, training), training), training, key
+    )
+
+
+def cached_reduction(
+    name: str, cache: Path | None, train: Callable[[], HyperReduction], training: TrainingSet, key: str
+) -> HyperReduction:
+    """The fit `name` from `cache` (a directory) or the shipped fits if either holds it, else
+    `train()`'s, stored in `cache` (an unreadable file is refitted and replaced)."""
     path = None if cache is None else Path(cache) / name
     for found in (path, SHIPPED / name):
         if found is not None and found.exists():
@@ -362,10 +372,10 @@ def fitted_reduction(
                 red = HyperReduction.load(found)
                 red.info["cache"] = str(found)
                 return red
-            except (OSError, ValueError, KeyError):  # an unreadable file is refitted (and replaced)
+            except (OSError, ValueError, KeyError):
                 pass
     t0 = time.perf_counter()
-    red = fit(model, training_states(model, training), training)
+    red = train()
     red.info.update(training=asdict(training), training_seconds=time.perf_counter() - t0, key=key)
     if path is not None:
         red.save(path)
