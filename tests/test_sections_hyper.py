@@ -75,16 +75,16 @@ def test_an_ecsw_fit_follows_the_plain_model_with_few_elements(mesh1, plain, tmp
         assert np.linalg.norm(tips[1] - tips[0]) < 0.1, name  # of tip motions of 5–20 mm
 
 
-def test_the_shipped_calibrations_come_with_their_fits():
-    """`softbot run --reduced-kinematics sections` on the shipped calibrations trains nothing."""
+def test_the_shipped_one_module_calibration_comes_with_its_fit():
+    """`softbot run --reduced-kinematics sections --controller-model hyper` on the shipped
+    one-module calibration trains nothing."""
     from softbot.calibration.setup import controller_setup
     from softbot.mesh.resolve import resolve_mesh
     from softbot.models.reduced.deformable_hyper import TRAINING, reduction_key
     from softbot.models.reduced.hyper import SHIPPED
     from softbot.models.reduced.section_modes import DEFAULT_BASIS
 
-    for n in (1, 2):
-        setup = controller_setup(n, kinematics="sections", controller_model=None)
-        assert setup.controller_model == "hyper"
+    for n in (1,):
+        setup = controller_setup(n, kinematics="sections", controller_model="hyper")
         key = reduction_key(resolve_mesh(n, setup.mesh), setup.mechanics, setup.basis or DEFAULT_BASIS[n], TRAINING[n])
         assert (SHIPPED / f"sections-hyper-{key}.npz").exists(), n

@@ -104,13 +104,13 @@ def test_the_reduced_kinematics_has_its_own_calibration(tmp_path, monkeypatch):
     )
     setup = controller_setup(1, controller_model=None, kinematics="sections")  # found by its own name
     assert setup.calibration.path == sections.relative_to(tmp_path) and setup.mechanics.young_kpa == 99.0
-    assert setup.controller_model == "hyper" and setup.basis == tuple(basis)
+    assert setup.controller_model == "plain" and setup.basis == tuple(basis)
     assert controller_setup(1, controller_model=None).controller_model == "hyper"  # rigid: the shipped one
     with pytest.raises(UserError, match="a calibration of the rigid reduced model, not the sections one"):
         controller_setup(1, calibration=str(rigid), kinematics="sections")
     with pytest.raises(UserError, match="a calibration of the sections reduced model, not the rigid one"):
         controller_setup(1, calibration=str(sections))
-    assert controller_setup(1, controller_model="plain", kinematics="sections").controller_model == "plain"
+    assert controller_setup(1, controller_model="hyper", kinematics="sections").controller_model == "hyper"
     bad = tmp_path / "bad.yaml"
     bad.write_text(yaml.safe_dump({"young_kpa": 1.0, "settings": {"kinematics": "bendy"}}))
     with pytest.raises(UserError, match="settings.kinematics"):

@@ -131,11 +131,12 @@ def controller_setup(
     controller_model: str | None = "plain",
     kinematics: str = "rigid",
 ) -> ModelSetup:
-    """The controller's model: reduced (plain or hyper-reduced; None: hyper-reduced), calibrated E
+    """The controller's model: reduced (plain or hyper-reduced; None: hyper-reduced with rigid
+    sections, plain with deformable ones, whose fit is shipped for one module only), calibrated E
     (the calibration of that kinematics is required); linear unless an identified calibration
     gives the material, its pair gains and mounting."""
     if controller_model is None:
-        controller_model = "hyper"
+        controller_model = "hyper" if kinematics == "rigid" else "plain"
     cal = find_calibration(n_modules, calibration, kinematics)
     chosen = mesh or cal.mesh or EXPERIMENT_MESH
     source = str(cal.path) if chosen == (cal.mesh or chosen) else f"{cal.path} (made on {cal.mesh}, used on {chosen})"

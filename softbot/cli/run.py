@@ -100,7 +100,7 @@ def register(app: typer.Typer) -> None:
             Optional[ControllerModelKind],
             typer.Option(
                 "--controller-model",
-                help="The controller's reduced model: hyper (hyper-reduced, the default; its fit is shipped or cached) or plain (every element).",
+                help="The controller's reduced model: hyper (hyper-reduced, the default with rigid sections; its fit is shipped or cached, with deformable sections on one module) or plain (every element, the default with --reduced-kinematics sections).",
             ),
         ] = None,
         reduced_kinematics: Annotated[
