@@ -139,8 +139,8 @@ def fitted_reduction(
 
 def sampled_body(
     mesh: TetMesh, mapping: SectionMapping, masses: FloatArray, reduction: HyperReduction
-) -> tuple[TetMesh, FloatArray, FloatArray, FloatArray, dict[str, PointObserver]]:
-    """(body, its modes, its nodal masses, its tets' weights, its effector observers): the nodes of
+) -> tuple[TetMesh, FloatArray, FloatArray, dict[str, PointObserver]]:
+    """(body, its modes, its nodal masses, its effector observers): the nodes of
     the sampled tets, the fibers, the cavity triangles and the effectors, then one gravity point
     per frame (module docstring; frame 0 never moves, its point has no mass)."""
     obs = observers(mesh)
@@ -172,7 +172,7 @@ def sampled_body(
     body_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
     body_modes: FloatArray = np.concatenate([mapping.modes[nodes], frame_modes])
     body_masses: FloatArray = np.concatenate([np.zeros(len(nodes)), frame_mass])
-    return body, body_modes, body_masses, reduction.weights, body_obs
+    return body, body_modes, body_masses, body_obs
 
 
 class HyperSectionModel(SectionModel):
@@ -192,9 +192,12 @@ class HyperSectionModel(SectionModel):
         self.full_mapping = SectionMapping(mesh.nodes, section_modes(mesh, config, self.basis, cache))
         self.reduction = reduction or fitted_reduction(mesh, config, self.basis, training, cache)
         masses = ForceSystem(mesh, config, fibers=False).masses
-        body, modes, body_masses, weights, obs = sampled_body(mesh, self.full_mapping, masses, self.reduction)
-        system = ForceSystem(body, config, fibers=True, element_weights=weights, nodal_masses=body_masses)
+        body, modes, body_masses, obs = sampled_body(mesh, self.full_mapping, masses, self.reduction)
+        system = ForceSystem(
+            body, config, fibers=True, element_weights=self.reduction.weights, nodal_masses=body_masses
+        )
         self._attach(body, SectionMapping(body.nodes, modes), system, obs)
+        assert np.array_equal(self.mapping.frame_z, self.full_mapping.frame_z)  # the same frames
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), **self.reduction.describe(), "body_nodes": int(self.body.n_nodes)}
