@@ -3,6 +3,7 @@ Lengths in mm."""
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass
 
 import numpy as np
@@ -57,6 +58,19 @@ class TetMesh:
     def middle_nodes(self) -> NDArray[np.int64] | None:
         z = self.geometry.middle_z
         return None if z is None else self.layer_nodes(z)
+
+
+def mesh_digest(mesh: TetMesh, extra: tuple[NDArray, ...], text: str) -> str:
+    """A cache key: sha256 of the nodes, the tets, the `extra` arrays, the cavities' triangles and
+    pairs, then `text` (what else the cached thing depends on), 20 hex digits."""
+    h = hashlib.sha256()
+    for a in (mesh.nodes, mesh.tets, *extra):
+        h.update(np.ascontiguousarray(a).tobytes())
+    for c in mesh.cavities:
+        h.update(np.ascontiguousarray(c.triangles).tobytes())
+        h.update(str(c.pair).encode())
+    h.update(text.encode())
+    return h.hexdigest()[:20]
 
 
 # --- geometric kernels ----------------------------------------------------------------------

@@ -19,7 +19,7 @@ from softbot.fem.elements import rest_data
 from softbot.fem.gravity import gravity_load
 from softbot.fem.neohookean import NeoHookean
 from softbot.fem.springs import Springs
-from softbot.fem.tet import deformation_gradient
+from softbot.fem.tet import TetRest, deformation_gradient
 from softbot.mesh.tetmesh import TetMesh
 from softbot.units import KPA
 
@@ -48,6 +48,12 @@ class MechanicsConfig:
         check(0 < self.rtol < 1e-2, "rtol", f"must be in (0, 1e-2), got {self.rtol}")
         n = float(np.linalg.norm(self.gravity_direction))
         check(n > 0, "gravity_direction", "must be a non-zero vector")
+
+
+def node_masses(rest: TetRest, tets: NDArray[np.int64], n_nodes: int, density_kg_m3: float) -> NDArray[np.float64]:
+    """Nodal masses (t), ρ ∫ N_a dV: lumped on linear tets; consistent, negative at the corners, on
+    10-node ones."""
+    return density_kg_m3 * 1e-12 * rest.nodal_volumes(tets, n_nodes)
 
 
 @dataclass
@@ -84,9 +90,8 @@ class ForceSystem:
                 raise ValueError(f"pair_efficiency has {len(cfg.pair_efficiency)} values for {mesh.n_pairs} pairs")
             eff = np.asarray(cfg.pair_efficiency, dtype=float)
         self.efficiency = eff
-        # ρ ∫ N_a dV (t): lumped on linear tets; consistent, negative at the corners, on 10-node ones
         self.masses = (
-            cfg.density_kg_m3 * 1e-12 * self.rest.nodal_volumes(mesh.tets, mesh.n_nodes)
+            node_masses(self.rest, mesh.tets, mesh.n_nodes, cfg.density_kg_m3)
             if self.nodal_masses is None
             else np.asarray(self.nodal_masses, dtype=float)
         )

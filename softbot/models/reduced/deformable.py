@@ -83,10 +83,15 @@ class SectionModel:
         basis: tuple[str, ...] | None = None,
         cache: Path | None = None,
     ):
+        self._kinematics(mesh, config, basis, cache)
+        self._attach(mesh, self.full_mapping, ForceSystem(mesh, config, fibers=True), observers(mesh))
+
+    def _kinematics(self, mesh: TetMesh, config: MechanicsConfig, basis, cache: Path | None) -> None:
+        """The mesh, the mechanics, the basis (None: the robot size's default) and x = A(q) over
+        every node of the mesh."""
         self.mesh, self.config = mesh, config
         self.basis = tuple(basis) if basis is not None else DEFAULT_BASIS[mesh.geometry.n_modules]
         self.full_mapping = SectionMapping(mesh.nodes, section_modes(mesh, config, self.basis, cache))
-        self._attach(mesh, self.full_mapping, ForceSystem(mesh, config, fibers=True), observers(mesh))
 
     def _attach(self, body: TetMesh, mapping: SectionMapping, system: ForceSystem, obs: dict) -> None:
         """Set the mesh the forces are evaluated on (`body`: the whole mesh, or a sampled one —

@@ -23,7 +23,6 @@ the basis and the training set.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import time
 from dataclasses import asdict, replace
@@ -33,7 +32,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softbot.mesh.tetmesh import Cavity, TetMesh
+from softbot.fem.elements import rest_data
+from softbot.mesh.tetmesh import Cavity, TetMesh, mesh_digest
 from softbot.models.base import LazyResult, StaticResult
 from softbot.models.effectors import PointObserver, observers
 from softbot.models.reduced.deformable import SectionModel
@@ -41,12 +41,11 @@ from softbot.models.reduced.hyper import (
     HyperReduction,
     TrainingSet,
     cached_reduction,
-    sparse_nnls,
+    ecsw_fit,
     training_states,
 )
-from softbot.models.reduced.section_modes import DEFAULT_BASIS, section_modes
 from softbot.models.reduced.sections import SectionMapping, SectionState
-from softbot.models.system import ForceSystem, MechanicsConfig
+from softbot.models.system import ForceSystem, MechanicsConfig, node_masses
 
 FloatArray = NDArray[np.float64]
 
@@ -61,16 +60,9 @@ TRAINING = {1: TrainingSet(tolerance=1e-3), 2: TrainingSet(tolerance=1e-3, max_c
 
 def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...], training: TrainingSet) -> str:
     """Hash of what the fit depends on: the mesh arrays, the mechanics, the basis, the training."""
-    h = hashlib.sha256()
-    for a in (mesh.nodes, mesh.tets, mesh.fibers):
-        h.update(np.ascontiguousarray(a).tobytes())
-    for c in mesh.cavities:
-        h.update(np.ascontiguousarray(c.triangles).tobytes())
-        h.update(str(c.pair).encode())
     mechanics = asdict(replace(config, rtol=SOLVER.rtol, max_iterations=SOLVER.max_iterations))  # not the solver's
     meta = [FORMAT_VERSION, mechanics, list(basis), asdict(training)]
-    h.update(json.dumps(meta, sort_keys=True, default=str).encode())
-    return h.hexdigest()[:20]
+    return mesh_digest(mesh, (mesh.fibers,), json.dumps(meta, sort_keys=True, default=str))
 
 
 def element_contributions(
@@ -95,28 +87,6 @@ def element_contributions(
     return out, total
 
 
-def fit(model: SectionModel, states, training: TrainingSet) -> HyperReduction:
-    """ECSW weights by sparse NNLS on the per-element generalised forces of the training states
-    (rows scaled per state to a unit total; a seeded random subset of candidate elements)."""
-    t0 = time.perf_counter()
-    M = len(model.mesh.tets)
-    rng = np.random.default_rng(training.seed)
-    cand = np.sort(rng.choice(M, size=min(M, training.max_candidates), replace=False))
-    blocks, rhs = [], []
-    for _, state in states:
-        C, b = element_contributions(model, state, cand)
-        nb = np.linalg.norm(b)
-        if nb == 0.0:
-            continue
-        blocks.append(C / nb)
-        rhs.append(b / nb)
-    A, b = np.vstack(blocks), np.concatenate(rhs)
-    xi = sparse_nnls(A, b, training.tolerance)
-    sel = np.flatnonzero(xi > 0)
-    res = float(np.linalg.norm(A[:, sel] @ xi[sel] - b) / np.linalg.norm(b))
-    return HyperReduction(cand[sel], xi[sel], M, len(cand), len(blocks), res, time.perf_counter() - t0)
-
-
 def fitted_reduction(
     mesh: TetMesh,
     config: MechanicsConfig,
@@ -132,7 +102,8 @@ def fitted_reduction(
 
     def train() -> HyperReduction:
         plain = SectionModel(mesh, config, basis, cache)
-        return fit(plain, training_states(plain, training), training)  # type: ignore[arg-type]
+        states = training_states(plain, training)  # type: ignore[arg-type]
+        return ecsw_fit(lambda state, cand: element_contributions(plain, state, cand), states, len(mesh.tets), training)
 
     return cached_reduction(f"sections-hyper-{key}.npz", cache, train, training, key)
 
@@ -187,11 +158,9 @@ class HyperSectionModel(SectionModel):
         training: TrainingSet | None = None,
         cache: Path | None = None,
     ):
-        self.mesh, self.config = mesh, config
-        self.basis = tuple(basis) if basis is not None else DEFAULT_BASIS[mesh.geometry.n_modules]
-        self.full_mapping = SectionMapping(mesh.nodes, section_modes(mesh, config, self.basis, cache))
+        self._kinematics(mesh, config, basis, cache)
         self.reduction = reduction or fitted_reduction(mesh, config, self.basis, training, cache)
-        masses = ForceSystem(mesh, config, fibers=False).masses
+        masses = node_masses(rest_data(mesh.nodes, mesh.tets), mesh.tets, mesh.n_nodes, config.density_kg_m3)
         body, modes, body_masses, obs = sampled_body(mesh, self.full_mapping, masses, self.reduction)
         system = ForceSystem(
             body, config, fibers=True, element_weights=self.reduction.weights, nodal_masses=body_masses

@@ -26,7 +26,6 @@ the fits of the shipped calibrations on the named meshes come with the package (
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import time
@@ -43,7 +42,7 @@ from scipy.linalg import solve_triangular
 from softbot.errors import ConvergenceError
 from softbot.fem import kernels
 from softbot.fem.tet import lame
-from softbot.mesh.tetmesh import TetMesh
+from softbot.mesh.tetmesh import TetMesh, mesh_digest
 from softbot.models.base import LazyResult, StaticResult, solve_ramped
 from softbot.models.loadcases import calibration_cases
 from softbot.models.reduced import compiled
@@ -153,14 +152,8 @@ def cache_dir() -> Path:
 def reduction_key(mesh: TetMesh, config: MechanicsConfig, frame_z: NDArray[np.float64], training: TrainingSet) -> str:
     """Hash of everything the fit depends on: the mesh arrays, the mechanics, the frames, the
     training set and the fitting code's version."""
-    h = hashlib.sha256()
-    for a in (mesh.nodes, mesh.tets, frame_z):
-        h.update(np.ascontiguousarray(a).tobytes())
-    for c in mesh.cavities:
-        h.update(np.ascontiguousarray(c.triangles).tobytes())
-        h.update(str(c.pair).encode())
-    h.update(json.dumps([FORMAT_VERSION, asdict(config), asdict(training)], sort_keys=True, default=str).encode())
-    return h.hexdigest()[:20]
+    meta = json.dumps([FORMAT_VERSION, asdict(config), asdict(training)], sort_keys=True, default=str)
+    return mesh_digest(mesh, (frame_z,), meta)
 
 
 def training_states(
@@ -319,28 +312,41 @@ def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float
 
 
 def fit(model: ReducedModel, states, training: TrainingSet = TrainingSet()) -> HyperReduction:
-    """ECSW weights by sparse NNLS on the per-element forces of the training states. Rows are
-    scaled per state (each state's total force has unit norm); columns are a seeded random subset
-    of at most `training.max_candidates` elements (the fit needs no more)."""
+    """ECSW weights of the beam model's elements (ecsw_fit over element_contributions)."""
+
+    def contributions(state, cand):
+        C = element_contributions(model, state)
+        return C[:, cand], C.sum(axis=1)
+
+    return ecsw_fit(contributions, states, len(model._elements.tets), training)
+
+
+def ecsw_fit(
+    contributions: Callable[[Any, NDArray[np.int64]], tuple[NDArray[np.float64], NDArray[np.float64]]],
+    states,
+    n_elements: int,
+    training: TrainingSet,
+) -> HyperReduction:
+    """ECSW weights by sparse NNLS on the per-element generalised forces of the training states:
+    `contributions(state, candidates)` gives the candidates' forces (n_q, C) and the sum over every
+    element (n_q,). Rows are scaled per state (each state's total force has unit norm); columns
+    are a seeded random subset of at most `training.max_candidates` elements."""
     t0 = time.perf_counter()
-    M = len(model._elements.tets)
     rng = np.random.default_rng(training.seed)
-    cand = np.sort(rng.choice(M, size=min(M, training.max_candidates), replace=False))
+    cand = np.sort(rng.choice(n_elements, size=min(n_elements, training.max_candidates), replace=False))
     blocks, rhs = [], []
     for _, state in states:
-        C = element_contributions(model, state)
-        b = C.sum(axis=1)
+        C, b = contributions(state, cand)
         nb = np.linalg.norm(b)
         if nb == 0.0:
             continue
-        blocks.append(C[:, cand] / nb)
+        blocks.append(C / nb)
         rhs.append(b / nb)
-    A = np.vstack(blocks)
-    b = np.concatenate(rhs)
+    A, b = np.vstack(blocks), np.concatenate(rhs)
     xi = sparse_nnls(A, b, training.tolerance)
     sel = np.flatnonzero(xi > 0)
     res = float(np.linalg.norm(A[:, sel] @ xi[sel] - b) / np.linalg.norm(b))
-    return HyperReduction(cand[sel], xi[sel], M, len(cand), len(blocks), res, time.perf_counter() - t0)
+    return HyperReduction(cand[sel], xi[sel], n_elements, len(cand), len(blocks), res, time.perf_counter() - t0)
 
 
 def fitted_reduction(

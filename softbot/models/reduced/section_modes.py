@@ -21,7 +21,6 @@ keyed by the mesh arrays, ν, the fiber stiffness and the basis names.
 
 from __future__ import annotations
 
-import hashlib
 import json
 from pathlib import Path
 
@@ -30,7 +29,7 @@ import scipy.sparse.linalg as spla
 from numpy.typing import NDArray
 
 from softbot.errors import UserError
-from softbot.mesh.tetmesh import TetMesh
+from softbot.mesh.tetmesh import TetMesh, mesh_digest
 from softbot.models.reduced.sections import LAYER_DECIMALS
 from softbot.models.system import MechanicsConfig
 from softbot.units import KPA
@@ -167,14 +166,8 @@ def build_modes(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...]) 
 
 
 def basis_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...]) -> str:
-    h = hashlib.sha256()
-    for arr in (mesh.nodes, mesh.tets, mesh.fibers):
-        h.update(np.ascontiguousarray(arr).tobytes())
-    for c in mesh.cavities:
-        h.update(np.ascontiguousarray(c.triangles).tobytes())
-        h.update(str(c.pair).encode())
-    h.update(json.dumps([FORMAT_VERSION, config.poisson, config.fiber_stiffness_n_per_mm, list(basis)]).encode())
-    return h.hexdigest()[:20]
+    meta = json.dumps([FORMAT_VERSION, config.poisson, config.fiber_stiffness_n_per_mm, list(basis)])
+    return mesh_digest(mesh, (mesh.fibers,), meta)
 
 
 def section_modes(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...], cache: Path | None) -> FloatArray:
