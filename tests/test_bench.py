@@ -4,6 +4,7 @@ meshes), their JSON has every field, the numbers are consistent with each other,
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -196,3 +197,14 @@ def test_bad_input_exits_2_with_one_line(run_main, args, message) -> None:
     code, _, err = run_main("bench", "--quiet", *args)
     assert code == 2, err
     assert message in err and "Traceback" not in err
+
+
+def test_bench_human_output_notes_the_extra_models() -> None:
+    """The --hyper and --sections rows, from a saved run of `bench --sections --hyper`."""
+    from softbot.cli.bench import _human
+
+    r = json.loads((Path(__file__).parents[1] / "docs/bench/bench-sections-hyper-1module.json").read_text())
+    out = _human(r)
+    assert "350 of 35676 tets, speedup 414.4" in out
+    assert "460 dofs, 17 section modes per frame; median step 4.84× the rigid model's" in out
+    assert "sect.hyper" in out and "2827 of 35676 tets; median step 35.42× the rigid hyper-reduced" in out

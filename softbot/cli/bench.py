@@ -180,33 +180,24 @@ def _human(r: dict) -> str:
     ]
     sp = r["speedup"]
     lines.append(f"{'speedup':<10}{'':>20}{_pm(sp['mean'], sp['std']):>20}{'':>12}{p['speedup']:>15.2f}")
-    if "hyper" in models:
-        h = models["hyper"]
-        lines.append(
-            _row("hyper", h, None)
-            + (
-                f"   (extra mode: {h['elements']} of {h['elements_total']} tets, speedup {r['speedup_hyper']['mean']:.1f}, "
-                f"calibration tips within {max(h['tip_difference_to_plain_mm'].values()):.3g} mm of the plain model)"
-            )
-        )
-    if "sections" in models:
-        s = models["sections"]
-        lines.append(
-            _row("sections", s, None)
-            + (
-                f"   (extra mode: {s['dofs']} dofs, {s['section_modes']} section modes per frame; median step "
-                f"{r['sections_step_ratio_to_rigid']['median']:.2f}× the rigid model's)"
-            )
-        )
-    if "sections_hyper" in models:
-        s = models["sections_hyper"]
-        lines.append(
-            _row("sect.hyper", s, None)
-            + (
-                f"   (extra mode: {s['elements']} of {s['elements_total']} tets; median step "
-                f"{r['sections_hyper_step_ratio_to_rigid_hyper']['median']:.2f}× the rigid hyper-reduced model's)"
-            )
-        )
+    extra = {
+        "hyper": lambda m: (
+            f"{m['elements']} of {m['elements_total']} tets, speedup {r['speedup_hyper']['mean']:.1f}, "
+            f"calibration tips within {max(m['tip_difference_to_plain_mm'].values()):.3g} mm of the plain model"
+        ),
+        "sections": lambda m: (
+            f"{m['dofs']} dofs, {m['section_modes']} section modes per frame; median step "
+            f"{r['sections_step_ratio_to_rigid']['median']:.2f}× the rigid model's"
+        ),
+        "sections_hyper": lambda m: (
+            f"{m['elements']} of {m['elements_total']} tets; median step "
+            f"{r['sections_hyper_step_ratio_to_rigid_hyper']['median']:.2f}× the rigid hyper-reduced model's"
+        ),
+    }
+    for kind, note in extra.items():
+        if kind in models:
+            name = "sect.hyper" if kind == "sections_hyper" else kind
+            lines.append(_row(name, models[kind], None) + f"   (extra mode: {note(models[kind])})")
     lines += [
         "(paper: 1000 steps; its seconds scale with the step count)",
         "",
