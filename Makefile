@@ -24,8 +24,8 @@ demo-virtual: install
 
 # Lint, format check, types, the import-layer contract, then the whole suite.
 lint: install-test
-	$(BIN)/ruff check softbot tests scripts
-	$(BIN)/ruff format --check softbot tests scripts
+	$(BIN)/ruff check softbot_cli tests scripts
+	$(BIN)/ruff format --check softbot_cli tests scripts
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 

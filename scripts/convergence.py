@@ -40,11 +40,11 @@ import time
 
 import numpy as np
 
-from softbot.mesh.presets import MeshPreset, get_preset, is_preset
-from softbot.mesh.resolve import build_mesh
-from softbot.models.full import FullModel
-from softbot.models.system import MechanicsConfig
-from softbot.robot.geometry import RobotGeometry
+from softbot_cli.mesh.presets import MeshPreset, get_preset, is_preset
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.robot.geometry import RobotGeometry
 
 
 def parse_preset(name: str) -> str | MeshPreset:

@@ -10,8 +10,8 @@ import sys
 
 import numpy as np
 
-from softbot.logs.mcap import read_log
-from softbot.reporting.report import RunData, run_data
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.reporting.report import RunData, run_data
 
 
 def per_lap(r: RunData, trajectory: str, quantity: str) -> tuple[float, list[float]]:

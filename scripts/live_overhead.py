@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-import softbot.experiment.runner as runner
-from softbot.experiment.protocol import default_experiment
-from softbot.plants.simulated import SimulatedPlant, VirtualRigConfig
+import softbot_cli.experiment.runner as runner
+from softbot_cli.experiment.protocol import default_experiment
+from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
 
 STEP_S: list[float] = []  # per control step: ControlLoop.step + StepLog.write
 WRITE_S: list[float] = []  # per control step: StepLog.write alone

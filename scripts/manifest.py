@@ -16,7 +16,7 @@ import shutil
 import subprocess
 from pathlib import Path
 
-from softbot.logs.mcap import read_log
+from softbot_cli.logs.mcap import read_log
 
 
 def sha256(path: Path) -> str:

@@ -8,8 +8,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from softbot.errors import SoftbotError
-from softbot.reporting.scene_plot import render_scene
+from softbot_cli.errors import SoftbotError
+from softbot_cli.reporting.scene_plot import render_scene
 
 
 def main() -> int:

@@ -6,7 +6,7 @@ the point between frames k and k+1 at parameter s (docs/design.md §7) sits at
     x_n = t_b + R_b (r_n + Φ_n c_b),   c_b = (1 − s) c_k + s c_{k+1},
 
 Φ_n (3 × M) the section modes in the section's own frame (`--basis`, comma-separated; the mode
-sets of softbot/models/reduced/section_modes.py: affine, anticlastic, chambers, chambers@P, podK).
+sets of softbot_cli/models/reduced/section_modes.py: affine, anticlastic, chambers, chambers@P, podK).
 softbot's deformable-section model (`--reduced-kinematics sections`) is this with `--frames
 layers`; the probe also runs the section modes on the model's 5-mm frames, interpolated.
 
@@ -35,16 +35,16 @@ import numpy as np
 import scipy.sparse as sp
 import yaml
 
-from softbot.logs.mcap import read_log
-from softbot.mesh.resolve import resolve_mesh
-from softbot.models.full import FullModel
-from softbot.models.loadcases import calibration_cases
-from softbot.models.reduced.beam import BeamMapping, BeamState, _point_frames, _segments, _velocity_map
-from softbot.models.reduced.model import ReducedModel
-from softbot.models.reduced.rotations import exp_so3
-from softbot.models.reduced.section_modes import build_modes
-from softbot.models.system import MechanicsConfig
-from softbot.resources import data_dir
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.mesh.resolve import resolve_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.loadcases import calibration_cases
+from softbot_cli.models.reduced.beam import BeamMapping, BeamState, _point_frames, _segments, _velocity_map
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.reduced.rotations import exp_so3
+from softbot_cli.models.reduced.section_modes import build_modes
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.resources import data_dir
 
 
 def frame_heights(mesh, frames: str) -> np.ndarray:

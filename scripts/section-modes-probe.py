@@ -29,10 +29,10 @@ import argparse
 import numpy as np
 import scipy.sparse.linalg as spla
 
-from softbot.mesh.resolve import resolve_mesh
-from softbot.models.full import FullModel
-from softbot.models.system import MechanicsConfig
-from softbot.units import KPA
+from softbot_cli.mesh.resolve import resolve_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.units import KPA
 
 KINDS = ("rigid", "affine", "chambers", "affine+chambers")
 FRAME_DZ = 5.0

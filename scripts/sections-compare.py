@@ -23,10 +23,10 @@ from dataclasses import replace
 
 import numpy as np
 
-from softbot.calibration.setup import model_setup
-from softbot.logs.mcap import read_log
-from softbot.mesh.resolve import resolve_mesh
-from softbot.models.base import FULL_YOUNG_KPA
+from softbot_cli.calibration.setup import model_setup
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.mesh.resolve import resolve_mesh
+from softbot_cli.models.base import FULL_YOUNG_KPA
 
 
 def small_load_W(model, n_pairs: int, step_kpa: float = 5.0) -> np.ndarray:

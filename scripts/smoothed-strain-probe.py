@@ -19,14 +19,14 @@ import time
 import numpy as np
 from convergence import parse_preset, per_length_fiber_stiffness
 
-from softbot.fem.assembly import Assembler
-from softbot.fem.tet import isotropic_stiffness, lame, tet_rest
-from softbot.mesh.resolve import build_mesh
-from softbot.models.full import FullModel
-from softbot.models.system import MechanicsConfig
-from softbot.numerics.linsolve import SparseSolver, resolve
-from softbot.robot.geometry import RobotGeometry
-from softbot.units import KPA
+from softbot_cli.fem.assembly import Assembler
+from softbot_cli.fem.tet import isotropic_stiffness, lame, tet_rest
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.numerics.linsolve import SparseSolver, resolve
+from softbot_cli.robot.geometry import RobotGeometry
+from softbot_cli.units import KPA
 
 
 def face_cells(tets, grad, vol):

@@ -10,10 +10,10 @@ from collections.abc import Callable
 
 import pytest
 
-from softbot.cli.main import main
-from softbot.mesh.resolve import build_mesh
-from softbot.mesh.tetmesh import TetMesh
-from softbot.robot.geometry import RobotGeometry
+from softbot_cli.cli.main import main
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.mesh.tetmesh import TetMesh
+from softbot_cli.robot.geometry import RobotGeometry
 
 
 @pytest.fixture(scope="session")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from softbot.plants.hardware.link import LinkTimeout
+from softbot_cli.plants.hardware.link import LinkTimeout
 
 
 class ScriptedLink:

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from softbot.errors import UserError
-from softbot.models.reduced import BeamMapping, BeamState
-from softbot.models.reduced.rotations import exp_so3, log_so3
-from softbot.robot.geometry import RobotGeometry
+from softbot_cli.errors import UserError
+from softbot_cli.models.reduced import BeamMapping, BeamState
+from softbot_cli.models.reduced.rotations import exp_so3, log_so3
+from softbot_cli.robot.geometry import RobotGeometry
 
 H = 1e-6  # central-difference step (mm and rad)
 

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from softbot.campaigns.bench import PAPER_TABLE_II, fit_exponent, scenario
-from softbot.cli.main import app
-from softbot.numerics import linsolve
+from softbot_cli.campaigns.bench import PAPER_TABLE_II, fit_exponent, scenario
+from softbot_cli.cli.main import app
+from softbot_cli.numerics import linsolve
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 
@@ -201,7 +201,7 @@ def test_bad_input_exits_2_with_one_line(run_main, args, message) -> None:
 
 def test_bench_human_output_notes_the_extra_models() -> None:
     """The --hyper and --sections rows, from a saved run of `bench --sections --hyper`."""
-    from softbot.cli.bench import _human
+    from softbot_cli.cli.bench import _human
 
     r = json.loads((Path(__file__).parents[1] / "docs/bench/bench-sections-hyper-1module.json").read_text())
     out = _human(r)

@@ -4,14 +4,14 @@ import numpy as np
 import pytest
 import yaml
 
-from softbot.calibration.fit import _reduced_tip_function, fit_young
-from softbot.calibration.store import read_calibration, write_calibration
-from softbot.errors import UserError
-from softbot.mesh.resolve import build_mesh
-from softbot.models.loadcases import calibration_cases
-from softbot.models.reduced.model import ReducedModel
-from softbot.models.system import MechanicsConfig
-from softbot.robot.geometry import RobotGeometry
+from softbot_cli.calibration.fit import _reduced_tip_function, fit_young
+from softbot_cli.calibration.store import read_calibration, write_calibration
+from softbot_cli.errors import UserError
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.models.loadcases import calibration_cases
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.robot.geometry import RobotGeometry
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 

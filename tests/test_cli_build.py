@@ -12,12 +12,12 @@ import pytest
 from cli_fixtures import json_error
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.mesh.io import load_mesh
-from softbot.mesh.presets import PRESETS
-from softbot.mesh.resolve import build_mesh
-from softbot.mesh.tetmesh import tet_volumes
-from softbot.robot.geometry import RobotGeometry
+from softbot_cli.cli.main import app
+from softbot_cli.mesh.io import load_mesh
+from softbot_cli.mesh.presets import PRESETS
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.mesh.tetmesh import tet_volumes
+from softbot_cli.robot.geometry import RobotGeometry
 
 runner = CliRunner()
 

@@ -11,10 +11,10 @@ import pytest
 from cli_fixtures import json_error
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.mesh.resolve import build_mesh
-from softbot.models.system import ForceSystem, MechanicsConfig
-from softbot.robot.geometry import RobotGeometry
+from softbot_cli.cli.main import app
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.models.system import ForceSystem, MechanicsConfig
+from softbot_cli.robot.geometry import RobotGeometry
 
 runner = CliRunner()
 
@@ -43,10 +43,10 @@ def test_simulate_human_output_names_the_tip() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(("model", "expected"), [("full", "default"), ("reduced", "the calibration's")])
 def test_simulate_default_mesh_is_default_for_full_and_the_calibrations_for_reduced(monkeypatch, model, expected):
-    import softbot.calibration.setup as setup_mod
-    from softbot.calibration.store import Calibration
-    from softbot.experiment import static
-    from softbot.mesh import resolve as mesh_resolve
+    import softbot_cli.calibration.setup as setup_mod
+    from softbot_cli.calibration.store import Calibration
+    from softbot_cli.experiment import static
+    from softbot_cli.mesh import resolve as mesh_resolve
 
     asked: list[str] = []
 
@@ -62,11 +62,11 @@ def test_simulate_default_mesh_is_default_for_full_and_the_calibrations_for_redu
 def test_the_experiment_pipeline_runs_on_the_medium_mesh() -> None:
     import inspect
 
-    from softbot.calibration.fit import calibrate_against_full
-    from softbot.calibration.store import find_calibration
-    from softbot.campaigns.bench import bench
-    from softbot.mesh.presets import EXPERIMENT_MESH
-    from softbot.plants import virtual_rig_config
+    from softbot_cli.calibration.fit import calibrate_against_full
+    from softbot_cli.calibration.store import find_calibration
+    from softbot_cli.campaigns.bench import bench
+    from softbot_cli.mesh.presets import EXPERIMENT_MESH
+    from softbot_cli.plants import virtual_rig_config
 
     assert EXPERIMENT_MESH == "medium" and virtual_rig_config().mesh == "medium"  # the shipped rig-virtual
     for n in (1, 2):

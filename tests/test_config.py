@@ -1,4 +1,4 @@
-"""The one YAML loading path (softbot.config): UTF-8, duplicate keys, alias and nesting budgets,
+"""The one YAML loading path (softbot_cli.config): UTF-8, duplicate keys, alias and nesting budgets,
 YAML 1.2 numbers, and from_dict's messages for missing, non-finite and oversized values."""
 
 from __future__ import annotations
@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
-from softbot.config import MAX_ALIASES, MAX_DEPTH, from_dict, load, parse_yaml, read_yaml
-from softbot.errors import UserError
+from softbot_cli.config import MAX_ALIASES, MAX_DEPTH, from_dict, load, parse_yaml, read_yaml
+from softbot_cli.errors import UserError
 
 
 @dataclass

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot.config import from_dict
-from softbot.control.pi import OpenLoop, PIController, PIGains
-from softbot.errors import UserError
+from softbot_cli.config import from_dict
+from softbot_cli.control.pi import OpenLoop, PIController, PIGains
+from softbot_cli.errors import UserError
 
 Y_D = np.array([10.0, -5.0, 55.0])
 OFFSET = np.array([1.5, -2.0, 0.7])  # the plant lands this far short of y_u

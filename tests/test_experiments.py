@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from softbot.control.pi import OpenLoop, PIController
-from softbot.errors import UserError
-from softbot.experiment.protocol import (
+from softbot_cli.control.pi import OpenLoop, PIController
+from softbot_cli.errors import UserError
+from softbot_cli.experiment.protocol import (
     Exp1Config,
     Exp2Config,
     Exp3Config,
@@ -25,8 +25,8 @@ from softbot.experiment.protocol import (
     make_controller,
     targets,
 )
-from softbot.paper_results import PAPER
-from softbot.resources import data_dir
+from softbot_cli.paper_results import PAPER
+from softbot_cli.resources import data_dir
 
 
 def signed_area(xy: np.ndarray) -> float:

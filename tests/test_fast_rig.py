@@ -7,11 +7,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot.campaigns.bench import plant_bench
-from softbot.mesh.resolve import resolve_mesh
-from softbot.models.full import FullModel
-from softbot.models.system import MechanicsConfig
-from softbot.numerics.newton import AndersonMixer, StartPolicy, anderson_newton, energy_search
+from softbot_cli.campaigns.bench import plant_bench
+from softbot_cli.mesh.resolve import resolve_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.numerics.newton import AndersonMixer, StartPolicy, anderson_newton, energy_search
 
 
 def _linear_problem(n: int = 40, seed: int = 0):

@@ -14,9 +14,9 @@ import yaml
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.plants.hardware.faults import FAULTS
-from softbot.resources import data_dir
+from softbot_cli.cli.main import app
+from softbot_cli.plants.hardware.faults import FAULTS
+from softbot_cli.resources import data_dir
 
 pytestmark = pytest.mark.slow
 

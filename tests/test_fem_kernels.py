@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from fem_fixtures import boundary_triangles, box_mesh
 
-from softbot.fem import cavity
-from softbot.fem.corotational import Corotational
-from softbot.fem.neohookean import NeoHookean
-from softbot.fem.springs import Springs
-from softbot.fem.tet import deformation_gradient, isotropic_stiffness, lame, tet_rest
+from softbot_cli.fem import cavity
+from softbot_cli.fem.corotational import Corotational
+from softbot_cli.fem.neohookean import NeoHookean
+from softbot_cli.fem.springs import Springs
+from softbot_cli.fem.tet import deformation_gradient, isotropic_stiffness, lame, tet_rest
 
 E, NU = 0.1, 0.45
 

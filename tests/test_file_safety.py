@@ -13,9 +13,9 @@ import pytest
 import yaml
 from cli_fixtures import json_error
 
-from softbot.errors import UserError
-from softbot.outputs import atomic_path, check_output_file, check_output_folder, write_text
-from softbot.resources import data_dir
+from softbot_cli.errors import UserError
+from softbot_cli.outputs import atomic_path, check_output_file, check_output_folder, write_text
+from softbot_cli.resources import data_dir
 
 EMULATED = data_dir("experiments") / "rig-emulated.yaml"
 
@@ -57,7 +57,7 @@ def test_write_rig_keeps_an_existing_file_unless_force(tmp_path: Path, run_main,
     mine = tmp_path / "mine.yaml"
     mine.write_text("# my notes\n")
     with monkeypatch.context() as m:
-        tripwire(m, "softbot.plants.hardware.emulators", "RigEmulator")  # refused before any emulator starts
+        tripwire(m, "softbot_cli.plants.hardware.emulators", "RigEmulator")  # refused before any emulator starts
         code, out, err = run_main("hw", "emulate", "--rig", str(rig), "--write-rig", str(mine), "--json")
     assert code == 2 and "mine.yaml exists (use --force to overwrite)" in json_error(out, 2)["error"]
     assert mine.read_text() == "# my notes\n"
@@ -96,7 +96,7 @@ def test_write_rig_is_written_while_running_and_only_its_own_file_is_removed(tmp
 def test_calibrate_out_existing_fails_before_the_fit(tmp_path: Path, run_main, monkeypatch) -> None:
     out = tmp_path / "cal.yaml"
     out.write_text("young_kpa: 42.0\n")
-    tripwire(monkeypatch, "softbot.calibration.fit", "calibrate_against_full")
+    tripwire(monkeypatch, "softbot_cli.calibration.fit", "calibrate_against_full")
     code, stdout, err = run_main("calibrate", "--out", str(out), "--mesh", "coarse", "--json")
     assert code == 2 and "--out" in err and "exists (use --force to overwrite)" in err
     assert out.read_text() == "young_kpa: 42.0\n"
@@ -104,7 +104,7 @@ def test_calibrate_out_existing_fails_before_the_fit(tmp_path: Path, run_main, m
 
 def test_calibrate_keeps_the_default_calibration_file(tmp_path: Path, run_main, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
-    tripwire(monkeypatch, "softbot.calibration.fit", "calibrate_against_full")
+    tripwire(monkeypatch, "softbot_cli.calibration.fit", "calibrate_against_full")
     default = tmp_path / "calibration" / "reduced-1module.yaml"
     default.parent.mkdir()
     default.write_text("young_kpa: 42.0\n")
@@ -128,32 +128,37 @@ def _bad_paths(tmp_path: Path, name: str) -> dict[str, Path]:
 #: command -> (its arguments up to the output option, a file name, the option, the long work it
 #: must not start: module and attribute, replaced by a tripwire)
 COMMANDS = {
-    "run --out": (["run", "exp1", "--plant", "reduced", "--out"], "x.mcap", "--out", ("softbot.plants", "make_plant")),
+    "run --out": (
+        ["run", "exp1", "--plant", "reduced", "--out"],
+        "x.mcap",
+        "--out",
+        ("softbot_cli.plants", "make_plant"),
+    ),
     "calibrate --out": (
         ["calibrate", "--mesh", "coarse", "--out"],
         "x.yaml",
         "--out",
-        ("softbot.calibration.fit", "calibrate_against_full"),
+        ("softbot_cli.calibration.fit", "calibrate_against_full"),
     ),
     "hw emulate --write-rig": (
         ["hw", "emulate", "--rig", "rig-emulated", "--write-rig"],
         "x.yaml",
         "--write-rig",
-        ("softbot.plants.hardware.emulators", "RigEmulator"),
+        ("softbot_cli.plants.hardware.emulators", "RigEmulator"),
     ),
     "simulate --export": (
         ["simulate", "--pressure", "10,0,0", "--mesh", "coarse", "--export"],
         "x.vtu",
         "--export",
-        ("softbot.experiment.static", "solve_static"),
+        ("softbot_cli.experiment.static", "solve_static"),
     ),
     "build --export": (
         ["build", "--mesh", "coarse", "--export"],
         "x.vtu",
         "--export",
-        ("softbot.mesh.summary", "resolve_mesh"),
+        ("softbot_cli.mesh.summary", "resolve_mesh"),
     ),
-    "bench --plot": (["bench", "--scaling", "--plot"], "x.png", "--plot", ("softbot.campaigns.bench", "scaling")),
+    "bench --plot": (["bench", "--scaling", "--plot"], "x.png", "--plot", ("softbot_cli.campaigns.bench", "scaling")),
 }
 
 

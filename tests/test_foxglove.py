@@ -23,16 +23,16 @@ import numpy as np
 import pytest
 import yaml
 
-from softbot.experiment.protocol import Exp2Config, TrajectorySpec, default_experiment, targets
-from softbot.experiment.runner import RunOptions, controller_model, run_experiment
-from softbot.experiment.scene import TRAIL_POINTS, Scene, desired_paths, mounts, scene_steps
-from softbot.experiment.steplog import StepLog, StepRecord
-from softbot.logs import foxglove as fg
-from softbot.logs.mcap import LogWriter, read_log
-from softbot.models.reduced.rotations import exp_so3
-from softbot.numerics.newton import CostModel
-from softbot.plants.simulated import SimulatedPlant, VirtualRigConfig
-from softbot.resources import data_dir
+from softbot_cli.experiment.protocol import Exp2Config, TrajectorySpec, default_experiment, targets
+from softbot_cli.experiment.runner import RunOptions, controller_model, run_experiment
+from softbot_cli.experiment.scene import TRAIL_POINTS, Scene, desired_paths, mounts, scene_steps
+from softbot_cli.experiment.steplog import StepLog, StepRecord
+from softbot_cli.logs import foxglove as fg
+from softbot_cli.logs.mcap import LogWriter, read_log
+from softbot_cli.models.reduced.rotations import exp_so3
+from softbot_cli.numerics.newton import CostModel
+from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
+from softbot_cli.resources import data_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 SCENE_TOPICS = {
@@ -347,7 +347,7 @@ def _free_port_run(tmp_path: Path, out: Path) -> subprocess.Popen:
     cfg["protocol"].update(points=[[0, 0, 50], [3, 3, 52]], hold_steps=400, repetitions=1)
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(cfg))
-    cmd = [sys.executable, "-m", "softbot.cli.main", "run", "exp1", "--plant", "reduced", "--mesh", "coarse"]
+    cmd = [sys.executable, "-m", "softbot_cli.cli.main", "run", "exp1", "--plant", "reduced", "--mesh", "coarse"]
     cmd += [
         "--model-mesh",
         "coarse",
@@ -433,8 +433,8 @@ def test_a_foxglove_client_receives_the_scene_live(tmp_path):
 
 
 def test_live_reports_a_taken_port_as_a_user_error(tmp_path):
-    from softbot.errors import UserError
-    from softbot.logs.live import LiveServer
+    from softbot_cli.errors import UserError
+    from softbot_cli.logs.live import LiveServer
 
     with LiveServer(port=0) as first:
         with pytest.raises(UserError, match=f"cannot serve on 127.0.0.1:{first.port}"):
@@ -448,12 +448,12 @@ def test_a_stuck_viewer_never_blocks_the_run():
     millisecond, the server drops the viewer's oldest messages, and the newest still arrive."""
     from websockets.sync.client import connect
 
-    from softbot.logs.live import LiveServer
+    from softbot_cli.logs.live import LiveServer
 
     schema = b'{"type": "object"}'
     payload = json.dumps({"pad": "x" * 16_000}).encode()
     with LiveServer(port=0, backlog=64) as live:
-        live.message("/x", "softbot.X", schema, 0, b"{}")
+        live.message("/x", "softbot_cli.X", schema, 0, b"{}")
         live.flush()
         with connect(live.url, subprotocols=["foxglove.sdk.v1"], compression=None, open_timeout=10) as ws:
             ops = [json.loads(ws.recv(timeout=10)) for _ in range(2)]
@@ -462,8 +462,8 @@ def test_a_stuck_viewer_never_blocks_the_run():
             time.sleep(0.5)
             flushes = []
             for k in range(1, 3001):  # 3000 steps of 2 × 16 kB: ~100 MB the viewer does not read
-                live.message("/x", "softbot.X", schema, 2 * k, payload)
-                live.message("/x", "softbot.X", schema, 2 * k + 1, payload)
+                live.message("/x", "softbot_cli.X", schema, 2 * k, payload)
+                live.message("/x", "softbot_cli.X", schema, 2 * k + 1, payload)
                 t0 = time.perf_counter()
                 live.flush()
                 flushes.append(time.perf_counter() - t0)
@@ -515,7 +515,7 @@ def test_export_vtk_writes_one_time_step_per_control_step(run_log, tmp_path, run
     # an earlier export is not overwritten without --force; a log without a scene is a user error
     assert run_main("export-vtk", str(log.path), "--out", str(tmp_path / "vtk"))[0] == 2
     assert run_main("export-vtk", str(log.path), "--out", str(tmp_path / "vtk"), "--force")[0] == 0
-    from softbot.experiment.synthetic import write_synthetic_log
+    from softbot_cli.experiment.synthetic import write_synthetic_log
 
     old = write_synthetic_log(tmp_path / "old.mcap")
     code, _, err = run_main("export-vtk", str(old), "--out", str(tmp_path / "vtk2"))
@@ -565,7 +565,7 @@ def test_the_shipped_layout_names_topics_and_fields_a_run_log_has(run_log, tmp_p
 
 
 def test_render_scene_draws_a_png(run_log, tmp_path):
-    from softbot.reporting.scene_plot import render_scene
+    from softbot_cli.reporting.scene_plot import render_scene
 
     log, _ = run_log
     png = render_scene(log.path, tmp_path / "scene.png", step=30)

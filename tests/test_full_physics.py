@@ -23,10 +23,10 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from softbot.fem.gravity import STANDARD_GRAVITY
-from softbot.models.full import FullModel
-from softbot.models.system import MechanicsConfig
-from softbot.robot.geometry import chamber_centres
+from softbot_cli.fem.gravity import STANDARD_GRAVITY
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.robot.geometry import chamber_centres
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 

@@ -6,7 +6,7 @@ feeds it to a command that reads it and stops before any long work (`sweep --dry
 on the emulated rig, `hw register`, `run` with `--laps 0`). Every case must end without a
 traceback, with exit 2 and a one-line message naming the file (or exit 0 when the mutation left
 the file valid; `hw check` may also fault, exit 1, on a valid rig), change no file, and take
-under 5 s. The commands run in-process, through the real entry point (`softbot.cli.main.main`), so that the
+under 5 s. The commands run in-process, through the real entry point (`softbot_cli.cli.main.main`), so that the
 365 cases (9 loader tests x 35, 50 numeric options) take about 25 s of CPU; derandomize=True makes
 the cases the same on every run.
 """
@@ -32,8 +32,8 @@ from cli_fixtures import json_error
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
-from softbot.cli.main import main
-from softbot.resources import data_dir
+from softbot_cli.cli.main import main
+from softbot_cli.resources import data_dir
 
 CASE_SECONDS = 5.0
 FUZZ = settings(
@@ -172,7 +172,7 @@ class Result:
 
 
 def cli(args: list[str]) -> Result:
-    """`softbot ARGS` through the real entry point (softbot.cli.main.main), in-process; a
+    """`softbot ARGS` through the real entry point (softbot_cli.cli.main.main), in-process; a
     traceback fails the test with the exception."""
     out, err = io.StringIO(), io.StringIO()
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):

@@ -15,9 +15,9 @@ from hypothesis import strategies as st
 from link_fixtures import ScriptedLink
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.config import from_dict
-from softbot.plants.hardware.aurora import (
+from softbot_cli.cli.main import app
+from softbot_cli.config import from_dict
+from softbot_cli.plants.hardware.aurora import (
     AuroraClient,
     AuroraProtocolError,
     HandleData,
@@ -33,11 +33,11 @@ from softbot.plants.hardware.aurora import (
     reply_bytes,
     unframe_reply,
 )
-from softbot.plants.hardware.crc import crc16_hex
-from softbot.plants.hardware.emulators import RigEmulator, linear_physics
-from softbot.plants.hardware.link import LinkTimeout
-from softbot.plants.hardware.registration import apply_transform, fit_registration, invert_transform
-from softbot.plants.hardware.rig import RigConfig
+from softbot_cli.plants.hardware.crc import crc16_hex
+from softbot_cli.plants.hardware.emulators import RigEmulator, linear_physics
+from softbot_cli.plants.hardware.link import LinkTimeout
+from softbot_cli.plants.hardware.registration import apply_transform, fit_registration, invert_transform
+from softbot_cli.plants.hardware.rig import RigConfig
 
 runner = CliRunner()
 

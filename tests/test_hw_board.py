@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from link_fixtures import ScriptedLink
 
-from softbot.plants.hardware.board import (
+from softbot_cli.plants.hardware.board import (
     Applied,
     BoardClient,
     BoardFault,
@@ -26,10 +26,10 @@ from softbot.plants.hardware.board import (
     parse_reply,
     unframe,
 )
-from softbot.plants.hardware.crc import crc16, crc16_hex
-from softbot.plants.hardware.firmware_model import FirmwareModel
-from softbot.plants.hardware.link import LinkLost, LinkTimeout
-from softbot.plants.hardware.plant import limit_setpoints
+from softbot_cli.plants.hardware.crc import crc16, crc16_hex
+from softbot_cli.plants.hardware.firmware_model import FirmwareModel
+from softbot_cli.plants.hardware.link import LinkLost, LinkTimeout
+from softbot_cli.plants.hardware.plant import limit_setpoints
 
 VECTORS = Path(__file__).resolve().parent.parent / "firmware" / "test_vectors.txt"
 

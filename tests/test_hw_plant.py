@@ -17,16 +17,16 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.config import from_dict
-from softbot.errors import RuntimeFault, UserError
-from softbot.plants.base import Plant
-from softbot.plants.hardware import make_hardware_plant
-from softbot.plants.hardware.emulators import linear_physics
-from softbot.plants.hardware.plant import HardwarePlant
-from softbot.plants.hardware.registration import apply_transform
-from softbot.plants.hardware.rig import RigConfig
-from softbot.resources import data_dir
+from softbot_cli.cli.main import app
+from softbot_cli.config import from_dict
+from softbot_cli.errors import RuntimeFault, UserError
+from softbot_cli.plants.base import Plant
+from softbot_cli.plants.hardware import make_hardware_plant
+from softbot_cli.plants.hardware.emulators import linear_physics
+from softbot_cli.plants.hardware.plant import HardwarePlant
+from softbot_cli.plants.hardware.registration import apply_transform
+from softbot_cli.plants.hardware.rig import RigConfig
+from softbot_cli.resources import data_dir
 
 ROOT = Path(__file__).resolve().parent.parent
 runner = CliRunner()
@@ -413,7 +413,7 @@ def test_hw_emulate_serves_ptys_until_sigterm(tmp_path: Path) -> None:
         [
             sys.executable,
             "-c",
-            "from softbot.cli.main import main; main()",
+            "from softbot_cli.cli.main import main; main()",
             "hw",
             "emulate",
             "--rig",

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot.models.reduced.hyper import (
+from softbot_cli.models.reduced.hyper import (
     HyperReducedModel,
     HyperReduction,
     TrainingSet,
@@ -18,8 +18,8 @@ from softbot.models.reduced.hyper import (
     reduction_key,
     sparse_nnls,
 )
-from softbot.models.reduced.model import ReducedModel
-from softbot.models.system import MechanicsConfig
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.system import MechanicsConfig
 
 CFG = MechanicsConfig(material="linear", young_kpa=30.0)
 TIP_TOL_MM = 0.05
@@ -37,7 +37,7 @@ def bent(model, scale: float = 0.7):
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     """An empty cache and no shipped fits: the fits of this module are trained here."""
-    from softbot.models.reduced import hyper as hyper_mod
+    from softbot_cli.models.reduced import hyper as hyper_mod
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(hyper_mod, "SHIPPED", tmp_path_factory.mktemp("no-shipped-fits"))
@@ -45,7 +45,7 @@ def cache(tmp_path_factory):
 
 
 def controller_mechanics(n: int) -> MechanicsConfig:
-    from softbot.calibration.setup import controller_setup
+    from softbot_cli.calibration.setup import controller_setup
 
     return controller_setup(n, "coarse").mechanics
 
@@ -104,9 +104,9 @@ def test_every_reduced_term_equals_the_plain_model_with_all_elements_sampled(n, 
 
 @pytest.mark.slow
 def test_no_per_step_work_touches_the_full_mesh(models, monkeypatch):
-    from softbot.fem import kernels
-    from softbot.models import effectors
-    from softbot.models.reduced import projection
+    from softbot_cli.fem import kernels
+    from softbot_cli.models import effectors
+    from softbot_cli.models.reduced import projection
 
     plain, hyp = models[1]
     hyp.reset()
@@ -152,8 +152,8 @@ def test_sparse_nnls_stops_at_its_tolerance_with_few_columns():
 
 
 def test_training_set_covers_the_protocols_pressure_range():
-    from softbot.control.qp import QPSettings
-    from softbot.experiment.protocol import load_experiment
+    from softbot_cli.control.qp import QPSettings
+    from softbot_cli.experiment.protocol import load_experiment
 
     for n_pairs in (3, 6):
         ps = np.array(TrainingSet().pressures(n_pairs))
@@ -173,7 +173,7 @@ def test_the_fit_is_cached_by_mesh_mechanics_and_training_set(models, mesh1, cac
     key = reduction_key(mesh1, cfg, plain.frame_z, TrainingSet())
     assert (cache / f"hyper-{key}.npz").exists()
     # a second model reads the cache: no training
-    from softbot.models.reduced import hyper as hyper_mod
+    from softbot_cli.models.reduced import hyper as hyper_mod
 
     monkeypatch.setattr(hyper_mod, "training_states", lambda *a, **k: pytest.fail("trained again"))
     again = HyperReducedModel(mesh1, cfg, cache=cache)
@@ -211,8 +211,8 @@ def test_calibration_tests_tips_within_0_05_mm_of_the_plain_model(models, n):
 
 def _open_loop_commands(plain, exp, laps: int = 1, stride: int = 1):
     """Targets and commands of the protocol's open-loop run on the plain model (ControlLoop)."""
-    from softbot.campaigns.controlbench import run_loop
-    from softbot.experiment.protocol import targets
+    from softbot_cli.campaigns.controlbench import run_loop
+    from softbot_cli.experiment.protocol import targets
 
     ys = np.array([t.desired for t in targets(exp, None, laps)])[::stride]
     out = run_loop(plain, exp, ys, "open")
@@ -222,8 +222,8 @@ def _open_loop_commands(plain, exp, laps: int = 1, stride: int = 1):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["exp1", "exp2", "exp3"])
 def test_tips_within_0_05_mm_of_the_plain_model_along_every_experiment_path(models, name):
-    from softbot.campaigns.controlbench import replay
-    from softbot.experiment.protocol import load_experiment
+    from softbot_cli.campaigns.controlbench import replay
+    from softbot_cli.experiment.protocol import load_experiment
 
     exp = load_experiment(name)
     plain, hyp = models[exp.protocol.modules]
@@ -237,8 +237,8 @@ def test_tips_within_0_05_mm_of_the_plain_model_along_every_experiment_path(mode
 
 
 def test_controller_setup_builds_the_chosen_model(monkeypatch, cache):
-    from softbot.calibration.setup import controller_setup
-    from softbot.errors import UserError
+    from softbot_cli.calibration.setup import controller_setup
+    from softbot_cli.errors import UserError
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(cache))
     plain = controller_setup(1, "coarse")
@@ -256,8 +256,8 @@ def test_controller_setup_builds_the_chosen_model(monkeypatch, cache):
 
 @pytest.mark.slow
 def test_run_uses_the_hyper_controller_model_by_default_and_records_it_in_meta(run_main, tmp_path, monkeypatch, cache):
-    from softbot.experiment.runner import RunOptions
-    from softbot.logs.mcap import read_log
+    from softbot_cli.experiment.runner import RunOptions
+    from softbot_cli.logs.mcap import read_log
 
     assert RunOptions().controller_model == "hyper"
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(cache))
@@ -275,7 +275,7 @@ def test_run_uses_the_hyper_controller_model_by_default_and_records_it_in_meta(r
 
 
 def test_bench_control_reports_both_models(monkeypatch, cache):
-    from softbot.campaigns.controlbench import control_bench, human
+    from softbot_cli.campaigns.controlbench import control_bench, human
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(cache))
     r = control_bench((1,), steps=12, mesh="coarse", rig_repetitions=0)
@@ -292,8 +292,8 @@ def test_bench_control_reports_both_models(monkeypatch, cache):
 def test_bench_control_times_the_loop_on_the_emulated_rig(tmp_path):
     import yaml
 
-    from softbot.campaigns.controlbench import human, rig_jitter
-    from softbot.resources import data_dir
+    from softbot_cli.campaigns.controlbench import human, rig_jitter
+    from softbot_cli.resources import data_dir
 
     rig = yaml.safe_load((data_dir("experiments") / "rig-emulated.yaml").read_text())
     rig["emulator"].update(physics="linear", speed=20)  # 400 steps in about 2 s of wall time

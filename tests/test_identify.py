@@ -15,26 +15,26 @@ import numpy as np
 import pytest
 import yaml
 
-from softbot.calibration.actuators import fit_lag, simulate_lag
-from softbot.calibration.identification_log import HoldSample, read_identification
-from softbot.calibration.identify import HoldPredictor, StaticParams
-from softbot.calibration.mounting import MountedModel, Mounting
-from softbot.calibration.setup import controller_setup, plant_young
-from softbot.cli.main import main
-from softbot.config import load
-from softbot.errors import RuntimeFault, UserError
-from softbot.experiment.identification import (
+from softbot_cli.calibration.actuators import fit_lag, simulate_lag
+from softbot_cli.calibration.identification_log import HoldSample, read_identification
+from softbot_cli.calibration.identify import HoldPredictor, StaticParams
+from softbot_cli.calibration.mounting import MountedModel, Mounting
+from softbot_cli.calibration.setup import controller_setup, plant_young
+from softbot_cli.cli.main import main
+from softbot_cli.config import load
+from softbot_cli.errors import RuntimeFault, UserError
+from softbot_cli.experiment.identification import (
     IdentifyRunOptions,
     hold_list,
     load_identify_protocol,
     run_identification,
     schedule,
 )
-from softbot.experiment.synthetic import write_synthetic_log
-from softbot.logs.mcap import LogWriter, read_log
-from softbot.models.reduced.model import ReducedModel
-from softbot.models.system import MechanicsConfig
-from softbot.plants.simulated import Regulator, SimulatedPlant, VirtualRigConfig
+from softbot_cli.experiment.synthetic import write_synthetic_log
+from softbot_cli.logs.mcap import LogWriter, read_log
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.plants.simulated import Regulator, SimulatedPlant, VirtualRigConfig
 
 HELD_OUT_KPA = ([130.0, 40.0, 0.0], [20.0, 150.0, 90.0], [90.0, 90.0, 170.0], [200.0, 0.0, 60.0], [0.0, 60.0, 30.0])
 
@@ -190,7 +190,7 @@ def test_an_identified_calibration_makes_the_controller_model_mounted(tmp_path, 
 def test_an_identified_calibration_mounts_the_hyper_reduced_model_too(tmp_path, mesh1, monkeypatch):
     """The run's default controller model on an identified calibration: mounted outputs, node
     positions mapped only when read (the hyper-reduced result computes them lazily)."""
-    from softbot.models.reduced.hyper import HyperReducedModel
+    from softbot_cli.models.reduced.hyper import HyperReducedModel
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(tmp_path))
     cal = tmp_path / "cal.yaml"

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
-from softbot.config import from_dict
-from softbot.control import qp as inverse
-from softbot.control.qp import QPSettings, active_set_box_qp, pressure_box, scaled_epsilon, solve_pressures
-from softbot.errors import UserError
+from softbot_cli.config import from_dict
+from softbot_cli.control import qp as inverse
+from softbot_cli.control.qp import QPSettings, active_set_box_qp, pressure_box, scaled_epsilon, solve_pressures
+from softbot_cli.errors import UserError
 
 REST = np.array([0.0, 0.0, 50.0])
 
@@ -353,7 +353,7 @@ def test_damping_keeps_the_fixed_point_and_matches_brute_force():
 def test_damping_stops_the_two_module_null_space_cycle():
     """Two modules, a held tip target: the undamped QP + model iteration falls into a period-2
     cycle of the null-space pressures (at the rate limit); with damping it settles."""
-    from softbot.experiment.runner import controller_model
+    from softbot_cli.experiment.runner import controller_model
 
     model, _ = controller_model(2, mesh="coarse")
     target = np.array([31.0, 23.5, 110.0])

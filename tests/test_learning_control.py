@@ -1,4 +1,4 @@
-"""The learning controller (`kind: ilc`, softbot.control.ilc): error shrinking lap over lap, below
+"""The learning controller (`kind: ilc`, softbot_cli.control.ilc): error shrinking lap over lap, below
 the PI's; robustness to a wrong learning rate or plant gain; bounds and rate limit; missing
 tracker samples and saturated QP steps; the reduced plant with a known mismatch."""
 
@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import yaml
 
-from softbot.control.ilc import LearningController, LearningGains, smooth_circular
-from softbot.control.mismatch import AffineMismatch
-from softbot.control.pi import PIController
-from softbot.errors import UserError
-from softbot.experiment.protocol import (
+from softbot_cli.control.ilc import LearningController, LearningGains, smooth_circular
+from softbot_cli.control.mismatch import AffineMismatch
+from softbot_cli.control.pi import PIController
+from softbot_cli.errors import UserError
+from softbot_cli.experiment.protocol import (
     ControllerConfig,
     Exp1Config,
     Exp2Config,
@@ -28,9 +28,9 @@ from softbot.experiment.protocol import (
     targets,
     with_controller,
 )
-from softbot.experiment.runner import RunOptions, controller_model, run_experiment
-from softbot.logs.mcap import read_log
-from softbot.plants import make_plant
+from softbot_cli.experiment.runner import RunOptions, controller_model, run_experiment
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.plants import make_plant
 
 DT = 0.1
 REST = np.array([0.0, 0.0, 50.0])

@@ -18,9 +18,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from softbot.errors import UserError
-from softbot.experiment.synthetic import write_synthetic_log
-from softbot.logs.mcap import (
+from softbot_cli.errors import UserError
+from softbot_cli.experiment.synthetic import write_synthetic_log
+from softbot_cli.logs.mcap import (
     MCAP_MAGIC,
     TOPIC_SCHEMAS,
     LogWriter,
@@ -227,7 +227,7 @@ def test_existing_file_refused_without_force(tmp_path: Path) -> None:
 
 _CHILD = r"""
 import sys, time
-from softbot.logs.mcap import LogWriter
+from softbot_cli.logs.mcap import LogWriter
 log = LogWriter(sys.argv[1], {"experiment": "exp2", "loop": "open", "plant": {"kind": "virtual"}})
 k = 0
 while True:

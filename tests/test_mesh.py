@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from softbot.config import ConfigValueError
-from softbot.errors import UserError
-from softbot.mesh.extrude import extrude, layer_planes
-from softbot.mesh.io import export_vtu, load_mesh
-from softbot.mesh.presets import PRESETS, MeshPreset, get_preset
-from softbot.mesh.resolve import build_mesh, resolve_mesh
-from softbot.mesh.section import build_section, section_of
-from softbot.mesh.tetmesh import TetMesh, enclosed_volume, tet_quality, tet_volumes
-from softbot.robot.geometry import RobotGeometry, chamber_centres
+from softbot_cli.config import ConfigValueError
+from softbot_cli.errors import UserError
+from softbot_cli.mesh.extrude import extrude, layer_planes
+from softbot_cli.mesh.io import export_vtu, load_mesh
+from softbot_cli.mesh.presets import PRESETS, MeshPreset, get_preset
+from softbot_cli.mesh.resolve import build_mesh, resolve_mesh
+from softbot_cli.mesh.section import build_section, section_of
+from softbot_cli.mesh.tetmesh import TetMesh, enclosed_volume, tet_quality, tet_volumes
+from softbot_cli.robot.geometry import RobotGeometry, chamber_centres
 
 G1 = RobotGeometry(n_modules=1)
 G2 = RobotGeometry(n_modules=2)

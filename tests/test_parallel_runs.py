@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from softbot.logs.mcap import read_log
-from softbot.resources import data_dir
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.resources import data_dir
 
 pytestmark = pytest.mark.slow
 
@@ -56,7 +56,7 @@ def test_trajectories_run_as_jobs_with_one_log_each(run_main, tmp_path, tiny_exp
     # so two runs may take different iteration paths to the same equilibrium (measured: 1.7e-6 mm)
     one_log = tmp_path / "one.mcap"
     args = ["run", "exp2", "--config", str(tiny_exp2), "--trajectory", "C40", "--out", str(one_log), "--json", *COMMON]
-    done = subprocess.run([sys.executable, "-m", "softbot", *args], capture_output=True, text=True, check=True)
+    done = subprocess.run([sys.executable, "-m", "softbot_cli", *args], capture_output=True, text=True, check=True)
     one = json.loads(done.stdout)["trajectories"]["C40"]
     assert one["median_mm"] == pytest.approx(s["trajectories"]["C40"]["median_mm"], abs=1e-4)
 

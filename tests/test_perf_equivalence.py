@@ -16,19 +16,19 @@ import pytest
 import scipy.sparse as sp
 from fem_fixtures import box_mesh
 
-from softbot.errors import ConvergenceError
-from softbot.fem import kernels
-from softbot.fem.corotational import Corotational
-from softbot.fem.neohookean import NeoHookean
-from softbot.fem.tet import lame, tet_rest
-from softbot.mesh.resolve import resolve_mesh
-from softbot.models.full import FullModel
-from softbot.models.reduced.model import ReducedModel
-from softbot.models.reduced.rotations import exp_so3
-from softbot.models.system import MechanicsConfig
-from softbot.numerics import linsolve
-from softbot.numerics.newton import modified_newton, newton
-from softbot.units import KPA
+from softbot_cli.errors import ConvergenceError
+from softbot_cli.fem import kernels
+from softbot_cli.fem.corotational import Corotational
+from softbot_cli.fem.neohookean import NeoHookean
+from softbot_cli.fem.tet import lame, tet_rest
+from softbot_cli.mesh.resolve import resolve_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.reduced.rotations import exp_so3
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.numerics import linsolve
+from softbot_cli.numerics.newton import modified_newton, newton
+from softbot_cli.units import KPA
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 
@@ -278,7 +278,7 @@ def test_reduced_warm_started_steps_track_the_reference(coarse):
 def test_secant_updates_keep_the_factorisation_and_solve_the_updated_matrix():
     """Broyden updates of the reduced tangent by Sherman–Morrison: solves agree with a dense solve
     of the primal update T' = T + (y − T d) dᵀ/dᵀd, which maps d to y, with no new LU."""
-    from softbot.models.reduced.model import _Tangent
+    from softbot_cli.models.reduced.model import _Tangent
 
     rng = np.random.default_rng(3)
     n = 12
@@ -364,7 +364,7 @@ def test_modified_newton_reuses_updates_and_refreshes_tangents():
 
 
 def test_hyper_reduced_model_keeps_the_calibration_tips_within_0_1_mm(coarse):
-    from softbot.models.reduced.hyper import HyperReducedModel, compare_to_plain
+    from softbot_cli.models.reduced.hyper import HyperReducedModel, compare_to_plain
 
     cfg = MechanicsConfig()
     plain = ReducedModel(coarse, cfg)
@@ -389,7 +389,7 @@ def test_hyper_reduced_model_keeps_the_calibration_tips_within_0_1_mm(coarse):
 
 
 def test_trajectory_predictor_extrapolates_smooth_paths_and_declines_jumps():
-    from softbot.numerics.newton import TrajectoryPredictor
+    from softbot_cli.numerics.newton import TrajectoryPredictor
 
     pred = TrajectoryPredictor()
     path = lambda s: np.array([s, s * s, 1.0])  # noqa: E731  (a quadratic path in the step index)
@@ -405,7 +405,7 @@ def test_trajectory_predictor_extrapolates_smooth_paths_and_declines_jumps():
 
 
 def test_trajectory_predictor_follows_noisy_paths_by_secant_planes():
-    from softbot.numerics.newton import TrajectoryPredictor
+    from softbot_cli.numerics.newton import TrajectoryPredictor
 
     rng = np.random.default_rng(0)
     A = rng.normal(size=(5, 3))  # a linear response x = A p: secant planes reproduce it exactly
@@ -464,8 +464,8 @@ def test_after_a_hard_solve_the_controller_model_starts_at_the_extrapolation(coa
     extrapolation of the last solutions is far closer. A solve that needs HARD_ITERATIONS or more
     marks the path as hard; the next one then starts at the extrapolation if its residual is at
     most half the first step's, and lands on the same equilibrium."""
-    from softbot.models.reduced.model import HARD_ITERATIONS
-    from softbot.numerics.newton import CostModel
+    from softbot_cli.models.reduced.model import HARD_ITERATIONS
+    from softbot_cli.numerics.newton import CostModel
 
     class FixedCost(CostModel):  # the tangent refreshes as on an idle machine, whatever the load
         def add_tangent(self, seconds: float) -> None:

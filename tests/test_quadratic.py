@@ -7,20 +7,20 @@ import numpy as np
 import pytest
 from fem_fixtures import box_mesh
 
-from softbot.errors import UserError
-from softbot.fem import kernels
-from softbot.fem.cavity import volume, volume_gradient, volume_hessian
-from softbot.fem.corotational import Corotational
-from softbot.fem.neohookean import NeoHookean
-from softbot.fem.quadratic import TET10_EDGES, TET_N, jacobian_ratio_bound, tet10_rest
-from softbot.fem.tet import lame
-from softbot.mesh.presets import get_preset
-from softbot.mesh.quadratic import MIN_JACOBIAN_RATIO, straight_tet10
-from softbot.mesh.resolve import build_mesh
-from softbot.models.full import FullModel
-from softbot.models.system import ForceSystem, MechanicsConfig
-from softbot.robot.geometry import RobotGeometry, chamber_centres
-from softbot.units import KPA
+from softbot_cli.errors import UserError
+from softbot_cli.fem import kernels
+from softbot_cli.fem.cavity import volume, volume_gradient, volume_hessian
+from softbot_cli.fem.corotational import Corotational
+from softbot_cli.fem.neohookean import NeoHookean
+from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, jacobian_ratio_bound, tet10_rest
+from softbot_cli.fem.tet import lame
+from softbot_cli.mesh.presets import get_preset
+from softbot_cli.mesh.quadratic import MIN_JACOBIAN_RATIO, straight_tet10
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.system import ForceSystem, MechanicsConfig
+from softbot_cli.robot.geometry import RobotGeometry, chamber_centres
+from softbot_cli.units import KPA
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 
@@ -234,7 +234,7 @@ def test_order_2_preset_spec_and_its_errors():
 
 
 def test_reduced_model_refuses_a_quadratic_mesh(robot2):
-    from softbot.models.reduced.model import ReducedModel  # noqa: PLC0415
+    from softbot_cli.models.reduced.model import ReducedModel  # noqa: PLC0415
 
     with pytest.raises(UserError, match="linear-tetrahedra"):
         ReducedModel(robot2)

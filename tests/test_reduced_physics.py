@@ -20,11 +20,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot.mesh.resolve import build_mesh
-from softbot.models.full import FullModel
-from softbot.models.reduced.model import ReducedModel
-from softbot.models.system import MechanicsConfig
-from softbot.robot.geometry import RobotGeometry
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.robot.geometry import RobotGeometry
 
 NO_GRAVITY = MechanicsConfig(gravity=False)
 

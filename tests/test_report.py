@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.experiment.synthetic import write_synthetic_log
-from softbot.logs.mcap import MCAP_MAGIC, LogWriter, read_log
-from softbot.reporting.report import box_stats, lap_errors, report, run_data
+from softbot_cli.cli.main import app
+from softbot_cli.experiment.synthetic import write_synthetic_log
+from softbot_cli.logs.mcap import MCAP_MAGIC, LogWriter, read_log
+from softbot_cli.reporting.report import box_stats, lap_errors, report, run_data
 
 runner = CliRunner()
 UNIT = np.array([0.6, 0.0, 0.8])  # |UNIT| = 1: an offset e * UNIT is an error of e mm

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot.models.reduced import rotations as ro
+from softbot_cli.models.reduced import rotations as ro
 
 RNG = np.random.default_rng(12345)
 

@@ -11,9 +11,9 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.logs.mcap import read_log
-from softbot.resources import data_dir
+from softbot_cli.cli.main import app
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.resources import data_dir
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 
@@ -120,10 +120,10 @@ def test_injected_fault_vents_closes_the_log_and_exits_1(tmp_path):
 def test_fault_during_a_run_is_vented_on_the_board(tmp_path):
     import pytest
 
-    from softbot.errors import RuntimeFault
-    from softbot.experiment.protocol import load_experiment
-    from softbot.experiment.runner import RunOptions, run_experiment
-    from softbot.plants.hardware import make_hardware_plant
+    from softbot_cli.errors import RuntimeFault
+    from softbot_cli.experiment.protocol import load_experiment
+    from softbot_cli.experiment.runner import RunOptions, run_experiment
+    from softbot_cli.plants.hardware import make_hardware_plant
 
     plant = make_hardware_plant(str(fast_rig(tmp_path, faults=["tracker.missing:2.0"])), 1)
     exp = load_experiment(tiny_exp1(tmp_path, hold=400), "exp1")

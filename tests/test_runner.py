@@ -15,12 +15,12 @@ import pytest
 import yaml
 from typer.testing import CliRunner
 
-from softbot.cli.main import app
-from softbot.experiment.protocol import Exp1Config, default_experiment
-from softbot.experiment.runner import RunOptions, controller_model, run_experiment
-from softbot.logs.mcap import read_log
-from softbot.plants.simulated import SimulatedPlant, VirtualRigConfig
-from softbot.resources import data_dir
+from softbot_cli.cli.main import app
+from softbot_cli.experiment.protocol import Exp1Config, default_experiment
+from softbot_cli.experiment.runner import RunOptions, controller_model, run_experiment
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
+from softbot_cli.resources import data_dir
 
 QUIET_RIG = VirtualRigConfig(mesh="coarse", tracker_noise_mm=0.0)
 
@@ -151,7 +151,7 @@ def _spawn(tmp_path: Path, out: Path) -> subprocess.Popen:
     cmd = [
         sys.executable,
         "-m",
-        "softbot.cli.main",
+        "softbot_cli.cli.main",
         "run",
         "exp1",
         "--plant",

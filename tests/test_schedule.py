@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from softbot.plants.schedule import FixedRate
+from softbot_cli.plants.schedule import FixedRate
 
 
 class FakeClock:

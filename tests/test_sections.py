@@ -12,15 +12,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot.errors import UserError
-from softbot.models.base import solve_ramped
-from softbot.models.full import FullModel
-from softbot.models.loadcases import calibration_cases
-from softbot.models.reduced.deformable import SectionModel
-from softbot.models.reduced.model import ReducedModel
-from softbot.models.reduced.section_modes import build_modes, check_basis
-from softbot.models.reduced.sections import SectionMapping
-from softbot.models.system import MechanicsConfig
+from softbot_cli.errors import UserError
+from softbot_cli.models.base import solve_ramped
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.loadcases import calibration_cases
+from softbot_cli.models.reduced.deformable import SectionModel
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.reduced.section_modes import build_modes, check_basis
+from softbot_cli.models.reduced.sections import SectionMapping
+from softbot_cli.models.system import MechanicsConfig
 
 ANALYTIC = ("affine", "anticlastic")  # modes that need no full-FEM solve
 LEARNED = ("affine", "anticlastic", "chambers", "pod3")  # rest responses only
@@ -145,7 +145,7 @@ def test_calibrated_and_run_from_the_command_line(run_main, tmp_path, monkeypatc
 
     import yaml
 
-    from softbot.resources import data_dir
+    from softbot_cli.resources import data_dir
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(tmp_path / "cache"))
     cal = tmp_path / "sections.yaml"
@@ -175,14 +175,14 @@ def test_calibrated_and_run_from_the_command_line(run_main, tmp_path, monkeypatc
     code, out, err = run_main(*common, "--calibration", str(cal), "--out", str(tmp_path / "run.mcap"), "--json")
     assert code == 0, err
     assert json.loads(out)["steps"] == 9
-    from softbot.logs.mcap import read_log
+    from softbot_cli.logs.mcap import read_log
 
     meta = read_log(tmp_path / "run.mcap").meta
     assert meta["model"]["kinematics"] == "sections" and meta["model"]["controller_model"] == "plain"
 
 
 def test_the_band_solver_equals_a_dense_solve(learned):
-    from softbot.models.reduced.sections import band_lu, band_solve
+    from softbot_cli.models.reduced.sections import band_lu, band_solve
 
     m = learned
     m.reset()

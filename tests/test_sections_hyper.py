@@ -12,12 +12,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot.models.base import solve_ramped
-from softbot.models.loadcases import calibration_cases
-from softbot.models.reduced.deformable import SectionModel
-from softbot.models.reduced.deformable_hyper import HyperSectionModel, fitted_reduction
-from softbot.models.reduced.hyper import HyperReduction, TrainingSet
-from softbot.models.system import MechanicsConfig
+from softbot_cli.models.base import solve_ramped
+from softbot_cli.models.loadcases import calibration_cases
+from softbot_cli.models.reduced.deformable import SectionModel
+from softbot_cli.models.reduced.deformable_hyper import HyperSectionModel, fitted_reduction
+from softbot_cli.models.reduced.hyper import HyperReduction, TrainingSet
+from softbot_cli.models.system import MechanicsConfig
 
 BASIS = ("affine", "anticlastic", "chambers", "pod3")
 CONFIG = MechanicsConfig(young_kpa=100.0, rtol=1e-10)
@@ -78,11 +78,11 @@ def test_an_ecsw_fit_follows_the_plain_model_with_few_elements(mesh1, plain, tmp
 def test_the_shipped_one_module_calibration_comes_with_its_fit():
     """`softbot run --reduced-kinematics sections --controller-model hyper` on the shipped
     one-module calibration trains nothing."""
-    from softbot.calibration.setup import controller_setup
-    from softbot.mesh.resolve import resolve_mesh
-    from softbot.models.reduced.deformable_hyper import TRAINING, reduction_key
-    from softbot.models.reduced.hyper import SHIPPED
-    from softbot.models.reduced.section_modes import DEFAULT_BASIS
+    from softbot_cli.calibration.setup import controller_setup
+    from softbot_cli.mesh.resolve import resolve_mesh
+    from softbot_cli.models.reduced.deformable_hyper import TRAINING, reduction_key
+    from softbot_cli.models.reduced.hyper import SHIPPED
+    from softbot_cli.models.reduced.section_modes import DEFAULT_BASIS
 
     for n in (1,):
         setup = controller_setup(n, kinematics="sections", controller_model="hyper")

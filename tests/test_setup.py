@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 import yaml
 
-from softbot.calibration.setup import controller_setup, mesh_spec, model_setup, plant_young
-from softbot.calibration.store import find_calibration, read_calibration
-from softbot.errors import UserError
-from softbot.resources import data_dir
+from softbot_cli.calibration.setup import controller_setup, mesh_spec, model_setup, plant_young
+from softbot_cli.calibration.store import find_calibration, read_calibration
+from softbot_cli.errors import UserError
+from softbot_cli.resources import data_dir
 
 
 def _write(path, young=42.0, modules=1, mesh="coarse"):
@@ -56,7 +56,7 @@ def test_a_missing_or_mismatched_calibration_is_an_error_naming_the_file_and_the
     with pytest.raises(UserError, match="young_kpa"):
         read_calibration(bad)
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr("softbot.resources.data_dir", lambda folder: tmp_path / "empty")
+    monkeypatch.setattr("softbot_cli.resources.data_dir", lambda folder: tmp_path / "empty")
     with pytest.raises(UserError, match=r"run `softbot calibrate --modules 1` or pass --calibration FILE"):
         find_calibration(1)
 
@@ -79,7 +79,7 @@ def test_the_shipped_calibrations_come_with_their_hyper_reduced_fits(mesh, tmp_p
     nothing on the named meshes: the fits it asks for are shipped. A change of the training, the
     fitting code, a calibration or a mesh preset that changes the key fails here until the fits
     are regenerated (their file names are the keys)."""
-    from softbot.models.reduced import hyper
+    from softbot_cli.models.reduced import hyper
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(tmp_path))  # an empty cache
     monkeypatch.setattr(hyper, "training_states", lambda *a, **k: pytest.fail("trained"))
@@ -115,3 +115,21 @@ def test_the_reduced_kinematics_has_its_own_calibration(tmp_path, monkeypatch):
     bad.write_text(yaml.safe_dump({"young_kpa": 1.0, "settings": {"kinematics": "bendy"}}))
     with pytest.raises(UserError, match="settings.kinematics"):
         read_calibration(bad)
+
+
+def test_the_wheel_lists_every_package_and_maps_the_shipped_data():
+    """pyproject.toml lists the packages by hand (the data folders are mapped in from the top of
+    the checkout); a new sub-package missing from the list would be left out of the wheel."""
+    from pathlib import Path
+
+    import tomllib
+
+    import softbot_cli
+    from softbot_cli.resources import data_root
+
+    root = Path(softbot_cli.__file__).resolve().parent
+    config = tomllib.loads((root.parent / "pyproject.toml").read_text())["tool"]["setuptools"]
+    found = {".".join(p.parent.relative_to(root.parent).parts) for p in root.rglob("__init__.py")}
+    assert {p for p in config["packages"] if not p.startswith("softbot_cli.data.")} == found
+    for package, folder in config["package-dir"].items():
+        assert (data_root() / folder).is_dir() and package == "softbot_cli.data." + folder.replace("/", ".")

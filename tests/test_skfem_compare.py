@@ -30,11 +30,11 @@ import scipy.sparse.linalg as spla
 import skfem
 from skfem.models.elasticity import lame_parameters, linear_elasticity
 
-from softbot.mesh.resolve import build_mesh
-from softbot.models.full import FullModel
-from softbot.models.system import ForceSystem, MechanicsConfig
-from softbot.robot.geometry import RobotGeometry
-from softbot.units import KPA
+from softbot_cli.mesh.resolve import build_mesh
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.system import ForceSystem, MechanicsConfig
+from softbot_cli.robot.geometry import RobotGeometry
+from softbot_cli.units import KPA
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 
@@ -144,7 +144,7 @@ def test_quadratic_rest_tangent_is_the_scikit_fem_p2_stiffness():
     lateral component)."""
     from skfem.mesh import MeshTet2  # noqa: PLC0415
 
-    from softbot.mesh.quadratic import straight_tet10  # noqa: PLC0415
+    from softbot_cli.mesh.quadratic import straight_tet10  # noqa: PLC0415
 
     mesh = build_mesh(RobotGeometry(n_modules=1), "coarse:order=2")
     n_corner = int(mesh.tets[:, :4].max()) + 1

@@ -17,9 +17,9 @@ import yaml
 from cli_fixtures import json_error
 from typer.testing import CliRunner
 
-from softbot.campaigns.sweep import RunSpec, execute_run, expand, load_sweep, log_complete, run_seed
-from softbot.cli.main import app
-from softbot.logs.mcap import read_log
+from softbot_cli.campaigns.sweep import RunSpec, execute_run, expand, load_sweep, log_complete, run_seed
+from softbot_cli.cli.main import app
+from softbot_cli.logs.mcap import read_log
 
 pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not `make test-fast`
 
@@ -263,7 +263,7 @@ def _spec(tmp_path: Path) -> RunSpec:
 
 
 def test_worker_never_raises(tmp_path, monkeypatch):
-    import softbot.experiment.runner as runner_mod
+    import softbot_cli.experiment.runner as runner_mod
 
     spec = _spec(tmp_path)
     bad = spec.experiment | {"protocol": {**spec.experiment["protocol"], "hold_steps": 0}}
@@ -379,9 +379,7 @@ def test_ray_is_imported_only_by_the_ray_backend():
     import subprocess
     import sys
 
-    code = (
-        "import sys, softbot.campaigns.sweep, softbot.reporting.sweeps, softbot.cli.main; print('ray' in sys.modules)"
-    )
+    code = "import sys, softbot_cli.campaigns.sweep, softbot_cli.reporting.sweeps, softbot_cli.cli.main; print('ray' in sys.modules)"
     assert (
         subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
         == "False"

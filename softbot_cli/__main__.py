@@ -1,0 +1,5 @@
+"""`python -m softbot_cli …`: the `softbot` command."""
+
+from softbot_cli.cli.main import main
+
+main()

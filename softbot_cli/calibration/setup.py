@@ -1,0 +1,199 @@
+"""The one place that decides which model a command builds: kind, material, Young's modulus,
+mesh and calibration.
+
+- The controller's model (`controller_setup`): the beam-reduced model, corotational linear
+  material, the calibrated E, on the mesh its calibration was made on unless told otherwise;
+  `controller_model` "plain" (every element, the default) or "hyper" (the hyper-reduced model,
+  models/reduced/hyper.py, its fit cached under hyper.cache_dir()); `kinematics` "rigid" (the
+  beam's rigid cross-sections, the default) or "sections" (deformable cross-sections,
+  models/reduced/deformable.py, hyper-reduced in deformable_hyper.py; its calibration
+  reduced-sections-<n>module.yaml, its section modes and fits cached beside the
+  hyper-reductions). An identified calibration (`softbot identify`) also gives the material,
+  the pair gains and the mounting: gravity along Rᵀ e_z in the model, and its outputs mapped
+  into the experiment frame (calibration/mounting.py MountedModel).
+- A model for `simulate` and `bench` (`model_setup`): the full FEM at the paper's E = 100 kPa, or
+  the reduced model at its calibrated E; `--young` overrides either.
+- A simulated plant's E (`plant_young`): the rig file's, else the full FEM's 100 kPa for the
+  virtual rig and the calibrated E for the reduced-model rig.
+
+Every choice records where it came from (`young_source`), and `describe()` is what a run's /meta
+keeps of it, the mesh's numeric resolution included.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from typing import Any, Literal, cast
+
+from softbot_cli.calibration.mounting import MountedModel, Mounting
+from softbot_cli.calibration.store import KINEMATICS, Calibration, find_calibration
+from softbot_cli.config import to_dict
+from softbot_cli.errors import UserError
+from softbot_cli.mesh.presets import EXPERIMENT_MESH, get_preset, is_preset
+from softbot_cli.mesh.resolve import resolve_mesh
+from softbot_cli.mesh.tetmesh import TetMesh
+from softbot_cli.models.base import FULL_YOUNG_KPA
+from softbot_cli.models.full import FullModel
+from softbot_cli.models.reduced.model import ReducedModel
+from softbot_cli.models.system import MechanicsConfig
+
+ModelKind = Literal["full", "reduced"]
+ControllerModel = Literal["plain", "hyper"]
+CONTROLLER_MODELS: tuple[str, ...] = ("plain", "hyper")
+
+
+@dataclass(frozen=True)
+class ModelSetup:
+    kind: ModelKind
+    n_modules: int
+    mesh: str  # a preset name or spec, or a mesh file
+    mechanics: MechanicsConfig
+    young_source: str
+    calibration: Calibration | None = None
+    frame_spacing: float | None = None
+    mounting: Mounting | None = None  # identified: the model's outputs mapped into the experiment frame
+    controller_model: ControllerModel = "plain"  # reduced only: every element, or hyper-reduced
+    kinematics: str = "rigid"  # reduced only: rigid or deformable ("sections") cross-sections
+    basis: tuple[str, ...] = ()  # sections: the section modes (() = the robot size's default)
+
+    def __post_init__(self) -> None:
+        if self.controller_model not in CONTROLLER_MODELS:
+            raise UserError(
+                f"controller model must be one of {', '.join(CONTROLLER_MODELS)}, got {self.controller_model!r}"
+            )
+        if self.kinematics not in KINEMATICS:
+            raise UserError(f"reduced kinematics must be one of {', '.join(KINEMATICS)}, got {self.kinematics!r}")
+
+    def build_mesh(self) -> TetMesh:
+        return resolve_mesh(self.n_modules, self.mesh)
+
+    def build(self, mesh: TetMesh | None = None, solver: str = "auto") -> Any:
+        """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel or
+        HyperSectionModel) on `mesh` (default: this setup's mesh). A hyper-reduced model's fit is
+        read from (or, the first time, trained and written to) hyper.cache_dir()."""
+        m = mesh if mesh is not None else self.build_mesh()
+        if self.kind == "full":
+            return FullModel(m, self.mechanics, solver=solver)
+        if self.kinematics == "sections":
+            from softbot_cli.models.reduced.deformable import SectionModel
+            from softbot_cli.models.reduced.deformable_hyper import HyperSectionModel
+            from softbot_cli.models.reduced.hyper import cache_dir
+
+            cls = HyperSectionModel if self.controller_model == "hyper" else SectionModel
+            sections = cls(m, self.mechanics, basis=self.basis or None, cache=cache_dir())
+            return sections if self.mounting is None else MountedModel(sections, self.mounting)
+        if self.controller_model == "hyper":
+            from softbot_cli.models.reduced.hyper import HyperReducedModel, cache_dir
+
+            model: ReducedModel = HyperReducedModel(
+                m, self.mechanics, frame_spacing=self.frame_spacing, cache=cache_dir()
+            )
+        else:
+            model = ReducedModel(m, self.mechanics, frame_spacing=self.frame_spacing)
+        return model if self.mounting is None else MountedModel(model, self.mounting)
+
+    def describe(self, mesh: TetMesh | None = None, model: Any = None) -> dict[str, Any]:
+        """What a run's /meta keeps; with the built `model`, a hyper-reduced model's reduction
+        (its size and training set) too."""
+        d: dict[str, Any] = {
+            "kind": self.kind,
+            "material": self.mechanics.material,
+            "young_kpa": self.mechanics.young_kpa,
+            "young_source": self.young_source,
+            "mesh": self.mesh,
+            "mesh_spec": mesh_spec(self.mesh),
+        }
+        if mesh is not None:
+            d.update(nodes=mesh.n_nodes, tetrahedra=int(len(mesh.tets)))
+        if self.kind == "reduced":
+            d["controller_model"] = self.controller_model
+            d["kinematics"] = self.kinematics
+            if model is not None and hasattr(model, "basis"):
+                d["section_modes"] = model.describe()
+            if model is not None and hasattr(model, "reduction"):
+                d["reduction"] = model.describe()
+        if self.calibration is not None:
+            d["calibration"] = self.calibration.meta()
+        if self.mounting is not None:
+            d.update(pair_gains=list(self.mechanics.pair_efficiency), mounting=self.mounting.describe())
+        return d
+
+
+def mesh_spec(mesh: str) -> dict[str, Any] | str:
+    """The numeric resolution of a preset (max_area, min_angle, dz, …), or the file name."""
+    return to_dict(get_preset(mesh)) if is_preset(mesh) else str(mesh)
+
+
+def controller_setup(
+    n_modules: int,
+    mesh: str | None = None,
+    calibration: str | None = None,
+    controller_model: str | None = "plain",
+    kinematics: str = "rigid",
+) -> ModelSetup:
+    """The controller's model: reduced (plain or hyper-reduced; None: hyper-reduced with rigid
+    sections, plain with deformable ones, whose fit is shipped for one module only), calibrated E
+    (the calibration of that kinematics is required); linear unless an identified calibration
+    gives the material, its pair gains and mounting."""
+    if controller_model is None:
+        controller_model = "hyper" if kinematics == "rigid" else "plain"
+    cal = find_calibration(n_modules, calibration, kinematics)
+    chosen = mesh or cal.mesh or EXPERIMENT_MESH
+    source = str(cal.path) if chosen == (cal.mesh or chosen) else f"{cal.path} (made on {cal.mesh}, used on {chosen})"
+    return ModelSetup(
+        "reduced",
+        n_modules,
+        chosen,
+        cal.mechanics(),
+        source,
+        cal,
+        mounting=cal.mounting,
+        controller_model=cast(ControllerModel, controller_model),  # checked in __post_init__
+        kinematics=kinematics,
+        basis=cal.basis,
+    )
+
+
+def model_setup(
+    kind: ModelKind,
+    n_modules: int,
+    young_kpa: float | None = None,
+    material: str = "linear",
+    gravity: bool = True,
+    mesh: str | None = None,
+    calibration: str | None = None,
+    frame_spacing: float | None = None,
+    kinematics: str = "rigid",
+    **mechanics: Any,
+) -> ModelSetup:
+    """A model for one static solve or a benchmark. The full model defaults to the `default` mesh
+    and E = 100 kPa; the reduced model (rigid or deformable sections, `kinematics`) to its
+    calibration's E and mesh. `young_kpa` overrides E."""
+    cal = None
+    if kind == "reduced" and (young_kpa is None or mesh is None):
+        cal = find_calibration(n_modules, calibration, kinematics)
+    if young_kpa is not None:
+        E, source = young_kpa, "command line"
+    elif kind == "full":
+        E, source = FULL_YOUNG_KPA, "paper (full FEM)"
+    else:
+        assert cal is not None
+        E, source = cal.young_kpa, str(cal.path)
+    chosen = mesh or ("default" if kind == "full" else (cal.mesh if cal and cal.mesh else EXPERIMENT_MESH))
+    mech = MechanicsConfig(material=material, young_kpa=E, gravity=gravity)  # type: ignore[arg-type]
+    if mechanics:
+        mech = replace(mech, **mechanics)
+    basis = cal.basis if cal is not None else ()
+    return ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing, kinematics=kinematics, basis=basis)
+
+
+def plant_young(
+    kind: str, n_modules: int, rig_young_kpa: float | None, calibration: str | None = None
+) -> tuple[float, str]:
+    """(E, source) of a simulated plant's robot."""
+    if rig_young_kpa is not None:
+        return rig_young_kpa, "rig file"
+    if kind == "virtual":
+        return FULL_YOUNG_KPA, "paper (full FEM)"
+    cal = find_calibration(n_modules, calibration)
+    return cal.young_kpa, str(cal.path)

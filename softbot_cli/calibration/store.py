@@ -1,0 +1,297 @@
+"""Calibration files: what `softbot calibrate` and `softbot identify` write and every command reads.
+
+A calibration file holds the reduced model's fitted Young's modulus (`young_kpa`), the fit's
+errors, and `settings` (modules, mesh, the full model or the log it was fitted against). An
+identified calibration (`softbot identify`, docs/identification.md) adds `material`, `pair_gains`
+(a force-per-kPa factor per pair) and `mounting` (`rotation_deg` about +x and +y, `offset_mm`):
+the controller's model then uses them (calibration/setup.py). A file is found by the search path
+of `softbot_cli.resources` (the `--calibration` file, ./calibration/, the shipped one).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import yaml
+from softbot_cli import __version__
+
+from softbot_cli.calibration.fit import CalibrationResult
+from softbot_cli.calibration.mounting import Mounting
+from softbot_cli.config import check, from_dict, load_yaml
+from softbot_cli.errors import UserError
+from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.outputs import write_text
+from softbot_cli.resources import calibration_search
+
+if TYPE_CHECKING:
+    from softbot_cli.calibration.identify import IdentificationResult
+
+# the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
+KINEMATICS = ("rigid", "sections")
+IDENTIFIED_KEYS = ("material", "pair_gains", "mounting", "actuators", "provenance")
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """A calibration file as read: the E it gives and what it was made on."""
+
+    path: Path
+    young_kpa: float
+    n_modules: int | None
+    mesh: str | None
+    data: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    material: str = "linear"
+    pair_gains: tuple[float, ...] = ()  # () = all 1
+    mounting: Mounting | None = None  # None: the robot frame is the experiment frame
+    kinematics: str = "rigid"  # the reduced model it was fitted for (settings.kinematics)
+    basis: tuple[str, ...] = ()  # its section modes (settings.basis; () = the size's default)
+
+    def meta(self) -> dict[str, Any]:
+        """What a run's /meta records of it."""
+        keep = {k: v for k, v in self.data.items() if k in ("errors_after_mm", "settings", "created", *IDENTIFIED_KEYS)}
+        return {"file": str(self.path), "source": str(self.path), "young_kpa": self.young_kpa, **keep}
+
+    def mechanics(self) -> MechanicsConfig:
+        """The controller model's mechanics this calibration gives: material, E, pair gains, and
+        gravity along Rᵀ e_z in the robot frame of an identified mounting."""
+        gravity = self.mounting.gravity_direction() if self.mounting is not None else (0.0, 0.0, 1.0)
+        return MechanicsConfig(
+            material=self.material,  # type: ignore[arg-type]
+            young_kpa=self.young_kpa,
+            pair_efficiency=self.pair_gains,
+            gravity_direction=gravity,
+        )
+
+
+#: Largest Young's modulus a calibration may give (1 GPa; the robot's silicone is ~100 kPa).
+MAX_YOUNG_KPA = 1e6
+
+
+@dataclass(frozen=True)
+class CalibrationFile:
+    """The schema of a calibration file (what `write_calibration` writes). Only young_kpa and
+    settings.modules / settings.mesh are used; the rest is the fit's record."""
+
+    young_kpa: float
+    initial_young_kpa: float | None = None
+    iterations: int | None = None
+    converged: bool | None = None
+    errors_before_mm: dict[str, Any] = field(default_factory=dict)
+    errors_after_mm: dict[str, Any] = field(default_factory=dict)
+    targets_mm: Any = None
+    history: Any = None
+    settings: dict[str, Any] = field(default_factory=dict)
+    software: Any = None
+    created: Any = None
+    # an identification's fields (softbot identify; read by Calibration)
+    material: Any = None
+    pair_gains: Any = None
+    mounting: Any = None
+    identification: Any = None
+    actuators: Any = None
+    provenance: Any = None
+
+    def __post_init__(self) -> None:
+        check(
+            0.0 < self.young_kpa <= MAX_YOUNG_KPA,
+            "young_kpa",
+            f"must be a finite number in (0, {MAX_YOUNG_KPA:g}] kPa, got {self.young_kpa!r}",
+        )
+        modules = self.settings.get("modules")
+        check(
+            modules is None or (type(modules) is int and modules in (1, 2)),
+            "settings.modules",
+            f"must be 1 or 2, got {modules!r}",
+        )
+        mesh = self.settings.get("mesh")
+        check(mesh is None or isinstance(mesh, str), "settings.mesh", f"must be a mesh name, got {mesh!r}")
+        kin = self.settings.get("kinematics", "rigid")
+        check(kin in KINEMATICS, "settings.kinematics", f"must be one of {', '.join(KINEMATICS)}, got {kin!r}")
+        basis = self.settings.get("basis", [])
+        check(
+            isinstance(basis, list) and all(isinstance(b, str) for b in basis),
+            "settings.basis",
+            f"must be a list of section mode sets, got {basis!r}",
+        )
+
+
+def read_calibration(path: str | Path) -> Calibration:
+    """Read a calibration file; UserError naming the file and the key when it is not one."""
+    p = Path(path)
+    if not p.is_file():
+        raise UserError(f"{p}: no such calibration file")
+    data = load_yaml(p)
+    if not data:
+        raise UserError(f"{p}: empty (not a softbot calibration file; it needs young_kpa)")
+    cal = from_dict(CalibrationFile, data, str(p))
+    modules = cal.settings.get("modules")
+    mesh = cal.settings.get("mesh")
+    return Calibration(
+        p,
+        cal.young_kpa,
+        modules,
+        mesh,
+        data,
+        _material(p, data.get("material", "linear")),
+        _gains(p, data.get("pair_gains"), modules),
+        _mounting(p, data.get("mounting")),
+        cal.settings.get("kinematics", "rigid"),
+        tuple(cal.settings.get("basis", [])),
+    )
+
+
+def _material(p: Path, value: Any) -> str:
+    if value not in ("linear", "neohookean"):
+        raise UserError(f"{p}: material: must be 'linear' or 'neohookean', got {value!r}")
+    return str(value)
+
+
+def _numbers(p: Path, key: str, value: Any, n: int | None) -> tuple[float, ...]:
+    ok = isinstance(value, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    if not ok or (n is not None and len(value) != n) or not all(abs(float(v)) < float("inf") for v in value):
+        count = f"{n} " if n is not None else ""
+        raise UserError(f"{p}: {key}: expected a list of {count}finite numbers, got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+def _gains(p: Path, value: Any, n_modules: int | None) -> tuple[float, ...]:
+    if value is None:
+        return ()
+    gains = _numbers(p, "pair_gains", value, 3 * n_modules if n_modules else None)
+    if not all(g > 0 for g in gains):
+        raise UserError(f"{p}: pair_gains: must all be > 0, got {list(gains)}")
+    return gains
+
+
+def _mounting(p: Path, value: Any) -> Mounting | None:
+    if value is None:
+        return None
+    if not isinstance(value, dict) or set(value) - {"rotation_deg", "offset_mm"}:
+        raise UserError(f"{p}: mounting: expected a mapping with rotation_deg and offset_mm, got {value!r}")
+    rot = _numbers(p, "mounting.rotation_deg", value.get("rotation_deg", [0.0, 0.0]), 2)
+    off = _numbers(p, "mounting.offset_mm", value.get("offset_mm", [0.0, 0.0, 0.0]), 3)
+    if not all(abs(a) < 45 for a in rot):
+        raise UserError(f"{p}: mounting.rotation_deg: must be below 45°, got {list(rot)}")
+    return Mounting((rot[0], rot[1]), (off[0], off[1], off[2]))
+
+
+def find_calibration(n_modules: int, path: str | Path | None = None, kinematics: str = "rigid") -> Calibration:
+    """The calibration of the `kinematics` reduced model for an `n_modules` robot: `path`, else the
+    first file of the search path. UserError when there is none, or when the file was made for
+    another module count or kinematics."""
+    if path is not None:
+        cal = read_calibration(path)
+    else:
+        search = calibration_search(n_modules, kinematics)
+        found = next((p for p in search if p.is_file()), None)
+        if found is None:
+            flag = "" if kinematics == "rigid" else f" --reduced-kinematics {kinematics}"
+            raise UserError(
+                f"no calibration for {n_modules} module(s) (looked in {', '.join(map(str, search))}); "
+                f"run `softbot calibrate --modules {n_modules}{flag}` or pass --calibration FILE"
+            )
+        cal = read_calibration(found)
+    if cal.n_modules is not None and cal.n_modules != n_modules:
+        raise UserError(
+            f"{cal.path}: calibrated for {cal.n_modules} module(s), not {n_modules}; "
+            f"pass --calibration with a {n_modules}-module file"
+        )
+    if cal.kinematics != kinematics:
+        raise UserError(
+            f"{cal.path}: a calibration of the {cal.kinematics} reduced model, not the {kinematics} one "
+            f"(--reduced-kinematics {cal.kinematics}, or a calibration made with --reduced-kinematics {kinematics})"
+        )
+    return cal
+
+
+def write_calibration(result: CalibrationResult, path: Path, settings: dict[str, Any], *, force: bool = False) -> None:
+    """Write a calibration file (temporary name, then renamed into place); an existing file is
+    replaced only with `force` (UserError otherwise)."""
+    doc = {
+        "young_kpa": round(result.young_kpa, 6),
+        "initial_young_kpa": result.initial_young_kpa,
+        "iterations": result.iterations,
+        "converged": result.converged,
+        "errors_before_mm": {k: round(v, 6) for k, v in result.errors_before_mm.items()},
+        "errors_after_mm": {k: round(v, 6) for k, v in result.errors_after_mm.items()},
+        "targets_mm": result.targets,
+        "history": [{k: float(f"{v:.8g}") for k, v in h.items()} for h in result.history],
+        "settings": settings,
+        "software": {"softbot": __version__},
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    write_text(path, yaml.safe_dump(doc, sort_keys=False), force=force)
+
+
+def write_document(doc: dict[str, Any], path: Path, force: bool = True) -> None:
+    """Write a calibration document: to a temporary name, then renamed, so a reader never sees half
+    a file. Without `force` an existing file is refused (UserError)."""
+    write_text(path, yaml.safe_dump(doc, sort_keys=False), force=force)
+
+
+def identification_document(result: IdentificationResult, command: list[str]) -> dict[str, Any]:
+    """The calibration file of an identification: the controller model's fields, what the data
+    determine (with standard errors and correlations), the residuals, the actuator dynamics and the
+    provenance."""
+    fit, data = result.chosen, result.data
+    prm = fit.params
+    mount = prm.mounting()
+    r3 = fit.residual.reshape(-1, 3)
+    det = result.determined
+    acts = result.actuators
+    return {
+        "young_kpa": round(prm.young_kpa, 6),
+        "material": fit.material,
+        "pair_gains": [round(float(g), 6) for g in prm.gains],
+        "mounting": {
+            "rotation_deg": [round(a, 6) for a in mount.rotation_deg],
+            "offset_mm": [round(o, 6) for o in mount.offset_mm],
+        },
+        "errors_after_mm": {f"hold {h['hold']}": h["tip_mm"] for h in result.hold_residuals()},
+        "identification": {
+            "determined": {k: {"value": _r(v), "std": _r(det["std"][k])} for k, v in det["values"].items()},
+            "correlations": det["correlations"],
+            "correlation_young_mean_gain": _r(det["correlation_young_mean_gain"]),
+            "residual_rms_mm": _r(fit.rms_mm),
+            "residual_max_mm": _r(float(np.linalg.norm(r3, axis=1).max())),
+            "sample_scatter_mm": _r(data.sample_scatter_mm()),
+            "materials": {
+                m: {
+                    "residual_rms_mm": _r(f.rms_mm),
+                    "residual_max_mm": _r(float(np.linalg.norm(f.residual.reshape(-1, 3), axis=1).max())),
+                    "robust_cost": _r(f.cost),
+                    "young_kpa": _r(f.params.young_kpa),
+                    "evaluations": f.evaluations,
+                }
+                for m, f in result.fits.items()
+            },
+            "holds": result.hold_residuals(),
+            "skipped": data.skipped,
+        },
+        "actuators": {
+            "model": "first-order lag with dead time, per channel",
+            "tau_s": [_r(a.tau_s) for a in acts],
+            "tau_std_s": [_r(a.tau_std_s) for a in acts],
+            "dead_time_s": [_r(a.dead_time_s) for a in acts],
+            "dead_time_std_s": [_r(a.dead_time_std_s) for a in acts],
+            "residual_rms_kpa": [_r(a.residual_rms_kpa) for a in acts],
+        },
+        "provenance": {
+            "log": str(data.path),
+            "sha256": data.sha256,
+            "created": result.created,
+            "command": list(command),
+            "softbot": __version__,
+        },
+        "settings": result.model_settings,
+        "software": {"softbot": __version__},
+        "created": result.created,
+    }
+
+
+def _r(v: float) -> float:
+    return float(f"{v:.8g}")

@@ -1,0 +1,202 @@
+"""Independent trajectories of one `softbot run` as parallel jobs.
+
+Exp 2's four trajectories and Exp 3's two do not depend on each other: each starts from rest with
+its own lead-in. `run_trajectories` runs each as a job of its own — exactly a
+`softbot run … --trajectory T` (same plant, controller model, calibration, seed, options) — on the
+sweeps' local process pool (sweep.run_local, sweep.execute_run), at most `jobs` at a time, with one
+BLAS/OpenMP/numba thread per job when more than one runs (sweep.thread_env). Each job writes its
+own log: the --out stem with `-<trajectory>` appended (`run.mcap` → `run-C40.mcap`), or the default
+name of a one-trajectory run in the log folder. The result is one summary in the shape of
+`RunSummary` (errors per trajectory, steps and unreachable steps summed, the wall time of the
+whole), plus each job's status, error and log. A failed or killed job is named there; the other
+jobs' logs are complete.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from softbot_cli.campaigns.sweep import RunSpec, run_local, thread_env
+from softbot_cli.config import to_dict
+from softbot_cli.errors import UserError
+from softbot_cli.experiment.protocol import Exp1Config, ExperimentFile, experiment_to_dict, select_trajectories
+from softbot_cli.experiment.runner import RunOptions
+from softbot_cli.logs.mcap import new_log_path
+
+Say = Callable[[str], None]
+
+
+def parallel_trajectories(exp: ExperimentFile, plant_kind: str, trajectory: str | None, jobs: int) -> tuple[str, ...]:
+    """The trajectories to run as separate jobs, or () when the run stays one process: one
+    trajectory (or Exp 1's point table), `jobs` = 1, or the hardware rig (one robot)."""
+    if isinstance(exp.protocol, Exp1Config) or plant_kind == "hardware" or jobs < 2:
+        return ()
+    names = select_trajectories(exp, trajectory)
+    return names if len(names) > 1 else ()
+
+
+def job_logs(exp: ExperimentFile, opts: RunOptions, plant_kind: str, names: tuple[str, ...]) -> dict[str, Path]:
+    """Each trajectory's log: `<out stem>-<T><suffix>` (refused if one exists, unless force), else
+    a fresh default name in the log folder."""
+    if opts.out is not None:
+        out = Path(opts.out)
+        paths = {n: out.with_name(f"{out.stem}-{n}{out.suffix}") for n in names}
+        taken = [str(p) for p in paths.values() if p.exists()]
+        if taken and not opts.force:
+            raise UserError(f"--out: {', '.join(taken)} exist(s) (use --force to overwrite)")
+        return paths
+    return {n: new_log_path(opts.log_dir, f"{exp.experiment}-{opts.loop}-{plant_kind}-{n}") for n in names}
+
+
+def job_specs(
+    exp: ExperimentFile,
+    plant_kind: str,
+    plant_config: Any,
+    opts: RunOptions,
+    names: tuple[str, ...],
+    controller_mesh: str,
+    controller_young_kpa: float,
+) -> list[RunSpec]:
+    """One RunSpec per trajectory: `plant_config` the VirtualRigConfig with the plant's mesh,
+    the controller model resolved as `softbot run` resolves it (mesh, E of its calibration)."""
+    logs = job_logs(exp, opts, plant_kind, names)
+    experiment = experiment_to_dict(exp)
+    plant = to_dict(plant_config)
+    return [
+        RunSpec(
+            index=i,
+            id=name,
+            params={},
+            seed=opts.seed,
+            experiment=experiment,
+            plant_kind=plant_kind,
+            plant=plant,
+            loop=opts.loop,
+            trajectory=name,
+            laps=opts.laps,
+            mesh=controller_mesh,
+            young_kpa=controller_young_kpa,
+            log=str(logs[name]),
+            command=tuple(opts.command),
+            standalone=True,
+            calibration=opts.calibration,
+            force=opts.force,
+            controller_model=opts.controller_model,
+            reduced_kinematics=opts.reduced_kinematics,
+        )
+        for i, name in enumerate(names)
+    ]
+
+
+def run_jobs(specs: list[RunSpec], jobs: int, say: Say | None = None) -> dict[str, Any]:
+    """Run the jobs on the local pool; the combined summary (see the module docstring)."""
+    results: dict[str, dict[str, Any]] = {}
+
+    def on_result(spec: RunSpec, result: dict[str, Any]) -> None:
+        results[spec.id] = result
+        if say:
+            state = result["status"] + (f": {result['error']}" if result["error"] else "")
+            say(f"{spec.id}: {state}; {result['steps']} steps in {result['seconds'] or 0.0:.1f} s; log {spec.log}")
+
+    workers = min(jobs, len(specs))
+    env = thread_env(1, explicit=True) if workers > 1 else thread_env(1, explicit=False)
+    t0 = time.perf_counter()
+    interrupted = False
+    if say:
+        say(f"{len(specs)} trajectories as parallel jobs, {workers} at a time")
+    try:
+        run_local(specs, workers, env, on_result, say or (lambda text: None))
+    except KeyboardInterrupt:
+        interrupted = True
+    return combine(specs, results, time.perf_counter() - t0, interrupted)
+
+
+def combine(
+    specs: list[RunSpec], results: dict[str, dict[str, Any]], seconds: float, interrupted: bool
+) -> dict[str, Any]:
+    """One summary of the jobs, in RunSummary's fields plus `jobs` (status, error, log, steps,
+    seconds of each) and `logs` (trajectory → log)."""
+    first = specs[0]
+    jobs = []
+    trajectories: dict[str, Any] = {}
+    for spec in specs:
+        r = results.get(spec.id, {"status": "not started", "error": None, "steps": 0, "seconds": None, "errors": {}})
+        trajectories.update(r.get("errors") or {})
+        jobs.append(
+            {
+                "trajectory": spec.id,
+                "status": r["status"],
+                "error": r["error"],
+                "log": spec.log,
+                "steps": r["steps"],
+                "seconds": r["seconds"],
+            }
+        )
+    failed = [j for j in jobs if j["status"] == "failed"]
+    loop = first.loop or first.experiment["controller"]["loop"]
+    return {
+        "log": None,
+        "logs": {j["trajectory"]: j["log"] for j in jobs},
+        "experiment": first.experiment.get("experiment"),
+        "loop": loop,
+        "plant": first.plant_kind,
+        "steps": sum(int(j["steps"] or 0) for j in jobs),
+        "seconds": seconds,
+        "interrupted": interrupted or any(j["status"] == "interrupted" for j in jobs),
+        "fault": "; ".join(f"{j['trajectory']}: {j['error']}" for j in failed) or None,
+        "trajectories": trajectories,
+        "unreachable_steps": sum(int(results.get(s.id, {}).get("unreachable_steps", 0)) for s in specs),
+        "points": None,
+        "timing": None,  # per job, in each log's /solver
+        "controller": first.experiment["controller"]["kind"] if loop == "closed" else None,
+        "jobs": jobs,
+    }
+
+
+def default_jobs() -> int:
+    """The default of --jobs: the number of cores."""
+    import os
+
+    return os.cpu_count() or 1
+
+
+def run(
+    exp: ExperimentFile,
+    plant_kind: str,
+    opts: RunOptions,
+    rig: str | None = None,
+    mesh: str | None = None,
+    jobs: int = 1,
+    say: Say | None = None,
+) -> dict[str, Any]:
+    """`softbot run`: the experiment on a `plant_kind` plant (rig file, plant mesh), in one process
+    (run_experiment; its RunSummary as a dict), or with its trajectories as parallel jobs
+    (`parallel_trajectories`). Raises RuntimeFault for a fault of a one-process run, as
+    run_experiment does; a parallel run reports its failed jobs in the summary."""
+    from dataclasses import asdict, replace
+
+    from softbot_cli.calibration.setup import controller_setup
+    from softbot_cli.experiment.runner import run_experiment
+    from softbot_cli.mesh.resolve import resolve_mesh
+    from softbot_cli.plants import make_plant, virtual_rig_config
+
+    n_modules = exp.protocol.modules
+    if jobs < 1:
+        raise UserError(f"--jobs must be >= 1, got {jobs}")
+    names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
+    if not names:
+        return asdict(run_experiment(exp, make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh), opts))
+    setup = controller_setup(n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics)
+    config = virtual_rig_config(rig)
+    config = replace(config, mesh=mesh or config.mesh)
+    resolve_mesh(n_modules, config.mesh)  # a bad --mesh is an error here, not in every job
+    specs = job_specs(exp, plant_kind, config, opts, names, setup.mesh, setup.mechanics.young_kpa)
+    return run_jobs(specs, jobs, say)
+
+
+def stderr_say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)

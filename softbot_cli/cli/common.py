@@ -1,0 +1,111 @@
+"""Helpers shared by the command modules: JSON output, pressure parsing, numeric option checks.
+
+Errors are not reported here: a command raises UserError / RuntimeFault and the one error
+wrapper of softbot_cli.cli.main prints it (one line on stderr; with --json also the JSON object).
+A command whose result is already on stdout but that still ends in failure (a sweep with failed
+runs) ends with `exit_after_result` instead, so stdout keeps exactly one JSON object.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+from collections.abc import Callable
+from enum import Enum
+from typing import Any
+
+import numpy as np
+import typer
+
+from softbot_cli.errors import UserError
+
+
+class ReducedKinematics(str, Enum):
+    """The reduced model's cross-sections: rigid (the paper's beam) or deformable (section modes)."""
+
+    rigid = "rigid"
+    sections = "sections"
+
+
+KINEMATICS_HELP = (
+    "The reduced model's cross-sections: rigid (the paper's beam, the default) or sections "
+    "(deformable cross-sections, no Poisson locking; its own calibration, reduced-sections-<n>module.yaml)."
+)
+
+JsonOpt = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else.")
+
+
+def _default(o: Any) -> Any:
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, np.bool_):
+        return bool(o)
+    return str(o)
+
+
+def emit(result: dict[str, Any], as_json: bool, human: Callable[[dict[str, Any]], str] | None = None) -> None:
+    """Print `result` as one JSON object (--json) or as human text."""
+    if as_json:
+        sys.stdout.write(json.dumps(result, default=_default) + "\n")
+    else:
+        text = human(result) if human else json.dumps(result, indent=2, default=_default)
+        sys.stdout.write(text.rstrip("\n") + "\n")
+
+
+def parse_pressures(text: str, n_pairs: int, p_max_kpa: float) -> np.ndarray:
+    """'200,0,0' -> array of kPa; exactly one value per pair, each within 0 … p_max."""
+    parts = [p.strip() for p in text.split(",")]
+    try:
+        values = np.array([float(p) for p in parts])
+    except ValueError:
+        bad = next(p for p in parts if not _is_number(p))
+        raise UserError(
+            f"--pressure: '{bad}' is not a number (expected {n_pairs} comma-separated kPa values)"
+        ) from None
+    if len(values) != n_pairs:
+        raise UserError(f"--pressure: expected {n_pairs} values (one per pair), got {len(values)}")
+    if not np.all(np.isfinite(values)):
+        raise UserError("--pressure: values must be finite")
+    if np.any(values < 0):
+        raise UserError(f"--pressure: negative pressure {values[values < 0][0]:g} kPa (pneumatic chambers only push)")
+    if np.any(values > p_max_kpa):
+        raise UserError(f"--pressure: {values[values > p_max_kpa][0]:g} kPa is above the limit of {p_max_kpa:g} kPa")
+    return values
+
+
+def _is_number(s: str) -> bool:
+    try:
+        float(s)
+        return True
+    except ValueError:
+        return False
+
+
+#: Seeds are non-negative integers that numpy and the logs (JSON) hold exactly.
+MAX_SEED = 2**53
+
+
+def check_number(value: float | None, option: str, low: float | None = None, high: float | None = None) -> None:
+    """A numeric option is finite and within [low, high] (UserError naming it); None passes."""
+    if value is None:
+        return
+    if isinstance(value, float) and not math.isfinite(value):
+        raise UserError(f"{option}: must be a finite number, got {value}")
+    if low is not None and value < low:
+        raise UserError(f"{option}: must be >= {low:g}, got {value:g}")
+    if high is not None and value > high:
+        raise UserError(f"{option}: must be <= {high:g}, got {value:g}")
+
+
+def check_seed(seed: int, option: str = "--seed") -> None:
+    check_number(seed, option, 0, MAX_SEED)
+
+
+def exit_after_result(message: str, exit_code: int) -> None:
+    """End a command whose result was printed (it is the one JSON object on stdout) with the
+    one-line error on stderr and `exit_code`."""
+    typer.echo(f"softbot: error: {' '.join(message.split())}", err=True)
+    raise typer.Exit(exit_code)

@@ -1,0 +1,261 @@
+"""`softbot hw check | emulate | register`: the real rig (pressure board + NDI Aurora) and its emulators."""
+
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import threading
+from collections.abc import Callable
+from pathlib import Path
+from typing import Annotated, Any, Optional
+
+import typer
+
+from softbot_cli.cli.common import check_number, emit
+from softbot_cli.errors import UserError
+
+RigOpt = Annotated[
+    Path, typer.Option("--rig", help="Rig file (YAML), e.g. experiments/rig-emulated.yaml.", show_default=False)
+]
+JsonFlag = Annotated[bool, typer.Option("--json", help="Print one JSON object on stdout and nothing else.")]
+ModulesOpt = Annotated[
+    Optional[int],
+    typer.Option(
+        "--modules", min=1, max=2, help="1 or 2 modules (default: 2 if the rig has a middle tool and 6 channels)."
+    ),
+]
+
+
+def _run(as_json: bool, fn: Callable[[], dict[str, Any]], human: Callable[[dict[str, Any]], str]) -> None:
+    """Run `fn` and print its result (errors go to the one error wrapper of softbot_cli.cli.main)."""
+    emit(fn(), as_json, human)
+
+
+#: Longest `hw emulate --duration` (a year): beyond, a wait overflows.
+MAX_DURATION_S = 365 * 24 * 3600.0
+
+
+def _file_identity(path: Path) -> tuple[int, int, int, int] | None:
+    """What tells the file written by `hw emulate --write-rig` from one put there since."""
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
+
+
+def _fmt_xyz(v: Any) -> str:
+    return "[" + ", ".join(f"{c:.2f}" for c in v) + "]" if v is not None else "—"
+
+
+def _check_text(r: dict[str, Any]) -> str:
+    b, t = r["board"], r["tracker"]
+    lines = [
+        f"pressure board {b['port']}: firmware {b['firmware']}, {b['n_channels']} channels, firmware clamp "
+        f"{b['firmware_max_kpa']:g} kPa, limit set {b['limit_kpa']:g} kPa, watchdog {b['watchdog_ms']} ms, {b['state']}",
+        f"tracker {t['port']}: {t.get('version', '?')} at {t.get('baud', '?')} baud",
+    ]
+    for role, tool in t.get("tools", {}).items():
+        lines.append(f"  {role}: handle {tool['handle']} (port {tool['port']}, channel {tool['channel']})")
+    for f in r["frames"]:
+        parts = []
+        for role in t.get("tools", {}):
+            rec = f.get(role, {})
+            parts.append(f"{role} #{rec.get('frame', '?')} {rec.get('state')} {_fmt_xyz(rec.get('experiment_mm'))}")
+        age = f" (position age {f['tracker_age_ms']:.0f} ms)" if "tracker_age_ms" in f else ""
+        lines.append("  frame: " + "; ".join(parts) + age)
+    lines.append("vented: " + ("yes" if r["vented"] else "NOT CONFIRMED"))
+    return "\n".join(lines)
+
+
+def register(app: typer.Typer) -> None:
+    hw = typer.Typer(
+        help="The real rig: pressure board and NDI Aurora over serial, and their emulators.", no_args_is_help=True
+    )
+    app.add_typer(hw, name="hw")
+
+    @hw.command()
+    def check(
+        rig: RigOpt,
+        modules: ModulesOpt = None,
+        frames: Annotated[int, typer.Option("--frames", min=1, max=1000, help="Tracker frames to read.")] = 5,
+        as_json: JsonFlag = False,
+    ) -> None:
+        """Connect, handshake both devices, read a few tracker frames, vent, and report what was found."""
+
+        def go() -> dict[str, Any]:
+            from softbot_cli.plants.hardware.plant import check_rig
+            from softbot_cli.plants.hardware.rig import load_rig
+
+            cfg = load_rig(str(rig))
+            return check_rig(cfg, rig_path=str(rig), n_modules=modules, frames=frames)
+
+        _run(as_json, go, _check_text)
+
+    @hw.command()
+    def emulate(
+        rig: RigOpt,
+        modules: ModulesOpt = None,
+        fault: Annotated[
+            Optional[list[str]], typer.Option("--fault", help="NAME[:after_s], repeatable (see docs/hardware.md).")
+        ] = None,
+        physics: Annotated[
+            Optional[str], typer.Option("--physics", help="auto (reduced-model rig if available) or linear.")
+        ] = None,
+        write_rig: Annotated[
+            Optional[Path],
+            typer.Option(
+                "--write-rig",
+                help="Also write a rig file naming the pty paths (removed again when the emulators stop).",
+            ),
+        ] = None,
+        force: Annotated[bool, typer.Option("--force", help="Let --write-rig replace an existing file.")] = False,
+        duration: Annotated[
+            float, typer.Option("--duration", min=0.0, help="Stop after this many seconds (0: until Ctrl-C/SIGTERM).")
+        ] = 0.0,
+        as_json: JsonFlag = False,
+    ) -> None:
+        """Emulated pressure board and Aurora on pseudo-terminals; prints their paths, runs until Ctrl-C/SIGTERM."""
+        import yaml
+
+        from softbot_cli.config import load_yaml
+        from softbot_cli.outputs import check_output_file, write_text
+        from softbot_cli.plants.hardware.emulators import RigEmulator, parse_fault, resolve_physics
+        from softbot_cli.plants.hardware.plant import default_modules
+        from softbot_cli.plants.hardware.rig import load_rig
+        from softbot_cli.resources import EXPERIMENTS, find
+
+        def setup() -> dict[str, Any]:
+            cfg = load_rig(str(rig))
+            rig_file = find(EXPERIMENTS, rig, "rig file")
+            check_number(duration, "--duration", 0.0, MAX_DURATION_S)
+            if physics is not None and physics not in ("auto", "linear"):
+                raise UserError(f"--physics: expected auto or linear, got {physics!r}")
+            faults = []
+            for spec in fault or []:
+                try:
+                    faults.append(parse_fault(spec))
+                except ValueError as e:
+                    raise UserError(f"--fault: {e}") from None
+            n = default_modules(cfg) if modules is None else modules
+            if cfg.board.n_channels < 3 * n:
+                raise UserError(f"{rig}: board.n_channels: {cfg.board.n_channels} channels cannot drive {3 * n} pairs")
+            data = None
+            if write_rig is not None:
+                if write_rig.exists() and write_rig.resolve() == rig_file.resolve():
+                    raise UserError(f"--write-rig: {write_rig} is the --rig file itself; name another file")
+                check_output_file(write_rig, "--write-rig", force=force)
+                data = load_yaml(rig_file)
+            phys, name = resolve_physics(physics or cfg.emulator.physics, n)
+            emu = RigEmulator(cfg, n, phys, name)
+            for f, after in faults:
+                emu.inject(f, after)
+            emu.start()
+            written = None
+            if write_rig is not None and data is not None:
+                data.setdefault("board", {})["port"] = emu.board_port
+                data.setdefault("tracker", {})["port"] = emu.tracker_port
+                header = f"# written by 'softbot hw emulate' (pid {os.getpid()}); valid while it runs\n"
+                try:
+                    write_text(write_rig, header + yaml.safe_dump(data, sort_keys=False), force=force)
+                except BaseException:
+                    emu.stop()
+                    raise
+                state["written"] = _file_identity(write_rig)
+                written = str(write_rig)
+            state["emu"] = emu
+            return {
+                "board_port": emu.board_port,
+                "tracker_port": emu.tracker_port,
+                "n_modules": n,
+                "physics": name,
+                "faults": [f"{f}:{a:g}" for f, a in faults],
+                "rig": str(rig),
+                "written_rig": written,
+                "pid": os.getpid(),
+            }
+
+        def human(r: dict[str, Any]) -> str:
+            text = f"pressure board: {r['board_port']}\ntracker:        {r['tracker_port']}\nphysics: {r['physics']} ({r['n_modules']} module(s))"
+            if r["faults"]:
+                text += "\nfaults: " + ", ".join(r["faults"])
+            if r["written_rig"]:
+                text += f"\nrig file with these ports: {r['written_rig']}"
+            return text + "\n(Ctrl-C or SIGTERM to stop)"
+
+        state: dict[str, Any] = {}
+        _run(as_json, setup, human)
+        sys.stdout.flush()
+        emu = state["emu"]
+        stop = threading.Event()
+        old = None
+        in_main = threading.current_thread() is threading.main_thread()
+        if in_main:
+            old = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        try:
+            stop.wait(duration if duration > 0 else None)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            emu.stop()
+            if in_main and old is not None:
+                signal.signal(signal.SIGTERM, old)
+            # remove the rig file we wrote (it names ptys that are gone), never one put there since
+            if write_rig is not None and state.get("written") is not None:
+                if _file_identity(write_rig) == state["written"]:
+                    try:
+                        write_rig.unlink()
+                    except OSError:
+                        pass
+        if not as_json:
+            typer.echo("emulators stopped", err=True)
+
+    @hw.command("register")
+    def register_cmd(
+        rig: RigOpt,
+        points: Annotated[
+            Path,
+            typer.Option(
+                "--points", help="YAML: points: [{tracker: [x,y,z], experiment: [x,y,z]}, ...]", show_default=False
+            ),
+        ],
+        write: Annotated[
+            bool, typer.Option("--write", help="Write the fitted matrix into the rig file's registration.")
+        ] = False,
+        as_json: JsonFlag = False,
+    ) -> None:
+        """Fit the tracker -> experiment registration (rigid, least squares) from point pairs; report the RMS residual."""
+
+        def go() -> dict[str, Any]:
+            from softbot_cli.plants.hardware.registration import fit_registration, load_points, write_registration
+            from softbot_cli.plants.hardware.rig import load_rig
+
+            load_rig(str(rig))  # the rig file must be valid before we touch it
+            tr, ex = load_points(str(points))
+            try:
+                reg = fit_registration(tr, ex)
+            except ValueError as e:
+                raise UserError(f"{points}: {e}") from None
+            if write:
+                write_registration(str(rig), reg, len(tr))
+                load_rig(str(rig))
+            return {
+                "matrix": reg.matrix.tolist(),
+                "rms_mm": reg.rms_mm,
+                "max_mm": reg.max_mm,
+                "residuals_mm": reg.residuals_mm.tolist(),
+                "n_points": len(tr),
+                "written": bool(write),
+                "rig": str(rig),
+            }
+
+        def human(r: dict[str, Any]) -> str:
+            rows = "\n".join("  [" + ", ".join(f"{v:10.5f}" for v in row) + "]" for row in r["matrix"])
+            tail = f"\nwritten to {r['rig']}" if r["written"] else "\n(not written: add --write)"
+            return (
+                f"registration tracker -> experiment from {r['n_points']} points:\n{rows}\n"
+                f"RMS residual {r['rms_mm']:.3f} mm, max {r['max_mm']:.3f} mm{tail}"
+            )
+
+        _run(as_json, go, human)

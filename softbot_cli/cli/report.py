@@ -1,0 +1,36 @@
+"""`softbot report LOG… [--out DIR]`: tables of docs/design.md §15 beside the paper's numbers, figures, report.md/html."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from softbot_cli.cli.common import emit
+
+
+def register(app: typer.Typer) -> None:
+    @app.command()
+    def report(
+        logs: Annotated[
+            list[Path], typer.Argument(help="Run logs (.mcap); several make one campaign report.", show_default=False)
+        ],
+        out: Annotated[
+            Optional[Path],
+            typer.Option("--out", help="Output folder (default reports/<log name>/ or reports/campaign/)."),
+        ] = None,
+        no_figures: Annotated[
+            bool, typer.Option("--no-figures", help="Tables only (fast); no PNG/SVG figures.")
+        ] = False,
+        as_json: Annotated[
+            bool, typer.Option("--json", help="Print one JSON object on stdout and nothing else.")
+        ] = False,
+    ) -> None:
+        """Error statistics per trajectory and loop, paper comparison, figures (Figs. 6–11), report.md and report.html."""
+        from softbot_cli.outputs import check_output_folder
+        from softbot_cli.reporting import report as report_mod
+
+        if out is not None:
+            check_output_folder(out, "--out")
+        emit(report_mod.report(logs, out, figures=not no_figures), as_json, report_mod.summary_text)

@@ -1,0 +1,489 @@
+"""Experiment protocols of the paper (§IV-B, docs/design.md §14): configuration and target generators.
+
+An experiment file (`experiments/exp1.yaml` …) has three sections:
+
+    experiment: exp1 | exp2 | exp3
+    protocol:   Exp1Config | Exp2Config | Exp3Config fields (what the robot is asked to do)
+    controller: ControllerConfig fields (loop, kind, PI gains, learning, QP settings)
+
+Every default below is the paper's protocol; the YAML files write them out.
+
+Targets. `targets(cfg)` yields one `Target` per control step (dt = 0.1 s), with a global step
+index and t = step·dt:
+
+* Exp 1 (points): the point table in order, each point held `hold_steps` steps, the table
+  repeated `repetitions` times, no lead-in. phase 'hold'; lap = repetition; index = point index;
+  `hold_last` marks the last step of each hold — its error is the point's error (paper), and only
+  those steps are `scored`.
+* Exp 2 / 3 (trajectories): for each trajectory a lead-in of `lead_in_steps` steps, linear from
+  `home` towards the trajectory's start, y_i = home + (start − home)·i/N for i = 0 … N−1 (so the
+  first lead-in step is home itself and the first tracking step is the start point), phase
+  'lead_in', lap −1, not scored; then `laps` laps of `steps_per_lap` points each, phase 'track',
+  scored. The closing point of a lap is the first point of the next, so 10 laps of 100 steps are
+  1000 scored steps.
+  - circle of diameter d: c + (d/2)(cos θ, sin θ), θ = 2π j/N, starting at +x;
+  - square of side a: starts at the corner (+a/2, −a/2) and runs along the perimeter at constant
+    speed, arc length 4a·j/N, first towards (+a/2, +a/2);
+  both counter-clockwise about +z, centred on the robot axis, at height z.
+  When several trajectories run in one go each starts with its own lead-in from home, so the
+  first lead-in step jumps from the previous trajectory's end back to home (unscored; the QP rate
+  limit spreads the jump).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Literal, Union
+
+import numpy as np
+from numpy.typing import NDArray
+from softbot_cli import resources
+
+from softbot_cli.config import check, from_dict, load_yaml, to_dict
+from softbot_cli.control.ilc import LearningController, LearningGains
+from softbot_cli.control.pi import Controller, OpenLoop, PIController, PIGains
+from softbot_cli.control.qp import QPSettings
+from softbot_cli.errors import UserError
+
+Array = NDArray[np.float64]
+Vec3 = tuple[float, float, float]
+
+#: The paper's point table (Experiment 1), mm. Right half at z = 55, left half at z = 60.
+PAPER_POINTS: tuple[Vec3, ...] = (
+    (0.0, 0.0, 50.0),
+    (5.0, 5.0, 55.0),
+    (10.0, 10.0, 55.0),
+    (10.0, 5.0, 55.0),
+    (10.0, 0.0, 55.0),
+    (10.0, -5.0, 55.0),
+    (10.0, -10.0, 55.0),
+    (5.0, -10.0, 55.0),
+    (5.0, -5.0, 55.0),
+    (5.0, 0.0, 55.0),
+    (0.0, 0.0, 55.0),
+    (0.0, 0.0, 60.0),
+    (-5.0, 5.0, 60.0),
+    (-10.0, 10.0, 60.0),
+    (-10.0, 5.0, 60.0),
+    (-10.0, -10.0, 60.0),
+    (-5.0, -10.0, 60.0),
+    (-5.0, -5.0, 60.0),
+    (-5.0, 0.0, 60.0),
+    (0.0, 0.0, 60.0),
+)
+
+EXPERIMENTS = ("exp1", "exp2", "exp3")
+
+#: Bounds of a protocol (far beyond the paper's; beyond them a run is a typo that would not end).
+MAX_STEPS = 10_000_000  # control steps of one run (11.6 days at dt = 0.1 s)
+MAX_COUNT = 100_000  # points, hold steps, steps per lap, lead-in steps
+MAX_LAPS = 10_000  # laps / repetitions
+DT_RANGE = (1e-3, 10.0)  # control period, s
+MAX_SIZE_MM = 1000.0  # a trajectory's diameter / side
+
+
+def _check_dt(dt: float) -> None:
+    lo, hi = DT_RANGE
+    check(math.isfinite(dt) and lo <= dt <= hi, "dt", f"must be between {lo:g} and {hi:g} s, got {dt}")
+
+
+def _check_count(value: int, key: str, low: int, high: int) -> None:
+    check(low <= value <= high, key, f"must be between {low} and {high}, got {value}")
+
+
+def _finite3(v: tuple[float, ...]) -> bool:
+    return len(v) == 3 and all(math.isfinite(c) for c in v)
+
+
+# --------------------------------------------------------------------------------------------
+# protocol configuration
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Exp1Config:
+    """Point-to-point control (one module). points in mm; dt in s."""
+
+    modules: int = 1
+    points: tuple[Vec3, ...] = PAPER_POINTS
+    hold_steps: int = 20
+    repetitions: int = 10
+    dt: float = 0.1
+
+    def __post_init__(self) -> None:
+        check(self.modules in (1, 2), "modules", f"must be 1 or 2, got {self.modules}")
+        check(0 < len(self.points) <= MAX_COUNT, "points", f"needs 1 to {MAX_COUNT} points, got {len(self.points)}")
+        for i, p in enumerate(self.points):
+            check(_finite3(p), f"points[{i}]", f"must be 3 finite numbers (mm), got {p!r}")
+        _check_count(self.hold_steps, "hold_steps", 1, MAX_COUNT)
+        _check_count(self.repetitions, "repetitions", 1, MAX_LAPS)
+        _check_dt(self.dt)
+        steps = len(self.points) * self.hold_steps * self.repetitions
+        check(steps <= MAX_STEPS, "repetitions", f"the protocol has {steps} steps, more than {MAX_STEPS}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return ("points",)
+
+
+@dataclass(frozen=True)
+class TrajectorySpec:
+    """A closed planar path at height z, centred on the robot axis.
+
+    shape 'circle': size = diameter (mm), starts at +x; 'square': size = side (mm), starts at the
+    corner (+size/2, −size/2). Both counter-clockwise about +z, steps_per_lap points per lap.
+    """
+
+    name: str
+    shape: Literal["circle", "square"]
+    size: float
+    z: float
+    steps_per_lap: int = 100
+
+    def __post_init__(self) -> None:
+        check(bool(self.name.strip()), "name", "must not be empty")
+        check(
+            math.isfinite(self.size) and 0 < self.size <= MAX_SIZE_MM,
+            "size",
+            f"must be > 0 and <= {MAX_SIZE_MM:g} mm, got {self.size}",
+        )
+        check(math.isfinite(self.z), "z", f"must be a finite number (mm), got {self.z}")
+        _check_count(self.steps_per_lap, "steps_per_lap", 4, MAX_COUNT)
+
+    def start(self) -> Array:
+        return lap_points(self)[0]
+
+
+EXP2_TRAJECTORIES: tuple[TrajectorySpec, ...] = (
+    TrajectorySpec("C30", "circle", 30.0, 55.0, 100),
+    TrajectorySpec("C40", "circle", 40.0, 55.0, 100),
+    TrajectorySpec("R20", "square", 20.0, 55.0, 100),
+    TrajectorySpec("R30", "square", 30.0, 55.0, 100),
+)
+EXP3_TRAJECTORIES: tuple[TrajectorySpec, ...] = (
+    TrajectorySpec("C80", "circle", 80.0, 110.0, 200),
+    TrajectorySpec("R60", "square", 60.0, 110.0, 200),
+)
+
+
+@dataclass(frozen=True)
+class TrajectoryExperimentConfig:
+    """Trajectory tracking: lead-in from home, then laps of each trajectory. home in mm, dt in s.
+
+    Defaults are Experiment 2's (one module, home = rest tip [0, 0, 50]).
+    """
+
+    modules: int = 1
+    home: Vec3 = (0.0, 0.0, 50.0)
+    lead_in_steps: int = 20
+    laps: int = 10
+    trajectories: tuple[TrajectorySpec, ...] = EXP2_TRAJECTORIES
+    dt: float = 0.1
+
+    def __post_init__(self) -> None:
+        check(self.modules in (1, 2), "modules", f"must be 1 or 2, got {self.modules}")
+        check(_finite3(self.home), "home", f"must be 3 finite numbers (mm), got {self.home!r}")
+        _check_count(self.lead_in_steps, "lead_in_steps", 0, MAX_COUNT)
+        _check_count(self.laps, "laps", 1, MAX_LAPS)
+        check(0 < len(self.trajectories) <= 100, "trajectories", "needs 1 to 100 trajectories")
+        seen: set[str] = set()
+        for i, tr in enumerate(self.trajectories):
+            check(tr.name not in seen, f"trajectories[{i}].name", f"duplicate trajectory name {tr.name!r}")
+            seen.add(tr.name)
+        _check_dt(self.dt)
+        steps = sum(self.lead_in_steps + self.laps * t.steps_per_lap for t in self.trajectories)
+        check(steps <= MAX_STEPS, "laps", f"the protocol has {steps} steps, more than {MAX_STEPS}")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(t.name for t in self.trajectories)
+
+
+@dataclass(frozen=True)
+class Exp2Config(TrajectoryExperimentConfig):
+    """Experiment 2 (one module): C30, C40, R20, R30 at z = 55 from home [0, 0, 50]."""
+
+
+@dataclass(frozen=True)
+class Exp3Config(TrajectoryExperimentConfig):
+    """Experiment 3 (two modules): C80 and R60 at z = 110, 200 steps per lap, home [0, 0, 105]."""
+
+    modules: int = 2
+    home: Vec3 = (0.0, 0.0, 105.0)
+    trajectories: tuple[TrajectorySpec, ...] = EXP3_TRAJECTORIES
+
+
+ProtocolConfig = Union[Exp1Config, TrajectoryExperimentConfig]
+PROTOCOLS: dict[str, type[Exp1Config] | type[TrajectoryExperimentConfig]] = {
+    "exp1": Exp1Config,
+    "exp2": Exp2Config,
+    "exp3": Exp3Config,
+}
+
+
+CONTROLLERS = ("pi", "ilc")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """loop: 'closed' or 'open' (y_u = y_d); a CLI --open-loop/--closed-loop flag overrides it.
+    kind: the closed loop — 'ilc' (the default: a correction learned per path phase lap over lap,
+    a PI on the residual: softbot_cli.control.ilc) or 'pi' (the paper's PI, eq. 11); `softbot run
+    --controller` overrides it. gains: PI gains per axis (ilc: its residual PI); learning: the ilc's learning
+    rate and filter; qp: inverse-QP bounds and weights in kPa."""
+
+    loop: Literal["closed", "open"] = "closed"
+    kind: Literal["pi", "ilc"] = "ilc"
+    gains: PIGains = field(default_factory=PIGains)
+    learning: LearningGains = field(default_factory=LearningGains)
+    qp: QPSettings = field(default_factory=QPSettings)
+
+
+@dataclass(frozen=True)
+class ExperimentFile:
+    """One experiment file: which experiment, its protocol, its controller, where it came from."""
+
+    experiment: Literal["exp1", "exp2", "exp3"]
+    protocol: ProtocolConfig
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    source: str = "built-in defaults"
+
+
+def make_controller(cfg: ControllerConfig, dt: float, loop: str | None = None) -> Controller:
+    """The controller `cfg` describes (`loop` overrides cfg.loop)."""
+    mode = loop or cfg.loop
+    if mode == "open":
+        return OpenLoop()
+    if mode != "closed":
+        raise UserError(f"loop must be 'open' or 'closed', got {mode!r}")
+    if cfg.kind == "pi":
+        return PIController(cfg.gains, dt=dt)
+    if cfg.kind == "ilc":
+        return LearningController(cfg.gains, cfg.learning, dt=dt)
+    raise UserError(f"controller kind must be one of {', '.join(CONTROLLERS)}, got {cfg.kind!r}")
+
+
+def with_controller(exp: ExperimentFile, kind: str | None) -> ExperimentFile:
+    """`exp` with its closed-loop controller replaced by `kind` ('pi' | 'ilc'; None: unchanged)."""
+    if kind is None:
+        return exp
+    if kind not in CONTROLLERS:
+        raise UserError(f"--controller must be one of {', '.join(CONTROLLERS)}, got {kind!r}")
+    return replace(exp, controller=replace(exp.controller, kind=kind))  # type: ignore[arg-type]
+
+
+# --------------------------------------------------------------------------------------------
+# loading
+# --------------------------------------------------------------------------------------------
+
+
+def default_experiment(name: str) -> ExperimentFile:
+    """The paper's protocol `name` with the default controller (no file read)."""
+    if name not in PROTOCOLS:
+        raise UserError(f"unknown experiment {name!r} (valid: {', '.join(EXPERIMENTS)})")
+    return ExperimentFile(name, PROTOCOLS[name](), default_controller(name))  # type: ignore[arg-type]
+
+
+#: QP step damping of the two-module experiments (inverse.QPSettings.damping): six pairs and a 3D
+#: tip target leave a null space in which the undamped QP cycles; one module needs none.
+TWO_MODULE_DAMPING = 1e-3
+
+
+#: Exp 1's residual PI of the `ilc` controller: on a hold whose correction the table holds, K_p
+#: only passes tracker noise on (docs/control.md §3.3, sweep-learning-exp1).
+EXP1_LEARNING = LearningGains(residual_kp=(0.0, 0.0, 0.0), residual_ki=(1.0, 1.0, 1.0))
+
+
+def default_controller(name: str) -> ControllerConfig:
+    """The default controller of experiment `name`: the same for all, but that two-module
+    experiments damp the QP step (TWO_MODULE_DAMPING) and Exp 1's `ilc` has its own residual
+    gains (EXP1_LEARNING)."""
+    if PROTOCOLS[name]().modules == 2:
+        return ControllerConfig(qp=QPSettings(damping=TWO_MODULE_DAMPING))
+    if name == "exp1":
+        return ControllerConfig(learning=EXP1_LEARNING)
+    return ControllerConfig()
+
+
+def experiment_from_dict(
+    data: dict[str, Any] | None, where: str = "config", experiment: str | None = None
+) -> ExperimentFile:
+    """Build an ExperimentFile from a mapping. `experiment` is the expected experiment: used when
+    the mapping has no `experiment` key, and an error when it names a different one. The
+    `protocol` section is required (a file without it is not an experiment file); keys missing
+    within it, and a missing `controller` section, take the experiment's defaults. The protocol's
+    `modules` must be the experiment's (Exp 1 and 2: one module, Exp 3: two)."""
+    if not data:
+        raise UserError(f"{where}: empty (an experiment file needs experiment: and protocol:)")
+    if not isinstance(data, dict):
+        raise UserError(f"{where}: expected a mapping at the top level")
+    known = ("controller", "experiment", "protocol")
+    for k in data:
+        if k not in known:
+            raise UserError(f"{where}: unknown key '{str(k)[:60]}' (known: {', '.join(known)})")
+    name = data.get("experiment", experiment)
+    if name is None:
+        raise UserError(f"{where}: experiment: missing (one of {', '.join(EXPERIMENTS)})")
+    if not isinstance(name, str) or name not in PROTOCOLS:
+        raise UserError(f"{where}: experiment: {str(name)[:60]!r} is not one of {', '.join(EXPERIMENTS)}")
+    if experiment is not None and name != experiment:
+        raise UserError(f"{where}: experiment: the file describes {name!r}, not {experiment!r}")
+    if data.get("protocol") is None:
+        raise UserError(f"{where}: protocol: missing (required: the {name} protocol's settings)")
+    for section in ("protocol", "controller"):
+        if data.get(section) is not None and not isinstance(data[section], dict):
+            raise UserError(f"{where}: {section}: expected a mapping, got {type(data[section]).__name__}")
+    protocol = from_dict(PROTOCOLS[name], data.get("protocol"), where, prefix="protocol")
+    modules = PROTOCOLS[name]().modules
+    if protocol.modules != modules:
+        raise UserError(
+            f"{where}: protocol.modules: {name} is a {modules}-module experiment, got modules: {protocol.modules}"
+        )
+    controller = from_dict(ControllerConfig, data.get("controller"), where, prefix="controller")
+    qp = (data.get("controller") or {}).get("qp")
+    if not (isinstance(qp, dict) and "damping" in qp):  # a missing key takes this experiment's default
+        controller = replace(controller, qp=replace(controller.qp, damping=default_controller(name).qp.damping))
+    return ExperimentFile(name, protocol, controller, where)  # type: ignore[arg-type]
+
+
+def experiment_to_dict(ef: ExperimentFile) -> dict[str, Any]:
+    """Plain data in the file format (for /meta logs and sweeps); experiment_from_dict inverts it."""
+    return {"experiment": ef.experiment, "protocol": to_dict(ef.protocol), "controller": to_dict(ef.controller)}
+
+
+def load_experiment(name_or_path: str | Path, experiment: str | None = None) -> ExperimentFile:
+    """'exp1' | 'exp2' | 'exp3' -> the shipped protocol file of that name; anything else is a YAML
+    file path.
+    `experiment` (optional) is the experiment the caller expects (see experiment_from_dict)."""
+    key = str(name_or_path)
+    if key in PROTOCOLS and not Path(key).suffix:
+        if experiment is not None and experiment != key:
+            raise UserError(f"experiment {key!r} requested where {experiment!r} was expected")
+        path = resources.data_dir(resources.EXPERIMENTS) / f"{key}.yaml"
+        return experiment_from_dict(load_yaml(path), str(path), key)
+    path = resources.find(resources.EXPERIMENTS, key, "experiment file")
+    return experiment_from_dict(load_yaml(path), str(path), experiment)
+
+
+# --------------------------------------------------------------------------------------------
+# target generators
+# --------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, eq=False)
+class Target:
+    """One control step of a protocol.
+
+    step: global index from 0; t = step·dt (s); desired (3,) mm; trajectory: name ('points' for
+    Exp 1); lap: lap or repetition from 0 (−1 during a lead-in); index: point index (Exp 1) or
+    index within the lap / lead-in; scored: counts for the metrics; phase: 'lead_in' | 'track' |
+    'hold'; hold_last: last step of an Exp 1 hold (the step whose error is the point's error).
+    """
+
+    step: int
+    t: float
+    desired: Array
+    trajectory: str
+    lap: int
+    index: int
+    scored: bool
+    phase: Literal["lead_in", "track", "hold"]
+    hold_last: bool = False
+
+
+def lap_points(spec: TrajectorySpec) -> Array:
+    """(steps_per_lap, 3) points of one lap, mm (see the module docstring for the shapes)."""
+    n = spec.steps_per_lap
+    j = np.arange(n)
+    if spec.shape == "circle":
+        r = 0.5 * spec.size
+        th = 2.0 * np.pi * j / n
+        xy = np.stack([r * np.cos(th), r * np.sin(th)], axis=1)
+    else:
+        a = spec.size
+        h = 0.5 * a
+        corners = np.array([[h, -h], [h, h], [-h, h], [-h, -h]])
+        dirs = np.roll(corners, -1, axis=0) - corners  # unit side vectors × a
+        arc = 4.0 * a * j / n
+        side = np.minimum((arc // a).astype(int), 3)
+        u = (arc - side * a) / a
+        xy = corners[side] + u[:, None] * dirs[side]
+    return np.column_stack([xy, np.full(n, spec.z)])
+
+
+def _protocol(cfg: ExperimentFile | ProtocolConfig) -> ProtocolConfig:
+    return cfg.protocol if isinstance(cfg, ExperimentFile) else cfg
+
+
+def select_trajectories(cfg: ExperimentFile | ProtocolConfig, trajectory: str | None) -> tuple[str, ...]:
+    """Names to run: all when `trajectory` is None; matching is exact, then case-insensitive."""
+    names = _protocol(cfg).names
+    if trajectory is None:
+        return names
+    if trajectory in names:
+        return (trajectory,)
+    folded = [n for n in names if n.lower() == trajectory.lower()]
+    if len(folded) == 1:
+        return (folded[0],)
+    raise UserError(f"unknown trajectory {trajectory!r} (valid: {', '.join(names)})")
+
+
+def _check_laps(laps: int | None) -> None:
+    if laps is not None and (isinstance(laps, bool) or not isinstance(laps, int) or not 1 <= laps <= MAX_LAPS):
+        raise UserError(f"--laps must be a whole number between 1 and {MAX_LAPS}, got {laps!r}")
+
+
+def count_steps(cfg: ExperimentFile | ProtocolConfig, trajectory: str | None = None, laps: int | None = None) -> int:
+    """Number of targets `targets(cfg, trajectory, laps)` yields, without generating them."""
+    p = _protocol(cfg)
+    _check_laps(laps)
+    select_trajectories(p, trajectory)
+    if isinstance(p, Exp1Config):
+        n = len(p.points) * p.hold_steps * (laps or p.repetitions)
+    else:
+        specs = {t.name: t for t in p.trajectories}
+        n = sum(p.lead_in_steps + (laps or p.laps) * specs[k].steps_per_lap for k in select_trajectories(p, trajectory))
+    if n > MAX_STEPS:
+        raise UserError(f"--laps: the run would have {n} steps, more than {MAX_STEPS}")
+    return n
+
+
+def targets(
+    cfg: ExperimentFile | ProtocolConfig, trajectory: str | None = None, laps: int | None = None
+) -> Iterator[Target]:
+    """Yield the protocol's targets step by step. `trajectory` picks one trajectory (Exp 1:
+    'points'), `laps` overrides the number of laps (Exp 1: repetitions of the table)."""
+    p = _protocol(cfg)
+    _check_laps(laps)
+    names = select_trajectories(p, trajectory)
+    if isinstance(p, Exp1Config):
+        yield from _point_targets(p, laps or p.repetitions)
+        return
+    specs = {t.name: t for t in p.trajectories}
+    step = 0
+    home = np.asarray(p.home, dtype=float)
+    for name in names:
+        pts = lap_points(specs[name])
+        n_lead = p.lead_in_steps
+        for i in range(n_lead):
+            y = home + (pts[0] - home) * (i / n_lead)
+            yield Target(step, step * p.dt, y, name, -1, i, False, "lead_in")
+            step += 1
+        for lap in range(laps or p.laps):
+            for j in range(len(pts)):
+                yield Target(step, step * p.dt, pts[j].copy(), name, lap, j, True, "track")
+                step += 1
+
+
+def _point_targets(p: Exp1Config, reps: int) -> Iterator[Target]:
+    step = 0
+    last = p.hold_steps - 1
+    for rep in range(reps):
+        for j, pt in enumerate(p.points):
+            y = np.asarray(pt, dtype=float)
+            for k in range(p.hold_steps):
+                yield Target(step, step * p.dt, y.copy(), "points", rep, j, k == last, "hold", k == last)
+                step += 1

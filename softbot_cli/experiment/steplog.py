@@ -1,0 +1,144 @@
+"""One control step as data (`StepRecord`) and the table that turns it into log messages.
+
+Every run writes its steps through `StepLog.write`, and so does the synthetic log of the tests
+(experiment/synthetic.py): what a topic contains is decided here only. Topics and fields are
+listed in docs/design.md §16. A step is flushed as a whole, so a killed run keeps every step
+it finished. Beside those topics, `StepLog` writes ``/error`` every step and, given a scene
+(experiment/scene.py), the step's 3D scene in Foxglove's well-known types, before the same flush.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softbot_cli.experiment.protocol import Target
+from softbot_cli.logs.mcap import LogWriter
+
+Vec = NDArray[np.float64]
+
+
+@dataclass
+class StepRecord:
+    """Everything one control step produced. `t` is the end of the period (the measurement time)."""
+
+    t: float
+    target: Target
+    command_kpa: Vec
+    applied_kpa: Vec
+    input: Vec | None = None  # y_u, the controller's corrected target
+    simulated: Vec | None = None  # the controller model's tip
+    simulated_middle: Vec | None = None
+    measured: Vec | None = None  # None: the tracker gave no tip this step
+    measured_middle: Vec | None = None
+    truth: Vec | None = None  # noise-free tip (simulated plants)
+    truth_middle: Vec | None = None
+    solver: dict[str, Any] = field(default_factory=dict)  # /solver fields (newton, QP, step_ms, …)
+    events: list[dict[str, Any]] = field(default_factory=list)  # /events of this step
+    model_backbone: Vec | None = None  # (F, 3) the controller model's beam-frame positions
+    model_rotations: Vec | None = None  # (F, 3, 3) their rotations (frame -> experiment frame)
+    plant_backbone: Vec | None = None  # (F, 3) simulated plants: the plant's deformed axis
+
+    @property
+    def step(self) -> int:
+        return self.target.step
+
+
+def _xyz(rec: StepRecord, p: Vec | None) -> dict[str, Any] | None:
+    if p is None:
+        return None
+    return {"t": rec.t, "step": rec.step, "x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
+
+
+def _desired(rec: StepRecord) -> dict[str, Any]:
+    tg = rec.target
+    return {
+        "t": rec.t,
+        "step": rec.step,
+        "x": float(tg.desired[0]),
+        "y": float(tg.desired[1]),
+        "z": float(tg.desired[2]),
+        "trajectory": tg.trajectory,
+        "lap": tg.lap,
+        "point": tg.index,
+        "scored": tg.scored,
+        "phase": tg.phase,
+        "hold_last": tg.hold_last,
+    }
+
+
+def _pressure(rec: StepRecord, kpa: Vec) -> dict[str, Any]:
+    return {"t": rec.t, "step": rec.step, "kpa": np.asarray(kpa, float).tolist()}
+
+
+#: topic -> message of a step (None: nothing on that topic this step). Order = write order.
+STEP_TOPICS: tuple[tuple[str, Callable[[StepRecord], dict[str, Any] | None]], ...] = (
+    ("/desired", _desired),
+    ("/input", lambda r: _xyz(r, r.input)),
+    ("/simulated", lambda r: _xyz(r, r.simulated)),
+    ("/simulated/middle", lambda r: _xyz(r, r.simulated_middle)),
+    ("/measured", lambda r: _xyz(r, r.measured)),
+    ("/measured/middle", lambda r: _xyz(r, r.measured_middle)),
+    ("/truth", lambda r: _xyz(r, r.truth)),
+    ("/truth/middle", lambda r: _xyz(r, r.truth_middle)),
+    ("/pressure/command", lambda r: _pressure(r, r.command_kpa)),
+    ("/pressure/applied", lambda r: _pressure(r, r.applied_kpa)),
+    ("/solver", lambda r: {"t": r.t, "step": r.step, **r.solver} if r.solver else None),
+)
+
+
+def _distance(a: Vec | None, b: Vec) -> float | None:
+    return None if a is None else float(np.linalg.norm(np.asarray(a, float) - b))
+
+
+def _error(rec: StepRecord) -> dict[str, Any]:
+    """/error: the tip's distance from the desired point (measured, and the noise-free truth)."""
+    desired = np.asarray(rec.target.desired, float)
+    msg: dict[str, Any] = {"t": rec.t, "step": rec.step, "tip_mm": _distance(rec.measured, desired)}
+    if rec.truth is not None:
+        msg["truth_mm"] = _distance(rec.truth, desired)
+    return msg
+
+
+class SceneSource(Protocol):
+    """What a step shows in 3D: (topic, Foxglove schema name, message) per message (experiment/scene.py)."""
+
+    def messages(self, rec: StepRecord) -> Iterable[tuple[str, str, dict[str, Any]]]: ...
+
+
+class StepLog:
+    """Writes step records and events into a run log (and the 3D scene, given `scene`)."""
+
+    def __init__(self, writer: LogWriter, scene: SceneSource | None = None):
+        self.writer = writer
+        self.scene = scene
+
+    def event(self, t: float, step: int, event: str, **fields: Any) -> None:
+        self.writer.write("/events", t, {"t": t, "step": step, "event": event, **fields})
+
+    def write(self, rec: StepRecord) -> None:
+        """All topics of `rec`, /error, the scene, then its events, then one flush."""
+        for topic, message in STEP_TOPICS:
+            msg = message(rec)
+            if msg is not None:
+                self.writer.write(topic, rec.t, msg)
+        self.writer.write("/error", rec.t, _error(rec))
+        if self.scene is not None:
+            for topic, schema_name, scene_msg in self.scene.messages(rec):
+                self.writer.write_foxglove(topic, rec.t, scene_msg, schema_name)
+        for ev in rec.events:
+            self.writer.write("/events", rec.t, {"t": rec.t, "step": rec.step, **ev})
+        self.writer.flush()
+
+    def vent(self, t: float, step: int, n_pairs: int, confirmed: bool) -> None:
+        """The final vent record: pressures at 0 (applied only where the plant confirmed it)."""
+        zeros = [0.0] * n_pairs
+        self.writer.write("/pressure/command", t, {"t": t, "step": step, "kpa": zeros})
+        if confirmed:
+            self.writer.write("/pressure/applied", t, {"t": t, "step": step, "kpa": zeros})
+        self.event(t, step, "vented", confirmed=confirmed)
+        self.writer.flush()

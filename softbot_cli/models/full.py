@@ -1,0 +1,232 @@
+"""The full FEM model: every mesh node free (but the clamp), fiber springs, solved in x.
+
+Fast path: one compiled pass assembles the nodal forces and the CSR tangent (fem.assembly.
+CompiledAssembly; the residual alone of linear Neo-Hookean tets has a kernel of its own);
+`evaluate_reference` keeps the numpy kernels for the tests. A warm solve starts at an
+extrapolation of the last solutions (newton.TrajectoryPredictor) and runs
+newton.anderson_newton: Anderson-accelerated steps with one factorised tangent, a residual-only
+line search on the energy, a new factorisation only when the iteration stalls or a step fails.
+Whether a solve starts with the tangent at hand (no factorisation) or factorises at its start
+state is decided by measured wall time (newton.StartPolicy). The sparse solver keeps its symbolic
+analysis for the fixed pattern (linsolve.SparseSolver). `solve_reference` is plain Newton with a
+fresh factorisation at every iteration: the yardstick.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softbot_cli.errors import ConvergenceError
+from softbot_cli.fem.assembly import Assembler, CompiledAssembly
+from softbot_cli.mesh.tetmesh import TetMesh
+from softbot_cli.models.base import StaticResult
+from softbot_cli.models.effectors import observers
+from softbot_cli.models.system import ForceSystem, MechanicsConfig
+from softbot_cli.numerics import linsolve
+from softbot_cli.numerics.newton import (
+    AndersonMixer,
+    NewtonResult,
+    StartPolicy,
+    TrajectoryPredictor,
+    anderson_newton,
+    newton,
+    solve_with_load_steps,
+)
+from softbot_cli.units import KPA
+
+
+@dataclass
+class _Factor:
+    """Exact tangent K at a state (for the pressures it was assembled with) and its factorisation."""
+
+    x: NDArray[np.float64]
+    pressures_kpa: NDArray[np.float64]
+    K: object
+    solve: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+
+
+class FullModel:
+    """Static equilibrium Σ g(x) = 0 on the free dofs, warm-started from the last solution."""
+
+    def __init__(self, mesh: TetMesh, config: MechanicsConfig = MechanicsConfig(), solver: str = "auto"):
+        self.mesh = mesh
+        self.config = config
+        self.system = ForceSystem(mesh, config, fibers=True)
+        self.assembler = Assembler(mesh.n_nodes, mesh.fixed, self.system.conns)
+        self.compiled = CompiledAssembly(self.assembler, self.system)
+        self.observers = observers(mesh)
+        self.solver = linsolve.resolve(solver)
+        self.sparse = linsolve.SparseSolver(self.solver)
+        self.x = mesh.nodes.copy()
+        self.factorizations = 0
+        self._factor: _Factor | None = None
+        self._load_basis: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
+        self.last_newton: NewtonResult | None = None
+        self.predictor = True  # start warm solves at an extrapolation of the last ones (solve.TrajectoryPredictor)
+        self._predictor = TrajectoryPredictor()
+        self.anderson = 5  # memory of the Anderson acceleration of reused-tangent steps (0: off)
+        self._mixer = AndersonMixer(self.anderson, carry=True)
+        self._start = StartPolicy()  # reuse the last tangent or factorise at the start (measured)
+        self._x_reference: NDArray[np.float64] | None = None  # last solution of solve_reference
+        self._reference_solver: linsolve.SparseSolver | None = None
+        self.timings: dict[str, float] = {"elements": 0.0, "factorization": 0.0, "linear_solve": 0.0}
+        self.load_step_retries = 0  # solves that needed the load-step fallback
+
+    # --- residual and tangent ------------------------------------------------------------------
+    def evaluate(self, x: NDArray[np.float64]):
+        """(r, K): force imbalance r = −g on the free dofs and the exact CSR tangent at x."""
+        t0 = time.perf_counter()
+        g, K = self.compiled.assemble(x, True)
+        self.timings["elements"] += time.perf_counter() - t0
+        return -(g - self.system.weights).ravel()[self.assembler.free], K
+
+    def evaluate_reference(self, x: NDArray[np.float64]):
+        """evaluate() by the reference numpy kernels and bincount assembly (for the tests)."""
+        loc = self.system.local(x)
+        g = self.assembler.vector([f for f, _ in loc]) - self.system.weights
+        K = self.assembler.matrix([k for _, k in loc])
+        return -g.ravel()[self.assembler.free], K
+
+    def residual(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        t0 = time.perf_counter()
+        g, _ = self.compiled.assemble(x, False)
+        self.timings["elements"] += time.perf_counter() - t0
+        return -(g - self.system.weights).ravel()[self.assembler.free]
+
+    def tangent(self, x: NDArray[np.float64]) -> _Factor:
+        f = self._factor
+        p = self.system.pressures_kpa
+        if f is not None and f.x is x and np.array_equal(f.pressures_kpa, p):
+            return f
+        t0 = time.perf_counter()
+        _, K = self.compiled.assemble(x, True)
+        t1 = time.perf_counter()
+        solve = self.sparse.factorize(K)
+        self.timings["elements"] += t1 - t0
+        self.timings["factorization"] += time.perf_counter() - t1
+        self.factorizations += 1
+        self._factor = _Factor(x, p.copy(), K, solve)
+        return self._factor
+
+    def _step(self, f: _Factor, r):
+        t0 = time.perf_counter()
+        d = f.solve(r)
+        self.timings["linear_solve"] += time.perf_counter() - t0
+        return d
+
+    def _retract(self, x, d):
+        out = x.copy().ravel()
+        out[self.assembler.free] += d
+        return out.reshape(-1, 3)
+
+    def tolerance(self) -> float:
+        """rtol · ‖external load at rest‖₂ on the free dofs (linear in the pressures: the per-pair
+        loads at rest are computed once)."""
+        if self._load_basis is None:
+            free = self.assembler.free
+            Ha = self.system.pair_volume_gradients(self.mesh.nodes).reshape(self.mesh.n_pairs, -1)[:, free]
+            self._load_basis = (Ha * KPA, self.system.weights.ravel()[free])
+        per_pair, weights = self._load_basis
+        load = self.system.pressures_kpa @ per_pair + weights
+        # floor: the load of 1 kPa in every pair, so an unloaded solve has a reachable tolerance
+        floor = float(np.linalg.norm(per_pair.sum(axis=0)))
+        return self.config.rtol * max(float(np.linalg.norm(load)), floor)
+
+    def solve(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        """Equilibrium at `pressures_kpa`, warm-started from the last one (or from rest); if Newton
+        fails, the pressure change is retried in load steps (solve.solve_in_load_steps)."""
+        return solve_with_load_steps(self, "x", lambda: self.mesh.nodes.copy(), pressures_kpa, warm_start)
+
+    def _solve_once(self, pressures_kpa: NDArray[np.float64], warm_start: bool) -> StaticResult:
+        t0 = time.perf_counter()
+        self.system.set_pressures(np.asarray(pressures_kpa, float))
+        x0 = self.x if warm_start else self.mesh.nodes.copy()
+        tol = self.tolerance()
+        start, f0, r0 = x0, self._factor, None
+        guess = self._predictor.predict(self.system.pressures_kpa) if warm_start and self.predictor else None
+        if guess is not None:
+            try:  # an extrapolation that inverts an element is no start
+                r0 = self.residual(guess)
+                start = guess
+            except ConvergenceError:
+                pass
+        fresh = f0 is None or (warm_start and self._start.fresh())
+        if fresh:
+            f0 = self.tangent(start)
+        res = anderson_newton(
+            start,
+            self.residual,
+            self.tangent,
+            self._step,
+            self._retract,
+            tol,
+            self.config.max_iterations,
+            tangent0=f0,
+            r0=r0,
+            memory=self.anderson,
+            mixer=self._mixer,
+        )
+        self._predictor.remember(self.system.pressures_kpa, res.state)
+        self.last_newton = res
+        self.x = res.state
+        if warm_start:
+            self._start.record(fresh, time.perf_counter() - t0)
+        return StaticResult.of_newton(res.state, self.observers, res, tol, t0)
+
+    def solve_reference(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+        """The same equilibrium by plain Newton: a fresh tangent and factorisation at every iteration,
+        no predictor, no reuse, the backtracking line search of `newton`; from the last solution (or
+        rest). The yardstick of the fast path (tests, `softbot bench --plant`); leaves the fast
+        path's state alone."""
+        t0 = time.perf_counter()
+        self.system.set_pressures(np.asarray(pressures_kpa, float))
+        x0 = self._x_reference if warm_start and self._x_reference is not None else self.mesh.nodes.copy()
+        if self._reference_solver is None:  # its own solver: the fast path's factorisation stays valid
+            self._reference_solver = linsolve.SparseSolver(self.solver)
+        solver = self._reference_solver
+        out = newton(
+            x0,
+            self.evaluate,
+            lambda K, r: solver.factorize(K)(r),
+            self._retract,
+            self.tolerance(),
+            self.config.max_iterations,
+        )
+        self._x_reference = out.state
+        return StaticResult.of_newton(out.state, self.observers, out, self.tolerance(), t0)
+
+    def reset(self) -> None:
+        self.x = self.mesh.nodes.copy()
+        self._predictor.reset()
+
+    def linearization(self):
+        """W_ea = H_e K⁻¹ H_aᵀ, W_aa = H_a K⁻¹ H_aᵀ at the current equilibrium (mm/kPa, mm³/kPa),
+        with K the exact full tangent on the free dofs: the same quantities the reduced model gives."""
+        from softbot_cli.models.base import Linearization
+
+        f = self.tangent(self.x)
+        free = self.assembler.free
+        Ha = self.system.pair_volume_gradients(self.x).reshape(self.mesh.n_pairs, -1)[:, free]
+        t0 = time.perf_counter()
+        sol = f.solve(np.ascontiguousarray(Ha.T))  # K⁻¹ H_aᵀ
+        sol = sol.reshape(len(free), -1)
+        self.timings["linear_solve"] += time.perf_counter() - t0
+
+        def eff(key):
+            H = self.observers[key].matrix(self.mesh.n_nodes)[:, free]
+            return np.asarray(H @ sol) * KPA
+
+        mid = self.observers.get("middle")
+        W_aa = Ha @ sol * KPA
+        return Linearization(
+            self.observers["tip"](self.x),
+            mid(self.x) if mid else None,
+            eff("tip"),
+            eff("middle") if mid else None,
+            0.5 * (W_aa + W_aa.T),
+        )

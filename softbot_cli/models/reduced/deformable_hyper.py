@@ -1,0 +1,188 @@
+"""Hyper-reduced deformable-section model (docs/design.md §7): the forces of a few elements.
+
+SectionModel (deformable.py) evaluates every tetrahedron of the mesh at every Newton iteration
+and projects the whole stiffness matrix. Here the forces are evaluated on a *sampled body*:
+
+- elastic forces and tangents: ECSW, as for the rigid beam (hyper.py): Σ_e τ_e(q) ≈ Σ_{e ∈ S} ξ_e τ_e(q)
+  with τ_e = J_eᵀ g_e the generalised elastic force of element e, S and ξ > 0 from the sparse
+  non-negative least-squares fit of the τ_e at the plain model's equilibria on the training set
+  (hyper.TrainingSet). The weights scale the element volumes, so the tangent is still the exact
+  derivative of the model's own residual;
+- fiber springs and cavity pressures: exact (all of them — a few thousand segments and triangles
+  on the chamber walls, where the sections balloon);
+- gravity: exact with one point per frame. J_n = [I | −[R(r_n + Φ_n c)]^ | R Φ_n] is affine in the
+  node's rest offset r_n and modes Φ_n, so Σ_n J_nᵀ m_n ĝ = J_p̄ᵀ M_k ĝ for the point p̄ at the
+  frame's mass-weighted mean offset and modes, carrying the frame's mass M_k; the geometric term of
+  the weights is linear in the same sums;
+- effectors: exact (their nodes are in the body).
+
+The body is a TetMesh of these nodes and points; SectionModel's evaluation runs on it unchanged.
+The fit is paid once and kept as .npz under hyper.cache_dir(), keyed by the mesh, the mechanics,
+the basis and the training set.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from softbot_cli.fem.elements import rest_data
+from softbot_cli.mesh.tetmesh import Cavity, TetMesh, mesh_digest
+from softbot_cli.models.base import LazyResult, StaticResult
+from softbot_cli.models.effectors import PointObserver, observers
+from softbot_cli.models.reduced.deformable import SectionModel
+from softbot_cli.models.reduced.hyper import (
+    HyperReduction,
+    TrainingSet,
+    cached_reduction,
+    ecsw_fit,
+    training_states,
+)
+from softbot_cli.models.reduced.sections import SectionMapping, SectionState
+from softbot_cli.models.system import ForceSystem, MechanicsConfig, node_masses
+
+FloatArray = NDArray[np.float64]
+
+FORMAT_VERSION = 1  # of the cached fit; a change of the training or fitting code bumps it
+SOLVER = MechanicsConfig()  # the Newton settings, which the key leaves out
+# per robot size: the fit stops at the candidates' NNLS optimum, which their number per frame decides
+# (on `medium`, one module, 6000 candidates: 2827 of 35676 tets kept at a relative residual of
+# 2.9e-3, calibration-test tips within 0.02 / 0.13 / 0.12 mm of the plain model; two modules, 6000
+# of 71352 candidates: 1.7e-2 and 0.97 mm on one pair, hence twice the candidates there)
+TRAINING = {1: TrainingSet(tolerance=1e-3), 2: TrainingSet(tolerance=1e-3, max_candidates=12000)}
+
+
+def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...], training: TrainingSet) -> str:
+    """Hash of what the fit depends on: the mesh arrays, the mechanics, the basis, the training."""
+    mechanics = asdict(replace(config, rtol=SOLVER.rtol, max_iterations=SOLVER.max_iterations))  # not the solver's
+    meta = [FORMAT_VERSION, mechanics, list(basis), asdict(training)]
+    return mesh_digest(mesh, (mesh.fibers,), json.dumps(meta, sort_keys=True, default=str))
+
+
+def element_contributions(
+    model: SectionModel, state: SectionState, elements: NDArray[np.int64]
+) -> tuple[FloatArray, FloatArray]:
+    """(n_q, len(elements)): τ_e = Σ_a J_aᵀ g_e,a, each listed element's generalised elastic force,
+    and (n_q,) their sum over every element of the mesh."""
+    mp = model.mapping
+    u, RPhi = mp.arms(state)
+    x = mp.positions(state, u)
+    g = model.system.elastic_local(x)  # (M, n, 3)
+    total = mp.generalized(u, RPhi, model.assembler.vector([g]))
+    tets = model.mesh.tets[elements]
+    L = mp.node_blocks(u, RPhi)[tets]  # (C, n, 3, D)
+    tau = np.einsum("cakd,cak->cad", L, g[elements])  # (C, n, D)
+    D = mp.width
+    cols = (mp.frame_of_node[tets] - 1)[:, :, None] * D + np.arange(D)  # frame 0: negative, dropped
+    out = np.zeros((mp.n_dofs, len(elements)))
+    keep = cols >= 0
+    rows = np.broadcast_to(np.arange(len(elements))[:, None, None], cols.shape)
+    np.add.at(out, (cols[keep], rows[keep]), tau[keep])
+    return out, total
+
+
+def fitted_reduction(
+    mesh: TetMesh,
+    config: MechanicsConfig,
+    basis: tuple[str, ...],
+    training: TrainingSet | None = None,
+    cache: Path | None = None,
+) -> HyperReduction:
+    """The reduction from `cache` or the shipped fits (hyper.SHIPPED) if either holds one for the
+    same key, else trained on a plain SectionModel, fitted and stored in `cache`. `training`:
+    default TRAINING of the robot size."""
+    training = training or TRAINING[mesh.geometry.n_modules]
+    key = reduction_key(mesh, config, basis, training)
+
+    def train() -> HyperReduction:
+        plain = SectionModel(mesh, config, basis, cache)
+        states = training_states(plain, training)  # type: ignore[arg-type]
+        return ecsw_fit(lambda state, cand: element_contributions(plain, state, cand), states, len(mesh.tets), training)
+
+    return cached_reduction(f"sections-hyper-{key}.npz", cache, train, training, key)
+
+
+def sampled_body(
+    mesh: TetMesh, mapping: SectionMapping, masses: FloatArray, reduction: HyperReduction
+) -> tuple[TetMesh, FloatArray, FloatArray, dict[str, PointObserver]]:
+    """(body, its modes, its nodal masses, its effector observers): the nodes of
+    the sampled tets, the fibers, the cavity triangles and the effectors, then one gravity point
+    per frame (module docstring; frame 0 never moves, its point has no mass)."""
+    obs = observers(mesh)
+    used = [mesh.tets[reduction.elements].ravel(), mesh.fibers.ravel()]
+    used += [c.triangles.ravel() for c in mesh.cavities] + [o.nodes for o in obs.values()]
+    nodes = np.unique(np.concatenate(used))
+    local = -np.ones(mesh.n_nodes, dtype=np.int64)
+    local[nodes] = np.arange(len(nodes))
+    F = mapping.n_frames
+    frame_mass = np.bincount(mapping.frame_of_node, weights=masses, minlength=F)
+    w = masses / frame_mass[mapping.frame_of_node]
+    mean = np.stack(
+        [np.bincount(mapping.frame_of_node, weights=w * mapping.offsets[:, i], minlength=F) for i in range(3)], 1
+    )
+    modes = np.einsum("n,nij->nij", w, mapping.modes)
+    frame_modes = np.zeros((F,) + mapping.modes.shape[1:])
+    np.add.at(frame_modes, mapping.frame_of_node, modes)
+    points = mean + np.stack([np.zeros(F), np.zeros(F), mapping.frame_z], 1)
+    points[0, 2] = 0.0
+    frame_mass[0] = 0.0
+    body = TetMesh(
+        np.concatenate([mesh.nodes[nodes], points]),
+        local[mesh.tets[reduction.elements]],
+        tuple(Cavity(c.chamber, c.pair, local[c.triangles]) for c in mesh.cavities),
+        local[mesh.fibers],
+        local[np.intersect1d(mesh.fixed, nodes)],
+        mesh.geometry,
+    )
+    body_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
+    body_modes: FloatArray = np.concatenate([mapping.modes[nodes], frame_modes])
+    body_masses: FloatArray = np.concatenate([np.zeros(len(nodes)), frame_mass])
+    return body, body_modes, body_masses, body_obs
+
+
+class HyperSectionModel(SectionModel):
+    """SectionModel on a sampled body (see the module docstring)."""
+
+    def __init__(
+        self,
+        mesh: TetMesh,
+        config: MechanicsConfig = MechanicsConfig(),
+        basis: tuple[str, ...] | None = None,
+        reduction: HyperReduction | None = None,
+        training: TrainingSet | None = None,
+        cache: Path | None = None,
+    ):
+        self._kinematics(mesh, config, basis, cache)
+        self.reduction = reduction or fitted_reduction(mesh, config, self.basis, training, cache)
+        masses = node_masses(rest_data(mesh.nodes, mesh.tets), mesh.tets, mesh.n_nodes, config.density_kg_m3)
+        body, modes, body_masses, obs = sampled_body(mesh, self.full_mapping, masses, self.reduction)
+        system = ForceSystem(
+            body, config, fibers=True, element_weights=self.reduction.weights, nodal_masses=body_masses
+        )
+        self._attach(body, SectionMapping(body.nodes, modes), system, obs)
+        assert np.array_equal(self.mapping.frame_z, self.full_mapping.frame_z)  # the same frames
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), **self.reduction.describe(), "body_nodes": int(self.body.n_nodes)}
+
+    def _result(self, res, tol: float, t0: float) -> StaticResult:
+        """Tip and middle from the body; the mesh's node positions on first access."""
+        pt = self._evaluate(res.state, False)
+        mid = self.observers.get("middle")
+        state = res.state
+        return LazyResult(
+            lambda: self.full_mapping.positions(state),
+            self.observers["tip"](pt.x),
+            mid(pt.x) if mid else None,
+            res.iterations,
+            res.residual,
+            tol,
+            res.converged,
+            time.perf_counter() - t0,
+        )

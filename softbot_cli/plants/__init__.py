@@ -1,0 +1,62 @@
+"""Plants: what produces the measured position (virtual rig, reduced rig, real hardware)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from softbot_cli.config import load
+from softbot_cli.errors import UserError
+from softbot_cli.plants.base import Measurement, Plant
+from softbot_cli.resources import EXPERIMENTS, find
+
+
+def virtual_rig_config(path: str | Path | None = None):
+    """The simulated rigs' frozen differences: from `path`, else the shipped rig-virtual.yaml
+    (the frozen defaults of VirtualRigConfig)."""
+    from softbot_cli.plants.simulated import VirtualRigConfig
+
+    if path is not None:
+        return load(VirtualRigConfig, find(EXPERIMENTS, path, "rig file"))
+    return load(VirtualRigConfig, find(EXPERIMENTS, "rig-virtual"))
+
+
+def make_plant(
+    kind: str, n_modules: int, seed: int = 0, rig: str | Path | None = None, mesh: str | None = None
+) -> Plant:
+    """`virtual` (full FEM robot), `reduced` (reduced-model robot) or `hardware` (needs `rig`)."""
+    if kind in ("virtual", "reduced"):
+        from softbot_cli.plants.simulated import SimulatedPlant
+
+        return SimulatedPlant(kind, n_modules, seed, virtual_rig_config(rig), mesh=mesh)  # type: ignore[arg-type]
+    if kind == "hardware":
+        if rig is None:
+            raise UserError("--plant hardware needs --rig FILE (the shipped rig-example is a template)")
+        from softbot_cli.plants.hardware import make_hardware_plant
+
+        return make_hardware_plant(str(rig), n_modules)
+    raise UserError(f"unknown plant {kind!r} (valid: virtual, reduced, hardware)")
+
+
+def emulator_physics(
+    n_modules: int, mesh: str = "coarse"
+) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray | None]]:
+    """Physics for the hardware emulators: applied pressures (kPa) -> (tip, middle) in the
+    experiment frame, from the reduced-model rig (tilt and pair efficiencies included, no noise:
+    the emulated tracker adds its own)."""
+    from softbot_cli.plants.simulated import SimulatedPlant
+
+    plant = SimulatedPlant("reduced", n_modules, 0, virtual_rig_config(), mesh=mesh)
+
+    def physics(applied_kpa: np.ndarray):
+        res = plant.model.solve(np.clip(np.asarray(applied_kpa, float), 0.0, None))
+        tip = plant.R_tilt @ res.tip
+        mid = plant.R_tilt @ res.middle if res.middle is not None else None
+        return tip, mid
+
+    return physics
+
+
+__all__ = ["Measurement", "Plant", "make_plant", "emulator_physics", "virtual_rig_config"]

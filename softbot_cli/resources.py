@@ -1,0 +1,77 @@
+"""Where the shipped data lives and how a name or a path becomes a file.
+
+The shipped experiment protocols, rig and sweep files live in `experiments/` and the shipped
+calibrations (with the hyper-reduction fits of their models, `calibration/hyper/`) in
+`calibration/`, at the top of the checkout. A wheel carries them as `softbot_cli/data/<folder>`
+(pyproject.toml maps the folders), so an installed package finds the same files wherever it runs:
+`data_root` is that folder when it exists, else the checkout's top. A command argument that
+names an existing file is that file; otherwise it may name a shipped file by its stem (`exp2`, `rig-emulated`, `reduced-1module`).
+
+Calibrations are searched in this order (docs/design.md §9): the file given with
+`--calibration`; `calibration/reduced-<n>module.yaml` under the current directory (where
+`softbot calibrate` writes by default); the shipped calibration.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from softbot_cli.errors import UserError
+
+EXPERIMENTS = "experiments"
+CALIBRATION = "calibration"
+HYPER = "hyper"  # fitted hyper-reductions of the shipped calibrations (models/reduced/hyper.py)
+
+
+_FOLDERS = {EXPERIMENTS: Path(EXPERIMENTS), CALIBRATION: Path(CALIBRATION), HYPER: Path(CALIBRATION) / HYPER}
+
+
+def data_root() -> Path:
+    """The folder holding the shipped data: the wheel's softbot_cli/data, else the checkout's top."""
+    package = Path(__file__).resolve().parent
+    installed = package / "data"
+    return installed if installed.is_dir() else package.parent
+
+
+def data_dir(folder: str) -> Path:
+    """The shipped data folder `folder` (`experiments`, `calibration` or `hyper`) as a file-system path."""
+    return data_root() / _FOLDERS[folder]
+
+
+def shipped(folder: str) -> dict[str, Path]:
+    """Stem -> path of every shipped YAML file in `folder`."""
+    return {p.stem: p for p in sorted(data_dir(folder).glob("*.yaml"))}
+
+
+def find(folder: str, name_or_path: str | Path, what: str = "file") -> Path:
+    """An existing file `name_or_path`, else the shipped file of that stem in `folder`."""
+    path = Path(name_or_path)
+    if path.is_file():
+        return path
+    if path.exists():
+        raise UserError(f"{path}: not a regular file")
+    files = shipped(folder)
+    stem = path.name[:-5] if path.name.endswith(".yaml") else path.name
+    if str(path.parent) == "." and stem in files:
+        return files[stem]
+    raise UserError(f"{path}: no such file, and no shipped {what} of that name (shipped: {', '.join(files)})")
+
+
+def calibration_name(n_modules: int, kinematics: str = "rigid") -> str:
+    """reduced-<n>module.yaml (rigid sections) or reduced-<kinematics>-<n>module.yaml."""
+    return (
+        f"reduced-{n_modules}module.yaml" if kinematics == "rigid" else f"reduced-{kinematics}-{n_modules}module.yaml"
+    )
+
+
+def user_calibration_path(n_modules: int, kinematics: str = "rigid") -> Path:
+    """Where `softbot calibrate` writes by default: ./calibration/<calibration_name>."""
+    return Path("calibration") / calibration_name(n_modules, kinematics)
+
+
+def calibration_search(n_modules: int, kinematics: str = "rigid") -> list[Path]:
+    """The default calibration files, in the order they are tried."""
+    return [
+        user_calibration_path(n_modules, kinematics),
+        data_dir(CALIBRATION) / calibration_name(n_modules, kinematics),
+    ]
