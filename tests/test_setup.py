@@ -130,6 +130,8 @@ def test_the_wheel_lists_every_package_and_maps_the_shipped_data():
     root = Path(softbot_cli.__file__).resolve().parent
     config = tomllib.loads((root.parent / "pyproject.toml").read_text())["tool"]["setuptools"]
     found = {".".join(p.parent.relative_to(root.parent).parts) for p in root.rglob("__init__.py")}
-    assert {p for p in config["packages"] if not p.startswith("softbot_cli.data.")} == found
+    data = {p for p in config["packages"] if not (root.parent / p.replace(".", "/") / "__init__.py").exists()}
+    assert set(config["packages"]) - data == found
+    assert data - set(config["package-dir"]) == {"softbot_cli.logs.foxglove_schemas"}
     for package, folder in config["package-dir"].items():
         assert (data_root() / folder).is_dir() and package == "softbot_cli.data." + folder.replace("/", ".")
