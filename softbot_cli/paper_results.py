@@ -1,4 +1,5 @@
-"""Numbers reported in the paper, for the "paper" columns of `softbot report` — never outputs.
+"""Numbers reported in the paper, for the "paper" columns of `softbot report` and `softbot bench` —
+never outputs.
 
 Taken from the paper (§IV-C, Table II and Figs. 6–10). Units: mm, steps/s.
 """
@@ -47,6 +48,18 @@ PAPER: dict[str, Any] = {
     },
     "experiment_3": {
         "median_error_mm": {"closed": {"C80": 1.6, "R60": 1.9}, "open": {"C80": 6.9, "R60": 7.9}},
+    },
+    # Table II: open-loop C40 (two modules C80) for `steps` control steps; mean of 4 runs (std).
+    "table_ii": {
+        "steps": 1000,
+        "one_module": {
+            "full": {"seconds": 179.69, "seconds_std": 0.83, "fps": 5.56, "fps_std": 0.02},
+            "reduced": {"seconds": 38.32, "seconds_std": 2.28, "fps": 26.16, "fps_std": 1.48},
+        },
+        "two_modules": {
+            "full": {"seconds": 607.01, "seconds_std": 0.90, "fps": 1.64, "fps_std": 0.01},
+            "reduced": {"seconds": 71.76, "seconds_std": 0.71, "fps": 13.93, "fps_std": 0.14},
+        },
     },
 }
 

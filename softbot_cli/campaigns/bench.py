@@ -1,4 +1,5 @@
-"""`softbot bench`: the paper's Table II as a benchmark (docs/design.md §17).
+"""`softbot bench table2 | scaling | plant`: the paper's Table II as a benchmark (docs/design.md §17),
+the mesh-scaling study and the virtual rig's plant step (`control`: campaigns/controlbench.py).
 
 Scenario (paper §III-B-3): open-loop inverse control drawing C40 (two modules: Exp 3's C80), N
 control steps of 0.1 s. Each step, on the model being timed: `linearization()` (W_ea, W_aa at the
@@ -23,7 +24,6 @@ from __future__ import annotations
 import math
 import os
 import platform
-import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
@@ -32,20 +32,13 @@ from typing import Any
 
 import numpy as np
 
+from softbot_cli.campaigns.targets import TARGETS, as_dict
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
+from softbot_cli.paper_results import PAPER
 
-# Table II of the paper: mean of 4 runs (std).
-PAPER_TABLE_II: dict[str, dict[str, dict[str, float]]] = {
-    "one_module": {
-        "full": {"seconds": 179.69, "seconds_std": 0.83, "fps": 5.56, "fps_std": 0.02},
-        "reduced": {"seconds": 38.32, "seconds_std": 2.28, "fps": 26.16, "fps_std": 1.48},
-    },
-    "two_modules": {
-        "full": {"seconds": 607.01, "seconds_std": 0.90, "fps": 1.64, "fps_std": 0.01},
-        "reduced": {"seconds": 71.76, "seconds_std": 0.71, "fps": 13.93, "fps_std": 0.14},
-    },
-}
-PAPER_STEPS = 1000
+#: The paper's Table II (paper_results): its step count and, per module count, full and reduced rows.
+PAPER_TABLE_II: dict[str, Any] = PAPER["table_ii"]
+PAPER_STEPS: int = PAPER_TABLE_II["steps"]
 
 # Meshes of the scaling study: ≥ 4 meshes spanning ≥ 8× in elements (one module: ~7k … ~70k tets).
 SCALING_MESHES: tuple[str, ...] = (
@@ -59,10 +52,8 @@ Progress = Callable[[str], None]
 
 
 def paper_table(n_modules: int) -> dict[str, Any]:
-    from softbot_cli import paper_results
-
-    table = getattr(paper_results, "PAPER", {}).get("table_ii") or PAPER_TABLE_II
-    row = table["one_module" if n_modules == 1 else "two_modules"]
+    """The paper's Table II row of `n_modules`, with its speedup."""
+    row = PAPER_TABLE_II["one_module" if n_modules == 1 else "two_modules"]
     return {
         "steps": PAPER_STEPS,
         "full": dict(row["full"]),
@@ -330,10 +321,12 @@ def bench(
     progress: Progress | None = None,
     hyper: bool = False,
     sections: bool = False,
+    command: list[str] | None = None,
 ) -> dict[str, Any]:
     """Table II: both models on one mesh; every field of the JSON output. `hyper` adds the
     hyper-reduced model (reduced/hyper.py), `sections` the deformable-section model
-    (reduced/deformable.py, at its own calibration's E) as further rows — additions, not the default."""
+    (reduced/deformable.py, at its own calibration's E) as further rows — additions, not the default.
+    `command`: the command line that asked for the result (recorded as `command`; None: not known)."""
     from softbot_cli.mesh.presets import get_preset, is_preset
     from softbot_cli.mesh.resolve import resolve_mesh
 
@@ -397,10 +390,13 @@ def bench(
         }
     if sections:
         ratio = out_models["sections"]["step_ms"]["median"] / out_models["reduced"]["step_ms"]["median"]
-        extra["sections_step_ratio_to_rigid"] = {"median": float(ratio), "target": 2.0}
+        extra["sections_step_ratio_to_rigid"] = {"median": float(ratio), "target": TARGETS.sections_step_ratio}
     if sections and hyper:
         ratio = out_models["sections_hyper"]["step_ms"]["median"] / out_models["hyper"]["step_ms"]["median"]
-        extra["sections_hyper_step_ratio_to_rigid_hyper"] = {"median": float(ratio), "target": 2.0}
+        extra["sections_hyper_step_ratio_to_rigid_hyper"] = {
+            "median": float(ratio),
+            "target": TARGETS.sections_step_ratio,
+        }
     plain = out_models["reduced"]
     control = {
         "what": "one control step on the reduced model: linearization + QP + solve (the PI update, "
@@ -441,16 +437,12 @@ def bench(
             "runs": sp_runs.round(3).tolist(),
         },
         "control_step": control,
-        "targets": {
-            "reduced_fps": 260.0 if n_modules == 1 else 140.0,
-            "speedup": 20.0 if n_modules == 1 else 40.0,
-            "control_step_p99_ms": 10.0,
-        },
+        "targets": as_dict(TARGETS.table_ii[n_modules]),
         "paper": paper_table(n_modules),
         "machine": {**machine_info(), "load_average_before": machine_before["load_average"]},
         "solver": info["full"]["solver"],
         "wall_seconds": time.perf_counter() - t_start,
-        "command": " ".join(["softbot"] + sys.argv[1:]) if sys.argv and sys.argv[0].endswith("softbot") else None,
+        "command": " ".join(command) if command else None,
         **extra,
     }
 
@@ -538,7 +530,7 @@ def scaling(
         "exponent": {k: v["exponent"] for k, v in fits.items()},
         "fit": fits,
         "fit_force_stiffness": fits_elements,
-        "targets": {"reduced_exponent_max": 1.1},
+        "targets": as_dict(TARGETS.scaling),
         "machine": machine_info(),
         "wall_seconds": time.perf_counter() - t_start,
         "plot": None,
@@ -570,7 +562,7 @@ def plot_scaling(result: dict[str, Any], path: str | Path) -> Path:
     ax.set_xlabel("tetrahedra")
     ax.set_ylabel("time per control step [ms]")
     ax.set_title(
-        f"softbot bench --scaling ({result['modules']} module{'s' if result['modules'] > 1 else ''}, "
+        f"softbot bench scaling ({result['modules']} module{'s' if result['modules'] > 1 else ''}, "
         f"{result['steps']} steps)"
     )
     ax.grid(True, which="both", alpha=0.3)

@@ -1,4 +1,4 @@
-"""`softbot bench --control`: the controller's step on the plain and the hyper-reduced model.
+"""`softbot bench control`: the controller's step on the plain and the hyper-reduced model.
 
 What is timed is `ControlLoop.step` without the plant (docs/design.md §10): the controller's update, the
 linearisation (tip, W_ea, W_aa), the QP and the model's solve at the new pressures — everything
@@ -34,17 +34,12 @@ from typing import Any
 
 import numpy as np
 
+from softbot_cli.campaigns.targets import TARGETS, as_dict
 from softbot_cli.experiment.timing import percentiles
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
 Progress = Callable[[str], None]
 MODELS: tuple[str, ...] = ("plain", "hyper")
-# targets on this 2-core machine, medium mesh (ms; steps/s)
-RIG_TARGETS = {"deadline_missed": 0, "period_p99_within_ms": 5.0}
-TARGETS: dict[int, dict[str, float]] = {
-    1: {"control_step_median_ms": 2.0, "control_step_p99_ms": 5.0, "hyper_table_ii_fps": 260.0},
-    2: {"control_step_median_ms": 4.0, "control_step_p99_ms": 10.0, "hyper_table_ii_fps": 140.0},
-}
 
 
 @dataclass
@@ -170,6 +165,7 @@ def rig_jitter(
     timing = summary.timing or {}
     dt_ms = timing.get("period_target_ms", 1e3 * exp.protocol.dt)  # dt in wall time (emulator speed)
     period = timing.get("period_ms", {})
+    targets = TARGETS.rig
     return {
         "experiment": "exp1",
         "repetitions": repetitions,
@@ -178,10 +174,10 @@ def rig_jitter(
         "seconds": summary.seconds,
         "timing": timing,
         "error_mm": summary.trajectories.get("points"),
-        "targets": RIG_TARGETS,
+        "targets": as_dict(targets),
         "met": bool(
-            timing.get("deadline_missed", 1) == 0
-            and abs(period.get("p99", 1e9) - dt_ms) <= RIG_TARGETS["period_p99_within_ms"]
+            timing.get("deadline_missed", 1) <= targets.deadline_missed
+            and abs(period.get("p99", 1e9) - dt_ms) <= targets.period_p99_within_ms
         ),
     }
 
@@ -203,7 +199,7 @@ def control_bench(
     out: dict[str, Any] = {"benchmark": "control_step", "steps": steps, "mesh": mesh, "results": {}}
     for n in modules:
         exp, traj, ys = scenario(n, steps)
-        row: dict[str, Any] = {"trajectory": traj, "targets": TARGETS[n], "models": {}}
+        row: dict[str, Any] = {"trajectory": traj, "targets": as_dict(TARGETS.control_step[n]), "models": {}}
         built = {}
         for kind in models:
             if progress:
@@ -237,10 +233,10 @@ def control_bench(
 
 
 def human(r: dict[str, Any]) -> str:
-    """The table `softbot bench --control` prints."""
+    """The table `softbot bench control` prints."""
     m = r["machine"]
     lines = [
-        f"softbot bench --control: {r['steps']} steps per loop, mesh '{r['mesh']}'; "
+        f"softbot bench control: {r['steps']} steps per loop, mesh '{r['mesh']}'; "
         f"load average {m['load_average_before']} -> {m['load_average']}",
         "",
         f"{'modules':<8}{'model':<7}{'loop':<8}{'median ms':>10}{'p99 ms':>9}{'max ms':>9}"

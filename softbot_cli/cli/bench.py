@@ -1,271 +1,371 @@
-"""`softbot bench`: the paper's Table II (full vs reduced model speed) and the mesh-scaling study."""
+"""`softbot bench table2 | control | plant | scaling`: the benchmarks of campaigns/bench.py and
+campaigns/controlbench.py. `softbot bench` alone is `table2`. The flags that picked a benchmark in
+earlier releases (--scaling, --plant, --control and their options) still work, with a deprecation
+note on stderr."""
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
+from click.core import ParameterSource
 
+from softbot_cli.cli.bench_text import plant_text, scaling_text, table2_text
 from softbot_cli.cli.common import emit
+from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
 #: Longest benchmark: 10^6 control steps (the paper's is 1000).
 MAX_BENCH_STEPS = 1_000_000
+MAX_RIG_REPETITIONS = 100
+
+#: The flags of earlier releases that picked a benchmark, and the options only that benchmark took.
+DEPRECATED_FLAGS: dict[str, tuple[str, ...]] = {
+    "scaling": ("scaling_mesh", "plot", "force"),
+    "plant": ("laps", "reference"),
+    "control": ("rig_repetitions",),
+}
+
+ModulesOpt = Annotated[int, typer.Option("--modules", help="1 or 2 modules (C40 / C80).")]
+MeshOpt = Annotated[
+    str,
+    typer.Option(
+        "--mesh",
+        help="Preset (coarse, medium, default, fine), preset spec or mesh file (default: medium, the experiments' mesh).",
+    ),
+]
+SolverOpt = Annotated[
+    str,
+    typer.Option(
+        "--solver",
+        help="Full model sparse solver: auto (fastest by measurement), pardiso, pardiso-lu, superlu, superlu-colamd.",
+    ),
+]
+ThreadsOpt = Annotated[
+    int | None, typer.Option("--threads", help="Threads of the compiled kernels (default: all cores).")
+]
+RepeatOpt = Annotated[int, typer.Option("--repeat", help="Runs of each model (mean ± std over runs).")]
+HyperOpt = Annotated[
+    bool, typer.Option("--hyper", help="Also time the hyper-reduced model (an extra row; trains first).")
+]
+SectionsOpt = Annotated[
+    bool,
+    typer.Option(
+        "--sections",
+        help="Also time the deformable-section reduced model (an extra row, at its calibration's E; with --hyper its hyper-reduced variant too).",
+    ),
+]
+PlotOpt = Annotated[Path, typer.Option("--plot", help="Scaling plot (PNG).")]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Let --plot replace an existing file.")]
+LapsOpt = Annotated[int, typer.Option("--laps", help="Laps of the closed-loop run.")]
+ReferenceOpt = Annotated[
+    bool,
+    typer.Option(
+        "--reference/--no-reference",
+        help="Re-solve the run's pressures by plain Newton and report the tip difference.",
+    ),
+]
+RigRepetitionsOpt = Annotated[
+    int,
+    typer.Option(
+        "--rig-repetitions",
+        help="Repetitions of the emulated-rig Experiment 1 closed loop timed for the loop's jitter (0: none).",
+    ),
+]
+QuietOpt = Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")]
+JsonOpt = Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")]
+
+
+def _deprecated(flag: str) -> Any:
+    """A flag of earlier releases: still parsed, no longer in --help."""
+    return typer.Option(flag, hidden=True)
+
+
+# --- checks -------------------------------------------------------------------------------------------
+
+
+def _check_modules(modules: int) -> None:
+    if modules not in (1, 2):
+        raise UserError(f"--modules must be 1 or 2, got {modules}")
+
+
+def _check_steps(steps: int) -> None:
+    if not 1 <= steps <= MAX_BENCH_STEPS:
+        raise UserError(f"--steps must be between 1 and {MAX_BENCH_STEPS}, got {steps}")
+
+
+def _check_solver(solver: str) -> None:
+    if solver == "auto":
+        return
+    from softbot_cli.numerics import linsolve
+
+    try:
+        linsolve.resolve(solver)
+    except ValueError as e:
+        raise UserError(f"--solver: {e}") from None
+
+
+def _use_threads(threads: int | None) -> None:
+    """Set the compiled kernels' thread count (None: leave all cores)."""
+    if threads is None:
+        return
+    import numba
+
+    most = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
+    if not 1 <= threads <= most:
+        raise UserError(f"--threads must be in 1 … {most}, got {threads}")
+    numba.set_num_threads(threads)
+
+
+def _say(quiet: bool):
+    return None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+
+
+def _command_line() -> list[str] | None:
+    """The command line of this process when it is the `softbot` program (else None: a test, a host)."""
+    argv = sys.argv
+    return ["softbot", *argv[1:]] if argv and argv[0].endswith("softbot") else None
+
+
+# --- the benchmarks: check the options, then delegate -------------------------------------------------
+
+
+def run_table2(
+    modules: int,
+    steps: int,
+    mesh: str,
+    repeat: int,
+    solver: str,
+    hyper: bool,
+    sections: bool,
+    threads: int | None,
+    quiet: bool,
+    as_json: bool,
+) -> None:
+    _check_modules(modules)
+    _check_steps(steps)
+    if not 1 <= repeat <= 1000:
+        raise UserError(f"--repeat must be between 1 and 1000, got {repeat}")
+    _check_solver(solver)
+    _use_threads(threads)
+    from softbot_cli.campaigns.bench import bench
+
+    result = bench(
+        modules, steps, mesh, repeat, solver, _say(quiet), hyper=hyper, sections=sections, command=_command_line()
+    )
+    emit(result, as_json, table2_text)
+
+
+def run_scaling(
+    modules: int,
+    steps: int,
+    meshes: list[str] | None,
+    solver: str,
+    plot: Path,
+    force: bool,
+    threads: int | None,
+    quiet: bool,
+    as_json: bool,
+    mesh_option: str = "--mesh",
+) -> None:
+    from softbot_cli.campaigns import bench as campaign
+    from softbot_cli.outputs import check_output_file
+
+    _check_modules(modules)
+    _check_steps(steps)
+    _check_solver(solver)
+    if plot.suffix.lower() != ".png":
+        raise UserError(f"--plot: expected a .png file name, got {plot}")
+    chosen = tuple(meshes) if meshes else campaign.SCALING_MESHES
+    if len(chosen) < 2:
+        raise UserError(f"{mesh_option}: the scaling study needs at least two meshes to fit an exponent")
+    check_output_file(plot, "--plot", force=force)
+    _use_threads(threads)
+    emit(campaign.scaling(modules, steps, chosen, solver, plot, _say(quiet)), as_json, scaling_text)
+
+
+def run_plant(
+    modules: int, laps: int, mesh: str, reference: bool, threads: int | None, quiet: bool, as_json: bool
+) -> None:
+    _check_modules(modules)
+    if laps < 1:
+        raise UserError(f"--laps must be >= 1, got {laps}")
+    _use_threads(threads)
+    from softbot_cli.campaigns.bench import plant_bench
+
+    emit(plant_bench(modules, laps, mesh, reference, _say(quiet)), as_json, plant_text)
+
+
+def run_control(
+    modules: tuple[int, ...],
+    steps: int,
+    mesh: str,
+    rig_repetitions: int,
+    threads: int | None,
+    quiet: bool,
+    as_json: bool,
+) -> None:
+    for n in modules:
+        _check_modules(n)
+    _check_steps(steps)
+    if not 0 <= rig_repetitions <= MAX_RIG_REPETITIONS:
+        raise UserError(f"--rig-repetitions must be between 0 and {MAX_RIG_REPETITIONS}, got {rig_repetitions}")
+    _use_threads(threads)
+    from softbot_cli.campaigns.controlbench import control_bench, human
+
+    result = control_bench(modules, steps, mesh, progress=_say(quiet), rig_repetitions=rig_repetitions)
+    emit(result, as_json, human)
+
+
+# --- `softbot bench` alone: Table II, or a benchmark picked by a deprecated flag ---------------------
+
+
+def _given(ctx: typer.Context) -> list[str]:
+    """The names of the options given on the command line."""
+    return [
+        p.name for p in ctx.command.params if p.name and ctx.get_parameter_source(p.name) is ParameterSource.COMMANDLINE
+    ]
+
+
+def _option(ctx: typer.Context, name: str) -> str:
+    return next(p.opts[0] for p in ctx.command.params if p.name == name)
+
+
+def _refuse_options_before(ctx: typer.Context) -> None:
+    """`softbot bench --json control`: the options belong after the benchmark's name."""
+    given = _given(ctx)
+    if given:
+        flag = _option(ctx, given[0])
+        raise UserError(f"{flag}: options go after the benchmark: softbot bench {ctx.invoked_subcommand} {flag} …")
+
+
+def _deprecated_choice(ctx: typer.Context) -> str | None:
+    """The benchmark a deprecated flag picks (None: Table II); UserError on a mix."""
+    p = ctx.params
+    flags = [name for name in DEPRECATED_FLAGS if p[name]]
+    if sum((p["plant"], p["control"], p["scaling"] or p["hyper"] or p["sections"])) > 1:
+        raise UserError("--plant, --control and --scaling/--hyper/--sections are separate benchmarks: choose one")
+    given = _given(ctx)
+    for name, options in DEPRECATED_FLAGS.items():
+        stray = [o for o in options if o in given and name not in flags]
+        if stray:
+            raise UserError(f"{_option(ctx, stray[0])}: an option of `softbot bench {name}`")
+    if flags:
+        typer.echo(
+            f"softbot: warning: `softbot bench --{flags[0]}` is deprecated and goes in the next release; "
+            f"use `softbot bench {flags[0]}`" + (" (--scaling-mesh is its --mesh)" if "scaling_mesh" in given else ""),
+            err=True,
+        )
+    return flags[0] if flags else None
 
 
 def register(app: typer.Typer) -> None:
-    @app.command()
+    bench_app = typer.Typer(
+        help="Benchmarks: the paper's Table II (the default), the controller's step, the virtual rig's plant step, the mesh-scaling study."
+    )
+    app.add_typer(bench_app, name="bench")
+
+    @bench_app.callback(invoke_without_command=True)
     def bench(
-        modules: Annotated[int, typer.Option("--modules", help="1 or 2 modules (C40 / C80).")] = 1,
-        steps: Annotated[
-            int | None, typer.Option("--steps", help="Control steps of 0.1 s (default 1000; --scaling: 100).")
-        ] = None,
-        mesh: Annotated[
-            str,
-            typer.Option(
-                "--mesh",
-                help="Preset (coarse, medium, default, fine), preset spec or mesh file (default: medium, the experiments' mesh).",
-            ),
-        ] = EXPERIMENT_MESH,
-        repeat: Annotated[int, typer.Option("--repeat", help="Runs of each model (mean ± std over runs).")] = 1,
-        scaling: Annotated[
-            bool, typer.Option("--scaling", help="Both models over several meshes; fitted cost exponents and a plot.")
-        ] = False,
-        scaling_mesh: Annotated[
-            list[str] | None,
-            typer.Option(
-                "--scaling-mesh", help="A mesh of the scaling study (repeatable; default: 4 meshes, ~10x in elements)."
-            ),
-        ] = None,
-        plot: Annotated[Path, typer.Option("--plot", help="Scaling plot (PNG).")] = Path("bench-scaling.png"),
-        solver: Annotated[
-            str,
-            typer.Option(
-                "--solver",
-                help="Full model sparse solver: auto (fastest by measurement), pardiso, pardiso-lu, superlu, superlu-colamd.",
-            ),
-        ] = "auto",
-        threads: Annotated[
-            int | None, typer.Option("--threads", help="Threads of the compiled kernels (default: all cores).")
-        ] = None,
-        hyper: Annotated[
-            bool, typer.Option("--hyper", help="Also time the hyper-reduced model (an extra row; trains first).")
-        ] = False,
-        sections: Annotated[
-            bool,
-            typer.Option(
-                "--sections",
-                help="Also time the deformable-section reduced model (an extra row, at its calibration's E; with --hyper its hyper-reduced variant too).",
-            ),
-        ] = False,
-        force: Annotated[bool, typer.Option("--force", help="Let --plot replace an existing file.")] = False,
-        plant: Annotated[
-            bool,
-            typer.Option(
-                "--plant",
-                help="Time the full-FEM virtual rig's plant step instead: a short closed-loop run (C40; two modules C80).",
-            ),
-        ] = False,
-        laps: Annotated[int, typer.Option("--laps", help="--plant: laps of the run.")] = 1,
-        reference: Annotated[
-            bool,
-            typer.Option(
-                "--reference/--no-reference",
-                help="--plant: re-solve the run's pressures by plain Newton and report the tip difference.",
-            ),
-        ] = True,
-        control: Annotated[
-            bool,
-            typer.Option(
-                "--control",
-                help="The controller's step (controller + linearisation + QP + solve) on the plain and the hyper-reduced model, 1 and 2 modules (--modules ignored; --steps default 500).",
-            ),
-        ] = False,
-        rig_repetitions: Annotated[
-            int,
-            typer.Option(
-                "--rig-repetitions",
-                help="--control: repetitions of the emulated-rig Experiment 1 closed loop timed for the loop's jitter (0: none).",
-            ),
-        ] = 2,
-        quiet: Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")] = False,
-        as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
+        ctx: typer.Context,
+        modules: ModulesOpt = 1,
+        steps: Annotated[int | None, typer.Option("--steps", help="Control steps of 0.1 s (default 1000).")] = None,
+        mesh: MeshOpt = EXPERIMENT_MESH,
+        repeat: RepeatOpt = 1,
+        solver: SolverOpt = "auto",
+        threads: ThreadsOpt = None,
+        hyper: HyperOpt = False,
+        sections: SectionsOpt = False,
+        quiet: QuietOpt = False,
+        as_json: JsonOpt = False,
+        scaling: Annotated[bool, _deprecated("--scaling")] = False,
+        scaling_mesh: Annotated[list[str] | None, _deprecated("--scaling-mesh")] = None,
+        plot: Annotated[Path, _deprecated("--plot")] = Path("bench-scaling.png"),
+        force: Annotated[bool, _deprecated("--force")] = False,
+        plant: Annotated[bool, _deprecated("--plant")] = False,
+        laps: Annotated[int, _deprecated("--laps")] = 1,
+        reference: Annotated[bool, _deprecated("--reference/--no-reference")] = True,
+        control: Annotated[bool, _deprecated("--control")] = False,
+        rig_repetitions: Annotated[int, _deprecated("--rig-repetitions")] = 2,
     ) -> None:
-        """Time open-loop inverse control (C40; two modules C80) on the full and the reduced model."""
-        from softbot_cli.campaigns.bench import SCALING_MESHES, plant_bench
-        from softbot_cli.campaigns.bench import bench as run_bench
-        from softbot_cli.campaigns.bench import scaling as run_scaling
-        from softbot_cli.errors import UserError
-        from softbot_cli.numerics import linsolve
-        from softbot_cli.outputs import check_output_file
-
-        if modules not in (1, 2):
-            raise UserError(f"--modules must be 1 or 2, got {modules}")
-        if steps is not None and not 1 <= steps <= MAX_BENCH_STEPS:
-            raise UserError(f"--steps must be between 1 and {MAX_BENCH_STEPS}, got {steps}")
-        if not 1 <= repeat <= 1000:
-            raise UserError(f"--repeat must be between 1 and 1000, got {repeat}")
-        if solver != "auto":
-            try:
-                linsolve.resolve(solver)
-            except ValueError as e:
-                raise UserError(f"--solver: {e}") from None
-        if plot.suffix.lower() != ".png":
-            raise UserError(f"--plot: expected a .png file name, got {plot}")
-        if scaling:
-            check_output_file(plot, "--plot", force=force)
-        if threads is not None:
-            import numba
-
-            most = int(numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
-            if not 1 <= threads <= most:
-                raise UserError(f"--threads must be in 1 … {most}, got {threads}")
-            numba.set_num_threads(threads)
-        if laps < 1:
-            raise UserError(f"--laps must be >= 1, got {laps}")
-        if not 0 <= rig_repetitions <= 100:
-            raise UserError(f"--rig-repetitions must be between 0 and 100, got {rig_repetitions}")
-        if sum((plant, control, scaling or hyper or sections)) > 1:
-            raise UserError("--plant, --control and --scaling/--hyper/--sections are separate benchmarks: choose one")
-        progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        if control:
-            from softbot_cli.campaigns.controlbench import control_bench, human
-
-            emit(
-                control_bench((1, 2), steps or 500, mesh, progress=progress, rig_repetitions=rig_repetitions),
-                as_json,
-                human,
+        """Benchmarks; without a name, `table2` (its options may then go right after `bench`)."""
+        if ctx.invoked_subcommand is not None:
+            _refuse_options_before(ctx)
+            return
+        chosen = _deprecated_choice(ctx)
+        if chosen == "control":
+            run_control((1, 2), steps or 500, mesh, rig_repetitions, threads, quiet, as_json)
+        elif chosen == "plant":
+            run_plant(modules, laps, mesh, reference, threads, quiet, as_json)
+        elif chosen == "scaling":
+            run_scaling(
+                modules, steps or 100, scaling_mesh, solver, plot, force, threads, quiet, as_json, "--scaling-mesh"
             )
-        elif plant:
-            emit(plant_bench(modules, laps, mesh, reference, progress), as_json, _human_plant)
-        elif scaling:
-            meshes = tuple(scaling_mesh) if scaling_mesh else SCALING_MESHES
-            if len(meshes) < 2:
-                raise UserError("--scaling needs at least two meshes to fit an exponent")
-            result = run_scaling(modules, steps or 100, meshes, solver, plot, progress)
-            emit(result, as_json, _human_scaling)
         else:
-            result = run_bench(modules, steps or 1000, mesh, repeat, solver, progress, hyper=hyper, sections=sections)
-            emit(result, as_json, _human)
+            run_table2(modules, steps or 1000, mesh, repeat, solver, hyper, sections, threads, quiet, as_json)
 
+    @bench_app.command("table2")
+    def table2(
+        modules: ModulesOpt = 1,
+        steps: Annotated[int, typer.Option("--steps", help="Control steps of 0.1 s (the paper's: 1000).")] = 1000,
+        mesh: MeshOpt = EXPERIMENT_MESH,
+        repeat: RepeatOpt = 1,
+        solver: SolverOpt = "auto",
+        threads: ThreadsOpt = None,
+        hyper: HyperOpt = False,
+        sections: SectionsOpt = False,
+        quiet: QuietOpt = False,
+        as_json: JsonOpt = False,
+    ) -> None:
+        """The paper's Table II: open-loop C40 (two modules C80) on the full and the reduced model (the default)."""
+        run_table2(modules, steps, mesh, repeat, solver, hyper, sections, threads, quiet, as_json)
 
-def _pm(mean: float, std: float | None, fmt: str = "{:.2f}") -> str:
-    return fmt.format(mean) + ("" if std is None else " ± " + fmt.format(std))
+    @bench_app.command("control")
+    def control_cmd(
+        modules: Annotated[
+            list[int] | None,
+            typer.Option("--modules", help="A module count to time (repeatable; default: 1 and 2)."),
+        ] = None,
+        steps: Annotated[int, typer.Option("--steps", help="Control steps per loop.")] = 500,
+        mesh: MeshOpt = EXPERIMENT_MESH,
+        rig_repetitions: RigRepetitionsOpt = 2,
+        threads: ThreadsOpt = None,
+        quiet: QuietOpt = False,
+        as_json: JsonOpt = False,
+    ) -> None:
+        """The controller's step on the plain and the hyper-reduced model; the loop's jitter on the emulated rig."""
+        chosen = tuple(sorted(set(modules))) if modules else (1, 2)
+        run_control(chosen, steps, mesh, rig_repetitions, threads, quiet, as_json)
 
+    @bench_app.command("plant")
+    def plant_cmd(
+        modules: ModulesOpt = 1,
+        laps: LapsOpt = 1,
+        mesh: MeshOpt = EXPERIMENT_MESH,
+        reference: ReferenceOpt = True,
+        threads: ThreadsOpt = None,
+        quiet: QuietOpt = False,
+        as_json: JsonOpt = False,
+    ) -> None:
+        """The full-FEM virtual rig's plant step along a short closed-loop run (C40; two modules C80)."""
+        run_plant(modules, laps, mesh, reference, threads, quiet, as_json)
 
-def _row(name: str, m: dict, paper: dict | None) -> str:
-    line = f"{name:<10}{_pm(m['seconds'], m['seconds_std']):>20}{_pm(m['fps'], m['fps_std']):>20}"
-    if paper is not None:
-        line += f"{paper['seconds']:>12.2f}{paper['fps']:>15.2f}"
-    return line
-
-
-def _human(r: dict) -> str:
-    p = r["paper"]
-    models = r["models"]
-    mesh = r["mesh"]
-    head = (
-        f"softbot bench: {r['modules']} module(s), {r['scenario']['trajectory']} open loop, {r['steps']} steps "
-        f"x {r['repeat']} run(s); mesh '{mesh['spec']}' ({mesh['nodes']} nodes, {mesh['tetrahedra']} tets; "
-        f"full {mesh['full_dofs']} dofs, reduced {mesh['reduced_dofs']} dofs); rtol {r['rtol']:g}"
-    )
-    lines = [
-        head,
-        "",
-        f"{'':<10}{'seconds':>20}{'steps/s':>20}{'paper s':>12}{'paper steps/s':>15}",
-        _row("full", models["full"], p["full"]),
-        _row("reduced", models["reduced"], p["reduced"]),
-    ]
-    sp = r["speedup"]
-    lines.append(f"{'speedup':<10}{'':>20}{_pm(sp['mean'], sp['std']):>20}{'':>12}{p['speedup']:>15.2f}")
-    extra = {
-        "hyper": lambda m: (
-            f"{m['elements']} of {m['elements_total']} tets, speedup {r['speedup_hyper']['mean']:.1f}, "
-            f"calibration tips within {max(m['tip_difference_to_plain_mm'].values()):.3g} mm of the plain model"
-        ),
-        "sections": lambda m: (
-            f"{m['dofs']} dofs, {m['section_modes']} section modes per frame; median step "
-            f"{r['sections_step_ratio_to_rigid']['median']:.2f}× the rigid model's"
-        ),
-        "sections_hyper": lambda m: (
-            f"{m['elements']} of {m['elements_total']} tets; median step "
-            f"{r['sections_hyper_step_ratio_to_rigid_hyper']['median']:.2f}× the rigid hyper-reduced model's"
-        ),
-    }
-    for kind, note in extra.items():
-        if kind in models:
-            name = "sect.hyper" if kind == "sections_hyper" else kind
-            lines.append(_row(name, models[kind], None) + f"   (extra mode: {note(models[kind])})")
-    lines += [
-        "(paper: 1000 steps; its seconds scale with the step count)",
-        "",
-        (
-            f"per step [ms]{'force+stiff':>13}{'projection':>12}{'lin. solve':>12}{'QP':>8}{'other':>8}"
-            f"{'median':>9}{'p99':>9}{'Newton it.':>12}{'tangents':>10}"
-        ),
-    ]
-    for name, m in models.items():
-        b = m["breakdown_ms_per_step"]
-        lines.append(
-            f"{name:<13}{b['force_stiffness']:>13.2f}{b['projection']:>12.2f}{b['linear_solve']:>12.2f}"
-            f"{b['qp']:>8.2f}{b['other']:>8.2f}{m['step_ms']['median']:>9.2f}{m['step_ms']['p99']:>9.2f}"
-            f"{m['newton_iterations']['mean']:>12.2f}{m['tangent_evaluations_per_step']:>10.2f}"
-        )
-    c = r["control_step"]
-    mc = r["machine"]
-    lines += [
-        "",
-        f"control step (reduced: linearization + QP + solve): median {c['median_ms']:.2f} ms, p99 {c['p99_ms']:.2f} ms",
-        f"full model solver: {r['solver']} (measured: {models['full']['solver_selection_ms'] or 'not measured'})",
-        (
-            f"machine: {mc['cpu']}, {mc['logical_cores']} logical cores, {mc['numba_threads']} kernel threads "
-            f"({mc['numba_threading_layer']}); numpy {mc['numpy']}, scipy {mc['scipy']}, numba {mc['numba']}; "
-            f"load average {mc['load_average_before']} -> {mc['load_average']}"
-        ),
-    ]
-    return "\n".join(lines)
-
-
-def _human_plant(r: dict) -> str:
-    sc, ms, mesh = r["scenario"], r["plant_step_ms"], r["mesh"]
-    lines = [
-        f"softbot bench --plant: {r['modules']} module(s), {sc['trajectory']} closed loop on the virtual rig, "
-        f"{sc['steps']} steps; mesh '{mesh['spec']}' ({mesh['tetrahedra']} tets, {r['full_dofs']} dofs), "
-        f"{r['material']}, rtol {r['rtol']:g}, solver {r['solver']}",
-        f"plant step [ms]: median {ms['median']:.1f}, p90 {ms['p90']:.1f}, max {ms['max']:.1f} (mean {ms['mean']:.1f})",
-        f"Newton iterations per step {r['newton_iterations_mean']:.2f}, factorisations per step "
-        f"{r['factorizations_per_step']:.3f}, load-step retries {r['load_step_retries']}",
-    ]
-    ref = r.get("reference")
-    if ref:
-        d = ref["tip_difference_mm"]
-        lines.append(
-            f"tips against plain Newton (fresh factorisation every iteration, {ref['step_ms_median']:.0f} ms per step): "
-            f"max {d['max']:.2e} mm, median {d['median']:.2e} mm"
-        )
-    mc = r["machine"]
-    lines.append(f"load average {mc['load_average_before']} -> {mc['load_average']}")
-    return "\n".join(lines)
-
-
-def _human_scaling(r: dict) -> str:
-    head = (
-        f"softbot bench --scaling: {r['modules']} module(s), {r['steps']} steps per mesh, "
-        f"elements span {r['element_span']:.1f}x"
-    )
-    lines = [head, f"{'mesh':<48}{'tets':>8}{'full ms/step':>14}{'reduced ms/step':>17}{'speedup':>9}"]
-    for m in r["meshes"]:
-        lines.append(
-            f"{m['mesh']:<48}{m['tetrahedra']:>8}{m['full']['step_ms_mean']:>14.2f}"
-            f"{m['reduced']['step_ms_mean']:>17.2f}{m['speedup']:>9.1f}"
-        )
-    f = r["fit"]
-    lines.append(
-        f"cost exponent (time per step ~ tets^b): full b = {f['full']['exponent']:.3f} (R² {f['full']['r2']:.3f}), "
-        f"reduced b = {f['reduced']['exponent']:.3f} (R² {f['reduced']['r2']:.3f})"
-    )
-    if r.get("plot"):
-        lines.append(f"plot: {r['plot']}")
-    return "\n".join(lines)
+    @bench_app.command("scaling")
+    def scaling_cmd(
+        modules: ModulesOpt = 1,
+        steps: Annotated[int, typer.Option("--steps", help="Control steps per mesh.")] = 100,
+        meshes: Annotated[
+            list[str] | None,
+            typer.Option("--mesh", help="A mesh of the study (repeatable; default: 4 meshes, ~10x in elements)."),
+        ] = None,
+        solver: SolverOpt = "auto",
+        plot: PlotOpt = Path("bench-scaling.png"),
+        force: ForceOpt = False,
+        threads: ThreadsOpt = None,
+        quiet: QuietOpt = False,
+        as_json: JsonOpt = False,
+    ) -> None:
+        """Both models over several meshes: cost per step against element count, fitted exponents, a plot."""
+        run_scaling(modules, steps, meshes, solver, plot, force, threads, quiet, as_json)

@@ -58,6 +58,9 @@ def _guarded(callback):
 
 
 def _guard_all(t: typer.Typer) -> None:
+    group = t.registered_callback  # a group's own callback (`softbot bench` without a benchmark)
+    if group is not None and group.callback is not None and not getattr(group.callback, "__wrapped__", None):
+        group.callback = _guarded(group.callback)
     for cmd in t.registered_commands:
         if cmd.callback is not None and not getattr(cmd.callback, "__wrapped__", None):
             cmd.callback = _guarded(cmd.callback)
