@@ -1,4 +1,4 @@
-"""`softbot bench`: the Table II run and the scaling study run end to end (few steps, coarse
+"""`softbot bench table2` and `softbot bench scaling`: the Table II run and the scaling study run end to end (few steps, coarse
 meshes), their JSON has every field, the numbers are consistent with each other, bad input exits 2."""
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ BREAKDOWN = {"force_stiffness", "projection", "linear_solve", "qp", "other"}
 
 
 def test_bench_json_has_every_field() -> None:
-    result = runner.invoke(app, ["bench", "--steps", "3", "--mesh", "coarse", "--repeat", "2", "--json"])
+    result = runner.invoke(app, ["bench", "table2", "--steps", "3", "--mesh", "coarse", "--repeat", "2", "--json"])
     assert result.exit_code == 0, result.output
     r = json.loads(result.stdout)
     assert {
@@ -117,12 +117,12 @@ def test_scaling_runs_and_fits_an_exponent(tmp_path) -> None:
         app,
         [
             "bench",
-            "--scaling",
+            "scaling",
             "--steps",
             "2",
-            "--scaling-mesh",
+            "--mesh",
             "coarse",
-            "--scaling-mesh",
+            "--mesh",
             "coarse:max_area=0.9",
             "--solver",
             solver,
@@ -184,27 +184,27 @@ def test_scenario_is_the_experiments_lead_in_then_laps() -> None:
 @pytest.mark.parametrize(
     "args, message",
     [
-        (["--modules", "3"], "--modules"),
-        (["--steps", "0"], "--steps"),
-        (["--repeat", "0"], "--repeat"),
-        (["--solver", "magic"], "--solver"),
-        (["--scaling", "--plot", "x.pdf"], "--plot"),
-        (["--scaling", "--scaling-mesh", "coarse"], "two meshes"),
-        (["--mesh", "nonsense"], "nonsense"),
+        (["table2", "--modules", "3"], "--modules"),
+        (["table2", "--steps", "0"], "--steps"),
+        (["table2", "--repeat", "0"], "--repeat"),
+        (["table2", "--solver", "magic"], "--solver"),
+        (["scaling", "--plot", "x.pdf"], "--plot"),
+        (["scaling", "--mesh", "coarse"], "two meshes"),
+        (["table2", "--mesh", "nonsense"], "nonsense"),
     ],
 )
 def test_bad_input_exits_2_with_one_line(run_main, args, message) -> None:
-    code, _, err = run_main("bench", "--quiet", *args)
+    code, _, err = run_main("bench", *args, "--quiet")
     assert code == 2, err
     assert message in err and "Traceback" not in err
 
 
 def test_bench_human_output_notes_the_extra_models() -> None:
-    """The --hyper and --sections rows, from a saved run of `bench --sections --hyper`."""
-    from softbot_cli.cli.bench import _human
+    """The --hyper and --sections rows, from a saved run of `bench table2 --sections --hyper`."""
+    from softbot_cli.cli.bench_text import table2_text
 
     r = json.loads((Path(__file__).parents[1] / "docs/bench/bench-sections-hyper-1module.json").read_text())
-    out = _human(r)
+    out = table2_text(r)
     assert "350 of 35676 tets, speedup 414.4" in out
     assert "460 dofs, 17 section modes per frame; median step 4.84× the rigid model's" in out
     assert "sect.hyper" in out and "2827 of 35676 tets; median step 35.42× the rigid hyper-reduced" in out

@@ -57,7 +57,7 @@ def test_write_rig_keeps_an_existing_file_unless_force(tmp_path: Path, run_main,
     mine = tmp_path / "mine.yaml"
     mine.write_text("# my notes\n")
     with monkeypatch.context() as m:
-        tripwire(m, "softbot_cli.plants.hardware.emulators", "RigEmulator")  # refused before any emulator starts
+        tripwire(m, "softbot_cli.plants.hardware.emulate", "RigEmulator")  # refused before any emulator starts
         code, out, err = run_main("hw", "emulate", "--rig", str(rig), "--write-rig", str(mine), "--json")
     assert code == 2 and "mine.yaml exists (use --force to overwrite)" in json_error(out, 2)["error"]
     assert mine.read_text() == "# my notes\n"
@@ -158,7 +158,7 @@ COMMANDS = {
         "--export",
         ("softbot_cli.mesh.summary", "resolve_mesh"),
     ),
-    "bench --plot": (["bench", "--scaling", "--plot"], "x.png", "--plot", ("softbot_cli.campaigns.bench", "scaling")),
+    "bench --plot": (["bench", "scaling", "--plot"], "x.png", "--plot", ("softbot_cli.campaigns.bench", "scaling")),
 }
 
 

@@ -232,7 +232,7 @@ def warm_imports() -> None:
         cli(["sweep", str(sweep_file(d, experiment="exp2")), "--dry-run", "--out", str(d / "o")])
         cli(["hw", "register", "--rig", "rig-example", "--points", str(write(d, "p.yaml", dump(GOOD_POINTS)))])
         cli(["calibrate", "--out", "/proc/x.yaml"])
-        cli(["bench", "--plot", "x.pdf"])
+        cli(["bench", "scaling", "--plot", "x.pdf"])
         cli(["simulate", "--pressure", "10,0,0", "--mesh", "coarse", "--solver", "magic"])
         cli(["hw", "emulate", "--rig", "rig-emulated", "--write-rig", "/proc/x.yaml"])
         rig = shipped("rig-emulated")
@@ -325,7 +325,8 @@ OPTION_CASES: list[tuple[list[str], list[str]]] = [
     (["run", "exp1", "--plant", "reduced", "--out", "/proc/fuzz.mcap"], ["--seed", "--laps"]),
     (["hw", "check", "--rig", "/nonexistent/rig.yaml"], ["--frames", "--modules"]),
     (["hw", "emulate", "--rig", "rig-emulated", "--write-rig", "/proc/fuzz.yaml"], ["--duration", "--modules"]),
-    (["bench", "--plot", "fuzz.pdf"], ["--steps", "--repeat", "--modules"]),
+    (["bench", "scaling", "--plot", "fuzz.pdf"], ["--steps", "--modules"]),
+    (["bench", "table2", "--solver", "magic"], ["--steps", "--repeat", "--modules"]),
     (["sweep", "/nonexistent/sweep.yaml", "--dry-run"], ["--workers", "--threads"]),
 ]
 NUMBERS = st.one_of(

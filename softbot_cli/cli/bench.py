@@ -10,7 +10,6 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from click.core import ParameterSource
 
 from softbot_cli.cli.bench_text import plant_text, scaling_text, table2_text
 from softbot_cli.cli.common import emit
@@ -223,10 +222,13 @@ def run_control(
 
 
 def _given(ctx: typer.Context) -> list[str]:
-    """The names of the options given on the command line."""
-    return [
-        p.name for p in ctx.command.params if p.name and ctx.get_parameter_source(p.name) is ParameterSource.COMMANDLINE
-    ]
+    """The names of the options given on the command line (the source's name: typer may carry its own click)."""
+    given = []
+    for p in ctx.command.params:
+        source = ctx.get_parameter_source(p.name) if p.name else None
+        if source is not None and source.name == "COMMANDLINE":
+            given.append(p.name)
+    return given
 
 
 def _option(ctx: typer.Context, name: str) -> str:

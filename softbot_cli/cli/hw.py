@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import signal
 import sys
-import threading
 from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated, Any, Optional
@@ -36,17 +33,20 @@ def _run(as_json: bool, fn: Callable[[], dict[str, Any]], human: Callable[[dict[
 MAX_DURATION_S = 365 * 24 * 3600.0
 
 
-def _file_identity(path: Path) -> tuple[int, int, int, int] | None:
-    """What tells the file written by `hw emulate --write-rig` from one put there since."""
-    try:
-        st = path.stat()
-    except OSError:
-        return None
-    return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
-
-
 def _fmt_xyz(v: Any) -> str:
     return "[" + ", ".join(f"{c:.2f}" for c in v) + "]" if v is not None else "—"
+
+
+def _emulate_text(r: dict[str, Any]) -> str:
+    text = (
+        f"pressure board: {r['board_port']}\ntracker:        {r['tracker_port']}\n"
+        f"physics: {r['physics']} ({r['n_modules']} module(s))"
+    )
+    if r["faults"]:
+        text += "\nfaults: " + ", ".join(r["faults"])
+    if r["written_rig"]:
+        text += f"\nrig file with these ports: {r['written_rig']}"
+    return text + "\n(Ctrl-C or SIGTERM to stop)"
 
 
 def _check_text(r: dict[str, Any]) -> str:
@@ -117,97 +117,18 @@ def register(app: typer.Typer) -> None:
         as_json: JsonFlag = False,
     ) -> None:
         """Emulated pressure board and Aurora on pseudo-terminals; prints their paths, runs until Ctrl-C/SIGTERM."""
-        import yaml
+        from softbot_cli.plants.hardware.emulate import EmulateOptions, start_emulated_rig
 
-        from softbot_cli.config import load_yaml
-        from softbot_cli.outputs import check_output_file, write_text
-        from softbot_cli.plants.hardware.emulators import RigEmulator, parse_fault, resolve_physics
-        from softbot_cli.plants.hardware.plant import default_modules
-        from softbot_cli.plants.hardware.rig import load_rig
-        from softbot_cli.resources import EXPERIMENTS, find
-
-        def setup() -> dict[str, Any]:
-            cfg = load_rig(str(rig))
-            rig_file = find(EXPERIMENTS, rig, "rig file")
-            check_number(duration, "--duration", 0.0, MAX_DURATION_S)
-            if physics is not None and physics not in ("auto", "linear"):
-                raise UserError(f"--physics: expected auto or linear, got {physics!r}")
-            faults = []
-            for spec in fault or []:
-                try:
-                    faults.append(parse_fault(spec))
-                except ValueError as e:
-                    raise UserError(f"--fault: {e}") from None
-            n = default_modules(cfg) if modules is None else modules
-            if cfg.board.n_channels < 3 * n:
-                raise UserError(f"{rig}: board.n_channels: {cfg.board.n_channels} channels cannot drive {3 * n} pairs")
-            data = None
-            if write_rig is not None:
-                if write_rig.exists() and write_rig.resolve() == rig_file.resolve():
-                    raise UserError(f"--write-rig: {write_rig} is the --rig file itself; name another file")
-                check_output_file(write_rig, "--write-rig", force=force)
-                data = load_yaml(rig_file)
-            phys, name = resolve_physics(physics or cfg.emulator.physics, n)
-            emu = RigEmulator(cfg, n, phys, name)
-            for f, after in faults:
-                emu.inject(f, after)
-            emu.start()
-            written = None
-            if write_rig is not None and data is not None:
-                data.setdefault("board", {})["port"] = emu.board_port
-                data.setdefault("tracker", {})["port"] = emu.tracker_port
-                header = f"# written by 'softbot hw emulate' (pid {os.getpid()}); valid while it runs\n"
-                try:
-                    write_text(write_rig, header + yaml.safe_dump(data, sort_keys=False), force=force)
-                except BaseException:
-                    emu.stop()
-                    raise
-                state["written"] = _file_identity(write_rig)
-                written = str(write_rig)
-            state["emu"] = emu
-            return {
-                "board_port": emu.board_port,
-                "tracker_port": emu.tracker_port,
-                "n_modules": n,
-                "physics": name,
-                "faults": [f"{f}:{a:g}" for f, a in faults],
-                "rig": str(rig),
-                "written_rig": written,
-                "pid": os.getpid(),
-            }
-
-        def human(r: dict[str, Any]) -> str:
-            text = f"pressure board: {r['board_port']}\ntracker:        {r['tracker_port']}\nphysics: {r['physics']} ({r['n_modules']} module(s))"
-            if r["faults"]:
-                text += "\nfaults: " + ", ".join(r["faults"])
-            if r["written_rig"]:
-                text += f"\nrig file with these ports: {r['written_rig']}"
-            return text + "\n(Ctrl-C or SIGTERM to stop)"
-
-        state: dict[str, Any] = {}
-        _run(as_json, setup, human)
-        sys.stdout.flush()
-        emu = state["emu"]
-        stop = threading.Event()
-        old = None
-        in_main = threading.current_thread() is threading.main_thread()
-        if in_main:
-            old = signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        check_number(duration, "--duration", 0.0, MAX_DURATION_S)
+        options = EmulateOptions(rig, modules, tuple(fault or ()), physics, write_rig, force)
+        running = start_emulated_rig(options)
         try:
-            stop.wait(duration if duration > 0 else None)
-        except KeyboardInterrupt:
-            pass
-        finally:
-            emu.stop()
-            if in_main and old is not None:
-                signal.signal(signal.SIGTERM, old)
-            # remove the rig file we wrote (it names ptys that are gone), never one put there since
-            if write_rig is not None and state.get("written") is not None:
-                if _file_identity(write_rig) == state["written"]:
-                    try:
-                        write_rig.unlink()
-                    except OSError:
-                        pass
+            emit(running.info, as_json, _emulate_text)
+            sys.stdout.flush()
+        except BaseException:
+            running.stop()
+            raise
+        running.serve(duration)
         if not as_json:
             typer.echo("emulators stopped", err=True)
 
