@@ -64,7 +64,7 @@ def table_ii(d: dict) -> str:
 
 def scaling(d: dict) -> str:
     lines = [
-        f"`softbot bench --scaling` — {d['modules']} module(s), {d['steps']} steps per mesh, element span "
+        f"`softbot bench scaling` — {d['modules']} module(s), {d['steps']} steps per mesh, element span "
         f"{d['element_span']:.1f}×",
         "",
         "| mesh | tets | full steps/s | reduced steps/s | speedup | full ms/step | reduced ms/step |",

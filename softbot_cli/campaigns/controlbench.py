@@ -21,8 +21,8 @@ The loop's jitter (`rig`): Experiment 1 closed loop against the emulated rig (th
 `rig-emulated` file: pressure board and Aurora emulators on pseudo-terminals, real serial I/O,
 in this process) for `rig_repetitions` passes through the point table, with the hyper-reduced
 controller model, on the fixed-rate schedule; its run summary's `timing` (periods, jitter,
-missed deadlines, control step) against the targets (0 missed deadlines, period p99 within 5 ms
-of dt). The run's log goes to a temporary folder.
+missed deadlines, control step) against the targets (campaigns/targets.py: missed deadlines,
+the period's p99 against dt). The run's log goes to a temporary folder.
 """
 
 from __future__ import annotations
