@@ -181,22 +181,11 @@ def test_scenario_is_the_experiments_lead_in_then_laps() -> None:
     assert name2 == "C80" and np.allclose(ys2[20], [40.0, 0.0, 110.0])
 
 
-@pytest.mark.parametrize(
-    "args, message",
-    [
-        (["table2", "--modules", "3"], "--modules"),
-        (["table2", "--steps", "0"], "--steps"),
-        (["table2", "--repeat", "0"], "--repeat"),
-        (["table2", "--solver", "magic"], "--solver"),
-        (["scaling", "--plot", "x.pdf"], "--plot"),
-        (["scaling", "--mesh", "coarse"], "two meshes"),
-        (["table2", "--mesh", "nonsense"], "nonsense"),
-    ],
-)
-def test_bad_input_exits_2_with_one_line(run_main, args, message) -> None:
-    code, _, err = run_main("bench", *args, "--quiet")
+def test_an_unknown_mesh_exits_2_with_one_line(run_main) -> None:
+    """(The option checks before any benchmark: tests/test_bench_cli.py.)"""
+    code, _, err = run_main("bench", "table2", "--mesh", "nonsense", "--quiet")
     assert code == 2, err
-    assert message in err and "Traceback" not in err
+    assert "nonsense" in err and "Traceback" not in err
 
 
 def test_bench_human_output_notes_the_extra_models() -> None:
