@@ -30,7 +30,6 @@ from softbot_cli.experiment.steplog import StepLog, StepRecord
 from softbot_cli.logs import foxglove as fg
 from softbot_cli.logs.mcap import LogWriter, read_log
 from softbot_cli.models.reduced.rotations import exp_so3
-from softbot_cli.numerics.newton import CostModel
 from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
 from softbot_cli.resources import data_dir
 
@@ -327,9 +326,6 @@ def _without_timings(log) -> dict[str, list[dict[str, Any]]]:
 
 
 def test_a_log_written_with_live_equals_one_written_without(tmp_path, monkeypatch):
-    # the reduced model's Newton picks its tangent refresh from measured timings; fix that choice
-    # so two runs follow the same iterations and any difference would come from the live view
-    monkeypatch.setattr(CostModel, "ratio", property(lambda self: self.initial))
     run_tiny(tmp_path / "plain.mcap")
     run_tiny(tmp_path / "live.mcap", live_port=0)
     plain, live = read_log(tmp_path / "plain.mcap"), read_log(tmp_path / "live.mcap")

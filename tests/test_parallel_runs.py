@@ -51,9 +51,9 @@ def test_trajectories_run_as_jobs_with_one_log_each(run_main, tmp_path, tiny_exp
         assert log.messages["/events"][-1]["event"] == "experiment_end"
     assert not out.exists()
     # a job is `softbot run … --trajectory T` (same seed, same plant and controller), run the way a
-    # job runs, in a process of its own. Equal to the solvers' tolerance, not to the bit: the
-    # reduced model's Newton refreshes its tangent by measured cost (numerics.newton.CostModel),
-    # so two runs may take different iteration paths to the same equilibrium (measured: 1.7e-6 mm)
+    # job runs, in a process of its own. Equal to the solvers' tolerance, not to the bit: a job
+    # runs with one thread (cores // jobs) and the element kernels' work units follow the thread
+    # count, so their sums are taken in another order
     one_log = tmp_path / "one.mcap"
     args = ["run", "exp2", "--config", str(tiny_exp2), "--trajectory", "C40", "--out", str(one_log), "--json", *COMMON]
     done = subprocess.run([sys.executable, "-m", "softbot_cli", *args], capture_output=True, text=True, check=True)

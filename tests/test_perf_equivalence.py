@@ -465,21 +465,8 @@ def test_after_a_hard_solve_the_controller_model_starts_at_the_extrapolation(coa
     marks the path as hard; the next one then starts at the extrapolation if its residual is at
     most half the first step's, and lands on the same equilibrium."""
     from softbot_cli.models.reduced.model import HARD_ITERATIONS
-    from softbot_cli.numerics.newton import CostModel
-
-    class FixedCost(CostModel):  # the tangent refreshes as on an idle machine, whatever the load
-        def add_tangent(self, seconds: float) -> None:
-            pass
-
-        def add_residual(self, seconds: float) -> None:
-            pass
-
-        def add_solve(self, seconds: float) -> None:
-            pass
 
     models = {on: ReducedModel(coarse, MechanicsConfig()) for on in (True, False)}
-    for m in models.values():
-        m._cost = FixedCost(initial=m._cost.initial)
     ramp = [k * np.array([4.0, 12.0, 12.0]) for k in range(1, 6)]
     tips = {}
     for on, m in models.items():

@@ -66,9 +66,9 @@ def exp1_errors(log_path: Path) -> list[float]:
 
 
 def assert_same_errors(a: dict[str, dict[str, float]], b: dict[str, dict[str, float]]) -> None:
-    """Summary errors per trajectory equal to the solvers' tolerance (the reduced model's Newton
-    refreshes its tangent by measured cost, numerics.newton.CostModel, so two processes may take
-    different iteration paths to the same equilibria: measured up to 6e-7 mm)."""
+    """Summary errors per trajectory equal to the solvers' tolerance (a sweep's run has its own
+    thread count, and the element kernels' work units follow it, so their sums are taken in
+    another order than in a run with all cores)."""
     assert a.keys() == b.keys() and all(a[t] == pytest.approx(b[t], abs=1e-4) for t in a), (a, b)
 
 

@@ -17,8 +17,8 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import yaml
-from softbot_cli import __version__
 
+from softbot_cli import __version__
 from softbot_cli.calibration.fit import CalibrationResult
 from softbot_cli.calibration.mounting import Mounting
 from softbot_cli.config import check, from_dict, load_yaml

@@ -7,7 +7,9 @@ extrapolation of the last solutions (newton.TrajectoryPredictor) and runs
 newton.anderson_newton: Anderson-accelerated steps with one factorised tangent, a residual-only
 line search on the energy, a new factorisation only when the iteration stalls or a step fails.
 Whether a solve starts with the tangent at hand (no factorisation) or factorises at its start
-state is decided by measured wall time (newton.StartPolicy). The sparse solver keeps its symbolic
+state is decided by the work the last solves took, counted in residual evaluations
+(newton.StartPolicy; a factorisation counts FACTORISATION_COST), not by timers, so a run is
+reproducible to the bit whatever the load of the machine. The sparse solver keeps its symbolic
 analysis for the fixed pattern (linsolve.SparseSolver). `solve_reference` is plain Newton with a
 fresh factorisation at every iteration: the yardstick.
 """
@@ -39,6 +41,10 @@ from softbot_cli.numerics.newton import (
 )
 from softbot_cli.units import KPA
 
+# A factorisation (tangent assembly + sparse LU) costs about ten residual evaluations with their
+# solves (medium mesh: ≈ 0.2 s against ≈ 10 ms + 9 ms on one idle core).
+FACTORISATION_COST = 10.0
+
 
 @dataclass
 class _Factor:
@@ -64,6 +70,7 @@ class FullModel:
         self.sparse = linsolve.SparseSolver(self.solver)
         self.x = mesh.nodes.copy()
         self.factorizations = 0
+        self.residuals = 0  # residual evaluations (the unit of StartPolicy's work count)
         self._factor: _Factor | None = None
         self._load_basis: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
         self.last_newton: NewtonResult | None = None
@@ -93,6 +100,7 @@ class FullModel:
         return -g.ravel()[self.assembler.free], K
 
     def residual(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        self.residuals += 1
         t0 = time.perf_counter()
         g, _ = self.compiled.assemble(x, False)
         self.timings["elements"] += time.perf_counter() - t0
@@ -147,6 +155,7 @@ class FullModel:
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         x0 = self.x if warm_start else self.mesh.nodes.copy()
         tol = self.tolerance()
+        work0 = self._work()
         start, f0, r0 = x0, self._factor, None
         guess = self._predictor.predict(self.system.pressures_kpa) if warm_start and self.predictor else None
         if guess is not None:
@@ -175,8 +184,12 @@ class FullModel:
         self.last_newton = res
         self.x = res.state
         if warm_start:
-            self._start.record(fresh, time.perf_counter() - t0)
+            self._start.record(fresh, self._work() - work0)
         return StaticResult.of_newton(res.state, self.observers, res, tol, t0)
+
+    def _work(self) -> float:
+        """Work done so far in residual evaluations, a factorisation counting FACTORISATION_COST."""
+        return self.residuals + FACTORISATION_COST * self.factorizations
 
     def solve_reference(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
         """The same equilibrium by plain Newton: a fresh tangent and factorisation at every iteration,

@@ -493,40 +493,16 @@ class TrajectoryPredictor:
         self.history = [(pressures.copy(), solution.copy())] + self.history[: self.depth - 1]
 
 
-class CostModel:
-    """Running estimate of `tangent_cost` for modified_newton: the time of one tangent evaluation
-    (assembly + factorisation) over one residual evaluation plus solve, from the model's timers."""
-
-    def __init__(self, initial: float) -> None:
-        self.tangent_s: float | None = None
-        self.residual_s: float | None = None
-        self.solve_s = 0.0
-        self.initial = initial
-
-    def add_tangent(self, seconds: float) -> None:
-        self.tangent_s = seconds if self.tangent_s is None else 0.8 * self.tangent_s + 0.2 * seconds
-
-    def add_residual(self, seconds: float) -> None:
-        self.residual_s = seconds if self.residual_s is None else 0.8 * self.residual_s + 0.2 * seconds
-
-    def add_solve(self, seconds: float) -> None:
-        self.solve_s = 0.8 * self.solve_s + 0.2 * seconds if self.solve_s else seconds
-
-    @property
-    def ratio(self) -> float:
-        if self.tangent_s is None or not self.residual_s:
-            return self.initial
-        return float(np.clip(self.tangent_s / (self.residual_s + self.solve_s), 1.0, 50.0))
-
-
 class StartPolicy:
     """Which tangent a solve of a sequence (control steps) starts with: the one at hand (reused
     from the last solve: no factorisation) or a fresh one at the start state (one factorisation,
     and a far better first step where the tangent changes fast from one step to the next: on the
     virtual rig's Neo-Hookean chambers at 100-240 kPa the tangent of the previous solution is off
     by a factor 0.2-4.4 in the cap modes, so its first step has to be cut to α ≈ 0.3). Decided by
-    measured wall time: the cheaper of the two running means (weight 0.3 on the newest solve), each
-    tried first once, the other one again every `explore` solves so that a change is noticed."""
+    the work of the solves (`record`: a count the caller makes, e.g. residual evaluations with a
+    factorisation weighted by its cost; never wall time, so the choice is reproducible): the
+    cheaper of the two running means (weight 0.3 on the newest solve), each tried first once, the
+    other one again every `explore` solves so that a change is noticed."""
 
     def __init__(self, explore: int = 10) -> None:
         self.explore = explore
@@ -542,9 +518,9 @@ class StartPolicy:
         better = fresh < stale
         return (not better) if self.solves % self.explore == 0 else better
 
-    def record(self, fresh: bool, seconds: float) -> None:
+    def record(self, fresh: bool, work: float) -> None:
         m = self.mean[fresh]
-        self.mean[fresh] = seconds if m is None else 0.7 * m + 0.3 * seconds
+        self.mean[fresh] = work if m is None else 0.7 * m + 0.3 * work
 
 
 def ramp(

@@ -40,7 +40,6 @@ from softbot_cli.models.reduced.projection import GroupFrames, RigidGroups
 from softbot_cli.models.reduced.rotations import log_so3
 from softbot_cli.models.system import ForceSystem, MechanicsConfig
 from softbot_cli.numerics.newton import (
-    CostModel,
     NewtonResult,
     RemainderPredictor,
     TrajectoryPredictor,
@@ -52,6 +51,12 @@ from softbot_cli.units import KPA
 
 # a solve that needed this many Newton iterations marks the path as hard (see _solve_once)
 HARD_ITERATIONS = 5
+# A tangent evaluation (element tangents, projection, factorisation) costs about four residual
+# evaluations (idle machine, medium mesh): modified_newton's refresh rule weighs the two with this
+# constant, not with timers, so a solve's iterations, and so every run, are reproducible to the
+# bit whatever the load of the machine (a timed ratio made runs differ by up to 1e-6 mm per solve,
+# which a closed loop amplifies).
+TANGENT_COST = 4.0
 
 
 @dataclass
@@ -173,7 +178,6 @@ class ReducedModel:
         self._trajectory = TrajectoryPredictor()  # extrapolated start (solve.TrajectoryPredictor)
         self._extrapolating = False  # the path is hard: try the extrapolation with the exact tangent too
         self.extrapolate = True
-        self._cost = CostModel(initial=4.0)  # tangent pass / residual pass, measured as it runs
         self.timings: dict[str, float] = {"elements": 0.0, "projection": 0.0, "linear_solve": 0.0}
         self.passes = {"force": 0, "tangent": 0}  # element passes (residual only / with tangent)
         self.load_step_retries = 0  # solves that needed the load-step fallback
@@ -397,7 +401,7 @@ class ReducedModel:
         tangent0 = None
         if self._eval is not None and self._eval.state is q0 and self._eval.K_el is not None:
             tangent0 = self.tangent(q0)  # exact at the start under the new pressures: no element pass
-        r0 = self._timed_residual(q0)
+        r0 = self.residual(q0)
         start, r_start, d1 = q0, r0, None
         if tangent0 is not None and self.predictor:  # the exact first step costs no element pass
             start, r_start, tangent0, d1 = self._first_step_start(q0, r0, tangent0)
@@ -413,21 +417,21 @@ class ReducedModel:
         guess = self._extrapolated(self.system.pressures_kpa) if wanted else None
         if guess is not None:
             bound = (0.5 if exact else 1.0) * float(np.linalg.norm(r_start))
-            r_guess = self._residual_below(guess, bound, timed=not exact)
+            r_guess = self._residual_below(guess, bound)
             if r_guess is not None:
                 start, r_start, d1 = guess, r_guess, None
                 self._extrapolating = exact
         res = modified_newton(
             start,
-            self._timed_residual,
-            self._timed_tangent,
+            self.residual,
+            self.tangent,
             self._step,
             self._retract,
             tol,
             self.config.max_iterations,
             tangent0=tangent0,
             secant=self._secant,
-            tangent_cost=self._cost.ratio,
+            tangent_cost=TANGENT_COST,
             eager_tangent=self._linearized,
             r0=r_start,
         )
@@ -458,34 +462,17 @@ class ReducedModel:
                 return trial, r_trial, self._secant(tangent0, inc, r0, r_trial), d1
         return q0, r0, tangent0, d1  # start at q0: modified_newton's own first step has its safeguards
 
-    def _residual_below(self, state: BeamState, bound: float, timed: bool = True) -> NDArray[np.float64] | None:
-        """r(state) if ‖r‖ < bound at an admissible state (its evaluation then kept), else None.
-        `timed`: its cost goes to the cost model of the tangent refreshes (CostModel)."""
+    def _residual_below(self, state: BeamState, bound: float) -> NDArray[np.float64] | None:
+        """r(state) if ‖r‖ < bound at an admissible state (its evaluation then kept), else None."""
         ev0 = self._eval
         try:
-            r = (self._timed_residual if timed else self.residual)(state)
+            r = self.residual(state)
             if np.linalg.norm(r) < bound:
                 return r
         except ConvergenceError:
             pass
         self._eval = ev0
         return None
-
-    def _timed_residual(self, state: BeamState) -> NDArray[np.float64]:
-        n = self.passes["force"]
-        t0 = time.perf_counter()
-        r = self.residual(state)
-        if self.passes["force"] > n:
-            self._cost.add_residual(time.perf_counter() - t0)
-        return r
-
-    def _timed_tangent(self, state: BeamState) -> _Tangent:
-        n = self.passes["tangent"]
-        t0 = time.perf_counter()
-        tg = self.tangent(state)
-        if self.passes["tangent"] > n:
-            self._cost.add_tangent(time.perf_counter() - t0)
-        return tg
 
     def _extrapolated(self, pressures: NDArray[np.float64]) -> BeamState | None:
         """TrajectoryPredictor's affine combination on the frames: q_0 ⊕ Σ_j w_j δ_j, δ_j the
