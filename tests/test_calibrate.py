@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 import yaml
 
-from softbot_cli.calibration.fit import _reduced_tip_function, fit_young
-from softbot_cli.calibration.store import read_calibration, write_calibration
+from softbot_cli.calibration.fit import _reduced_tip_function, fit_young, write_calibration
+from softbot_cli.calibration.store import read_calibration
 from softbot_cli.errors import UserError
 from softbot_cli.mesh.resolve import build_mesh
 from softbot_cli.models.loadcases import calibration_cases

@@ -9,6 +9,7 @@ backtracking line search on Φ; stops when the relative step is below `tol` (def
 
 from __future__ import annotations
 
+import datetime as _dt
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -16,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from softbot_cli import __version__
+from softbot_cli.calibration.store import write_document
 from softbot_cli.errors import ConvergenceError, UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.models.base import FULL_YOUNG_KPA, solve_ramped
@@ -246,7 +249,7 @@ def calibrate_against_log(
     command where no applied pressure was logged). Only E is fitted: pair efficiencies and mounting
     tilt would need more parameters and richer data than one protocol gives (documented choice).
     """
-    from softbot_cli.calibration.store import find_calibration
+    from softbot_cli.calibration.setup import model_setup
     from softbot_cli.logs.mcap import read_log
     from softbot_cli.mesh.resolve import resolve_mesh
 
@@ -269,7 +272,7 @@ def calibrate_against_log(
     pick = np.unique(np.linspace(0, len(steps) - 1, min(max_samples, len(steps))).round().astype(int))
     cases = {f"step {steps[i]}": press[steps[i]] for i in pick}
     targets = {f"step {steps[i]}": measured[steps[i]] for i in pick}
-    E0 = young0 if young0 is not None else find_calibration(n_modules, kinematics=kinematics).young_kpa
+    E0 = model_setup("reduced", n_modules, young0, mesh=mesh, kinematics=kinematics).mechanics.young_kpa
     m = resolve_mesh(n_modules, mesh)
     reduced = reduced_model(m, E0, kinematics)
     result = _fit_reduced(reduced, cases, targets, E0, tol, progress)
@@ -286,3 +289,22 @@ def calibrate_against_log(
         **_kinematics_settings(reduced),
     }
     return result, settings
+
+
+def write_calibration(result: CalibrationResult, path: Path, settings: dict[str, Any], *, force: bool = False) -> None:
+    """Write the calibration file of an E fit (temporary name, then renamed into place); an
+    existing file is replaced only with `force` (UserError otherwise)."""
+    doc = {
+        "young_kpa": round(result.young_kpa, 6),
+        "initial_young_kpa": result.initial_young_kpa,
+        "iterations": result.iterations,
+        "converged": result.converged,
+        "errors_before_mm": {k: round(v, 6) for k, v in result.errors_before_mm.items()},
+        "errors_after_mm": {k: round(v, 6) for k, v in result.errors_after_mm.items()},
+        "targets_mm": result.targets,
+        "history": [{k: float(f"{v:.8g}") for k, v in h.items()} for h in result.history],
+        "settings": settings,
+        "software": {"softbot": __version__},
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+    write_document(doc, path, force=force)

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.optimize import least_squares
 
+from softbot_cli import __version__
 from softbot_cli.calibration.actuators import LagFit, fit_lag
 from softbot_cli.calibration.fit import solve_warm
 from softbot_cli.calibration.identification_log import HoldSample, IdentificationData
@@ -309,3 +310,72 @@ def identify_log(
         "central differences for the rotation matrix",
     }
     return identify(data, make_model, young0, settings, progress)
+
+
+# --------------------------------------------------------------------------------------------
+# its calibration file
+# --------------------------------------------------------------------------------------------
+
+
+def identification_document(result: IdentificationResult, command: list[str]) -> dict[str, Any]:
+    """The calibration file of an identification: the controller model's fields, what the data
+    determine (with standard errors and correlations), the residuals, the actuator dynamics and the
+    provenance."""
+    fit, data = result.chosen, result.data
+    prm = fit.params
+    mount = prm.mounting()
+    r3 = fit.residual.reshape(-1, 3)
+    det = result.determined
+    acts = result.actuators
+    return {
+        "young_kpa": round(prm.young_kpa, 6),
+        "material": fit.material,
+        "pair_gains": [round(float(g), 6) for g in prm.gains],
+        "mounting": {
+            "rotation_deg": [round(a, 6) for a in mount.rotation_deg],
+            "offset_mm": [round(o, 6) for o in mount.offset_mm],
+        },
+        "errors_after_mm": {f"hold {h['hold']}": h["tip_mm"] for h in result.hold_residuals()},
+        "identification": {
+            "determined": {k: {"value": _r(v), "std": _r(det["std"][k])} for k, v in det["values"].items()},
+            "correlations": det["correlations"],
+            "correlation_young_mean_gain": _r(det["correlation_young_mean_gain"]),
+            "residual_rms_mm": _r(fit.rms_mm),
+            "residual_max_mm": _r(float(np.linalg.norm(r3, axis=1).max())),
+            "sample_scatter_mm": _r(data.sample_scatter_mm()),
+            "materials": {
+                m: {
+                    "residual_rms_mm": _r(f.rms_mm),
+                    "residual_max_mm": _r(float(np.linalg.norm(f.residual.reshape(-1, 3), axis=1).max())),
+                    "robust_cost": _r(f.cost),
+                    "young_kpa": _r(f.params.young_kpa),
+                    "evaluations": f.evaluations,
+                }
+                for m, f in result.fits.items()
+            },
+            "holds": result.hold_residuals(),
+            "skipped": data.skipped,
+        },
+        "actuators": {
+            "model": "first-order lag with dead time, per channel",
+            "tau_s": [_r(a.tau_s) for a in acts],
+            "tau_std_s": [_r(a.tau_std_s) for a in acts],
+            "dead_time_s": [_r(a.dead_time_s) for a in acts],
+            "dead_time_std_s": [_r(a.dead_time_std_s) for a in acts],
+            "residual_rms_kpa": [_r(a.residual_rms_kpa) for a in acts],
+        },
+        "provenance": {
+            "log": str(data.path),
+            "sha256": data.sha256,
+            "created": result.created,
+            "command": list(command),
+            "softbot": __version__,
+        },
+        "settings": result.model_settings,
+        "software": {"softbot": __version__},
+        "created": result.created,
+    }
+
+
+def _r(v: float) -> float:
+    return float(f"{v:.8g}")

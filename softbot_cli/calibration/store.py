@@ -6,29 +6,25 @@ identified calibration (`softbot identify`, docs/identification.md) adds `materi
 (a force-per-kPa factor per pair) and `mounting` (`rotation_deg` about +x and +y, `offset_mm`):
 the controller's model then uses them (calibration/setup.py). A file is found by the search path
 of `softbot_cli.resources` (the `--calibration` file, ./calibration/, the shipped one).
+
+This module knows the files, not the fits: each fit makes the document of its result
+(fit.write_calibration, identify.identification_document) and writes it with `write_document`.
 """
 
 from __future__ import annotations
 
-import datetime as _dt
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
-import numpy as np
 import yaml
-from softbot_cli import __version__
 
-from softbot_cli.calibration.fit import CalibrationResult
 from softbot_cli.calibration.mounting import Mounting
 from softbot_cli.config import check, from_dict, load_yaml
 from softbot_cli.errors import UserError
 from softbot_cli.models.system import MechanicsConfig
 from softbot_cli.outputs import write_text
 from softbot_cli.resources import calibration_search
-
-if TYPE_CHECKING:
-    from softbot_cli.calibration.identify import IdentificationResult
 
 # the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
 KINEMATICS = ("rigid", "sections")
@@ -73,7 +69,7 @@ MAX_YOUNG_KPA = 1e6
 
 @dataclass(frozen=True)
 class CalibrationFile:
-    """The schema of a calibration file (what `write_calibration` writes). Only young_kpa and
+    """The schema of a calibration file (what fit.write_calibration writes). Only young_kpa and
     settings.modules / settings.mesh are used; the rest is the fit's record."""
 
     young_kpa: float
@@ -208,90 +204,7 @@ def find_calibration(n_modules: int, path: str | Path | None = None, kinematics:
     return cal
 
 
-def write_calibration(result: CalibrationResult, path: Path, settings: dict[str, Any], *, force: bool = False) -> None:
-    """Write a calibration file (temporary name, then renamed into place); an existing file is
-    replaced only with `force` (UserError otherwise)."""
-    doc = {
-        "young_kpa": round(result.young_kpa, 6),
-        "initial_young_kpa": result.initial_young_kpa,
-        "iterations": result.iterations,
-        "converged": result.converged,
-        "errors_before_mm": {k: round(v, 6) for k, v in result.errors_before_mm.items()},
-        "errors_after_mm": {k: round(v, 6) for k, v in result.errors_after_mm.items()},
-        "targets_mm": result.targets,
-        "history": [{k: float(f"{v:.8g}") for k, v in h.items()} for h in result.history],
-        "settings": settings,
-        "software": {"softbot": __version__},
-        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-    }
-    write_text(path, yaml.safe_dump(doc, sort_keys=False), force=force)
-
-
 def write_document(doc: dict[str, Any], path: Path, force: bool = True) -> None:
     """Write a calibration document: to a temporary name, then renamed, so a reader never sees half
     a file. Without `force` an existing file is refused (UserError)."""
     write_text(path, yaml.safe_dump(doc, sort_keys=False), force=force)
-
-
-def identification_document(result: IdentificationResult, command: list[str]) -> dict[str, Any]:
-    """The calibration file of an identification: the controller model's fields, what the data
-    determine (with standard errors and correlations), the residuals, the actuator dynamics and the
-    provenance."""
-    fit, data = result.chosen, result.data
-    prm = fit.params
-    mount = prm.mounting()
-    r3 = fit.residual.reshape(-1, 3)
-    det = result.determined
-    acts = result.actuators
-    return {
-        "young_kpa": round(prm.young_kpa, 6),
-        "material": fit.material,
-        "pair_gains": [round(float(g), 6) for g in prm.gains],
-        "mounting": {
-            "rotation_deg": [round(a, 6) for a in mount.rotation_deg],
-            "offset_mm": [round(o, 6) for o in mount.offset_mm],
-        },
-        "errors_after_mm": {f"hold {h['hold']}": h["tip_mm"] for h in result.hold_residuals()},
-        "identification": {
-            "determined": {k: {"value": _r(v), "std": _r(det["std"][k])} for k, v in det["values"].items()},
-            "correlations": det["correlations"],
-            "correlation_young_mean_gain": _r(det["correlation_young_mean_gain"]),
-            "residual_rms_mm": _r(fit.rms_mm),
-            "residual_max_mm": _r(float(np.linalg.norm(r3, axis=1).max())),
-            "sample_scatter_mm": _r(data.sample_scatter_mm()),
-            "materials": {
-                m: {
-                    "residual_rms_mm": _r(f.rms_mm),
-                    "residual_max_mm": _r(float(np.linalg.norm(f.residual.reshape(-1, 3), axis=1).max())),
-                    "robust_cost": _r(f.cost),
-                    "young_kpa": _r(f.params.young_kpa),
-                    "evaluations": f.evaluations,
-                }
-                for m, f in result.fits.items()
-            },
-            "holds": result.hold_residuals(),
-            "skipped": data.skipped,
-        },
-        "actuators": {
-            "model": "first-order lag with dead time, per channel",
-            "tau_s": [_r(a.tau_s) for a in acts],
-            "tau_std_s": [_r(a.tau_std_s) for a in acts],
-            "dead_time_s": [_r(a.dead_time_s) for a in acts],
-            "dead_time_std_s": [_r(a.dead_time_std_s) for a in acts],
-            "residual_rms_kpa": [_r(a.residual_rms_kpa) for a in acts],
-        },
-        "provenance": {
-            "log": str(data.path),
-            "sha256": data.sha256,
-            "created": result.created,
-            "command": list(command),
-            "softbot": __version__,
-        },
-        "settings": result.model_settings,
-        "software": {"softbot": __version__},
-        "created": result.created,
-    }
-
-
-def _r(v: float) -> float:
-    return float(f"{v:.8g}")

@@ -44,8 +44,7 @@ def register(app: typer.Typer) -> None:
         """Gradient-based (Gauss–Newton, implicit derivative) fit of E; prints tip errors before and after."""
         import sys
 
-        from softbot_cli.calibration.fit import calibrate_against_full, calibrate_against_log
-        from softbot_cli.calibration.store import write_calibration
+        from softbot_cli.calibration.fit import calibrate_against_full, calibrate_against_log, write_calibration
         from softbot_cli.cli.common import check_number
         from softbot_cli.errors import UserError
         from softbot_cli.outputs import check_output_file

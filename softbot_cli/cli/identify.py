@@ -69,8 +69,9 @@ def register(app: typer.Typer) -> None:
         """Identify the rig: static holds and pressure steps, then fit E, pair gains, mounting,
         material and actuator dynamics; writes a calibration for `softbot run --calibration`."""
         from softbot_cli.calibration.identification_log import read_identification
-        from softbot_cli.calibration.identify import identify_log
-        from softbot_cli.calibration.store import find_calibration, identification_document, write_document
+        from softbot_cli.calibration.identify import identification_document, identify_log
+        from softbot_cli.calibration.setup import model_setup
+        from softbot_cli.calibration.store import write_document
         from softbot_cli.errors import UserError
 
         say = None if (as_json or no_progress) else (lambda msg: print(msg, file=sys.stderr, flush=True))
@@ -81,19 +82,19 @@ def register(app: typer.Typer) -> None:
             data = read_identification(from_log)
             path = out or default_out(data.plant, data.n_modules)
             _refuse_existing(path, force, "--out")
-            start = find_calibration(data.n_modules, calibration)
+            start = model_setup("reduced", data.n_modules, mesh=model_mesh, calibration=calibration)
         else:  # every input checked before the run
             path = out or default_out(plant.value, modules)
             _refuse_existing(path, force, "--out")
             if log is not None:
                 _refuse_existing(log, force, "--log")
-            start = find_calibration(modules, calibration)
+            start = model_setup("reduced", modules, mesh=model_mesh, calibration=calibration)
             run = _run(plant.value, modules, seed, rig, mesh, log, force, config, not (as_json or no_progress))
             if run.interrupted:
                 typer.echo(f"softbot: interrupted; log {run.log} closed, pressures vented, nothing fitted", err=True)
                 raise SystemExit(130)
             data = read_identification(run.log)
-        result = identify_log(data, model_mesh or start.mesh or "medium", start.young_kpa, say)
+        result = identify_log(data, start.mesh, start.mechanics.young_kpa, say)
         doc = identification_document(result, list(sys.argv))
         write_document(doc, path, force=force)
         emit(_payload(doc, path, run), as_json, _human)

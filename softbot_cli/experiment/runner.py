@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 from softbot_cli import __version__
-
 from softbot_cli.calibration.setup import ModelSetup, controller_setup
 from softbot_cli.config import to_dict
 from softbot_cli.errors import RuntimeFault, UserError
