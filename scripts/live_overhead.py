@@ -105,7 +105,7 @@ def main() -> None:
         return live
 
     runner._start_live = capture  # type: ignore[assignment]
-    model = runner.controller_model(1, "coarse")[0]
+    model = runner.controller_model(1, "coarse", kind="plain")[0]
     modes = ("plain", "live", "live+viewer")
     times: dict[str, list[np.ndarray]] = {m: [] for m in modes}
     writes: dict[str, list[np.ndarray]] = {m: [] for m in modes}

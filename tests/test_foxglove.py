@@ -60,7 +60,7 @@ def run_tiny(out: Path, live_port: int | None = None, model=None):
     plant = SimulatedPlant("reduced", 1, 3, VirtualRigConfig(mesh="coarse"))
     opts = RunOptions(loop="closed", out=out, progress=False, seed=3, mesh="coarse", live_port=live_port)
     return run_experiment(
-        tiny_exp2(), plant, opts, model=model if model is not None else controller_model(1, "coarse")[0]
+        tiny_exp2(), plant, opts, model=model if model is not None else controller_model(1, "coarse", kind="plain")[0]
     )
 
 

@@ -241,7 +241,7 @@ def test_controller_setup_builds_the_chosen_model(monkeypatch, cache):
     from softbot_cli.errors import UserError
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(cache))
-    plain = controller_setup(1, "coarse")
+    plain = controller_setup(1, "coarse", controller_model="plain")
     assert plain.controller_model == "plain" and type(plain.build()) is ReducedModel
     setup = controller_setup(1, "coarse", controller_model="hyper")
     model = setup.build()

@@ -164,7 +164,7 @@ def test_an_identified_calibration_makes_the_controller_model_mounted(tmp_path, 
         "settings": {"modules": 1, "mesh": "coarse"},
     }
     cal.write_text(yaml.safe_dump(doc))
-    setup = controller_setup(1, calibration=str(cal))
+    setup = controller_setup(1, calibration=str(cal), controller_model="plain")
     mech = setup.mechanics
     mount = Mounting((1.5, -0.5), (0.2, -0.1, 0.3))
     assert mech.material == "neohookean" and mech.young_kpa == 31.0 and mech.pair_efficiency == (1.05, 0.95, 1.0)
@@ -283,8 +283,8 @@ def test_the_identified_parameters_follow_the_rig(changed_rig):
 def test_the_identified_model_predicts_held_out_pressures(changed_rig):
     _, cal, _, cfg = changed_rig
     plant = SimulatedPlant("reduced", 1, 0, cfg)
-    model = controller_setup(1, calibration=str(cal)).build()
-    before = controller_setup(1, mesh="coarse").build()  # the default calibration
+    model = controller_setup(1, calibration=str(cal), controller_model="plain").build()
+    before = controller_setup(1, mesh="coarse", controller_model="plain").build()  # the default calibration
     err, err0 = [], []
     for p in map(np.array, HELD_OUT_KPA):
         truth = plant.R_tilt @ plant.model.solve(p).tip

@@ -355,7 +355,7 @@ def test_damping_stops_the_two_module_null_space_cycle():
     cycle of the null-space pressures (at the rate limit); with damping it settles."""
     from softbot_cli.experiment.runner import controller_model
 
-    model, _ = controller_model(2, mesh="coarse")
+    model, _ = controller_model(2, mesh="coarse", kind="plain")
     target = np.array([31.0, 23.5, 110.0])
     runs = {}
     for rho in (0.0, 1e-3):

@@ -227,7 +227,7 @@ def test_residual_gains_replace_the_pi_gains_and_cut_the_noise_on_holds():
 
 @pytest.fixture(scope="module")
 def model():
-    return controller_model(1, "coarse")[0]
+    return controller_model(1, "coarse", kind="plain")[0]
 
 
 @pytest.fixture(scope="module")

@@ -32,7 +32,7 @@ def tiny_exp1(points, hold=25):
 
 @pytest.fixture(scope="module")
 def model():
-    return controller_model(1, "coarse")[0]
+    return controller_model(1, "coarse", kind="plain")[0]
 
 
 def point_errors(log_path):

@@ -1,6 +1,7 @@
 """`softbot sweep` and `softbot report SWEEP_DIR`: a tiny exp1 sweep (3 runs of 4 steps, reduced
 plant, coarse mesh) on the local process pool and on a local Ray instance; resume; a failing run;
-bad sweep files; expansion and seeds; the worker's contract; the sweep report."""
+bad sweep files; expansion and seeds; the worker's contract; a sweep run's controller model is
+`softbot run`'s; the sweep report."""
 
 from __future__ import annotations
 
@@ -283,6 +284,24 @@ def test_worker_never_raises(tmp_path, monkeypatch):
     monkeypatch.setattr(runner_mod, "run_experiment", stop)
     r = execute_run(spec)
     assert r["status"] == "interrupted" and math.isfinite(r["seconds"])
+
+
+def test_a_sweep_run_and_softbot_run_log_the_same_controller_model(tmp_path):
+    """One resolver of the controller's model (calibration/setup.py): a sweep run and `softbot run`
+    with the same settings (reduced plant, coarse mesh, the tiny exp1) record the same model kind,
+    kinematics, E and mesh in /meta — `softbot run`'s default, the hyper-reduced model."""
+    spec = _spec(tmp_path)
+    assert execute_run(spec)["status"] == "ok"
+    swept = read_log(spec.log).meta["model"]
+    out = tmp_path / "run.mcap"
+    args = ["run", "exp1", "--config", str(tmp_path / "tiny.yaml"), "--plant", "reduced", "--closed-loop"]
+    args += ["--mesh", "coarse", "--model-mesh", "coarse", "--seed", str(spec.seed), "--out", str(out)]
+    r = runner.invoke(app, [*args, "--jobs", "1", "--no-progress", "--json"])
+    assert r.exit_code == 0, r.output
+    ran = read_log(out).meta["model"]
+    assert swept["controller_model"] == ran["controller_model"] == "hyper"
+    for key in ("kind", "kinematics", "young_kpa", "young_source", "mesh", "material"):
+        assert swept[key] == ran[key], key
 
 
 def _fake_index(folder: Path) -> Path:

@@ -1,20 +1,23 @@
 """The one place that decides which model a command builds: kind, material, Young's modulus,
 mesh and calibration.
 
-- The controller's model (`controller_setup`): the beam-reduced model, corotational linear
-  material, the calibrated E, on the mesh its calibration was made on unless told otherwise;
-  `controller_model` "plain" (every element, the default) or "hyper" (the hyper-reduced model,
-  models/reduced/hyper.py, its fit cached under hyper.cache_dir()); `kinematics` "rigid" (the
-  beam's rigid cross-sections, the default) or "sections" (deformable cross-sections,
-  models/reduced/deformable.py, hyper-reduced in deformable_hyper.py; its calibration
-  reduced-sections-<n>module.yaml, its section modes and fits cached beside the
-  hyper-reductions). An identified calibration (`softbot identify`) also gives the material,
+- The controller's model (`controller_setup`; `softbot run`, the sweeps, `softbot bench
+  --control`): the beam-reduced model, corotational linear material, the calibrated E, on the mesh
+  its calibration was made on unless told otherwise; `controller_model` "hyper" (the hyper-reduced
+  model, models/reduced/hyper.py, its fit shipped or cached under hyper.cache_dir()) or "plain"
+  (every element); `kinematics` "rigid" (the beam's rigid cross-sections, the default) or
+  "sections" (deformable cross-sections, models/reduced/deformable.py, hyper-reduced in
+  deformable_hyper.py; its calibration reduced-sections-<n>module.yaml, its section modes and fits
+  cached beside the hyper-reductions). The default model, for every caller, is
+  `DEFAULT_CONTROLLER_MODEL`: hyper-reduced with rigid sections, plain with deformable ones (their
+  hyper-reduced fit ships for one module only). An identified calibration (`softbot identify`) also gives the material,
   the pair gains and the mounting: gravity along Rᵀ e_z in the model, and its outputs mapped
   into the experiment frame (calibration/mounting.py MountedModel).
 - A model for `simulate` and `bench` (`model_setup`): the full FEM at the paper's E = 100 kPa, or
   the reduced model at its calibrated E; `--young` overrides either.
-- A simulated plant's E (`plant_young`): the rig file's, else the full FEM's 100 kPa for the
-  virtual rig and the calibrated E for the reduced-model rig.
+- A simulated plant's robot (`plant_setup`): the full FEM (virtual rig) or the plain reduced
+  model (reduced rig) with the rig's mechanics; its E (`plant_young`) the rig file's, else the full
+  FEM's 100 kPa for the virtual rig and the calibrated E for the reduced-model rig.
 
 Every choice records where it came from (`young_source`), and `describe()` is what a run's /meta
 keeps of it, the mesh's numeric resolution included.
@@ -40,6 +43,8 @@ from softbot_cli.models.system import MechanicsConfig
 ModelKind = Literal["full", "reduced"]
 ControllerModel = Literal["plain", "hyper"]
 CONTROLLER_MODELS: tuple[str, ...] = ("plain", "hyper")
+#: The controller's reduced model unless a command says otherwise, per kinematics.
+DEFAULT_CONTROLLER_MODEL: dict[str, ControllerModel] = {"rigid": "hyper", "sections": "plain"}
 
 
 @dataclass(frozen=True)
@@ -52,7 +57,9 @@ class ModelSetup:
     calibration: Calibration | None = None
     frame_spacing: float | None = None
     mounting: Mounting | None = None  # identified: the model's outputs mapped into the experiment frame
-    controller_model: ControllerModel = "plain"  # reduced only: every element, or hyper-reduced
+    # reduced only: every element (a plant's, simulate's or bench's model) or hyper-reduced; the
+    # controller's is chosen by controller_setup
+    controller_model: ControllerModel = "plain"
     kinematics: str = "rigid"  # reduced only: rigid or deformable ("sections") cross-sections
     basis: tuple[str, ...] = ()  # sections: the section modes (() = the robot size's default)
 
@@ -124,31 +131,40 @@ def mesh_spec(mesh: str) -> dict[str, Any] | str:
     return to_dict(get_preset(mesh)) if is_preset(mesh) else str(mesh)
 
 
+def controller_kind(controller_model: str | None, kinematics: str = "rigid") -> ControllerModel:
+    """The controller's reduced model: `controller_model`, or (None) DEFAULT_CONTROLLER_MODEL."""
+    if controller_model is None:
+        return DEFAULT_CONTROLLER_MODEL.get(kinematics, "plain")  # an unknown kinematics: refused by ModelSetup
+    return cast(ControllerModel, controller_model)  # checked in ModelSetup.__post_init__
+
+
 def controller_setup(
     n_modules: int,
     mesh: str | None = None,
     calibration: str | None = None,
-    controller_model: str | None = "plain",
+    controller_model: str | None = None,
     kinematics: str = "rigid",
+    young_kpa: float | None = None,
 ) -> ModelSetup:
-    """The controller's model: reduced (plain or hyper-reduced; None: hyper-reduced with rigid
-    sections, plain with deformable ones, whose fit is shipped for one module only), calibrated E
+    """The controller's model: reduced (`controller_kind`: hyper-reduced or plain), calibrated E
     (the calibration of that kinematics is required); linear unless an identified calibration
-    gives the material, its pair gains and mounting."""
-    if controller_model is None:
-        controller_model = "hyper" if kinematics == "rigid" else "plain"
+    gives the material, its pair gains and mounting. `young_kpa` replaces the calibration's E by
+    one resolved elsewhere (a sweep reads the calibration where it is planned, not on the worker)."""
     cal = find_calibration(n_modules, calibration, kinematics)
     chosen = mesh or cal.mesh or EXPERIMENT_MESH
     source = str(cal.path) if chosen == (cal.mesh or chosen) else f"{cal.path} (made on {cal.mesh}, used on {chosen})"
+    mech = cal.mechanics()
+    if young_kpa is not None and young_kpa != mech.young_kpa:
+        mech, source = replace(mech, young_kpa=young_kpa), f"given ({cal.path} gives {cal.young_kpa:g} kPa)"
     return ModelSetup(
         "reduced",
         n_modules,
         chosen,
-        cal.mechanics(),
+        mech,
         source,
         cal,
         mounting=cal.mounting,
-        controller_model=cast(ControllerModel, controller_model),  # checked in __post_init__
+        controller_model=controller_kind(controller_model, kinematics),
         kinematics=kinematics,
         basis=cal.basis,
     )
@@ -172,13 +188,7 @@ def model_setup(
     cal = None
     if kind == "reduced" and (young_kpa is None or mesh is None):
         cal = find_calibration(n_modules, calibration, kinematics)
-    if young_kpa is not None:
-        E, source = young_kpa, "command line"
-    elif kind == "full":
-        E, source = FULL_YOUNG_KPA, "paper (full FEM)"
-    else:
-        assert cal is not None
-        E, source = cal.young_kpa, str(cal.path)
+    E, source = _young(kind, young_kpa, "command line", cal)
     chosen = mesh or ("default" if kind == "full" else (cal.mesh if cal and cal.mesh else EXPERIMENT_MESH))
     mech = MechanicsConfig(material=material, young_kpa=E, gravity=gravity)  # type: ignore[arg-type]
     if mechanics:
@@ -187,13 +197,40 @@ def model_setup(
     return ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing, kinematics=kinematics, basis=basis)
 
 
+def plant_setup(
+    kind: Literal["virtual", "reduced"],
+    n_modules: int,
+    mesh: str,
+    rig_young_kpa: float | None,
+    calibration: str | None = None,
+    **mechanics: Any,
+) -> ModelSetup:
+    """A simulated plant's robot: the full FEM (virtual rig) or the plain reduced model (reduced
+    rig) on `mesh`, with the rig's `mechanics` (MechanicsConfig fields) and E from `plant_young`."""
+    E, source = plant_young(kind, n_modules, rig_young_kpa, calibration)
+    mech = MechanicsConfig(young_kpa=E, **mechanics)
+    return ModelSetup(_plant_model(kind), n_modules, mesh, mech, source)
+
+
 def plant_young(
     kind: str, n_modules: int, rig_young_kpa: float | None, calibration: str | None = None
 ) -> tuple[float, str]:
-    """(E, source) of a simulated plant's robot."""
-    if rig_young_kpa is not None:
-        return rig_young_kpa, "rig file"
-    if kind == "virtual":
+    """(E, source) of a simulated plant's robot (`kind` virtual or reduced)."""
+    model = _plant_model(kind)
+    cal = find_calibration(n_modules, calibration) if rig_young_kpa is None and model == "reduced" else None
+    return _young(model, rig_young_kpa, "rig file", cal)
+
+
+def _plant_model(kind: str) -> ModelKind:
+    return "full" if kind == "virtual" else "reduced"
+
+
+def _young(kind: ModelKind, young_kpa: float | None, given_by: str, cal: Calibration | None) -> tuple[float, str]:
+    """(E, source) of a model: `young_kpa` (given by `given_by`), else the full FEM's paper value,
+    else the calibration's."""
+    if young_kpa is not None:
+        return young_kpa, given_by
+    if kind == "full":
         return FULL_YOUNG_KPA, "paper (full FEM)"
-    cal = find_calibration(n_modules, calibration)
+    assert cal is not None
     return cal.young_kpa, str(cal.path)

@@ -19,10 +19,10 @@ model's on the same commands (`tip_difference_mm`).
 
 The loop's jitter (`rig`): Experiment 1 closed loop against the emulated rig (the shipped
 `rig-emulated` file: pressure board and Aurora emulators on pseudo-terminals, real serial I/O,
-in this process) for `rig_repetitions` passes through the point table, with the hyper-reduced
-controller model, on the fixed-rate schedule; its run summary's `timing` (periods, jitter,
-missed deadlines, control step) against the targets (campaigns/targets.py: missed deadlines,
-the period's p99 against dt). The run's log goes to a temporary folder.
+in this process) for `rig_repetitions` passes through the point table, with `softbot run`'s
+(hyper-reduced) controller model, on the fixed-rate schedule; its run summary's `timing` (periods,
+jitter, missed deadlines, control step) against the targets (campaigns/targets.py: missed
+deadlines, the period's p99 against dt). The run's log goes to a temporary folder.
 """
 
 from __future__ import annotations
@@ -131,20 +131,23 @@ def replay(model, commands: np.ndarray) -> np.ndarray:
 
 def rig_jitter(
     repetitions: int,
-    controller_model: str = "hyper",
+    controller_model: str | None = None,
     progress: Progress | None = None,
     rig: str = "rig-emulated",
     mesh: str | None = None,
 ) -> dict[str, Any]:
     """Experiment 1 closed loop on the emulated rig (see the module docstring): the run's timing.
-    `rig` another rig file, `mesh` the controller model's mesh (default: its calibration's)."""
+    `rig` another rig file, `mesh` the controller model's mesh (default: its calibration's),
+    `controller_model` hyper or plain (default: `softbot run`'s)."""
     import tempfile
     from pathlib import Path
 
+    from softbot_cli.calibration.setup import controller_kind
     from softbot_cli.experiment.protocol import count_steps, load_experiment
     from softbot_cli.experiment.runner import RunOptions, run_experiment
     from softbot_cli.plants import make_plant
 
+    kind = controller_kind(controller_model)
     exp = load_experiment("exp1", "exp1")
     if progress:
         n = count_steps(exp, None, repetitions)
@@ -157,7 +160,7 @@ def rig_jitter(
             laps=repetitions,
             out=Path(tmp) / "rig.mcap",
             progress=False,
-            controller_model=controller_model,
+            controller_model=kind,
             mesh=mesh,
             command=[],
         )
@@ -169,7 +172,7 @@ def rig_jitter(
     return {
         "experiment": "exp1",
         "repetitions": repetitions,
-        "controller_model": controller_model,
+        "controller_model": kind,
         "steps": summary.steps,
         "seconds": summary.seconds,
         "timing": timing,

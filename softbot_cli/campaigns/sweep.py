@@ -455,7 +455,9 @@ class RunSpec:
     standalone: bool = False
     calibration: str | None = None
     force: bool = True
-    controller_model: str | None = "plain"  # standalone: the controller's reduced model, plain or hyper
+    # the controller's reduced model, hyper or plain: a sweep run's is resolved where the sweep
+    # starts (calibration/setup.py controller_setup, as for `softbot run`); None: the resolver's default
+    controller_model: str | None = None
     reduced_kinematics: str = "rigid"  # standalone: its cross-sections, rigid or sections
 
     @property
@@ -470,6 +472,7 @@ class RunSpec:
             "laps": self.laps,
             "mesh": self.mesh,
             "young_kpa": self.young_kpa,
+            "controller_model": self.controller_model,
             "seed": self.seed,
         }
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -501,7 +504,7 @@ def expand(sweep: Sweep, command: Sequence[str] = ()) -> list[RunSpec]:
     total = sweep.n_runs
     out = sweep.out.resolve()
     specs: list[RunSpec] = []
-    young: dict[int, float] = {}  # the calibration, read once per module count (not once per run)
+    calibrated: dict[int, tuple[str, float, float]] = {}  # read once per module count (not once per run)
     point = 0
     for combo in itertools.product(*(a.values for a in grid)):
         for _ in range(sweep.samples or 1):
@@ -511,7 +514,7 @@ def expand(sweep: Sweep, command: Sequence[str] = ()) -> list[RunSpec]:
             params = {a.key: params[a.key] for a in sweep.axes}  # file order
             for _ in range(sweep.repeats):
                 i = len(specs)
-                specs.append(_spec(sweep, i, run_id(i, total), params, out, command, young))
+                specs.append(_spec(sweep, i, run_id(i, total), params, out, command, calibrated))
             point += 1
     return specs
 
@@ -523,7 +526,7 @@ def _spec(
     params: dict[str, Any],
     out: Path,
     command: Sequence[str],
-    young_cache: dict[int, float],
+    calibrated: dict[int, tuple[str, float, float]],
 ) -> RunSpec:
     import copy
 
@@ -538,14 +541,14 @@ def _spec(
         if a.path[0] != "base":
             _assign(docs[str(a.path[0])], a.path[1:], copy.deepcopy(params[a.key]))
     # The calibration (calibration/*.yaml of the checkout) is read here, not on a cluster node that
-    # may not have it: the controller's E and, for the reduced plant, the plant's default E.
+    # may not have it: the controller's model and E and, for the reduced plant, the plant's default E.
     modules = experiment["protocol"].get("modules", 1)
     modules = modules if modules in (1, 2) else 1
-    if modules not in young_cache:
-        young_cache[modules] = _calibrated_young(modules)
-    young = young_cache[modules]
+    if modules not in calibrated:
+        calibrated[modules] = _calibrated(modules)
+    controller_model, young, plant_young = calibrated[modules]
     if base.plant == "reduced" and plant.get("young_kpa") is None:
-        plant["young_kpa"] = young
+        plant["young_kpa"] = plant_young
     return RunSpec(
         index=index,
         id=rid,
@@ -559,35 +562,39 @@ def _spec(
         laps=base.laps,
         mesh=base.mesh,
         young_kpa=young,
+        controller_model=controller_model,
         log=str(out / f"{rid}.mcap"),
         command=tuple(command) or ("softbot", "sweep", str(sweep.source), "--run", rid),
     )
 
 
-def _calibrated_young(n_modules: int) -> float:
-    from softbot_cli.calibration.store import find_calibration
+def _calibrated(n_modules: int) -> tuple[str, float, float]:
+    """(the controller's model, its E, the reduced plant's default E) as `softbot run` resolves
+    them (calibration/setup.py)."""
+    from softbot_cli.calibration.setup import controller_setup, plant_young
 
-    return find_calibration(n_modules).young_kpa
+    setup = controller_setup(n_modules)
+    return setup.controller_model, setup.mechanics.young_kpa, plant_young("reduced", n_modules, None)[0]
 
 
 # --------------------------------------------------------------------------------------------
 # the worker: one run, a pure function of its spec
 # --------------------------------------------------------------------------------------------
 
-_MODELS: dict[tuple[int, str, float], Any] = {}  # controller models of this worker process (reset every run)
+# controller models of this worker process and their setups (the models are reset every run)
+_MODELS: dict[tuple[int, str, float, str | None], tuple[Any, Any]] = {}
 
 
-def _controller_model(n_modules: int, mesh: str, young_kpa: float) -> Any:
-    """`softbot run`'s controller model (runner.controller_model), with the spec's E when this
-    process reads another calibration (or none); built once per process and kept."""
-    key = (n_modules, mesh, young_kpa)
+def _controller_model(spec: RunSpec, n_modules: int) -> tuple[Any, Any]:
+    """(model, setup): `softbot run`'s controller model (calibration/setup.py controller_setup) of
+    the spec's kind and mesh, with the spec's E when this process reads another calibration; built
+    once per process and kept."""
+    key = (n_modules, spec.mesh, spec.young_kpa, spec.controller_model)
     if key not in _MODELS:
-        from softbot_cli.experiment.runner import controller_model
+        from softbot_cli.calibration.setup import controller_setup
 
-        model = controller_model(n_modules, mesh)[0]
-        if model.system.young_kpa != young_kpa:
-            model = type(model)(model.mesh, replace(model.config, young_kpa=young_kpa))
-        _MODELS[key] = model
+        setup = controller_setup(n_modules, spec.mesh, None, spec.controller_model, young_kpa=spec.young_kpa)
+        _MODELS[key] = (setup.build(), setup)
     return _MODELS[key]
 
 
@@ -639,7 +646,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             log = Path(tmp.name) / log.name
         n_modules = exp.protocol.modules
         plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig)  # type: ignore[arg-type]
-        model = None if spec.standalone else _controller_model(n_modules, spec.mesh, spec.young_kpa)
+        model, setup = (None, None) if spec.standalone else _controller_model(spec, n_modules)
         opts = RunOptions(
             loop=spec.loop or exp.controller.loop,
             trajectory=spec.trajectory,
@@ -654,7 +661,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             progress=False,
             command=list(spec.command),
         )
-        summary = run_experiment(exp, plant, opts, model=model)
+        summary = run_experiment(exp, plant, opts, model=model, setup=setup)
         result.update(
             status="interrupted" if summary.interrupted else "ok",
             errors=summary.trajectories,

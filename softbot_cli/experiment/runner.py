@@ -55,9 +55,7 @@ class RunOptions:
     force: bool = False
     mesh: str | None = None  # the controller model's mesh (None: the mesh its calibration was made on)
     calibration: str | None = None  # the controller model's calibration file (None: the search path)
-    controller_model: str | None = (
-        "hyper"  # the controller's reduced model: hyper or plain (None: the kinematics' default)
-    )
+    controller_model: str | None = None  # hyper or plain (None: calibration/setup.py's default)
     reduced_kinematics: str = "rigid"  # its cross-sections: rigid or deformable ("sections"; calibration/setup.py)
     progress: bool = True
     log_dir: Path = Path("logs")
@@ -87,11 +85,12 @@ def controller_model(
     n_modules: int,
     mesh: str | None = None,
     calibration: str | None = None,
-    kind: str | None = "plain",
+    kind: str | None = None,
     kinematics: str = "rigid",
 ):
-    """The controller's model (docs/design.md §10): reduced (`kind` plain or hyper; `kinematics`
-    rigid or deformable sections), linear material, calibrated E, nominal geometry, on the mesh the
+    """The controller's model (docs/design.md §10) and its setup (calibration/setup.py
+    controller_setup): reduced (`kind` hyper or plain, None: the default; `kinematics` rigid or
+    deformable sections), linear material, calibrated E, nominal geometry, on the mesh the
     calibration was made on unless `mesh` says otherwise."""
     setup = controller_setup(n_modules, mesh, calibration, kind, kinematics)
     return setup.build(), setup
@@ -223,12 +222,15 @@ def _stop(plant: Plant, log: StepLog, n_pairs: int, pos: _Position, reason: str,
     return confirmed
 
 
-def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model: Any = None) -> RunSummary:
-    """Run protocol `exp` on `plant`; returns the summary. A plant fault raises RuntimeFault, an
-    unexpected exception RuntimeFault naming a traceback file next to the log (both after venting
-    and closing the log); Ctrl-C / SIGTERM end the run cleanly with interrupted=True."""
+def run_experiment(
+    exp: ExperimentFile, plant: Plant, opts: RunOptions, model: Any = None, setup: ModelSetup | None = None
+) -> RunSummary:
+    """Run protocol `exp` on `plant`; returns the summary. The controller's model is `model` (built
+    from `setup`, which /meta then records; a model without one is recorded as given), else the one
+    `opts` resolves. A plant fault raises RuntimeFault, an unexpected exception RuntimeFault naming
+    a traceback file next to the log (both after venting and closing the log); Ctrl-C / SIGTERM end
+    the run cleanly with interrupted=True."""
     proto = exp.protocol
-    setup = None
     if model is None:
         model, setup = controller_model(
             proto.modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics

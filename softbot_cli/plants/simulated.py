@@ -19,12 +19,11 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from softbot_cli.calibration.setup import ModelSetup, plant_young
+from softbot_cli.calibration.setup import plant_setup
 from softbot_cli.config import check, to_dict
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.mesh.resolve import resolve_mesh
 from softbot_cli.models.reduced.rotations import exp_so3
-from softbot_cli.models.system import MechanicsConfig
 from softbot_cli.plants.base import Measurement
 
 
@@ -116,19 +115,21 @@ class SimulatedPlant:
         self.mesh_name = mesh or config.mesh
         self.mesh = resolve_mesh(n_modules, self.mesh_name)
         self.R_tilt = config.tilt_matrix()
-        E, self.young_source = plant_young(kind, n_modules, config.young_kpa, calibration)
-        mech = MechanicsConfig(
+        setup = plant_setup(
+            kind,
+            n_modules,
+            self.mesh_name,
+            config.young_kpa,
+            calibration,
             material=config.material,
-            young_kpa=E,
             poisson=config.poisson,
             fiber_stiffness_n_per_mm=config.fiber_stiffness_n_per_mm,
             gravity=config.gravity,
             gravity_direction=tuple(self.R_tilt.T @ np.array([0.0, 0.0, 1.0])),
             pair_efficiency=config.efficiencies(n_modules),
         )
-        self.model = ModelSetup(
-            "full" if kind == "virtual" else "reduced", n_modules, self.mesh_name, mech, self.young_source
-        ).build(self.mesh)
+        self.young_source = setup.young_source
+        self.model = setup.build(self.mesh)
         self.regulator = Regulator(
             self.n_pairs, config.regulator_tau_s, config.regulator_max_kpa, config.regulator_bits
         )
