@@ -8,8 +8,13 @@ BLAS/OpenMP/numba thread per job when more than one runs (sweep.thread_env). Eac
 own log: the --out stem with `-<trajectory>` appended (`run.mcap` → `run-C40.mcap`), or the default
 name of a one-trajectory run in the log folder. The result is one summary in the shape of
 `RunSummary` (errors per trajectory, steps and unreachable steps summed, the wall time of the
-whole), plus each job's status, error and log. A failed or killed job is named there; the other
-jobs' logs are complete.
+whole), plus each job's status, error and log. A failed job, or one whose worker process died,
+is named there; the other jobs run to their end and their logs are complete.
+
+The jobs' processes belong to this one (campaigns/pool.py): SIGINT or SIGTERM stops every job
+(each vents and closes its log), the summary then holds what ran — `partial` names the
+trajectories cut short, `not_run` those never started — and `interrupted` is True; no worker
+outlives this process.
 """
 
 from __future__ import annotations
@@ -20,12 +25,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from softbot_cli.campaigns.sweep import RunSpec, run_local, thread_env
+from softbot_cli.campaigns.pool import run_pool
+from softbot_cli.campaigns.sweep import RunSpec, execute_run, failed_result, thread_env
 from softbot_cli.config import to_dict
 from softbot_cli.errors import UserError
 from softbot_cli.experiment.protocol import Exp1Config, ExperimentFile, experiment_to_dict, select_trajectories
 from softbot_cli.experiment.runner import RunOptions
 from softbot_cli.logs.mcap import new_log_path
+from softbot_cli.signals import sigterm_as_interrupt
 
 Say = Callable[[str], None]
 
@@ -109,10 +116,15 @@ def run_jobs(specs: list[RunSpec], jobs: int, say: Say | None = None) -> dict[st
     if say:
         say(f"{len(specs)} trajectories as parallel jobs, {workers} at a time")
     try:
-        run_local(specs, workers, env, on_result, say or (lambda text: None))
+        with sigterm_as_interrupt():
+            run_pool(specs, execute_run, workers, env, on_result, failed_result, lambda s: s.id, say or _quiet)
     except KeyboardInterrupt:
         interrupted = True
     return combine(specs, results, time.perf_counter() - t0, interrupted)
+
+
+def _quiet(text: str) -> None:
+    pass
 
 
 def combine(
@@ -153,6 +165,8 @@ def combine(
         "points": None,
         "timing": None,  # per job, in each log's /solver
         "controller": first.experiment["controller"]["kind"] if loop == "closed" else None,
+        "partial": [j["trajectory"] for j in jobs if j["status"] == "interrupted"],
+        "not_run": [j["trajectory"] for j in jobs if j["status"] == "not started"],
         "jobs": jobs,
     }
 

@@ -48,9 +48,9 @@ closed); everything else runs again and its log is overwritten.
 Backends, one worker function (`execute_run`: a pure function of the `RunSpec`, returning a plain
 result dict; it never raises):
 
-- local: `concurrent.futures.ProcessPoolExecutor` with the spawn start method (no fork of a
-  threaded parent), at most `workers` runs in flight. If a worker process dies (the pool breaks),
-  its runs get one more try in a fresh pool, then are recorded as failed.
+- local: worker processes this process owns (campaigns/pool.py: spawned, at most `workers` runs
+  in flight, never outliving the sweep). A run whose worker process dies is recorded as failed,
+  naming the worker and how it ended; the other runs go on.
 - ray: `ray.remote` tasks on `ray.init(address=…)`, or on a local Ray instance with
   workers × threads CPUs when no address is given. Ray is imported only in `run_ray`. The task
   writes its log in a temporary folder of its node and returns the bytes; the driver writes them
@@ -75,17 +75,13 @@ import io
 import itertools
 import json
 import math
-import multiprocessing
 import os
 import re
-import signal
 import socket
 import sys
 import tempfile
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -98,14 +94,12 @@ from softbot_cli.config import MAX_MAGNITUDE, check, from_dict, load_yaml, read_
 from softbot_cli.errors import RuntimeFault, SoftbotError, UserError
 from softbot_cli.logs.mcap import MCAP_MAGIC
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
-from softbot_cli.signals import Terminated, sigterm_as_interrupt
+from softbot_cli.signals import sigterm_as_interrupt
 
 STATUSES = ("ok", "failed", "interrupted", "pending")
 NAMESPACES = ("protocol", "controller", "plant", "base")
 BASE_SWEEPABLE = ("plant", "loop", "trajectory", "laps", "mesh")
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS")
-INTERRUPT_GRACE_S = 10.0  # how long runs in flight get to end cleanly after Ctrl-C / SIGTERM
-MAX_ATTEMPTS = 2  # tries of a run whose worker process died
 ERROR_CHARS = 500  # error messages in the index are one line of at most this many characters
 MAX_RUNS = 100_000  # runs of one sweep (grid points x samples x repeats)
 INDEX_MAX_BYTES, INDEX_MAX_NODES = 512 * 1024 * 1024, 50_000_000  # the index of MAX_RUNS runs fits
@@ -701,22 +695,6 @@ def thread_env(threads: int, explicit: bool) -> dict[str, str]:
     return {k: str(threads) if explicit else os.environ.get(k, str(threads)) for k in THREAD_VARS}
 
 
-@contextmanager
-def _environment(values: dict[str, str]) -> Iterator[None]:
-    """Set environment variables while the pool starts its processes (spawned children inherit
-    them); restore the previous values afterwards."""
-    old = {k: os.environ.get(k) for k in values}
-    os.environ.update(values)
-    try:
-        yield
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
-
-
 def run_local(
     specs: Sequence[RunSpec],
     workers: int,
@@ -724,78 +702,11 @@ def run_local(
     on_result: OnResult,
     say: Callable[[str], None] = lambda text: None,
 ) -> None:
-    """Run `specs` on a spawn-context process pool, at most `workers` at a time; `on_result` is
-    called in this process for each run as it ends. KeyboardInterrupt propagates after the runs in
-    flight were given INTERRUPT_GRACE_S to end (and recorded)."""
-    queue = list(reversed(specs))
-    attempts: dict[int, int] = {}
-    ctx = multiprocessing.get_context("spawn")
-    with _environment(env):
-        while queue:
-            pool = ProcessPoolExecutor(max_workers=min(workers, len(queue)), mp_context=ctx)
-            inflight: dict[Future[dict[str, Any]], RunSpec] = {}
-            broken = False
-            try:
-                while queue or inflight:
-                    while queue and len(inflight) < workers and not broken:
-                        spec = queue.pop()
-                        inflight[pool.submit(execute_run, spec)] = spec
-                    if not inflight:
-                        break
-                    done, _ = wait(inflight, return_when=FIRST_COMPLETED)
-                    for fut in done:
-                        spec = inflight.pop(fut)
-                        try:
-                            result = fut.result()
-                        except BrokenProcessPool:
-                            broken = True
-                            attempts[spec.index] = attempts.get(spec.index, 0) + 1
-                            if attempts[spec.index] < MAX_ATTEMPTS:
-                                queue.append(spec)  # retried in a fresh pool
-                                continue
-                            result = failed_result(
-                                spec, f"a worker process died while running it ({MAX_ATTEMPTS} tries)"
-                            )
-                        except Exception as e:  # e.g. a result that cannot be pickled
-                            result = failed_result(spec, f"{type(e).__name__}: {e}")
-                        on_result(spec, result)
-                    if broken and not inflight:
-                        say(
-                            f"a worker process died; {len(queue)} run(s) left for a fresh pool "
-                            f"(runs in flight when it died get {MAX_ATTEMPTS} tries)"
-                        )
-                        break  # a fresh pool for the rest
-            except KeyboardInterrupt as e:
-                _stop_local(pool, inflight, on_result, isinstance(e, Terminated))
-                raise
-            finally:
-                pool.shutdown(wait=True, cancel_futures=True)
+    """Run `specs` on the local pool of owned worker processes (campaigns/pool.py), at most
+    `workers` at a time; `on_result` is called in this process for each run as it ends."""
+    from softbot_cli.campaigns.pool import run_pool
 
-
-def _stop_local(
-    pool: ProcessPoolExecutor, inflight: dict[Future[dict[str, Any]], RunSpec], on_result: OnResult, forward: bool
-) -> None:
-    """After Ctrl-C (which the workers received too) or SIGTERM (forwarded to them as SIGINT):
-    give the runs in flight time to vent and close their logs, record them, end the pool."""
-    procs = list(getattr(pool, "_processes", {}).values())  # private, but the only handle on the workers
-    if forward:
-        for p in procs:
-            if p.pid is not None and p.is_alive():
-                os.kill(p.pid, signal.SIGINT)
-    done, not_done = wait(inflight, timeout=INTERRUPT_GRACE_S) if inflight else (set(), set())
-    for fut in done:
-        try:
-            on_result(inflight[fut], fut.result())
-        except Exception:
-            on_result(inflight[fut], failed_result(inflight[fut], "interrupted", "interrupted"))
-    for fut in not_done:
-        fut.cancel()
-        on_result(inflight[fut], failed_result(inflight[fut], "interrupted (did not stop in time)", "interrupted"))
-    if not_done:
-        for p in procs:
-            if p.is_alive():
-                p.terminate()
-    inflight.clear()
+    run_pool(specs, execute_run, workers, env, on_result, failed_result, lambda s: s.id, say)
 
 
 def package_dir() -> Path:
