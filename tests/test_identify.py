@@ -20,11 +20,13 @@ from softbot_cli.calibration.identification_log import HoldSample, read_identifi
 from softbot_cli.calibration.identify import HoldPredictor, StaticParams
 from softbot_cli.calibration.mounting import MountedModel, Mounting
 from softbot_cli.calibration.setup import controller_setup, plant_young
+from softbot_cli.campaigns.identify import IdentifyOptions, identify_rig
 from softbot_cli.cli.main import main
 from softbot_cli.config import load
 from softbot_cli.errors import RuntimeFault, UserError
 from softbot_cli.experiment.identification import (
     IdentifyRunOptions,
+    IdentifyRunSummary,
     hold_list,
     load_identify_protocol,
     run_identification,
@@ -221,6 +223,33 @@ def test_a_log_that_is_not_an_identification_run_exits_2(tmp_path):
     assert not (tmp_path / "c.yaml").exists()
 
 
+def test_the_workflow_checks_every_input_before_the_run_and_fits_nothing_when_interrupted(tmp_path, monkeypatch):
+    """identify_rig (campaigns/identify.py), called directly: an existing calibration or log is
+    refused before the plant starts; an interrupted run writes no calibration."""
+    import softbot_cli.experiment.identification as identification
+
+    runs: list[Path] = []
+
+    def interrupted(plant: Any, opts: IdentifyRunOptions) -> IdentifyRunSummary:
+        runs.append(opts.out)
+        return IdentifyRunSummary(str(opts.out), "reduced", 3, 0.1, interrupted=True)
+
+    monkeypatch.setattr(identification, "run_identification", interrupted)
+    rig = str(_rig(tmp_path / "rig.yaml"))
+    out, log = tmp_path / "cal.yaml", tmp_path / "run.mcap"
+    opts = IdentifyOptions(plant="reduced", rig=rig, out=out, log=log, model_mesh="coarse", progress=False)
+    for existing, flag in ((out, "--out"), (log, "--log")):
+        existing.write_text("taken\n")
+        with pytest.raises(UserError, match=f"{flag}: .* exists"):
+            identify_rig(opts)
+        existing.unlink()
+    with pytest.raises(UserError, match="--log: expected a .mcap"):
+        identify_rig(replace(opts, log=tmp_path / "run.txt"))
+    assert runs == []
+    outcome = identify_rig(opts)
+    assert runs == [log] and outcome.interrupted and outcome.document is None and not out.exists()
+
+
 class _FaultyPlant(SimulatedPlant):
     def step(self, command_kpa, dt):
         if self.t > 1.0:
@@ -312,6 +341,25 @@ def test_the_fit_reads_neither_the_truth_nor_the_plant(changed_rig, tmp_path):
     assert blind_det.keys() == det.keys()
     for k, v in det.items():  # the same fit (to the round-off of the parallel element sums)
         assert blind_det[k]["value"] == pytest.approx(v["value"], rel=1e-6, abs=1e-8), k
+
+
+@pytest.mark.slow
+def test_the_workflow_called_directly_writes_the_calibration_the_command_writes(changed_rig, tmp_path):
+    """identify_rig on the changed rig's log (read → fit → write, no run) gives the calibration
+    `softbot identify` wrote after its run, recording the command line it is given."""
+    summary, cal, log, _ = changed_rig
+    out = tmp_path / "direct.yaml"
+    outcome = identify_rig(IdentifyOptions(from_log=log, out=out, model_mesh="coarse", command=("direct",)))
+    assert outcome.run is None and not outcome.interrupted and outcome.path == out
+    direct, by_command = yaml.safe_load(out.read_text()), yaml.safe_load(cal.read_text())
+    assert direct["provenance"]["command"] == ["direct"] and by_command["provenance"]["command"][0] == "softbot"
+    for key in ("log", "sha256"):
+        assert direct["provenance"][key] == by_command["provenance"][key]
+    assert direct["settings"] == by_command["settings"] and direct["material"] == by_command["material"]
+    got, want = outcome.summary()["determined"], summary["determined"]
+    assert got.keys() == want.keys()
+    for k, v in want.items():  # the same fit (to the round-off of the parallel element sums)
+        assert got[k]["value"] == pytest.approx(v["value"], rel=1e-6, abs=1e-8), k
 
 
 @pytest.mark.slow

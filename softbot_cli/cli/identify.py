@@ -19,11 +19,6 @@ class PlantKind(str, Enum):
     hardware = "hardware"
 
 
-def default_out(plant: str, n_modules: int) -> Path:
-    """./calibration/rig-<plant>.yaml (two modules: rig-<plant>-2module.yaml)."""
-    return Path("calibration") / (f"rig-{plant}.yaml" if n_modules == 1 else f"rig-{plant}-2module.yaml")
-
-
 def register(app: typer.Typer) -> None:
     @app.command()
     def identify(
@@ -68,84 +63,33 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Identify the rig: static holds and pressure steps, then fit E, pair gains, mounting,
         material and actuator dynamics; writes a calibration for `softbot run --calibration`."""
-        from softbot_cli.calibration.identification_log import read_identification
-        from softbot_cli.calibration.identify import identification_document, identify_log
-        from softbot_cli.calibration.setup import model_setup
-        from softbot_cli.calibration.store import write_document
-        from softbot_cli.errors import UserError
+        from softbot_cli.campaigns.identify import IdentifyOptions, identify_rig
 
-        say = None if (as_json or no_progress) else (lambda msg: print(msg, file=sys.stderr, flush=True))
-        if log is not None and log.suffix.lower() != ".mcap":
-            raise UserError(f"--log: expected a .mcap file name, got {log}")
-        run = None
-        if from_log is not None:
-            data = read_identification(from_log)
-            path = out or default_out(data.plant, data.n_modules)
-            _refuse_existing(path, force, "--out")
-            start = model_setup("reduced", data.n_modules, mesh=model_mesh, calibration=calibration)
-        else:  # every input checked before the run
-            path = out or default_out(plant.value, modules)
-            _refuse_existing(path, force, "--out")
-            if log is not None:
-                _refuse_existing(log, force, "--log")
-            start = model_setup("reduced", modules, mesh=model_mesh, calibration=calibration)
-            run = _run(plant.value, modules, seed, rig, mesh, log, force, config, not (as_json or no_progress))
-            if run.interrupted:
-                typer.echo(f"softbot: interrupted; log {run.log} closed, pressures vented, nothing fitted", err=True)
-                raise SystemExit(130)
-            data = read_identification(run.log)
-        result = identify_log(data, start.mesh, start.mechanics.young_kpa, say)
-        doc = identification_document(result, list(sys.argv))
-        write_document(doc, path, force=force)
-        emit(_payload(doc, path, run), as_json, _human)
-
-
-def _refuse_existing(path: Path, force: bool, flag: str) -> None:
-    from softbot_cli.errors import UserError
-
-    if path.exists() and not force:
-        raise UserError(f"{flag}: {path} exists (use --force to overwrite)")
-
-
-def _run(
-    kind: str,
-    modules: int,
-    seed: int,
-    rig: str | None,
-    mesh: str | None,
-    log: Path | None,
-    force: bool,
-    config: str,
-    progress: bool,
-) -> Any:
-    from softbot_cli.experiment.identification import IdentifyRunOptions, load_identify_protocol, run_identification
-    from softbot_cli.plants import make_plant
-
-    load_identify_protocol(config)  # a bad protocol file stops here, before the plant starts
-    plant = make_plant(kind, modules, seed, rig, mesh=mesh)
-    opts = IdentifyRunOptions(seed=seed, out=log, force=force, progress=progress, protocol_file=config)
-    return run_identification(plant, opts)
-
-
-def _payload(doc: dict[str, Any], path: Path, run: Any) -> dict[str, Any]:
-    ident = doc["identification"]
-    return {
-        "file": str(path),
-        "log": doc["provenance"]["log"],
-        "run_seconds": None if run is None else round(run.seconds, 1),
-        "material": doc["material"],
-        "materials": ident["materials"],
-        "young_kpa": doc["young_kpa"],
-        "pair_gains": doc["pair_gains"],
-        "mounting": doc["mounting"],
-        "determined": ident["determined"],
-        "correlation_young_mean_gain": ident["correlation_young_mean_gain"],
-        "residual_rms_mm": ident["residual_rms_mm"],
-        "residual_max_mm": ident["residual_max_mm"],
-        "sample_scatter_mm": ident["sample_scatter_mm"],
-        "actuators": doc["actuators"],
-        "holds": ident["holds"],
-    }
+        quiet = as_json or no_progress
+        opts = IdentifyOptions(
+            plant=plant.value,
+            rig=rig,
+            modules=modules,
+            out=out,
+            force=force,
+            log=log,
+            from_log=from_log,
+            protocol=config,
+            calibration=calibration,
+            mesh=mesh,
+            model_mesh=model_mesh,
+            seed=seed,
+            progress=not quiet,
+            command=tuple(sys.argv),
+        )
+        outcome = identify_rig(opts, None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True)))
+        if outcome.interrupted:
+            assert outcome.run is not None
+            typer.echo(
+                f"softbot: interrupted; log {outcome.run.log} closed, pressures vented, nothing fitted", err=True
+            )
+            raise SystemExit(130)
+        emit(outcome.summary(), as_json, _human)
 
 
 def _human(r: dict[str, Any]) -> str:

@@ -23,8 +23,8 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from softbot_cli import __version__, resources
 
+from softbot_cli import __version__, resources
 from softbot_cli.calibration.identification_log import IDENTIFY
 from softbot_cli.config import check, from_dict, load_yaml, to_dict
 from softbot_cli.errors import UserError

@@ -40,8 +40,8 @@ from typing import Any, Literal, Union
 
 import numpy as np
 from numpy.typing import NDArray
-from softbot_cli import resources
 
+from softbot_cli import resources
 from softbot_cli.config import check, from_dict, load_yaml, to_dict
 from softbot_cli.control.ilc import LearningController, LearningGains
 from softbot_cli.control.pi import Controller, OpenLoop, PIController, PIGains
