@@ -405,6 +405,17 @@ def test_ray_is_imported_only_by_the_ray_backend():
     )
 
 
+def test_the_ray_backend_ships_the_whole_package():
+    """With --address the cluster gets the softbot_cli package folder (runtime_env py_modules), the
+    parent of campaigns/, not one of its subpackages."""
+    import softbot_cli
+    from softbot_cli.campaigns.sweep_backends import package_dir
+
+    folder = package_dir()
+    assert folder == Path(softbot_cli.__file__).resolve().parent
+    assert (folder / "__init__.py").is_file() and (folder / "campaigns" / "sweep_worker.py").is_file()
+
+
 def test_one_sweep_at_a_time_per_folder(tmp_path):
     import fcntl
 

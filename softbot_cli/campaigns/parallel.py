@@ -3,10 +3,11 @@
 Exp 2's four trajectories and Exp 3's two do not depend on each other: each starts from rest with
 its own lead-in. `run_trajectories` runs each as a job of its own — exactly a
 `softbot run … --trajectory T` (same plant, controller model, calibration, seed, options) — on the
-sweeps' local process pool (sweep.run_local, sweep.execute_run), at most `jobs` at a time, with one
-BLAS/OpenMP/numba thread per job when more than one runs (sweep.thread_env). Each job writes its
-own log: the --out stem with `-<trajectory>` appended (`run.mcap` → `run-C40.mcap`), or the default
-name of a one-trajectory run in the log folder. The result is one summary in the shape of
+sweeps' local process pool (campaigns/pool.py running sweep_worker.execute_run), at most `jobs` at
+a time, with one BLAS/OpenMP/numba thread per job when more than one runs
+(sweep_backends.thread_env). Each job writes its own log: the --out stem with `-<trajectory>`
+appended (`run.mcap` → `run-C40.mcap`), or the default name of a one-trajectory run in the log
+folder. The result is one summary in the shape of
 `RunSummary` (errors per trajectory, steps and unreachable steps summed, the wall time of the
 whole), plus each job's status, error and log. A failed job, or one whose worker process died,
 is named there; the other jobs run to their end and their logs are complete.
@@ -26,7 +27,9 @@ from pathlib import Path
 from typing import Any
 
 from softbot_cli.campaigns.pool import run_pool
-from softbot_cli.campaigns.sweep import RunSpec, execute_run, failed_result, thread_env
+from softbot_cli.campaigns.sweep_backends import thread_env
+from softbot_cli.campaigns.sweep_runs import RunSpec
+from softbot_cli.campaigns.sweep_worker import execute_run, failed_result
 from softbot_cli.config import to_dict
 from softbot_cli.errors import UserError
 from softbot_cli.experiment.protocol import Exp1Config, ExperimentFile, experiment_to_dict, select_trajectories

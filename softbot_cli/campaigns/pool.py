@@ -271,9 +271,7 @@ class Pool(Generic[J]):
     def _idle(self) -> list[_Worker[J]]:
         return [w for w in self.workers if w.job is None]
 
-    def _collect(
-        self, on_result: Callable[[J, Result], None], timeout: float, lost_status: str = "failed"
-    ) -> None:
+    def _collect(self, on_result: Callable[[J, Result], None], timeout: float, lost_status: str = "failed") -> None:
         """Wait up to `timeout` for results or deaths of the busy workers and hand them on."""
         busy = self._busy()
         if not busy:
