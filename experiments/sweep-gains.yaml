@@ -14,6 +14,7 @@ base:
   trajectory: C40           # circle Ø40 mm at z = 55
   laps: 1
   mesh: coarse              # controller model and plant mesh preset
+  controller_model: plain   # every element: the model of the results in docs/sweeps.md §5 (default: hyper-reduced)
 
 parameters:                 # grid: every combination, the last key fastest
   controller.kind: [pi]     # the paper's PI (the experiment files' default is ilc)

@@ -12,6 +12,7 @@ base:
   loop: closed
   laps: 3
   mesh: coarse
+  controller_model: plain   # every element: the model of the results in docs/control.md §3.3 (default: hyper-reduced)
 
 parameters:                 # grid: every combination, the last key fastest
   controller.kind: [ilc]

@@ -12,6 +12,7 @@ base:
   loop: closed
   laps: 3
   mesh: coarse
+  controller_model: plain   # every element: the model of the results in docs/control.md §3.2 (default: hyper-reduced)
 
 parameters:                 # grid: every combination, the last key fastest
   base.trajectory: [C40, R20]

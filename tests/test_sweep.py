@@ -188,6 +188,8 @@ BAD = [
     ({"base": {"plant": "reduced"}}, "base.experiment"),
     ({"base": {"experiment": "exp1", "plant": "hardware"}}, "base.plant"),
     ({"base": {"experiment": "exp1", "plantt": "reduced"}}, "base.plantt"),
+    ({"base": {"experiment": "exp1", "plant": "reduced", "controller_model": "fast"}}, "base.controller_model"),
+    ({"parameters": {"base.controller_model": ["hyper", "full"]}}, "base.controller_model"),
     ({"samples": 2}, "samples"),
     ({"repeats": 0}, "repeats"),
 ]
@@ -286,22 +288,31 @@ def test_worker_never_raises(tmp_path, monkeypatch):
     assert r["status"] == "interrupted" and math.isfinite(r["seconds"])
 
 
-def test_a_sweep_run_and_softbot_run_log_the_same_controller_model(tmp_path):
+@pytest.mark.parametrize("kind", [None, "plain"])
+def test_a_sweep_run_and_softbot_run_log_the_same_controller_model(tmp_path, kind):
     """One resolver of the controller's model (calibration/setup.py): a sweep run and `softbot run`
     with the same settings (reduced plant, coarse mesh, the tiny exp1) record the same model kind,
-    kinematics, E and mesh in /meta — `softbot run`'s default, the hyper-reduced model."""
-    spec = _spec(tmp_path)
+    kinematics, E and mesh in /meta — `softbot run`'s default, the hyper-reduced model, unless the
+    sweep file's base.controller_model names another, as --controller-model does for the run."""
+    path = write_sweep(tmp_path, [0.5])
+    if kind is not None:
+        doc = yaml.safe_load(path.read_text())
+        doc["base"]["controller_model"] = kind
+        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    spec = expand(load_sweep(path, tmp_path / "out"))[0]
     assert execute_run(spec)["status"] == "ok"
     swept = read_log(spec.log).meta["model"]
     out = tmp_path / "run.mcap"
     args = ["run", "exp1", "--config", str(tmp_path / "tiny.yaml"), "--plant", "reduced", "--closed-loop"]
     args += ["--mesh", "coarse", "--model-mesh", "coarse", "--seed", str(spec.seed), "--out", str(out)]
+    args += [] if kind is None else ["--controller-model", kind]
     r = runner.invoke(app, [*args, "--jobs", "1", "--no-progress", "--json"])
     assert r.exit_code == 0, r.output
     ran = read_log(out).meta["model"]
-    assert swept["controller_model"] == ran["controller_model"] == "hyper"
+    assert swept["controller_model"] == ran["controller_model"] == (kind or "hyper")
     for key in ("kind", "kinematics", "young_kpa", "young_source", "mesh", "material"):
         assert swept[key] == ran[key], key
+    assert ("reduction" in swept) == ("reduction" in ran) == (kind is None)  # a hyper-reduced model's fit
 
 
 def _fake_index(folder: Path) -> Path:

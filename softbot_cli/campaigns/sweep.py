@@ -12,6 +12,7 @@ A sweep file (YAML; `experiments/sweep-gains.yaml` is an example):
       laps: 1                       # optional: laps (exp1: repetitions of the point table)
       mesh: coarse                  # mesh preset of the controller model and the plant
       rig: null                     # optional virtual-rig file (default experiments/rig-virtual.yaml)
+      controller_model: null        # optional: hyper | plain (default: `softbot run`'s, hyper-reduced)
     parameters:                     # dotted key -> list of values (a grid axis)
       controller.gains.kp: [[0.25, 0.25, 0.25], [0.5, 0.5, 0.5]]
       controller.gains.ki[0]: [1.0, 2.0]
@@ -27,12 +28,14 @@ fastest); each grid point takes `samples` draws of the random axes ({low, high, 
 log-uniform with `log: true`; an integer field gets the draw rounded); each point runs `repeats`
 times. Run i is `run-{i:04d}`; its seed (tracker noise) is derived from the base seed and i alone
 (`run_seed`), the random draws of point j from the base seed and j, so expanding the same file
-always gives the same runs.
+always gives the same runs. Every run's controller model is `softbot run`'s, resolved where the
+sweep starts (calibration/setup.py controller_setup: the kind `base.controller_model` names, else
+the default; the calibration's E; on `base.mesh`).
 
 Dotted keys. `protocol.…` and `controller.…` address the experiment file (its sections, as in
 `experiments/exp2.yaml`); `plant.…` the virtual-rig configuration (`VirtualRigConfig`:
 tilt_deg, pair_efficiency, regulator_tau_s, tracker_noise_mm, young_kpa, mesh, …); `base.…` the
-run options plant, loop, trajectory, laps, mesh. `name[i]` is one element of a list
+run options plant, loop, trajectory, laps, mesh, controller_model. `name[i]` is one element of a list
 (controller.gains.kp[0], protocol.trajectories[1].size). A key that addresses nothing is a
 UserError naming it (exit 2); so is a bad `base.…` value. A value the experiment or rig validation
 rejects fails only that run: it is recorded in the index with its message and the others go on.

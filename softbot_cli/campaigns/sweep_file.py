@@ -15,7 +15,7 @@ from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
 NAMESPACES = ("protocol", "controller", "plant", "base")
-BASE_SWEEPABLE = ("plant", "loop", "trajectory", "laps", "mesh")
+BASE_SWEEPABLE = ("plant", "loop", "trajectory", "laps", "mesh", "controller_model")
 MAX_RUNS = 100_000  # runs of one sweep (grid points x samples x repeats)
 
 Path_ = tuple[str | int, ...]
@@ -32,11 +32,20 @@ class SweepBase:
     laps: int | None = None
     mesh: str = EXPERIMENT_MESH
     rig: str | None = None
+    # the controller's reduced model, hyper or plain (None: `softbot run`'s, calibration/setup.py)
+    controller_model: str | None = None
 
     def __post_init__(self) -> None:
+        from softbot_cli.calibration.setup import CONTROLLER_MODELS
+
         check(bool(self.experiment.strip()), "experiment", "missing (exp1, exp2, exp3 or an experiment YAML path)")
         check(self.laps is None or self.laps >= 1, "laps", f"must be >= 1, got {self.laps}")
         check(bool(self.mesh.strip()), "mesh", "must not be empty")
+        check(
+            self.controller_model is None or self.controller_model in CONTROLLER_MODELS,
+            "controller_model",
+            f"must be one of {', '.join(CONTROLLER_MODELS)}, got {self.controller_model!r}",
+        )
 
 
 @dataclass(frozen=True)

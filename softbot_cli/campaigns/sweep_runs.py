@@ -92,7 +92,8 @@ def expand(sweep: Sweep, command: Sequence[str] = ()) -> list[RunSpec]:
     total = sweep.n_runs
     out = sweep.out.resolve()
     specs: list[RunSpec] = []
-    calibrated: dict[int, tuple[str, float, float]] = {}  # read once per module count (not once per run)
+    # read once per module count and controller model (not once per run)
+    calibrated: dict[tuple[int, str | None], tuple[str, float, float]] = {}
     point = 0
     for combo in itertools.product(*(a.values for a in grid)):
         for _ in range(sweep.samples or 1):
@@ -114,7 +115,7 @@ def _spec(
     params: dict[str, Any],
     out: Path,
     command: Sequence[str],
-    calibrated: dict[int, tuple[str, float, float]],
+    calibrated: dict[tuple[int, str | None], tuple[str, float, float]],
 ) -> RunSpec:
     import copy
 
@@ -132,9 +133,10 @@ def _spec(
     # may not have it: the controller's model and E and, for the reduced plant, the plant's default E.
     modules = experiment["protocol"].get("modules", 1)
     modules = modules if modules in (1, 2) else 1
-    if modules not in calibrated:
-        calibrated[modules] = _calibrated(modules)
-    controller_model, young, plant_young = calibrated[modules]
+    key = (modules, base.controller_model)
+    if key not in calibrated:
+        calibrated[key] = _calibrated(*key)
+    controller_model, young, plant_young = calibrated[key]
     if base.plant == "reduced" and plant.get("young_kpa") is None:
         plant["young_kpa"] = plant_young
     return RunSpec(
@@ -156,10 +158,10 @@ def _spec(
     )
 
 
-def _calibrated(n_modules: int) -> tuple[str, float, float]:
+def _calibrated(n_modules: int, controller_model: str | None) -> tuple[str, float, float]:
     """(the controller's model, its E, the reduced plant's default E) as `softbot run` resolves
-    them (calibration/setup.py)."""
+    them (calibration/setup.py; `controller_model` None: its default)."""
     from softbot_cli.calibration.setup import controller_setup, plant_young
 
-    setup = controller_setup(n_modules)
+    setup = controller_setup(n_modules, controller_model=controller_model)
     return setup.controller_model, setup.mechanics.young_kpa, plant_young("reduced", n_modules, None)[0]
