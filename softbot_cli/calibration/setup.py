@@ -1,18 +1,19 @@
 """The one place that decides which model a command builds: kind, material, Young's modulus,
 mesh and calibration.
 
-- The controller's model (`controller_setup`; `softbot run`, the sweeps, `softbot bench
-  --control`): the beam-reduced model, corotational linear material, the calibrated E, on the mesh
-  its calibration was made on unless told otherwise; `controller_model` "hyper" (the hyper-reduced
-  model, models/reduced/hyper.py, its fit shipped or cached under hyper.cache_dir()) or "plain"
-  (every element); `kinematics` "rigid" (the beam's rigid cross-sections, the default) or
-  "sections" (deformable cross-sections, models/reduced/deformable.py, hyper-reduced in
-  deformable_hyper.py; its calibration reduced-sections-<n>module.yaml, its section modes and fits
-  cached beside the hyper-reductions). The default model, for every caller, is
-  `DEFAULT_CONTROLLER_MODEL`: hyper-reduced with rigid sections, plain with deformable ones (their
-  hyper-reduced fit ships for one module only). An identified calibration (`softbot identify`) also gives the material,
-  the pair gains and the mounting: gravity along Rᵀ e_z in the model, and its outputs mapped
-  into the experiment frame (calibration/mounting.py MountedModel).
+- The controller's model (`controller_setup`; `softbot run`, the sweeps, `softbot identify`'s
+  starting model, `softbot bench control`): the beam-reduced model, corotational linear material,
+  the calibrated E, on the mesh its calibration was made on unless told otherwise;
+  `controller_model` "hyper" (the hyper-reduced model, models/reduced/hyper.py, its fit shipped or
+  cached under hyper.cache_dir()) or "plain" (every element); `kinematics` "rigid" (the beam's rigid
+  cross-sections, the default) or "sections" (deformable cross-sections,
+  models/reduced/deformable.py, hyper-reduced in deformable_hyper.py; its calibration
+  reduced-sections-<n>module.yaml, its section modes and fits cached beside the hyper-reductions).
+  The default model, for every caller, is `DEFAULT_CONTROLLER_MODEL`: hyper-reduced with rigid
+  sections, plain with deformable ones (their hyper-reduced fit ships for one module only). An
+  identified calibration (`softbot identify`) also gives the material, the pair gains and the
+  mounting: gravity along Rᵀ e_z in the model, and its outputs mapped into the experiment frame
+  (calibration/mounting.py MountedModel).
 - A model for `simulate` and `bench` (`model_setup`): the full FEM at the paper's E = 100 kPa, or
   the reduced model at its calibrated E; `--young` overrides either.
 - A simulated plant's robot (`plant_setup`): the full FEM (virtual rig) or the plain reduced
