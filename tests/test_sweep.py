@@ -1,6 +1,7 @@
 """`softbot sweep` and `softbot report SWEEP_DIR`: a tiny exp1 sweep (3 runs of 4 steps, reduced
 plant, coarse mesh) on the local process pool and on a local Ray instance; resume; a failing run;
-bad sweep files; expansion and seeds; the worker's contract; the sweep report."""
+bad sweep files; expansion and seeds; the worker's contract; a sweep run's controller model is
+`softbot run`'s; the sweep report."""
 
 from __future__ import annotations
 
@@ -187,6 +188,8 @@ BAD = [
     ({"base": {"plant": "reduced"}}, "base.experiment"),
     ({"base": {"experiment": "exp1", "plant": "hardware"}}, "base.plant"),
     ({"base": {"experiment": "exp1", "plantt": "reduced"}}, "base.plantt"),
+    ({"base": {"experiment": "exp1", "plant": "reduced", "controller_model": "fast"}}, "base.controller_model"),
+    ({"parameters": {"base.controller_model": ["hyper", "full"]}}, "base.controller_model"),
     ({"samples": 2}, "samples"),
     ({"repeats": 0}, "repeats"),
 ]
@@ -283,6 +286,33 @@ def test_worker_never_raises(tmp_path, monkeypatch):
     monkeypatch.setattr(runner_mod, "run_experiment", stop)
     r = execute_run(spec)
     assert r["status"] == "interrupted" and math.isfinite(r["seconds"])
+
+
+@pytest.mark.parametrize("kind", [None, "plain"])
+def test_a_sweep_run_and_softbot_run_log_the_same_controller_model(tmp_path, kind):
+    """One resolver of the controller's model (calibration/setup.py): a sweep run and `softbot run`
+    with the same settings (reduced plant, coarse mesh, the tiny exp1) record the same model kind,
+    kinematics, E and mesh in /meta — `softbot run`'s default, the hyper-reduced model, unless the
+    sweep file's base.controller_model names another, as --controller-model does for the run."""
+    path = write_sweep(tmp_path, [0.5])
+    if kind is not None:
+        doc = yaml.safe_load(path.read_text())
+        doc["base"]["controller_model"] = kind
+        path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    spec = expand(load_sweep(path, tmp_path / "out"))[0]
+    assert execute_run(spec)["status"] == "ok"
+    swept = read_log(spec.log).meta["model"]
+    out = tmp_path / "run.mcap"
+    args = ["run", "exp1", "--config", str(tmp_path / "tiny.yaml"), "--plant", "reduced", "--closed-loop"]
+    args += ["--mesh", "coarse", "--model-mesh", "coarse", "--seed", str(spec.seed), "--out", str(out)]
+    args += [] if kind is None else ["--controller-model", kind]
+    r = runner.invoke(app, [*args, "--jobs", "1", "--no-progress", "--json"])
+    assert r.exit_code == 0, r.output
+    ran = read_log(out).meta["model"]
+    assert swept["controller_model"] == ran["controller_model"] == (kind or "hyper")
+    for key in ("kind", "kinematics", "young_kpa", "young_source", "mesh", "material"):
+        assert swept[key] == ran[key], key
+    assert ("reduction" in swept) == ("reduction" in ran) == (kind is None)  # a hyper-reduced model's fit
 
 
 def _fake_index(folder: Path) -> Path:
@@ -384,6 +414,17 @@ def test_ray_is_imported_only_by_the_ray_backend():
         subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
         == "False"
     )
+
+
+def test_the_ray_backend_ships_the_whole_package():
+    """With --address the cluster gets the softbot_cli package folder (runtime_env py_modules), the
+    parent of campaigns/, not one of its subpackages."""
+    import softbot_cli
+    from softbot_cli.campaigns.sweep_backends import package_dir
+
+    folder = package_dir()
+    assert folder == Path(softbot_cli.__file__).resolve().parent
+    assert (folder / "__init__.py").is_file() and (folder / "campaigns" / "sweep_worker.py").is_file()
 
 
 def test_one_sweep_at_a_time_per_folder(tmp_path):
