@@ -21,10 +21,9 @@ index and t = step·dt:
   'lead_in', lap −1, not scored; then `laps` laps of `steps_per_lap` points each, phase 'track',
   scored. The closing point of a lap is the first point of the next, so 10 laps of 100 steps are
   1000 scored steps.
-  - circle of diameter d: c + (d/2)(cos θ, sin θ), θ = 2π j/N, starting at +x;
-  - square of side a: starts at the corner (+a/2, −a/2) and runs along the perimeter at constant
-    speed, arc length 4a·j/N, first towards (+a/2, +a/2);
-  both counter-clockwise about +z, centred on the robot axis, at height z.
+  The paths (circle, square, figure8, lissajous, helix, spiral, waypoints) and their samples:
+  softbot_cli.experiment.trajectory. A path that does not close (an open waypoint path, a
+  spiral) runs once whatever `laps` says; a helix's laps rise one above the other.
   When several trajectories run in one go each starts with its own lead-in from home, so the
   first lead-in step jumps from the previous trajectory's end back to home (unscored; the QP rate
   limit spreads the jump).
@@ -42,11 +41,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softbot_cli import resources
-from softbot_cli.config import check, from_dict, load_yaml, to_dict
+from softbot_cli.config import ConfigValueError, check, from_dict, load_yaml, to_dict
 from softbot_cli.control.ilc import LearningController, LearningGains
 from softbot_cli.control.pi import Controller, OpenLoop, PIController, PIGains
 from softbot_cli.control.qp import QPSettings
 from softbot_cli.errors import UserError
+from softbot_cli.experiment.trajectory import MAX_COUNT, PathSamples, TrajectorySpec, check_count, resolve_files
 
 Array = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
@@ -79,19 +79,13 @@ EXPERIMENTS = ("exp1", "exp2", "exp3")
 
 #: Bounds of a protocol (far beyond the paper's; beyond them a run is a typo that would not end).
 MAX_STEPS = 10_000_000  # control steps of one run (11.6 days at dt = 0.1 s)
-MAX_COUNT = 100_000  # points, hold steps, steps per lap, lead-in steps
 MAX_LAPS = 10_000  # laps / repetitions
 DT_RANGE = (1e-3, 10.0)  # control period, s
-MAX_SIZE_MM = 1000.0  # a trajectory's diameter / side
 
 
 def _check_dt(dt: float) -> None:
     lo, hi = DT_RANGE
     check(math.isfinite(dt) and lo <= dt <= hi, "dt", f"must be between {lo:g} and {hi:g} s, got {dt}")
-
-
-def _check_count(value: int, key: str, low: int, high: int) -> None:
-    check(low <= value <= high, key, f"must be between {low} and {high}, got {value}")
 
 
 def _finite3(v: tuple[float, ...]) -> bool:
@@ -118,8 +112,8 @@ class Exp1Config:
         check(0 < len(self.points) <= MAX_COUNT, "points", f"needs 1 to {MAX_COUNT} points, got {len(self.points)}")
         for i, p in enumerate(self.points):
             check(_finite3(p), f"points[{i}]", f"must be 3 finite numbers (mm), got {p!r}")
-        _check_count(self.hold_steps, "hold_steps", 1, MAX_COUNT)
-        _check_count(self.repetitions, "repetitions", 1, MAX_LAPS)
+        check_count(self.hold_steps, "hold_steps", 1, MAX_COUNT)
+        check_count(self.repetitions, "repetitions", 1, MAX_LAPS)
         _check_dt(self.dt)
         steps = len(self.points) * self.hold_steps * self.repetitions
         check(steps <= MAX_STEPS, "repetitions", f"the protocol has {steps} steps, more than {MAX_STEPS}")
@@ -127,34 +121,6 @@ class Exp1Config:
     @property
     def names(self) -> tuple[str, ...]:
         return ("points",)
-
-
-@dataclass(frozen=True)
-class TrajectorySpec:
-    """A closed planar path at height z, centred on the robot axis.
-
-    shape 'circle': size = diameter (mm), starts at +x; 'square': size = side (mm), starts at the
-    corner (+size/2, −size/2). Both counter-clockwise about +z, steps_per_lap points per lap.
-    """
-
-    name: str
-    shape: Literal["circle", "square"]
-    size: float
-    z: float
-    steps_per_lap: int = 100
-
-    def __post_init__(self) -> None:
-        check(bool(self.name.strip()), "name", "must not be empty")
-        check(
-            math.isfinite(self.size) and 0 < self.size <= MAX_SIZE_MM,
-            "size",
-            f"must be > 0 and <= {MAX_SIZE_MM:g} mm, got {self.size}",
-        )
-        check(math.isfinite(self.z), "z", f"must be a finite number (mm), got {self.z}")
-        _check_count(self.steps_per_lap, "steps_per_lap", 4, MAX_COUNT)
-
-    def start(self) -> Array:
-        return lap_points(self)[0]
 
 
 EXP2_TRAJECTORIES: tuple[TrajectorySpec, ...] = (
@@ -186,16 +152,26 @@ class TrajectoryExperimentConfig:
     def __post_init__(self) -> None:
         check(self.modules in (1, 2), "modules", f"must be 1 or 2, got {self.modules}")
         check(_finite3(self.home), "home", f"must be 3 finite numbers (mm), got {self.home!r}")
-        _check_count(self.lead_in_steps, "lead_in_steps", 0, MAX_COUNT)
-        _check_count(self.laps, "laps", 1, MAX_LAPS)
+        check_count(self.lead_in_steps, "lead_in_steps", 0, MAX_COUNT)
+        check_count(self.laps, "laps", 1, MAX_LAPS)
         check(0 < len(self.trajectories) <= 100, "trajectories", "needs 1 to 100 trajectories")
         seen: set[str] = set()
         for i, tr in enumerate(self.trajectories):
             check(tr.name not in seen, f"trajectories[{i}].name", f"duplicate trajectory name {tr.name!r}")
             seen.add(tr.name)
         _check_dt(self.dt)
-        steps = sum(self.lead_in_steps + self.laps * t.steps_per_lap for t in self.trajectories)
+        steps = 0
+        for i, tr in enumerate(self.trajectories):
+            try:
+                s = tr.samples(self.dt)
+            except ConfigValueError as e:
+                raise ConfigValueError(f"trajectories[{i}].{e.key}", e.message) from None
+            steps += self.lead_in_steps + s.laps(self.laps) * len(s.points)
         check(steps <= MAX_STEPS, "laps", f"the protocol has {steps} steps, more than {MAX_STEPS}")
+
+    def samples(self, name: str) -> PathSamples:
+        """The samples of trajectory `name` at this protocol's control period."""
+        return next(t for t in self.trajectories if t.name == name).samples(self.dt)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -309,13 +285,15 @@ def default_controller(name: str) -> ControllerConfig:
 
 
 def experiment_from_dict(
-    data: dict[str, Any] | None, where: str = "config", experiment: str | None = None
+    data: dict[str, Any] | None, where: str = "config", experiment: str | None = None, base_dir: Path | None = None
 ) -> ExperimentFile:
     """Build an ExperimentFile from a mapping. `experiment` is the expected experiment: used when
     the mapping has no `experiment` key, and an error when it names a different one. The
     `protocol` section is required (a file without it is not an experiment file); keys missing
     within it, and a missing `controller` section, take the experiment's defaults. The protocol's
-    `modules` must be the experiment's (Exp 1 and 2: one module, Exp 3: two)."""
+    `modules` must be the experiment's (Exp 1 and 2: one module, Exp 3: two). A waypoint
+    trajectory's `file` is looked up beside the experiment file (`base_dir`), then in the current
+    directory, then among the shipped experiments, and kept as an absolute path."""
     if not data:
         raise UserError(f"{where}: empty (an experiment file needs experiment: and protocol:)")
     if not isinstance(data, dict):
@@ -336,7 +314,7 @@ def experiment_from_dict(
     for section in ("protocol", "controller"):
         if data.get(section) is not None and not isinstance(data[section], dict):
             raise UserError(f"{where}: {section}: expected a mapping, got {type(data[section]).__name__}")
-    protocol = from_dict(PROTOCOLS[name], data.get("protocol"), where, prefix="protocol")
+    protocol = from_dict(PROTOCOLS[name], resolve_files(data["protocol"], base_dir), where, prefix="protocol")
     modules = PROTOCOLS[name]().modules
     if protocol.modules != modules:
         raise UserError(
@@ -363,9 +341,9 @@ def load_experiment(name_or_path: str | Path, experiment: str | None = None) -> 
         if experiment is not None and experiment != key:
             raise UserError(f"experiment {key!r} requested where {experiment!r} was expected")
         path = resources.data_dir(resources.EXPERIMENTS) / f"{key}.yaml"
-        return experiment_from_dict(load_yaml(path), str(path), key)
+        return experiment_from_dict(load_yaml(path), str(path), key, path.parent)
     path = resources.find(resources.EXPERIMENTS, key, "experiment file")
-    return experiment_from_dict(load_yaml(path), str(path), experiment)
+    return experiment_from_dict(load_yaml(path), str(path), experiment, path.parent)
 
 
 # --------------------------------------------------------------------------------------------
@@ -394,24 +372,9 @@ class Target:
     hold_last: bool = False
 
 
-def lap_points(spec: TrajectorySpec) -> Array:
-    """(steps_per_lap, 3) points of one lap, mm (see the module docstring for the shapes)."""
-    n = spec.steps_per_lap
-    j = np.arange(n)
-    if spec.shape == "circle":
-        r = 0.5 * spec.size
-        th = 2.0 * np.pi * j / n
-        xy = np.stack([r * np.cos(th), r * np.sin(th)], axis=1)
-    else:
-        a = spec.size
-        h = 0.5 * a
-        corners = np.array([[h, -h], [h, h], [-h, h], [-h, -h]])
-        dirs = np.roll(corners, -1, axis=0) - corners  # unit side vectors × a
-        arc = 4.0 * a * j / n
-        side = np.minimum((arc // a).astype(int), 3)
-        u = (arc - side * a) / a
-        xy = corners[side] + u[:, None] * dirs[side]
-    return np.column_stack([xy, np.full(n, spec.z)])
+def lap_points(spec: TrajectorySpec, dt: float = 0.1) -> Array:
+    """(n, 3) points of one lap (a path run once: all of it), mm (softbot_cli.experiment.trajectory)."""
+    return spec.samples(dt).points.copy()
 
 
 def _protocol(cfg: ExperimentFile | ProtocolConfig) -> ProtocolConfig:
@@ -444,8 +407,10 @@ def count_steps(cfg: ExperimentFile | ProtocolConfig, trajectory: str | None = N
     if isinstance(p, Exp1Config):
         n = len(p.points) * p.hold_steps * (laps or p.repetitions)
     else:
-        specs = {t.name: t for t in p.trajectories}
-        n = sum(p.lead_in_steps + (laps or p.laps) * specs[k].steps_per_lap for k in select_trajectories(p, trajectory))
+        n = 0
+        for k in select_trajectories(p, trajectory):
+            s = p.samples(k)
+            n += p.lead_in_steps + s.laps(laps or p.laps) * len(s.points)
     if n > MAX_STEPS:
         raise UserError(f"--laps: the run would have {n} steps, more than {MAX_STEPS}")
     return n
@@ -462,17 +427,18 @@ def targets(
     if isinstance(p, Exp1Config):
         yield from _point_targets(p, laps or p.repetitions)
         return
-    specs = {t.name: t for t in p.trajectories}
     step = 0
     home = np.asarray(p.home, dtype=float)
     for name in names:
-        pts = lap_points(specs[name])
+        samples = p.samples(name)
+        pts = samples.points
         n_lead = p.lead_in_steps
         for i in range(n_lead):
             y = home + (pts[0] - home) * (i / n_lead)
             yield Target(step, step * p.dt, y, name, -1, i, False, "lead_in")
             step += 1
-        for lap in range(laps or p.laps):
+        for lap in range(samples.laps(laps or p.laps)):
+            pts = samples.lap(lap)
             for j in range(len(pts)):
                 yield Target(step, step * p.dt, pts[j].copy(), name, lap, j, True, "track")
                 step += 1

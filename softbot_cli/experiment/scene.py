@@ -20,7 +20,8 @@ Topics (all in mm; colours follow the report's figures: desired red, model green
 - ``/scene/points`` (SceneUpdate): entities ``desired``, ``simulated``, ``measured``, ``truth`` —
   a sphere at the tip and, for two modules, a smaller one at the middle.
 - ``/scene/path`` (SceneUpdate): entity ``desired_path`` — the current trajectory's lap (a closed
-  line) or Exp 1's point table, written when a lap starts only.
+  line when the path closes, else an open one: a path run once, a helix's lap at its height) or
+  Exp 1's point table, written when a lap starts only.
 - ``/scene/trail`` (SceneUpdate): entity ``measured_trail`` — the last `TRAIL_POINTS` measured tips.
 
 Every entity carries metadata ``step`` (the control step), which `scene_at` reads back.
@@ -36,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softbot_cli.experiment.protocol import Exp1Config, ExperimentFile, lap_points
+from softbot_cli.experiment.protocol import Exp1Config, ExperimentFile
 from softbot_cli.experiment.steplog import StepRecord
 from softbot_cli.logs import foxglove as fg
 from softbot_cli.logs.mcap import RunLog
@@ -82,14 +83,28 @@ def mounts(plant: dict[str, Any]) -> list[Mount]:
     return out
 
 
-def desired_paths(exp: ExperimentFile) -> Callable[[str], tuple[Vec, bool] | None]:
-    """trajectory name -> (its lap's points, closed) — Exp 1: the point table, open."""
+Paths = Callable[[str, int], tuple[Vec, bool] | None]
+
+
+def desired_paths(exp: ExperimentFile) -> Paths:
+    """(trajectory name, lap) -> (that lap's points, closed) — Exp 1: the point table, open."""
     proto = exp.protocol
     if isinstance(proto, Exp1Config):
         table = np.asarray(proto.points, float)
-        return lambda name: (table, False)
-    specs = {s.name: s for s in proto.trajectories}
-    return lambda name: (lap_points(specs[name]), True) if name in specs else None
+
+        def points(name: str, lap: int = 0) -> tuple[Vec, bool] | None:
+            return table, False
+
+        return points
+    names = {s.name for s in proto.trajectories}
+
+    def path(name: str, lap: int = 0) -> tuple[Vec, bool] | None:
+        if name not in names:
+            return None
+        samples = proto.samples(name)
+        return samples.lap(max(lap, 0)), samples.closed
+
+    return path
 
 
 def _module_colors(kpa: Vec, p_max: float) -> list[fg.Color]:
@@ -104,7 +119,7 @@ class Scene:
     def __init__(
         self,
         plant: dict[str, Any],
-        paths: Callable[[str], tuple[Vec, bool] | None],
+        paths: Paths,
         frame_module: NDArray[np.int64] | None = None,
         p_max_kpa: float = 250.0,
         trail_points: int = TRAIL_POINTS,
@@ -143,7 +158,7 @@ class Scene:
         if self._lap is not None and key[0] != self._lap[0]:
             self.trail.clear()
         self._lap = key
-        path = self.paths(key[0])
+        path = self.paths(key[0], key[1])
         if path is None:
             return None
         pts, closed = path

@@ -436,6 +436,16 @@ def _rel_time(r: RunData, traj: str) -> tuple[NDArray[np.bool_], NDArray[np.floa
     return m, r.t - t0
 
 
+def _closed_ring(points: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A lap's desired points, closed by its first point when its end is within two median steps
+    of its start (a circle, a figure-eight), left open otherwise (a path run once, a helix's lap)."""
+    if len(points) < 3:
+        return points
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    gap = float(np.linalg.norm(points[-1] - points[0]))
+    return np.vstack([points, points[:1]]) if gap <= 2.0 * float(np.median(steps)) else points
+
+
 def fig_xy_tracking(members: Sequence[RunData], trajectories: list[str], title: str) -> Any:
     """Figs. 7/9: x-y path of the first scored lap: desired, model, measured open and closed."""
     n = len(trajectories)
@@ -454,8 +464,8 @@ def fig_xy_tracking(members: Sequence[RunData], trajectories: list[str], title: 
                 continue
             first_lap = r.lap[m][0]
             lap = m & (r.lap == first_lap)
-            if not drawn_ref:  # closed path: the lap ends where it starts
-                ring = np.vstack([r.desired[lap], r.desired[lap][:1]])
+            if not drawn_ref:  # a closed path's lap ends where it starts; an open one does not
+                ring = _closed_ring(r.desired[lap])
                 ax.plot(ring[:, 0], ring[:, 1], color=COLORS["desired"], lw=1.5, label="desired")
                 drawn_ref = True
             if r is sim_src and "/simulated" in r.pos:
