@@ -55,6 +55,26 @@ def register(app: typer.Typer) -> None:
         laps: Annotated[
             Optional[int], typer.Option("--laps", help="Laps per trajectory (exp1: repetitions of the point table).")
         ] = None,
+        trajectory_file: Annotated[
+            Optional[Path],
+            typer.Option(
+                "--trajectory-file",
+                help="Run this recorded path (CSV: x,y,z in mm, t in s optional) as the one trajectory (exp2, exp3).",
+            ),
+        ] = None,
+        speed: Annotated[
+            Optional[float],
+            typer.Option(
+                "--speed", help="With --trajectory-file: resample the path by arc length to this speed (mm/s)."
+            ),
+        ] = None,
+        allow_unreachable: Annotated[
+            bool,
+            typer.Option(
+                "--allow-unreachable",
+                help="Run a path that leaves the controller model's reach (checked before the first command) anyway.",
+            ),
+        ] = False,
         plant: Annotated[
             PlantKind, typer.Option("--plant", help="virtual (full FEM robot), reduced (fast), hardware (real rig).")
         ] = PlantKind.virtual,
@@ -118,13 +138,26 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.campaigns import parallel
         from softbot_cli.cli.common import check_seed
         from softbot_cli.errors import RuntimeFault, UserError
-        from softbot_cli.experiment.protocol import count_steps, load_experiment, with_controller
+        from softbot_cli.cli.common import check_number
+        from softbot_cli.experiment.protocol import (
+            count_steps,
+            load_experiment,
+            with_controller,
+            with_trajectory_file,
+        )
         from softbot_cli.experiment.runner import RunOptions
         from softbot_cli.outputs import check_output_file
 
         exp = with_controller(
             load_experiment(config if config is not None else experiment.value, experiment.value), controller
         )
+        if speed is not None and trajectory_file is None:
+            raise UserError("--speed: only with --trajectory-file")
+        check_number(speed, "--speed", 1e-3, 1e4)
+        if trajectory_file is not None:
+            if trajectory is not None:
+                raise UserError("--trajectory and --trajectory-file: give one of them")
+            exp = with_trajectory_file(exp, trajectory_file, speed)
         if laps is not None and laps < 1:
             raise UserError(f"--laps must be >= 1, got {laps}")
         count_steps(exp, trajectory, laps)  # --trajectory and --laps fit the protocol
@@ -147,15 +180,38 @@ def register(app: typer.Typer) -> None:
             reduced_kinematics=reduced_kinematics.value,
             progress=not no_progress and not as_json,
             live_port=port if live else None,
+            reachability="allow" if allow_unreachable else "refuse",
         )
         say = None if no_progress or as_json else parallel.stderr_say
         n_jobs = parallel.default_jobs() if jobs is None else jobs
+        reach = _check_parallel(exp, plant.value, opts, n_jobs)
         summary = parallel.run(exp, plant.value, opts, rig, mesh, n_jobs, say)
+        if reach is not None:
+            summary["reachability"] = reach
         emit(summary, as_json, _human)
         if summary.get("fault"):
             raise RuntimeFault(f"failed: {summary['fault']} (the other trajectories' logs are complete)")
         if summary["interrupted"]:
             sys.exit(130)
+
+
+def _check_parallel(exp, plant: str, opts, jobs: int) -> list | None:
+    """The reachability check of a run whose trajectories go to parallel jobs (each job runs
+    unchecked): on the controller model, here, before any job starts. None for a run in one
+    process (run_experiment checks it)."""
+    from dataclasses import asdict
+
+    from softbot_cli.campaigns import parallel
+    from softbot_cli.experiment.reachability import check_trajectories, refuse_unreachable
+    from softbot_cli.experiment.runner import controller_model
+
+    if not parallel.parallel_trajectories(exp, plant, opts.trajectory, jobs):
+        return None
+    n = exp.protocol.modules
+    model, _ = controller_model(n, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics)
+    reach = [asdict(r) for r in check_trajectories(exp, model, opts.trajectory, opts.laps)]
+    refuse_unreachable(reach, opts.reachability == "refuse")
+    return reach
 
 
 def _human(s: dict) -> str:
@@ -182,6 +238,20 @@ def _human(s: dict) -> str:
     if s.get("points"):
         lines.append(
             "exp1 mean error per point [mm]: " + ", ".join(f"{p['point']}:{p['mean_mm']:.2f}" for p in s["points"])
+        )
+    for r in s.get("reachability") or []:
+        if r["unreachable"]:
+            lines.append(
+                f"{r['trajectory']}: {r['unreachable']} of {r['samples']} samples out of the controller model's reach, "
+                f"the first: sample {r['first_index']} ({r['reason']}); run with --allow-unreachable"
+            )
+    parts = s.get("correction")
+    if parts:
+        used = ", ".join(
+            f"{name} {p['steps']} steps (mean {p['mean_mm']:.2f} mm)" for name, p in parts.items() if p["steps"]
+        )
+        lines.append(
+            f"correction: {used}" + ("" if parts["table"]["steps"] else "; no learned table (no phase came back)")
         )
     if s["unreachable_steps"]:
         lines.append(f"{s['unreachable_steps']} steps flagged unreachable by the QP (see /events)")

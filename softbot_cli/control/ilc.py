@@ -46,6 +46,13 @@ the tip — the part of the mismatch a PI would trail. When a sample moves the r
 prediction at the current target, the integrator gives that amount up, so the total correction
 does not jump and the PI keeps only the regression's residual.
 
+Paths run once and paths that cross themselves. The table is keyed on the trajectory and the
+sample's index within the lap, never on the position: a figure-eight passes its centre twice, at
+two indices and in two directions, and keeps a correction for each (what the lag asks for
+differs between them). A path run once (an open waypoint path, a spiral) never comes back to a
+phase: its correction is the first-visit regression and the PI throughout; `usage()` says which
+parts acted and how much.
+
 Anti-windup and missing samples.
   * A step whose QP could not reach its target within the pressure bounds (`unreachable`,
     reported at the next step with its measurement) is not learned from (neither table nor
@@ -172,6 +179,11 @@ class LearningController:
         self._segment: _Segment | None = None
         self._prev: tuple[Array, Array, int] | None = None  # (y_d, u, phase index) of the last step
         self._correction = np.zeros(3)
+        self._parts: dict[str, list[float]] = {
+            "table": [0, 0.0],
+            "regression": [0, 0.0],
+            "pi": [0, 0.0],
+        }  # steps, Σ|part| mm
 
     def update(
         self,
@@ -197,11 +209,18 @@ class LearningController:
         table = self.tables.get(self._segment.key) if self._segment is not None else None
         if table is not None and index < len(table):
             feed = table[index]
+            part: str | None = "table"
             if self.regression is not None and sample is not None:
                 self.regression.update(*sample)
         else:
             feed = self._predicted(y_d, sample)
-        u = feed + self.pi.correct(e, saturated)
+            part = "regression" if self.regression is not None else None
+        pi = self.pi.correct(e, saturated)
+        u = feed + pi
+        for name, value in ((part, feed), ("pi", pi)):
+            if name is not None:
+                self._parts[name][0] += 1
+                self._parts[name][1] += float(np.linalg.norm(value))
         self._prev = (y_d, u, index)
         self._correction = u
         return y_d + u
@@ -257,6 +276,12 @@ class LearningController:
                 d[i] = n - base[i]
             new = base + (1.0 if old is None else lg.learning_rate) * smooth_circular(d, lg.filter_steps)
         self.tables[seg.key] = np.clip(new, -lg.correction_limit_mm, lg.correction_limit_mm)
+
+    def usage(self) -> dict[str, dict[str, float]]:
+        """Which parts made the correction since the last reset: per part (table — the learned
+        table —, regression — the first-visit regression —, pi — the residual PI) the steps it
+        acted on and its mean size there (mm). A path run once has no table steps."""
+        return {name: {"steps": int(n), "mean_mm": total / n if n else 0.0} for name, (n, total) in self._parts.items()}
 
     @property
     def state(self) -> ControllerState:

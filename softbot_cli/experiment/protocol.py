@@ -251,6 +251,27 @@ def with_controller(exp: ExperimentFile, kind: str | None) -> ExperimentFile:
     return replace(exp, controller=replace(exp.controller, kind=kind))  # type: ignore[arg-type]
 
 
+def with_trajectory_file(exp: ExperimentFile, path: str | Path, speed_mm_s: float | None = None) -> ExperimentFile:
+    """`exp` running the waypoint file `path` (CSV: x, y, z in mm, t in s optional) as its one
+    trajectory, named after the file, at `speed_mm_s` (None: the file's times, else one row per
+    control period); the lead-in from home as for any trajectory."""
+    proto = exp.protocol
+    if not isinstance(proto, TrajectoryExperimentConfig):
+        raise UserError(f"--trajectory-file: {exp.experiment} runs a point table, not a path (use exp2 or exp3)")
+    file = Path(path)
+    if not file.is_file():
+        raise UserError(f"--trajectory-file: {file}: no such file")
+    data: dict[str, Any] = {"name": file.stem or "path", "shape": "waypoints", "file": str(file.resolve())}
+    if speed_mm_s is not None:
+        data["speed_mm_s"] = speed_mm_s
+    spec = from_dict(TrajectorySpec, data, "--trajectory-file")
+    try:
+        return replace(exp, protocol=replace(proto, trajectories=(spec,)))
+    except ConfigValueError as e:
+        option = "--speed" if e.key.endswith("speed_mm_s") else "--trajectory-file"
+        raise UserError(f"{option}: {e.message}") from None
+
+
 # --------------------------------------------------------------------------------------------
 # loading
 # --------------------------------------------------------------------------------------------

@@ -15,7 +15,7 @@ import time
 import traceback
 from collections.abc import Callable
 from contextlib import suppress
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +25,7 @@ from softbot_cli.config import to_dict
 from softbot_cli.errors import RuntimeFault, UserError
 from softbot_cli.experiment.loop import ControlLoop
 from softbot_cli.experiment.progress import ProgressLine
+from softbot_cli.experiment.reachability import check_trajectories, refuse_unreachable
 from softbot_cli.experiment.protocol import (
     Exp1Config,
     ExperimentFile,
@@ -62,6 +63,9 @@ class RunOptions:
     command: list[str] = field(default_factory=lambda: list(sys.argv))
     live_port: int | None = None  # stream the log live to Foxglove on this port (None: off; 0: any free port)
     live_host: str = "127.0.0.1"
+    # the paths' reachability before the first command (experiment/reachability.py): "refuse" (a
+    # UserError naming the first unreachable sample), "allow" (checked, reported, run anyway), "off"
+    reachability: str = "off"
 
 
 @dataclass
@@ -79,6 +83,8 @@ class RunSummary:
     points: list[dict[str, Any]] | None = None
     timing: dict[str, Any] | None = None  # experiment/timing.py: control step, fixed-rate periods
     controller: str | None = None  # the closed loop's controller kind (ilc, pi); None in open loop
+    reachability: list[dict[str, Any]] | None = None  # per trajectory (experiment/reachability.py); None: unchecked
+    correction: dict[str, Any] | None = None  # the ilc's parts of the correction (LearningController.usage)
 
 
 def controller_model(
@@ -238,11 +244,18 @@ def run_experiment(
     n_pairs = 3 * proto.modules
     loop = ControlLoop(make_controller(exp.controller, proto.dt, opts.loop), model, exp.controller.qp, n_pairs)
     total = count_steps(exp, opts.trajectory, opts.laps)
+    reach = None
+    if opts.reachability != "off":
+        reach = [asdict(r) for r in check_trajectories(exp, model, opts.trajectory, opts.laps)]
+        refuse_unreachable(reach, opts.reachability == "refuse")
     plant_desc = plant.describe()
     path = log_path(exp, opts, plant_desc)
     live = _start_live(opts)
+    meta = run_meta(exp, plant_desc, opts, model, setup, total)
+    if reach is not None:
+        meta["reachability"] = reach
     try:
-        writer = LogWriter(path, run_meta(exp, plant_desc, opts, model, setup, total), force=opts.force, tap=live)
+        writer = LogWriter(path, meta, force=opts.force, tap=live)
     except BaseException:
         _stop_live(live)
         raise
@@ -272,6 +285,8 @@ def run_experiment(
         points,
         timing.summary(),
         exp.controller.kind if opts.loop == "closed" else None,
+        reach,
+        loop.controller.usage() if hasattr(loop.controller, "usage") else None,
     )
     raise_on_failure(reason, message, confirmed, path)
     return summary
