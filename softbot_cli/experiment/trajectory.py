@@ -290,7 +290,8 @@ def _waypoint_samples(spec: TrajectorySpec, dt: float) -> PathSamples:
         key = "points"
         rows = np.asarray(spec.points, float)
         xyz, t = rows[:, :3], (rows[:, 3] if rows.shape[1] == 4 else None)
-    check(len(xyz) >= 2, key, f"needs at least 2 points, got {len(xyz)}")
+    src = f"{spec.file}: " if spec.file is not None else ""
+    check(len(xyz) >= 2, key, f"{src}needs at least 2 points, got {len(xyz)}")
     ends_on_start = len(xyz) > 2 and float(np.linalg.norm(xyz[-1] - xyz[0])) <= CLOSE_TOL_MM
     closed = ends_on_start if spec.closed is None else spec.closed
     spline = spec.interpolation == "spline"
@@ -302,11 +303,13 @@ def _waypoint_samples(spec: TrajectorySpec, dt: float) -> PathSamples:
                 "a path with times (t) runs at them: leave steps_per_lap and speed_mm_s out",
             )
         bad = np.flatnonzero(np.diff(t) <= 0.0)
-        check(len(bad) == 0, key, f"t must increase from row to row (row {bad[0] + 2 if len(bad) else 0} does not)")
+        check(
+            len(bad) == 0, key, f"{src}t must increase from row to row (row {bad[0] + 2 if len(bad) else 0} does not)"
+        )
         check(not closed or ends_on_start, "closed", "a closed path with times must end on its first point")
         if closed:
             xyz = np.vstack([xyz[:-1], xyz[:1]])
-        check((t[-1] - t[0]) >= dt, key, f"spans {t[-1] - t[0]:g} s, less than one control period ({dt:g} s)")
+        check((t[-1] - t[0]) >= dt, key, f"{src}spans {t[-1] - t[0]:g} s, less than one control period ({dt:g} s)")
         pts = paths.resample_time(xyz, t, dt, spline, closed)
     else:
         base = xyz[:-1] if ends_on_start else xyz
@@ -315,7 +318,7 @@ def _waypoint_samples(spec: TrajectorySpec, dt: float) -> PathSamples:
             pts = base
         else:
             base = paths.drop_repeats(base)
-            check(len(base) >= 2, key, "needs at least 2 distinct points")
+            check(len(base) >= 2, key, f"{src}needs at least 2 distinct points")
             n_guess = spec.steps_per_lap or DEFAULT_STEPS
             dense = paths.spline_dense(base, closed, n_guess) if spline else base
             length = float(paths.arc_lengths(dense, closed)[-1])
