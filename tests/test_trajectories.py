@@ -271,18 +271,17 @@ def test_reachability_names_the_first_sample_out_of_reach(model, tmp_path):
     assert not (tmp_path / "r.mcap").exists()  # refused before the log and the first command
 
 
-def test_reachability_check_leaves_the_run_bit_identical(model, tmp_path):
+def test_reachability_check_leaves_the_model_untouched(model):
     exp = replace(
         default_experiment("exp2"),
         protocol=Exp2Config(lead_in_steps=5, laps=1, trajectories=(TrajectorySpec("C", "circle", 16.0, 55.0, 12),)),
     )
-    out = {}
-    for mode in ("off", "refuse"):
-        plant = make_plant("reduced", 1, 0, None, mesh="coarse")
-        opts = RunOptions(out=tmp_path / f"{mode}.mcap", progress=False, mesh="coarse", reachability=mode)
-        out[mode] = run_experiment(exp, plant, opts, model=model)
-    assert out["refuse"].reachability[0]["unreachable"] == 0 and out["off"].reachability is None
-    assert out["refuse"].trajectories == out["off"].trajectories
+    model.reset()
+    model.solve(np.array([30.0, 0.0, 10.0]))
+    before = (np.array(model.state.t), np.array(model.state.R))
+    (reach,) = check_trajectories(exp, model)
+    assert reach.unreachable == 0 and reach.samples == 12
+    assert model.state.t.tobytes() == before[0].tobytes() and model.state.R.tobytes() == before[1].tobytes()
 
 
 def test_a_recorded_path_run_once_in_closed_loop(model, tmp_path):

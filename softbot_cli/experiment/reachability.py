@@ -6,13 +6,15 @@ lap, each at its own height; a path run once: all of it) — and notes every sam
 cannot reach:
 
 * outside the pressure bounds: the QP's `unreachable` (its least-squares residual within
-  p_min … p_max above `unreachable_tol_mm`), at any sample;
+  p_min … p_max above `unreachable_tol_mm`) at a sample of the path (the lead-in's are counted
+  apart: it is not scored, and a straight line from home may cut below the rest height where
+  only a bent robot reaches);
 * too fast for the per-step pressure change: a tracking sample whose step binds the rate limit
   `dp_max_kpa` and still misses by more than the tolerance. (A lead-in step may: the lead-in
   after another trajectory jumps back to home and is not scored.)
 
-The model starts from rest for each trajectory and is reset afterwards (ControlLoop.start resets
-it again before the first command), so the check leaves no trace in the run.
+The check drives a copy of the model, from rest for each trajectory, so the run's own model (and
+every number of the run) is exactly as without it.
 
 `workspace_slice` maps the reachable region at a height z: along rays from the axis it marches
 outwards, bringing the model to each point by repeated QP steps without the rate limit (the run's QP
@@ -23,6 +25,7 @@ bisects the edges where the region starts and ends. Below the rest height the re
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -50,6 +53,7 @@ class PathReach:
     first_position: list[float] | None = None
     reason: str | None = None
     miss_mm: float | None = None
+    lead_in_unreachable: int = 0  # lead-in steps out of reach (not scored, not refused)
 
     def message(self) -> str:
         where = ", ".join(f"{c:.2f}" for c in self.first_position or [])
@@ -70,10 +74,12 @@ def _drive(model: Any, n_pairs: int) -> Array:
 def check_trajectories(
     exp: ExperimentFile, model: Any, trajectory: str | None = None, laps: int | None = None
 ) -> list[PathReach]:
-    """The reachability of each trajectory `exp` runs (module docstring); [] for Exp 1."""
+    """The reachability of each trajectory `exp` runs (module docstring); [] for Exp 1. The check
+    drives a copy of `model`: the run's own model is left exactly as it was."""
     proto = exp.protocol
     if not isinstance(proto, TrajectoryExperimentConfig):
         return []
+    model = copy.deepcopy(model)
     settings = exp.controller.qp
     n_pairs = 3 * proto.modules
     out = []
@@ -89,8 +95,7 @@ def check_trajectories(
             command = qp.pressures
             model.solve(command)
             if tg.phase != "track":
-                if qp.unreachable:
-                    _note(reach, -1, tg.desired, "pressure bounds, during the lead-in", qp.bounded_residual_mm)
+                reach.lead_in_unreachable += int(qp.unreachable)
                 continue
             reach.samples += 1
             index = tg.lap * n_lap + tg.index
@@ -99,7 +104,6 @@ def check_trajectories(
             elif qp.rate_limited and qp.residual_mm > settings.unreachable_tol_mm:
                 _note(reach, index, tg.desired, f"faster than {settings.dp_max_kpa:g} kPa per step", qp.residual_mm)
         out.append(reach)
-    model.reset()
     return out
 
 
@@ -185,12 +189,11 @@ def workspace_slice(
     radii = np.arange(0.0, r_max_mm + 1e-9, dr_mm)
     for a in angles:
         u = np.array([math.cos(math.radians(a)), math.sin(math.radians(a)), 0.0])
-        point = lambda rad: np.array([0.0, 0.0, z]) + rad * u  # noqa: E731
         r.restore(np.zeros(n_pairs))
         first = last = None  # the current reachable stretch of the ray
         last_command = None
         for rad in radii:
-            if r.reach(point(rad)):
+            if r.reach(_on_ray(z, u, rad)):
                 if first is None or (last is not None and rad - last > 1.5 * dr_mm):
                     first = rad  # a new stretch starts (below the rest height the axis is a point)
                 last, last_command = rad, r.command.copy()
@@ -204,7 +207,7 @@ def workspace_slice(
         for _ in range(bisections if last < r_max_mm else 0):
             mid = 0.5 * (lo + hi)
             r.restore(last_command)
-            if r.reach(point(mid)):
+            if r.reach(_on_ray(z, u, mid)):
                 lo, last_command = mid, r.command.copy()
             else:
                 hi = mid
@@ -214,7 +217,7 @@ def workspace_slice(
             for _ in range(bisections):
                 mid = 0.5 * (lo_in + hi_in)
                 r.restore(last_command)
-                if r.reach(point(mid)):
+                if r.reach(_on_ray(z, u, mid)):
                     hi_in = mid
                 else:
                     lo_in = mid
@@ -223,6 +226,10 @@ def workspace_slice(
         outer.append(float(lo))
     model.reset()
     return WorkspaceSlice(float(z), [float(a) for a in angles], inner, outer, r.solves)
+
+
+def _on_ray(z: float, u: Array, radius: float) -> Array:
+    return np.array([0.0, 0.0, z]) + radius * u
 
 
 def axis_range(model: Any, settings: QPSettings = QPSettings(), n_pairs: int = 3) -> tuple[float, float]:
