@@ -304,3 +304,22 @@ def test_a_recorded_path_run_once_in_closed_loop(model, tmp_path):
             assert s.correction["table"]["steps"] == 0  # nothing came back: no learned table
             assert s.correction["regression"]["steps"] == s.steps and s.correction["regression"]["mean_mm"] > 0
     assert errors["ilc"] < errors["pi"], errors
+
+
+def test_scene_and_report_draw_every_kind():
+    from softbot_cli.experiment.scene import desired_paths
+    from softbot_cli.reporting.report import _closed_ring
+
+    trs = (
+        TrajectorySpec("F", "figure8", 30.0, 55.0, 40),
+        TrajectorySpec("H", "helix", 30.0, 51.0, 40, rise=4.0),
+        TrajectorySpec("S", "spiral", z=55.0, r_start=2.0, r_end=10.0, steps_per_lap=40),
+    )
+    exp = replace(default_experiment("exp2"), protocol=Exp2Config(laps=2, trajectories=trs))
+    paths = desired_paths(exp)
+    f, closed_f = paths("F", 0)
+    h1, closed_h = paths("H", 1)
+    s, closed_s = paths("S", 0)
+    assert closed_f and not closed_h and not closed_s
+    assert np.allclose(h1[:, 2], 55.0 + 4.0 * np.arange(40) / 40)  # the second lap at its own height
+    assert len(_closed_ring(f)) == 41 and len(_closed_ring(h1)) == 40 and len(_closed_ring(s)) == len(s)

@@ -437,13 +437,13 @@ def _rel_time(r: RunData, traj: str) -> tuple[NDArray[np.bool_], NDArray[np.floa
 
 
 def _closed_ring(points: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A lap's desired points, closed by its first point when its end is within two median steps
+    """A lap's desired points, closed by its first point when its end is within 1.5 median steps
     of its start (a circle, a figure-eight), left open otherwise (a path run once, a helix's lap)."""
     if len(points) < 3:
         return points
     steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
     gap = float(np.linalg.norm(points[-1] - points[0]))
-    return np.vstack([points, points[:1]]) if gap <= 2.0 * float(np.median(steps)) else points
+    return np.vstack([points, points[:1]]) if gap <= 1.5 * float(np.median(steps)) else points
 
 
 def fig_xy_tracking(members: Sequence[RunData], trajectories: list[str], title: str) -> Any:
