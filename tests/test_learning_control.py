@@ -105,6 +105,35 @@ def test_error_shrinks_lap_over_lap_and_ends_below_the_pi():
     assert ilc[-1] < 0.3 * min(pi), (ilc, pi)
 
 
+class SmoothLagPlant(LagPlant):
+    """LagPlant with a mismatch smooth in the position (LagPlant's turns with the angle about the
+    axis, undefined at a figure-eight's crossing on it)."""
+
+    def mismatch(self, y_d: np.ndarray) -> np.ndarray:
+        x, y = y_d[0], y_d[1]
+        return np.array([1.0 + 0.15 * y + 0.01 * x * x, -0.5 - 0.15 * x, 0.8 + 0.02 * x * y])
+
+
+def test_a_figure_eight_keeps_a_correction_for_each_pass_through_its_crossing():
+    """The table is keyed on the index in the lap: the two passes through the centre (in two
+    directions: the lag asks for opposite corrections) learn apart, and both end small."""
+    n = 40
+    proto = Exp2Config(lead_in_steps=5, laps=8, trajectories=(TrajectorySpec("F", "figure8", 24.0, 55.0, n),))
+    ctrl, plant = LearningController(dt=DT), SmoothLagPlant()
+    y_m, err = REST.copy(), np.zeros((proto.laps, n))
+    for tg in targets(proto):
+        y_m = plant.step(ctrl.update(tg.desired, y_m, False, tg), tg.desired)
+        if tg.scored:
+            err[tg.lap, tg.index] = np.linalg.norm(plant.truth - tg.desired)
+    pts = proto.samples("F").points
+    a, b = np.argsort(np.linalg.norm(pts[:, :2], axis=1))[:2]  # the crossing's two samples
+    assert abs(int(a) - int(b)) == n // 2 and np.linalg.norm(pts[a] - pts[b]) < 1e-9
+    table = ctrl.tables[("F", "track", -1)]
+    assert np.linalg.norm(table[a] - table[b]) > 0.5  # one position, two corrections
+    assert np.median(err[-1]) < 0.2 * np.median(err[0]), np.median(err, axis=1)
+    assert max(err[-1, a], err[-1, b]) < 0.2 * min(err[0, a], err[0, b]), (err[:, a], err[:, b])
+
+
 def test_regression_predicts_the_first_lap_and_hands_over_from_the_integrator():
     proto = short_protocol(laps=2)
     off, _ = drive(LearningController(learning=LearningGains(regression=False), dt=DT), LagPlant(noise=0.1), proto)
