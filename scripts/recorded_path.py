@@ -3,7 +3,7 @@ s, 20 samples per second) inside the one-module robot's workspace at z = 55 ± 2
 
 Each axis is a sum of four sines with random frequencies (0.02–0.12 Hz), phases and amplitudes
 (x, y: 12 mm in all, z: 2 mm), so the path is smooth, never repeats within its minute and moves at
-most about 8 mm/s. Run: python scripts/recorded_path.py [--seed 0] [--out PATH]."""
+most about 8 mm/s (seed 0: 3.0 mm/s on average, 5.6 at most). Run: python scripts/recorded_path.py [--seed 0] [--out PATH]."""
 
 from __future__ import annotations
 
