@@ -2,7 +2,8 @@
 # Units: mm, kPa, s. Each trajectory: a lead-in of lead_in_steps steps, linear from home to the
 # trajectory's start (logged, not scored), then `laps` laps (--laps overrides) at constant speed.
 # Circles start at +x, squares at the corner (+size/2, −size/2); both counter-clockwise about +z,
-# centred on the robot axis.
+# centred on the robot axis. Other paths (figure8, lissajous, helix, spiral, waypoints from a CSV
+# file; centre, start_deg, tilt_deg): docs/trajectories.md and exp2-paths.yaml.
 experiment: exp2
 
 protocol:

@@ -323,3 +323,16 @@ def test_scene_and_report_draw_every_kind():
     assert closed_f and not closed_h and not closed_s
     assert np.allclose(h1[:, 2], 55.0 + 4.0 * np.arange(40) / 40)  # the second lap at its own height
     assert len(_closed_ring(f)) == 41 and len(_closed_ring(h1)) == 40 and len(_closed_ring(s)) == len(s)
+
+
+def test_a_csv_path_outside_the_workspace_is_refused_before_the_run(tmp_path, run_main):
+    far = tmp_path / "far.csv"
+    far.write_text("x,y,z\n0,0,55\n60,0,55\n")  # out to 60 mm from the axis, at 10 mm/s: 1 mm a step
+    out = tmp_path / "far.mcap"
+    args = ("run", "exp2", "--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse")
+    code, _, err = run_main(*args, "--trajectory-file", str(far), "--speed", "10", "--out", str(out))
+    assert code == 2 and "Traceback" not in err, err
+    assert "trajectory far: sample " in err and "pressure bounds" in err and "--allow-unreachable" in err
+    index = int(err.split("sample ")[1].split()[0])
+    assert 15 < index < 40 and f"({float(index):.2f}, 0.00, 55.00) mm" in err  # 1 mm per sample from the axis
+    assert not out.exists()
