@@ -336,3 +336,21 @@ def test_a_csv_path_outside_the_workspace_is_refused_before_the_run(tmp_path, ru
     index = int(err.split("sample ")[1].split()[0])
     assert 15 < index < 40 and f"({float(index):.2f}, 0.00, 55.00) mm" in err  # 1 mm per sample from the axis
     assert not out.exists()
+
+
+def test_workspace_command_maps_the_reach_at_a_height(tmp_path, run_main):
+    import json
+
+    plot = tmp_path / "ws.png"
+    args = ("workspace", "--model-mesh", "coarse", "--z", "55", "--rays", "6", "--plot", str(plot), "--json")
+    code, out, err = run_main(*args)
+    assert code == 0, err
+    r = json.loads(out)
+    (sl,) = r["slices"]
+    assert sl["z"] == 55.0 and len(sl["angle_deg"]) == 6 and plot.stat().st_size > 0
+    assert all(ri == 0.0 for ri in sl["r_inner_mm"])  # above the rest height the region holds the axis
+    assert all(15.0 < ro < 40.0 for ro in sl["r_outer_mm"]), sl["r_outer_mm"]
+    lo, hi = r["axis_z_mm"]
+    assert 49.0 < lo < 51.0 < 55.0 < hi
+    code, _, err = run_main("workspace", "--plot", str(tmp_path / "ws.txt"))
+    assert code == 2 and "--plot: expected a .png, .svg or .pdf" in err

@@ -24,6 +24,10 @@ def register(app: typer.Typer) -> None:
         calibration: Annotated[
             Optional[str], typer.Option("--calibration", help="Calibration of the controller's model.")
         ] = None,
+        model_mesh: Annotated[
+            Optional[str],
+            typer.Option("--model-mesh", help="Mesh of the controller's model (default: the mesh of its calibration)."),
+        ] = None,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
         """The controller model's reachable region: per direction, the radii where it starts and ends."""
@@ -42,7 +46,7 @@ def register(app: typer.Typer) -> None:
         if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
             raise UserError(f"--plot: expected a .png, .svg or .pdf file name, got {plot}")
         qp = default_controller("exp2" if modules == 1 else "exp3").qp
-        model, _ = controller_model(modules, None, calibration, "hyper")
+        model, _ = controller_model(modules, model_mesh, calibration, "hyper")
         n_pairs = 3 * modules
         low, high = axis_range(model, qp, n_pairs)
         heights = [z] if z is not None else [low + (high - low) * k / 4 for k in range(5)]
