@@ -177,8 +177,7 @@ def scenario(n_modules: int, steps: int):
     exp = load_experiment("exp2" if n_modules == 1 else "exp3")
     assert isinstance(exp.protocol, TrajectoryExperimentConfig)
     name = "C40" if n_modules == 1 else "C80"
-    spec = next(t for t in exp.protocol.trajectories if t.name == name)
-    laps = max(1, math.ceil(steps / spec.steps_per_lap) + 1)
+    laps = max(1, math.ceil(steps / len(exp.protocol.samples(name).points)) + 1)
     ys = [t.desired for t in targets(exp, name, laps)]
     while len(ys) < steps:
         ys += ys[exp.protocol.lead_in_steps :]
