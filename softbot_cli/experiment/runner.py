@@ -252,7 +252,7 @@ def run_experiment(
     path = log_path(exp, opts, plant_desc)
     live = _start_live(opts)
     meta = run_meta(exp, plant_desc, opts, model, setup, total)
-    if reach is not None:
+    if reach:
         meta["reachability"] = reach
     try:
         writer = LogWriter(path, meta, force=opts.force, tap=live)
