@@ -136,9 +136,8 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Run an experiment; write an MCAP log; print the error summary."""
         from softbot_cli.campaigns import parallel
-        from softbot_cli.cli.common import check_seed
+        from softbot_cli.cli.common import check_number, check_seed
         from softbot_cli.errors import RuntimeFault, UserError
-        from softbot_cli.cli.common import check_number
         from softbot_cli.experiment.protocol import (
             count_steps,
             load_experiment,

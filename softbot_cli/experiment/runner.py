@@ -25,7 +25,6 @@ from softbot_cli.config import to_dict
 from softbot_cli.errors import RuntimeFault, UserError
 from softbot_cli.experiment.loop import ControlLoop
 from softbot_cli.experiment.progress import ProgressLine
-from softbot_cli.experiment.reachability import check_trajectories, refuse_unreachable
 from softbot_cli.experiment.protocol import (
     Exp1Config,
     ExperimentFile,
@@ -34,6 +33,7 @@ from softbot_cli.experiment.protocol import (
     make_controller,
     targets,
 )
+from softbot_cli.experiment.reachability import check_trajectories, refuse_unreachable
 from softbot_cli.experiment.scene import Scene
 from softbot_cli.experiment.scoring import Scorer
 from softbot_cli.experiment.steplog import StepLog
