@@ -16,7 +16,8 @@ from softbot_cli.resources import data_dir
 
 pytestmark = pytest.mark.slow
 
-COMMON = ("--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--no-progress")
+# the laps of 6 steps are far faster than the rate limit allows: the reachability check would refuse them
+COMMON = ("--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--no-progress", "--allow-unreachable")
 
 
 @pytest.fixture

@@ -172,6 +172,7 @@ def test_calibrated_and_run_from_the_command_line(run_main, tmp_path, monkeypatc
     (tmp_path / "tiny.yaml").write_text(yaml.safe_dump(exp))
     common = ["run", "exp2", "--config", str(tmp_path / "tiny.yaml"), "--plant", "reduced", "--mesh", "coarse"]
     common += ["--model-mesh", "coarse", "--no-progress", "--reduced-kinematics", "sections", "--jobs", "1"]
+    common += ["--allow-unreachable"]  # a lap of 6 steps is faster than the rate limit allows
     code, out, err = run_main(*common, "--calibration", str(cal), "--out", str(tmp_path / "run.mcap"), "--json")
     assert code == 0, err
     assert json.loads(out)["steps"] == 9

@@ -1,17 +1,16 @@
 """Reachability of a path before a run, and the workspace at a height.
 
-`check_trajectories` drives the controller's model open loop (y_u = y_d, QP and model exactly as a
-run does, from rest) through each trajectory's targets — its lead-in and first lap (a helix: every
-lap, each at its own height; a path run once: all of it) — and notes every sample the model
-cannot reach:
+`check_trajectories` drives the controller's model open loop (y_u = y_d, the run's QP without its
+rate limit, so the model sits on each sample in turn) from rest through each trajectory's targets
+— its lead-in and first lap (a helix: every lap, each at its own height; a path run once: all of
+it) — and notes every sample of the path the model cannot follow:
 
 * outside the pressure bounds: the QP's `unreachable` (its least-squares residual within
-  p_min … p_max above `unreachable_tol_mm`) at a sample of the path (the lead-in's are counted
-  apart: it is not scored, and a straight line from home may cut below the rest height where
-  only a bent robot reaches);
-* too fast for the per-step pressure change: a tracking sample whose step binds the rate limit
-  `dp_max_kpa` and still misses by more than the tolerance. (A lead-in step may: the lead-in
-  after another trajectory jumps back to home and is not scored.)
+  p_min … p_max above `unreachable_tol_mm`). The lead-in's are counted apart: it is not scored,
+  and a straight line from home may cut below the rest height, where only a bent robot reaches;
+* too fast for the per-step pressure change: a pair's pressure changing by more than
+  `dp_max_kpa` from one sample of the path to the next. (How fast the lead-in arrives at the
+  path's start is the lead-in's affair, not the path's.)
 
 The check drives a copy of the model, from rest for each trajectory, so the run's own model (and
 every number of the run) is exactly as without it.
@@ -59,7 +58,8 @@ class PathReach:
         where = ", ".join(f"{c:.2f}" for c in self.first_position or [])
         return (
             f"trajectory {self.trajectory}: sample {self.first_index} at ({where}) mm is out of the controller "
-            f"model's reach ({self.reason}, missed by {self.miss_mm:.2f} mm); {self.unreachable} of "
+            f"model's reach ({self.reason}{'' if self.miss_mm is None else f', missed by {self.miss_mm:.2f} mm'}); "
+            f"{self.unreachable} of "
             f"{self.samples} samples are"
         )
 
@@ -81,6 +81,7 @@ def check_trajectories(
         return []
     model = copy.deepcopy(model)
     settings = exp.controller.qp
+    free = replace(settings, dp_max_kpa=max(settings.p_max_kpa, settings.dp_max_kpa))  # no rate limit
     n_pairs = 3 * proto.modules
     out = []
     for name in select_trajectories(exp, trajectory):
@@ -89,9 +90,10 @@ def check_trajectories(
         n_lap = len(samples.points)
         command = _drive(model, n_pairs)
         reach = PathReach(name, 0)
+        pressures: list[Array] = []  # at each tracking sample
         for tg in targets(exp, name, check_laps):
             lin = model.linearization()
-            qp = solve_pressures(lin.tip, lin.W_ea, lin.W_aa, command, tg.desired, settings)
+            qp = solve_pressures(lin.tip, lin.W_ea, lin.W_aa, command, tg.desired, free)
             command = qp.pressures
             model.solve(command)
             if tg.phase != "track":
@@ -99,10 +101,14 @@ def check_trajectories(
                 continue
             reach.samples += 1
             index = tg.lap * n_lap + tg.index
+            pressures.append(command.copy())
             if qp.unreachable:
                 _note(reach, index, tg.desired, "pressure bounds", qp.bounded_residual_mm)
-            elif qp.rate_limited and qp.residual_mm > settings.unreachable_tol_mm:
-                _note(reach, index, tg.desired, f"faster than {settings.dp_max_kpa:g} kPa per step", qp.residual_mm)
+                continue
+            step = float(np.max(np.abs(pressures[-1] - pressures[-2]))) if len(pressures) > 1 else 0.0
+            if step > settings.dp_max_kpa:
+                reason = f"a step of {step:.0f} kPa, more than {settings.dp_max_kpa:g} kPa per control period"
+                _note(reach, index, tg.desired, reason, None)
         out.append(reach)
     return out
 
@@ -115,11 +121,11 @@ def refuse_unreachable(reach: list[dict[str, Any]], refuse: bool) -> None:
         raise UserError(PathReach(**bad[0]).message() + " (--allow-unreachable runs it anyway)")
 
 
-def _note(reach: PathReach, index: int, where: Array, reason: str, miss: float) -> None:
+def _note(reach: PathReach, index: int, where: Array, reason: str, miss: float | None) -> None:
     reach.unreachable += 1
     if reach.first_index is None:
         reach.first_index, reach.first_position = index, [float(c) for c in where]
-        reach.reason, reach.miss_mm = reason, float(miss)
+        reach.reason, reach.miss_mm = reason, None if miss is None else float(miss)
 
 
 # --------------------------------------------------------------------------------------------
