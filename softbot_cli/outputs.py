@@ -3,8 +3,12 @@ into place, and never overwriting a file the command did not create unless it wa
 
 `check_output_file(path, "--out", force=...)` is called by a command before it starts its work
 (a fit, a run, an emulator), so a path that cannot be an output fails at once with exit 2: a
-directory, an existing file (without --force), a path under an existing file, under a pseudo
-file system (/proc, /sys, /dev), or in a folder that cannot be written. `write_text` and
+directory, an existing file (without --force), a file name without the expected suffix, a path
+under an existing file, under a pseudo file system (/proc, /sys, /dev), in a folder that does not
+exist (a file the user names goes into an existing folder: a mistyped folder is an error, not a
+new tree; a command's default file, such as ./calibration/…, creates its folder), or in a folder
+that cannot be written. `check_output_folder` does the same for an output folder (created, with
+its parents, when missing). `write_text` and
 `atomic_path` then write the file under a temporary name next to it and rename it into place,
 so a reader never sees half a file and an interrupted write leaves the old file intact.
 """
@@ -51,15 +55,24 @@ def check_output_folder(path: Path, option: str, *, create: bool = True) -> Path
     return path
 
 
-def check_output_file(path: Path, option: str, *, force: bool = False, create_folders: bool = True) -> Path:
+def check_output_file(
+    path: Path,
+    option: str,
+    *,
+    force: bool = False,
+    create_folders: bool = False,
+    suffixes: tuple[str, ...] = (),
+) -> Path:
     """`path` can be written as a new output file (or, with `force`, replace a regular file);
     UserError (exit 2) naming `option` otherwise. `create_folders`: missing parent folders will
-    be created (else they must exist)."""
+    be created (else they must exist). `suffixes`: the file name must end in one of them."""
     root = _pseudo_root(path)
     if root is not None:
         raise UserError(f"{option}: {path} is under {root}, not a place for output files")
     if path.is_dir():
         raise UserError(f"{option}: {path} is a directory, not a file name")
+    if suffixes and path.suffix.lower() not in suffixes:
+        raise UserError(f"{option}: expected a {' or '.join(suffixes)} file name, got {path}")
     if path.exists() or path.is_symlink():
         if not force:
             raise UserError(f"{option}: {path} exists (use --force to overwrite)")
@@ -69,8 +82,11 @@ def check_output_file(path: Path, option: str, *, force: bool = False, create_fo
     if parent.exists() and not parent.is_dir():
         raise UserError(f"{option}: {path}: {parent} is a file, not a folder")
     if not parent.exists():
+        base = _first_existing(parent)
+        if not base.is_dir():
+            raise UserError(f"{option}: {path}: {base} is a file, not a folder")
         if not create_folders:
-            raise UserError(f"{option}: {path}: folder {parent} does not exist")
+            raise UserError(f"{option}: {path}: folder {parent} does not exist (create it first)")
         check_output_folder(parent, option)
     elif not os.access(parent, os.W_OK | os.X_OK):
         raise UserError(f"{option}: {path}: cannot write in {parent} (permission denied)")

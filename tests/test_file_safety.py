@@ -195,9 +195,12 @@ def test_an_output_folder_that_cannot_be_written_is_exit_2(tmp_path: Path, run_m
 def test_check_output_file_and_folder(tmp_path: Path) -> None:
     f = tmp_path / "f.txt"
     assert check_output_file(f, "--out") == f
-    assert check_output_file(tmp_path / "new" / "deeper" / "f.txt", "--out") is not None
-    with pytest.raises(UserError, match="does not exist"):
-        check_output_file(tmp_path / "new" / "f.txt", "--export", create_folders=False)
+    assert check_output_file(tmp_path / "new" / "deeper" / "f.txt", "--out", create_folders=True) is not None
+    with pytest.raises(UserError, match=r"folder .*new does not exist \(create it first\)"):
+        check_output_file(tmp_path / "new" / "f.txt", "--export")  # a named file's folder must exist
+    assert not (tmp_path / "new").exists()
+    with pytest.raises(UserError, match=r"--out: expected a \.yaml or \.yml file name, got .*cal\.txt"):
+        check_output_file(tmp_path / "cal.txt", "--out", suffixes=(".yaml", ".yml"))
     f.write_text("x")
     with pytest.raises(UserError, match="exists"):
         check_output_file(f, "--out")

@@ -207,7 +207,7 @@ def test_sigterm_vents_and_closes_the_log(tmp_path):
             proc.kill()
         proc.stdout.close()
         proc.stderr.close()
-    assert proc.returncode == 130
+    assert proc.returncode == 143  # 128 + SIGTERM
     log = read_log(out)
     assert not log.truncated
     assert log.messages["/events"][-1]["event"] == "interrupted"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+
 import pytest
 import yaml
 
@@ -31,8 +33,16 @@ def test_a_calibration_in_the_working_directory_comes_before_the_shipped_one(tmp
     setup = controller_setup(1)
     assert setup.mechanics.young_kpa == 42.0 and setup.mechanics.material == "linear"
     assert setup.mesh == "coarse"  # the mesh the calibration was made on
-    assert str(setup.calibration.path) == "calibration/reduced-1module.yaml"
-    assert find_calibration(2).path.parent == data_dir("calibration")  # the other module count: shipped
+    # recorded by its absolute path and hash, and how it was found
+    written = tmp_path / "calibration" / "reduced-1module.yaml"
+    assert setup.calibration.path == written and setup.calibration.path.is_absolute()
+    assert setup.calibration.found == "./calibration/"
+    meta = setup.describe()["calibration"]
+    assert meta["file"] == str(written) and meta["found"] == "./calibration/"
+    assert meta["sha256"] == hashlib.sha256(written.read_bytes()).hexdigest()
+    assert str(written) in setup.calibration.line() and "ahead of the shipped one" in setup.calibration.line()
+    shipped = find_calibration(2)  # the other module count: shipped
+    assert shipped.path.parent == data_dir("calibration") and shipped.found == "shipped"
 
 
 def test_an_explicit_calibration_wins_and_a_mesh_override_is_recorded(tmp_path):
@@ -103,7 +113,7 @@ def test_the_reduced_kinematics_has_its_own_calibration(tmp_path, monkeypatch):
         )
     )
     setup = controller_setup(1, controller_model=None, kinematics="sections")  # found by its own name
-    assert setup.calibration.path == sections.relative_to(tmp_path) and setup.mechanics.young_kpa == 99.0
+    assert setup.calibration.path == sections and setup.mechanics.young_kpa == 99.0
     assert setup.controller_model == "plain" and setup.basis == tuple(basis)
     assert controller_setup(1, controller_model=None).controller_model == "hyper"  # rigid: the shipped one
     with pytest.raises(UserError, match="a calibration of the rigid reduced model, not the sections one"):

@@ -13,7 +13,8 @@ This module knows the files, not the fits: each fit makes the document of its re
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import hashlib
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -22,6 +23,7 @@ import yaml
 from softbot_cli.calibration.mounting import Mounting
 from softbot_cli.config import check, from_dict, load_yaml
 from softbot_cli.errors import UserError
+from softbot_cli.mesh.presets import get_preset
 from softbot_cli.models.system import MechanicsConfig
 from softbot_cli.outputs import write_text
 from softbot_cli.resources import calibration_search
@@ -29,6 +31,9 @@ from softbot_cli.resources import calibration_search
 # the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
 KINEMATICS = ("rigid", "sections")
 IDENTIFIED_KEYS = ("material", "pair_gains", "mounting", "actuators", "provenance")
+#: Keys every calibration file has (`write_calibration`, `identification_document`): a file
+#: without them is cut short or not a calibration.
+REQUIRED_KEYS = ("young_kpa", "settings")
 
 
 @dataclass(frozen=True)
@@ -45,11 +50,33 @@ class Calibration:
     mounting: Mounting | None = None  # None: the robot frame is the experiment frame
     kinematics: str = "rigid"  # the reduced model it was fitted for (settings.kinematics)
     basis: tuple[str, ...] = ()  # its section modes (settings.basis; () = the size's default)
+    sha256: str = ""  # of the file's bytes as read
+    found: str = "--calibration"  # how it was chosen: --calibration | ./calibration/ | shipped
 
     def meta(self) -> dict[str, Any]:
-        """What a run's /meta records of it."""
+        """What a run's /meta records of it: its absolute path, SHA-256 and how it was found."""
         keep = {k: v for k, v in self.data.items() if k in ("errors_after_mm", "settings", "created", *IDENTIFIED_KEYS)}
-        return {"file": str(self.path), "source": str(self.path), "young_kpa": self.young_kpa, **keep}
+        return {
+            "file": str(self.path),
+            "sha256": self.sha256,
+            "found": self.found,
+            "source": str(self.path),
+            "young_kpa": self.young_kpa,
+            **keep,
+        }
+
+    def summary(self) -> dict[str, Any]:
+        """What a run's summary says of it (file, sha256, found, young_kpa)."""
+        return {"file": str(self.path), "sha256": self.sha256, "found": self.found, "young_kpa": self.young_kpa}
+
+    def line(self) -> str:
+        """One line naming the file a command uses and how it was chosen."""
+        how = {
+            "--calibration": "given with --calibration",
+            "./calibration/": "found in ./calibration/, ahead of the shipped one",
+            "shipped": "shipped with softbot",
+        }.get(self.found, self.found)
+        return f"calibration: {self.path} (E = {self.young_kpa:g} kPa; {how})"
 
     def mechanics(self) -> MechanicsConfig:
         """The controller model's mechanics this calibration gives: material, E, pair gains, and
@@ -117,13 +144,17 @@ class CalibrationFile:
 
 def read_calibration(path: str | Path) -> Calibration:
     """Read a calibration file; UserError naming the file and the key when it is not one."""
-    p = Path(path)
+    p = Path(path).absolute()
     if not p.is_file():
-        raise UserError(f"{p}: no such calibration file")
+        raise UserError(f"{path}: no such calibration file")
     data = load_yaml(p)
     if not data:
         raise UserError(f"{p}: empty (not a softbot calibration file; it needs young_kpa)")
     cal = from_dict(CalibrationFile, data, str(p))
+    missing = [k for k in REQUIRED_KEYS if k not in data]
+    if missing:
+        raise UserError(f"{p}: missing {', '.join(missing)} (cut short, or not a softbot calibration file)")
+    _check_mesh(p, cal.settings.get("mesh"))
     modules = cal.settings.get("modules")
     mesh = cal.settings.get("mesh")
     return Calibration(
@@ -137,7 +168,19 @@ def read_calibration(path: str | Path) -> Calibration:
         _mounting(p, data.get("mounting")),
         cal.settings.get("kinematics", "rigid"),
         tuple(cal.settings.get("basis", [])),
+        hashlib.sha256(p.read_bytes()).hexdigest(),
     )
+
+
+def _check_mesh(p: Path, mesh: str | None) -> None:
+    """settings.mesh names a preset (or a preset spec), else a mesh file: a name that is neither
+    is an error naming the file and the key."""
+    if mesh is None or Path(mesh).suffix:
+        return  # a mesh file: read (and checked) when a model is built on it
+    try:
+        get_preset(mesh)
+    except UserError as e:
+        raise UserError(f"{p}: settings.mesh: {e}") from None
 
 
 def _material(p: Path, value: Any) -> str:
@@ -190,7 +233,7 @@ def find_calibration(n_modules: int, path: str | Path | None = None, kinematics:
                 f"no calibration for {n_modules} module(s) (looked in {', '.join(map(str, search))}); "
                 f"run `softbot calibrate --modules {n_modules}{flag}` or pass --calibration FILE"
             )
-        cal = read_calibration(found)
+        cal = replace(read_calibration(found), found="./calibration/" if found == search[0] else "shipped")
     if cal.n_modules is not None and cal.n_modules != n_modules:
         raise UserError(
             f"{cal.path}: calibrated for {cal.n_modules} module(s), not {n_modules}; "

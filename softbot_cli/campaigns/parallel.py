@@ -212,7 +212,9 @@ def run(
     config = replace(config, mesh=mesh or config.mesh)
     resolve_mesh(n_modules, config.mesh)  # a bad --mesh is an error here, not in every job
     specs = job_specs(exp, plant_kind, config, opts, names, setup.mesh, setup.mechanics.young_kpa)
-    return run_jobs(specs, jobs, say)
+    summary = run_jobs(specs, jobs, say)
+    summary["calibration"] = setup.calibration.summary() if setup.calibration is not None else None
+    return summary
 
 
 def stderr_say(text: str) -> None:

@@ -14,6 +14,8 @@ process owns, and that never outlive it.
 - SIGINT or SIGTERM to the parent (KeyboardInterrupt / `Terminated` there): the pool forwards
   the signal to every worker, waits up to `grace_s` for the jobs in flight to report, kills a
   worker that did not, reaps every worker and re-raises; the jobs not started stay unstarted.
+- When the pool closes, every worker has been reaped, and so has multiprocessing's resource
+  tracker (a helper process that spawning starts).
 - A worker that dies (killed, out of memory, a crash in native code) fails its job with a
   message naming the job, the worker's PID and how it ended; a fresh worker takes its place and
   the other jobs go on.
@@ -330,6 +332,19 @@ class Pool(Generic[J]):
             _end(worker.process, 5.0)
             worker.conn.close()
         self.workers.clear()
+        _stop_resource_tracker()
+
+
+def _stop_resource_tracker() -> None:
+    """End (and reap) multiprocessing's resource tracker, the helper process that starting a
+    spawned worker starts: it would otherwise outlive this process by a moment. It starts again
+    with the next worker."""
+    from multiprocessing import resource_tracker
+
+    stop = getattr(resource_tracker._resource_tracker, "_stop", None)  # private; absent: it ends on its own
+    if stop is not None:
+        with suppress(Exception):
+            stop()
 
 
 def _end(process: Any, wait_s: float) -> None:

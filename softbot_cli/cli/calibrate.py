@@ -65,7 +65,13 @@ def register(app: typer.Typer) -> None:
                 raise UserError(f"--against: {against}: neither 'full' nor an existing log file")
         path = out if out is not None or log is not None else user_calibration_path(modules, kinematics)
         if path is not None:  # before the fit: a path that cannot be written fails now, not after it
-            check_output_file(Path(path), "--out" if out is not None else "calibration file", force=force)
+            check_output_file(
+                Path(path),
+                "--out" if out is not None else "calibration file",
+                force=force,
+                create_folders=out is None,  # the default ./calibration/ is created; a named folder must exist
+                suffixes=(".yaml", ".yml"),
+            )
         say = None if as_json else (lambda msg: print(msg, file=sys.stderr, flush=True))
         if log is None:
             result, settings = calibrate_against_full(modules, mesh, frames, young0 or 100.0, tol, say, kinematics)

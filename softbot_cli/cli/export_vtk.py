@@ -24,8 +24,10 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.reporting.vtk import export_vtk as export
 
         result = export(log, out, force=force)
+        for warning in result.warnings:
+            typer.echo(f"softbot: warning: {warning}", err=True)
         emit(
-            {"pvd": str(result.pvd), "steps": result.steps},
+            {"pvd": str(result.pvd), "steps": result.steps, "warnings": result.warnings},
             as_json,
             lambda r: f"{r['steps']} steps: {r['pvd']} (open it in ParaView)",
         )

@@ -64,7 +64,14 @@ def register(app: typer.Typer) -> None:
         """Identify the rig: static holds and pressure steps, then fit E, pair gains, mounting,
         material and actuator dynamics; writes a calibration for `softbot run --calibration`."""
         from softbot_cli.campaigns.identify import IdentifyOptions, identify_rig
+        from softbot_cli.cli.common import check_seed
+        from softbot_cli.outputs import check_output_file
+        from softbot_cli.signals import interrupt_exit_code
 
+        check_seed(seed)  # every value and output checked before minutes of running and fitting
+        for given, option, suffixes in ((out, "--out", (".yaml", ".yml")), (log, "--log", (".mcap",))):
+            if given is not None:
+                check_output_file(given, option, force=force, suffixes=suffixes)
         quiet = as_json or no_progress
         opts = IdentifyOptions(
             plant=plant.value,
@@ -88,7 +95,7 @@ def register(app: typer.Typer) -> None:
             typer.echo(
                 f"softbot: interrupted; log {outcome.run.log} closed, pressures vented, nothing fitted", err=True
             )
-            raise SystemExit(130)
+            raise SystemExit(interrupt_exit_code())
         emit(outcome.summary(), as_json, _human)
 
 

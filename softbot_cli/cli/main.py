@@ -10,6 +10,7 @@ from typing import Any
 
 import typer
 
+from softbot_cli import signals
 from softbot_cli.errors import SoftbotError
 
 app = typer.Typer(
@@ -89,14 +90,18 @@ def _command() -> Any:
 def main(argv: list[str] | None = None) -> None:
     """Run the app on `argv` (default: sys.argv[1:]); user mistakes and runtime faults become one
     line on stderr, never a traceback. Usage errors (an unknown option, a value of the wrong type)
-    exit 2 as well; with --json they too print the one JSON error object. Always ends in SystemExit."""
+    exit 2 as well; with --json they too print the one JSON error object. SIGTERM stops a command as
+    Ctrl-C does (a run vents and closes its log); an interrupted command exits 130 after SIGINT,
+    143 after SIGTERM. Always ends in SystemExit."""
     args = sys.argv[1:] if argv is None else list(argv)
     as_json = "--json" in args
+    signals.reset()
     try:
-        code = _command().main(args=args, prog_name="softbot", standalone_mode=False)
+        with signals.sigterm_as_interrupt():
+            code = _command().main(args=args, prog_name="softbot", standalone_mode=False)
     except typer.Abort:
         typer.echo("softbot: interrupted", err=True)
-        sys.exit(130)
+        sys.exit(signals.interrupt_exit_code())
     except SoftbotError as e:
         report_error(error_line(e), e.exit_code, as_json)
         sys.exit(e.exit_code)
@@ -110,7 +115,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(e.exit_code)  # type: ignore[attr-defined]
     except KeyboardInterrupt:
         typer.echo("softbot: interrupted", err=True)
-        sys.exit(130)
+        sys.exit(signals.interrupt_exit_code())
     sys.exit(code if isinstance(code, int) else 0)
 
 

@@ -20,6 +20,9 @@ def register(app: typer.Typer) -> None:
             Optional[Path],
             typer.Option("--out", help="Output folder (default reports/<log name>/ or reports/campaign/)."),
         ] = None,
+        force: Annotated[
+            bool, typer.Option("--force", help="Replace a report already in --out (report.md, report.html).")
+        ] = False,
         no_figures: Annotated[
             bool, typer.Option("--no-figures", help="Tables only (fast); no PNG/SVG figures.")
         ] = False,
@@ -28,9 +31,29 @@ def register(app: typer.Typer) -> None:
         ] = False,
     ) -> None:
         """Error statistics per trajectory and loop, paper comparison, figures (Figs. 6–11), report.md and report.html."""
+        from softbot_cli.errors import UserError
         from softbot_cli.outputs import check_output_folder
         from softbot_cli.reporting import report as report_mod
 
+        _refuse_duplicates(logs)
         if out is not None:
             check_output_folder(out, "--out")
+            taken = [out / name for name in ("report.md", "report.html") if (out / name).exists()]
+            if taken and not force:
+                raise UserError(f"--out: {taken[0]} exists (use --force to replace the report in {out})")
         emit(report_mod.report(logs, out, figures=not no_figures), as_json, report_mod.summary_text)
+
+
+def _refuse_duplicates(logs: list[Path]) -> None:
+    """The same log given twice (under any name) would be pooled with itself: an error."""
+    import os
+
+    from softbot_cli.errors import UserError
+
+    seen: dict[str, Path] = {}
+    for log in logs:
+        key = os.path.realpath(log)
+        if key in seen:
+            same = "" if str(seen[key]) == str(log) else f" (as {seen[key]})"
+            raise UserError(f"{log}: given twice{same}; each log is reported once")
+        seen[key] = log

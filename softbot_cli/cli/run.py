@@ -115,12 +115,14 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
         """Run an experiment; write an MCAP log; print the error summary."""
+        from softbot_cli.calibration.store import find_calibration
         from softbot_cli.campaigns import parallel
-        from softbot_cli.cli.common import check_seed
-        from softbot_cli.errors import RuntimeFault, UserError
+        from softbot_cli.cli.common import check_number, check_seed, exit_after_result
+        from softbot_cli.errors import UserError
         from softbot_cli.experiment.protocol import count_steps, load_experiment, with_controller
         from softbot_cli.experiment.runner import RunOptions
         from softbot_cli.outputs import check_output_file
+        from softbot_cli.signals import interrupt_exit_code
 
         exp = with_controller(
             load_experiment(config if config is not None else experiment.value, experiment.value), controller
@@ -129,10 +131,9 @@ def register(app: typer.Typer) -> None:
             raise UserError(f"--laps must be >= 1, got {laps}")
         count_steps(exp, trajectory, laps)  # --trajectory and --laps fit the protocol
         check_seed(seed)
-        if out is not None and out.suffix.lower() != ".mcap":
-            raise UserError(f"--out: expected a .mcap file name, got {out}")
+        check_number(port, "--port", 0, 65535)
         if out is not None:
-            check_output_file(out, "--out", force=force)
+            check_output_file(out, "--out", force=force, suffixes=(".mcap",))
         loop = exp.controller.loop if closed_loop is None else ("closed" if closed_loop else "open")
         opts = RunOptions(
             loop=loop,
@@ -148,14 +149,17 @@ def register(app: typer.Typer) -> None:
             progress=not no_progress and not as_json,
             live_port=port if live else None,
         )
+        # which calibration the controller's model uses (and where it came from), before the run
+        cal = find_calibration(exp.protocol.modules, calibration, reduced_kinematics.value)
+        typer.echo(f"softbot: {cal.line()}", err=True)
         say = None if no_progress or as_json else parallel.stderr_say
         n_jobs = parallel.default_jobs() if jobs is None else jobs
         summary = parallel.run(exp, plant.value, opts, rig, mesh, n_jobs, say)
         emit(summary, as_json, _human)
-        if summary.get("fault"):
-            raise RuntimeFault(f"failed: {summary['fault']} (the other trajectories' logs are complete)")
+        if summary.get("fault"):  # the summary is the one JSON object on stdout: no second one
+            exit_after_result(f"failed: {summary['fault']} (the other trajectories' logs are complete)", 1)
         if summary["interrupted"]:
-            sys.exit(130)
+            sys.exit(interrupt_exit_code())
 
 
 def _human(s: dict) -> str:
@@ -175,10 +179,18 @@ def _human(s: dict) -> str:
             lines.append(f"{'all points':<12} mean {t['mean_mm']:.2f}  max {t['max_mm']:.2f}  (n = {t['n']}){paper}")
             continue
         median = paper_median(s["experiment"], name, s["loop"])
-        lines.append(
-            f"{name:<12}{t['median_mm']:9.2f}{t['p25_mm']:9.2f}{t['p75_mm']:9.2f}{t['max_mm']:9.2f}{t['n']:7d}"
-            + (f"{median:9.2f}" if median is not None else f"{'-':>9}")
+        label = name + ("*" if name in s.get("partial", ()) else "")
+        cells = [t["median_mm"], t["p25_mm"], t["p75_mm"], t["max_mm"]]
+        lines.append(  # a space before every cell: large values never run into each other
+            f"{label:<11} "
+            + "".join(f" {v:8.2f}" for v in cells)
+            + f" {t['n']:6d}"
+            + (f" {median:8.2f}" if median is not None else f"{'-':>9}")
         )
+    if s.get("partial"):
+        lines.append("* partial: cut short by the interrupt (its log holds the steps that ran)")
+    if s.get("not_run"):
+        lines.append(f"not run (interrupted before they started): {', '.join(s['not_run'])}")
     if s.get("points"):
         lines.append(
             "exp1 mean error per point [mm]: " + ", ".join(f"{p['point']}:{p['mean_mm']:.2f}" for p in s["points"])

@@ -85,7 +85,9 @@ def register(app: typer.Typer) -> None:
         )
         emit(result, as_json, _human)
         if result["stopped_early"]:
-            sys.exit(130)
+            from softbot_cli.signals import interrupt_exit_code
+
+            sys.exit(interrupt_exit_code())
         if result["failed"]:  # the result (with the failures) is the one JSON object on stdout
             first = result["failures"][0]
             exit_after_result(

@@ -83,6 +83,8 @@ Array = NDArray[np.float64]
 
 #: Upper end of the regulator range (docs/design.md §13: 0–400 kPa); no setting may exceed it.
 REGULATOR_MAX_KPA = 400.0
+#: The smallest pressure change a regulator command can make: 12-bit over the regulator range.
+REGULATOR_STEP_KPA = REGULATOR_MAX_KPA / 4095
 #: Upper bound of the relative weights epsilon and damping (both are scaled by ‖W_eaᵀW_ea‖).
 MAX_WEIGHT = 1e3
 #: Relative ridge of the reachability test's least-squares problem (its minimiser unique for n > m).
@@ -137,9 +139,10 @@ class QPSettings:
             f"must exceed p_min_kpa ({self.p_min_kpa}), got {self.p_max_kpa}",
         )
         check(
-            0.0 < self.dp_max_kpa <= REGULATOR_MAX_KPA,
+            REGULATOR_STEP_KPA <= self.dp_max_kpa <= REGULATOR_MAX_KPA,
             "dp_max_kpa",
-            f"must be > 0 and <= {REGULATOR_MAX_KPA:g} kPa per step, got {self.dp_max_kpa}",
+            f"must be between the regulator's resolution ({REGULATOR_STEP_KPA:.3g} kPa) and its range "
+            f"({REGULATOR_MAX_KPA:g} kPa) per step, got {self.dp_max_kpa}",
         )
         check(0.0 <= self.epsilon <= MAX_WEIGHT, "epsilon", f"must be between 0 and {MAX_WEIGHT:g}, got {self.epsilon}")
         check(

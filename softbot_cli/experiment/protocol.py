@@ -47,6 +47,7 @@ from softbot_cli.control.ilc import LearningController, LearningGains
 from softbot_cli.control.pi import Controller, OpenLoop, PIController, PIGains
 from softbot_cli.control.qp import QPSettings
 from softbot_cli.errors import UserError
+from softbot_cli.robot.geometry import RobotGeometry
 
 Array = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
@@ -83,6 +84,7 @@ MAX_COUNT = 100_000  # points, hold steps, steps per lap, lead-in steps
 MAX_LAPS = 10_000  # laps / repetitions
 DT_RANGE = (1e-3, 10.0)  # control period, s
 MAX_SIZE_MM = 1000.0  # a trajectory's diameter / side
+REACH_FACTOR = 2.0  # reach envelope / rest length: a fiber-reinforced module does not double its length
 
 
 def _check_dt(dt: float) -> None:
@@ -96,6 +98,23 @@ def _check_count(value: int, key: str, low: int, high: int) -> None:
 
 def _finite3(v: tuple[float, ...]) -> bool:
     return len(v) == 3 and all(math.isfinite(c) for c in v)
+
+
+def reach_mm(modules: int) -> float:
+    """The reach envelope of an `modules`-module robot: REACH_FACTOR × its rest length, as a
+    distance from the origin (the clamp's top face). A target beyond it is a typo, not a test of
+    the controller (a target just out of reach runs, flagged unreachable per step)."""
+    return REACH_FACTOR * RobotGeometry(n_modules=modules).tip_z
+
+
+def _check_reach(point: Any, modules: int, key: str) -> None:
+    d, limit = float(np.linalg.norm(point)), reach_mm(modules)
+    check(
+        d <= limit,
+        key,
+        f"{d:.4g} mm from the base, beyond the {modules}-module robot's reach envelope of {limit:g} mm "
+        f"({REACH_FACTOR:g} × its rest length)",
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -118,6 +137,7 @@ class Exp1Config:
         check(0 < len(self.points) <= MAX_COUNT, "points", f"needs 1 to {MAX_COUNT} points, got {len(self.points)}")
         for i, p in enumerate(self.points):
             check(_finite3(p), f"points[{i}]", f"must be 3 finite numbers (mm), got {p!r}")
+            _check_reach(p, self.modules, f"points[{i}]")
         _check_count(self.hold_steps, "hold_steps", 1, MAX_COUNT)
         _check_count(self.repetitions, "repetitions", 1, MAX_LAPS)
         _check_dt(self.dt)
@@ -186,6 +206,7 @@ class TrajectoryExperimentConfig:
     def __post_init__(self) -> None:
         check(self.modules in (1, 2), "modules", f"must be 1 or 2, got {self.modules}")
         check(_finite3(self.home), "home", f"must be 3 finite numbers (mm), got {self.home!r}")
+        _check_reach(self.home, self.modules, "home")
         _check_count(self.lead_in_steps, "lead_in_steps", 0, MAX_COUNT)
         _check_count(self.laps, "laps", 1, MAX_LAPS)
         check(0 < len(self.trajectories) <= 100, "trajectories", "needs 1 to 100 trajectories")
@@ -193,6 +214,9 @@ class TrajectoryExperimentConfig:
         for i, tr in enumerate(self.trajectories):
             check(tr.name not in seen, f"trajectories[{i}].name", f"duplicate trajectory name {tr.name!r}")
             seen.add(tr.name)
+            corner = 0.5 * tr.size * (1.0 if tr.shape == "circle" else math.sqrt(2.0))  # farthest from the axis
+            far = "z" if abs(tr.z) > reach_mm(self.modules) else "size"
+            _check_reach((corner, 0.0, tr.z), self.modules, f"trajectories[{i}].{far}")
         _check_dt(self.dt)
         steps = sum(self.lead_in_steps + self.laps * t.steps_per_lap for t in self.trajectories)
         check(steps <= MAX_STEPS, "laps", f"the protocol has {steps} steps, more than {MAX_STEPS}")
@@ -336,12 +360,11 @@ def experiment_from_dict(
     for section in ("protocol", "controller"):
         if data.get(section) is not None and not isinstance(data[section], dict):
             raise UserError(f"{where}: {section}: expected a mapping, got {type(data[section]).__name__}")
-    protocol = from_dict(PROTOCOLS[name], data.get("protocol"), where, prefix="protocol")
     modules = PROTOCOLS[name]().modules
-    if protocol.modules != modules:
-        raise UserError(
-            f"{where}: protocol.modules: {name} is a {modules}-module experiment, got modules: {protocol.modules}"
-        )
+    given = data["protocol"].get("modules", modules)  # checked first: the reach checks depend on it
+    if type(given) is int and given != modules:
+        raise UserError(f"{where}: protocol.modules: {name} is a {modules}-module experiment, got modules: {given}")
+    protocol = from_dict(PROTOCOLS[name], data.get("protocol"), where, prefix="protocol")
     controller = from_dict(ControllerConfig, data.get("controller"), where, prefix="controller")
     qp = (data.get("controller") or {}).get("qp")
     if not (isinstance(qp, dict) and "damping" in qp):  # a missing key takes this experiment's default

@@ -40,7 +40,7 @@ from softbot_cli.experiment.timing import LoopTiming
 from softbot_cli.logs.live import LiveServer
 from softbot_cli.logs.mcap import LogWriter, new_log_path
 from softbot_cli.plants.base import Measurement, Plant
-from softbot_cli.signals import sigterm_as_interrupt
+from softbot_cli.signals import shielded, sigterm_as_interrupt
 
 __all__ = ["RunOptions", "RunSummary", "controller_model", "drive_and_stop", "raise_on_failure", "run_experiment"]
 
@@ -79,6 +79,7 @@ class RunSummary:
     points: list[dict[str, Any]] | None = None
     timing: dict[str, Any] | None = None  # experiment/timing.py: control step, fixed-rate periods
     controller: str | None = None  # the closed loop's controller kind (ilc, pi); None in open loop
+    calibration: dict[str, Any] | None = None  # the controller model's calibration (file, sha256, found, E)
 
 
 def controller_model(
@@ -163,6 +164,7 @@ class _Position:
 
     step: int = -1
     t_end: float = 0.0  # end of the last period started
+    done: int = 0  # steps completed and logged (an interrupted step is not one)
 
 
 def _drive(
@@ -197,6 +199,7 @@ def _drive(
             log.writer.write("/events", tg.t, {"t": tg.t, "step": tg.step, **ev})
         rec, meas = loop.step(tg, meas, plant, dt)
         log.write(rec)
+        pos.done += 1
         scorer.add(tg, rec.measured)
         timing.add(rec.solver)
         progress.update(tg.step, tg.trajectory, tg.lap, scorer.running(tg.trajectory))
@@ -263,7 +266,7 @@ def run_experiment(
         exp.experiment,
         opts.loop,
         str(plant_desc.get("kind")),
-        pos.step + 1,
+        pos.done,
         time.perf_counter() - t_start,
         reason == "interrupted",
         message if reason == "fault" else None,
@@ -272,6 +275,7 @@ def run_experiment(
         points,
         timing.summary(),
         exp.controller.kind if opts.loop == "closed" else None,
+        setup.calibration.summary() if setup is not None and setup.calibration is not None else None,
     )
     raise_on_failure(reason, message, confirmed, path)
     return summary
@@ -294,7 +298,8 @@ def drive_and_stop(
         reason, message = "error", f"{type(e).__name__}: {' '.join(str(e).split())}"
         _write_traceback(path)
     finally:
-        confirmed = _stop(plant, log, n_pairs, pos, reason, message)
+        with shielded():  # a second Ctrl-C / SIGTERM cannot cut the vent and the log's close short
+            confirmed = _stop(plant, log, n_pairs, pos, reason, message)
     return reason, message, confirmed
 
 

@@ -9,7 +9,7 @@ ParaView and colour by ``part``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
@@ -19,6 +19,7 @@ from numpy.typing import NDArray
 from softbot_cli.errors import UserError
 from softbot_cli.experiment.scene import SceneStep, scene_steps
 from softbot_cli.logs.mcap import read_log
+from softbot_cli.outputs import check_output_folder
 
 PARTS = {"model": 0, "plant": 1, "desired": 2, "measured": 3, "simulated": 4, "truth": 5}
 
@@ -27,6 +28,7 @@ PARTS = {"model": 0, "plant": 1, "desired": 2, "measured": 3, "simulated": 4, "t
 class VtkExport:
     pvd: Path  # the time series; one .vtu per step beside it
     steps: int
+    warnings: list[str] = field(default_factory=list)  # e.g. a log cut short: exported up to there
 
 
 def step_mesh(scene: SceneStep):
@@ -66,18 +68,25 @@ def _pvd(entries: list[tuple[float, str]]) -> str:
 
 
 def export_vtk(log_path: str | Path, out_dir: str | Path, force: bool = False) -> VtkExport:
-    """Write ``out_dir/<log stem>_<step>.vtu`` for every control step and ``out_dir/<log stem>.pvd``."""
+    """Write ``out_dir/<log stem>_<step>.vtu`` for every control step and ``out_dir/<log stem>.pvd``.
+    The output folder is checked before the log is read; a log cut short (no MCAP footer) is
+    exported up to its last step, with a warning in the result."""
     import meshio
 
-    log = read_log(log_path)
-    steps = scene_steps(log)
-    if not steps:
-        raise UserError(f"{log_path}: no 3D scene in this log (/scene/robot); it was written before softbot logged one")
-    out = Path(out_dir)
+    out = check_output_folder(Path(out_dir), "--out")
     stem = Path(log_path).stem
     pvd = out / f"{stem}.pvd"
     if pvd.exists() and not force:
         raise UserError(f"{pvd}: exists (use --force to overwrite)")
+    log = read_log(log_path)
+    steps = scene_steps(log)
+    if not steps:
+        raise UserError(f"{log_path}: no 3D scene in this log (/scene/robot); it was written before softbot logged one")
+    warnings = []
+    if log.truncated:
+        warnings.append(
+            f"{Path(log_path).name}: cut short at t = {log.last_time:.2f} s (step {steps[-1].step}); exported up to there"
+        )
     out.mkdir(parents=True, exist_ok=True)
     entries = []
     for scene in steps:
@@ -85,4 +94,4 @@ def export_vtk(log_path: str | Path, out_dir: str | Path, force: bool = False) -
         meshio.write(out / name, step_mesh(scene), file_format="vtu")
         entries.append((scene.t, name))
     pvd.write_text(_pvd(entries))
-    return VtkExport(pvd, len(entries))
+    return VtkExport(pvd, len(entries), warnings)
