@@ -43,16 +43,19 @@ def shipped(folder: str) -> dict[str, Path]:
     return {p.stem: p for p in sorted(data_dir(folder).glob("*.yaml"))}
 
 
-def find(folder: str, name_or_path: str | Path, what: str = "file") -> Path:
-    """An existing file `name_or_path`, else the shipped file of that stem in `folder`."""
+def find(folder: str, name_or_path: str | Path, what: str = "file", prefix: str = "") -> Path:
+    """An existing file `name_or_path`, else the shipped file of that stem in `folder` (only the
+    stems starting with `prefix`: the shipped files of that kind, such as the rig files)."""
     path = Path(name_or_path)
     if path.is_file():
         return path
     if path.exists():
         raise UserError(f"{path}: not a regular file")
-    files = shipped(folder)
+    if str(path.parent) != ".":  # a path, not a shipped name
+        raise UserError(f"{path}: no such {what}")
+    files = {k: v for k, v in shipped(folder).items() if k.startswith(prefix)}
     stem = path.name[:-5] if path.name.endswith(".yaml") else path.name
-    if str(path.parent) == "." and stem in files:
+    if stem in files:
         return files[stem]
     raise UserError(f"{path}: no such file, and no shipped {what} of that name (shipped: {', '.join(files)})")
 

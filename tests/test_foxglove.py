@@ -518,6 +518,23 @@ def test_export_vtk_writes_one_time_step_per_control_step(run_log, tmp_path, run
     assert code == 2 and "no 3D scene" in err
 
 
+def test_export_vtk_of_a_log_cut_short_warns_and_exports_up_to_there(run_log, tmp_path, run_main):
+    log, summary = run_log
+    data = log.path.read_bytes()
+    cut = tmp_path / "killed.mcap"
+    cut.write_bytes(data[: int(len(data) * 0.3)])  # as a killed run leaves it: no footer
+    steps = len(scene_steps(read_log(cut)))
+    assert 0 < steps < summary.steps
+    code, out, err = run_main("export-vtk", str(cut), "--out", str(tmp_path / "vtk"), "--json")
+    assert code == 0, err
+    res = json.loads(out)
+    assert res["steps"] == steps and len(res["warnings"]) == 1
+    assert res["warnings"][0].startswith("killed.mcap: cut short at t = ") and "exported up to there" in err
+    assert len(list((tmp_path / "vtk").glob("killed_*.vtu"))) == steps
+    code, out, err = run_main("export-vtk", str(log.path), "--out", str(tmp_path / "whole"), "--json")
+    assert code == 0 and json.loads(out)["warnings"] == [] and "cut short" not in err
+
+
 # --- the shipped layout and the picture -------------------------------------------------------
 
 

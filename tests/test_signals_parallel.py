@@ -128,6 +128,7 @@ def test_a_signal_to_the_parent_stops_every_job_and_leaves_no_process(tmp_path, 
     # the summary of what ran: both jobs cut short (partial), the third never started
     s = json.loads(stdout)
     assert s["interrupted"] is True
+    assert Path(s["calibration"]["file"]).is_absolute() and len(s["calibration"]["sha256"]) == 64
     assert s["partial"] == ["C30", "C40"] and s["not_run"] == ["R20"]
     assert {j["trajectory"]: j["status"] for j in s["jobs"]} == {
         "C30": "interrupted",

@@ -122,6 +122,7 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.experiment.protocol import count_steps, load_experiment, with_controller
         from softbot_cli.experiment.runner import RunOptions
         from softbot_cli.outputs import check_output_file
+        from softbot_cli.resources import EXPERIMENTS, find
         from softbot_cli.signals import interrupt_exit_code
 
         exp = with_controller(
@@ -149,6 +150,8 @@ def register(app: typer.Typer) -> None:
             progress=not no_progress and not as_json,
             live_port=port if live else None,
         )
+        if rig is not None:
+            find(EXPERIMENTS, rig, "rig file", prefix="rig-")  # a missing rig file: the one error line
         # which calibration the controller's model uses (and where it came from), before the run
         cal = find_calibration(exp.protocol.modules, calibration, reduced_kinematics.value)
         typer.echo(f"softbot: {cal.line()}", err=True)

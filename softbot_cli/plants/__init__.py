@@ -19,7 +19,7 @@ def virtual_rig_config(path: str | Path | None = None):
     from softbot_cli.plants.simulated import VirtualRigConfig
 
     if path is not None:
-        return load(VirtualRigConfig, find(EXPERIMENTS, path, "rig file"))
+        return load(VirtualRigConfig, find(EXPERIMENTS, path, "rig file", prefix="rig-"))
     return load(VirtualRigConfig, find(EXPERIMENTS, "rig-virtual"))
 
 

@@ -115,7 +115,7 @@ def start_emulated_rig(options: EmulateOptions) -> EmulatedRig:
     module docstring)."""
     rig = options.rig
     cfg = load_rig(str(rig))
-    rig_file = find(EXPERIMENTS, rig, "rig file")
+    rig_file = find(EXPERIMENTS, rig, "rig file", prefix="rig-")
     if options.physics is not None and options.physics not in PHYSICS:
         raise UserError(f"--physics: expected auto or linear, got {options.physics!r}")
     faults = []

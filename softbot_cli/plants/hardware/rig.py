@@ -192,4 +192,4 @@ class RigConfig:
 def load_rig(path: str | Path) -> RigConfig:
     """Read and validate a rig file, a path or a shipped rig's name (UserError naming the file and
     key on any problem)."""
-    return load(RigConfig, find(EXPERIMENTS, path, "rig file"))
+    return load(RigConfig, find(EXPERIMENTS, path, "rig file", prefix="rig-"))
