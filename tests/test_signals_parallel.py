@@ -176,3 +176,25 @@ def test_a_worker_that_dies_is_named_and_the_other_jobs_finish(tmp_path):
         log = read_log(Path(job["log"]))
         assert not log.truncated and log.messages["/events"][-1]["event"] == "experiment_end"
     assert [pid for pid in seen | set(workers) if _alive(pid)] == []
+
+
+def test_workers_of_a_killed_parent_stop_their_jobs_and_exit(tmp_path):
+    """SIGKILL leaves the parent no say: its workers notice, vent, close their logs and exit."""
+    out = tmp_path / "run.mcap"
+    proc = _spawn(_exp2(tmp_path, 400), out)
+    first = [tmp_path / "run-C30.mcap", tmp_path / "run-C40.mcap"]
+    seen: set[int] = set()
+    try:
+        _wait(proc, first, 5, seen)
+    finally:
+        proc.kill()
+    proc.communicate(timeout=60)
+    assert len(seen) >= 2
+    deadline = time.monotonic() + 120.0
+    while any(_alive(pid) for pid in seen) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert [pid for pid in seen if _alive(pid)] == []
+    for log_path in first:
+        log = read_log(log_path)
+        assert not log.truncated
+        assert [e["event"] for e in log.messages["/events"]][-2:] == ["vented", "interrupted"]
