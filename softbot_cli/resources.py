@@ -52,7 +52,7 @@ def find(folder: str, name_or_path: str | Path, what: str = "file", prefix: str 
     if path.exists():
         raise UserError(f"{path}: not a regular file")
     if str(path.parent) != ".":  # a path, not a shipped name
-        raise UserError(f"{path}: no such {what}")
+        raise UserError(f"{path}: no such file")
     files = {k: v for k, v in shipped(folder).items() if k.startswith(prefix)}
     stem = path.name[:-5] if path.name.endswith(".yaml") else path.name
     if stem in files:

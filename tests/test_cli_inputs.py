@@ -192,7 +192,7 @@ def test_the_reach_envelope_keeps_every_shipped_target_and_scales_with_the_modul
 def test_a_missing_rig_file_is_named_without_listing_other_files(run_main):
     for plant in ("reduced", "hardware"):
         code, _, err = run_main("run", "exp2", "--plant", plant, "--mesh", "coarse", "--rig", "/nope.yaml")
-        line = _one_line_error(code, err, "/nope.yaml", "no such rig file")
+        line = _one_line_error(code, err, "/nope.yaml: no such file")
         assert "exp1" not in line
     code, _, err = run_main("run", "exp2", "--plant", "reduced", "--mesh", "coarse", "--rig", "nope")
     line = _one_line_error(code, err, "nope", "rig-virtual")  # a bare name: the shipped rig files listed
