@@ -50,6 +50,7 @@ def test_identify_checks_its_outputs_and_seed_before_running_or_fitting(run_main
     cases = [
         (("--out", "/proc/x.yaml"), ("--out", "/proc")),
         (("--out", str(existing)), ("--out", "exists (use --force")),
+        (("--out", str(existing / "x.yaml"), "--force"), ("--out", "is a file, not a folder")),
         (("--out", str(tmp_path / "folder.yaml"), "--force"), ("--out", "is a directory")),
         (("--out", str(tmp_path / "cal.txt")), ("--out", ".yaml")),
         (("--out", str(tmp_path / "a" / "b.yaml")), ("--out", "does not exist (create it first)")),
@@ -251,3 +252,31 @@ def test_a_run_names_the_calibration_it_uses_by_absolute_path_and_hash(run_main,
         "./calibration/",
         40.0,
     )
+
+
+def test_the_run_summary_table_keeps_its_columns_apart_and_marks_partial_trajectories():
+    from softbot_cli.cli.run import _human
+
+    big = {"median_mm": 123456.78, "p25_mm": 99999.5, "p75_mm": 234567.0, "max_mm": 1e6, "n": 1234567}
+    small = {"median_mm": 0.63, "p25_mm": 0.44, "p75_mm": 1.27, "max_mm": 6.66, "n": 69}
+    summary = {
+        "experiment": "exp2",
+        "loop": "closed",
+        "controller": "ilc",
+        "plant": "reduced",
+        "steps": 99,
+        "seconds": 1.0,
+        "interrupted": True,
+        "trajectories": {"C30": small, "C40": big},
+        "unreachable_steps": 0,
+        "partial": ["C40"],
+        "not_run": ["R20"],
+        "log": None,
+    }
+    lines = _human(summary).splitlines()
+    c30 = next(line for line in lines if line.startswith("C30 "))
+    assert c30.split() == ["C30", "0.63", "0.44", "1.27", "6.66", "69", "0.70"]
+    c40 = next(line for line in lines if line.startswith("C40*"))
+    assert c40.split() == ["C40*", "123456.78", "99999.50", "234567.00", "1000000.00", "1234567", "0.80"]
+    assert any(line.startswith("* partial: cut short") for line in lines)
+    assert "not run (interrupted before they started): R20" in lines

@@ -189,14 +189,18 @@ def run(
     mesh: str | None = None,
     jobs: int = 1,
     say: Say | None = None,
+    announce: Say | None = None,
 ) -> dict[str, Any]:
     """`softbot run`: the experiment on a `plant_kind` plant (rig file, plant mesh), in one process
     (run_experiment; its RunSummary as a dict), or with its trajectories as parallel jobs
     (`parallel_trajectories`). Raises RuntimeFault for a fault of a one-process run, as
-    run_experiment does; a parallel run reports its failed jobs in the summary."""
+    run_experiment does; a parallel run reports its failed jobs in the summary. `announce` gets
+    the line naming the controller model's calibration (`Calibration.line`) once every input is
+    checked, before the run starts."""
     from dataclasses import asdict, replace
 
     from softbot_cli.calibration.setup import controller_setup
+    from softbot_cli.calibration.store import find_calibration
     from softbot_cli.experiment.runner import run_experiment
     from softbot_cli.mesh.resolve import resolve_mesh
     from softbot_cli.plants import make_plant, virtual_rig_config
@@ -206,12 +210,18 @@ def run(
         raise UserError(f"--jobs must be >= 1, got {jobs}")
     names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
     if not names:
-        return asdict(run_experiment(exp, make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh), opts))
+        cal = find_calibration(n_modules, opts.calibration, opts.reduced_kinematics)
+        plant = make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh)
+        if announce:
+            announce(cal.line())
+        return asdict(run_experiment(exp, plant, opts))
     setup = controller_setup(n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics)
     config = virtual_rig_config(rig)
     config = replace(config, mesh=mesh or config.mesh)
     resolve_mesh(n_modules, config.mesh)  # a bad --mesh is an error here, not in every job
     specs = job_specs(exp, plant_kind, config, opts, names, setup.mesh, setup.mechanics.young_kpa)
+    if announce and setup.calibration is not None:
+        announce(setup.calibration.line())
     summary = run_jobs(specs, jobs, say)
     summary["calibration"] = setup.calibration.summary() if setup.calibration is not None else None
     return summary
@@ -219,3 +229,8 @@ def run(
 
 def stderr_say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
+
+
+def stderr_note(text: str) -> None:
+    """A line of `softbot run` shown also without progress lines: `softbot: <text>` on stderr."""
+    print(f"softbot: {text}", file=sys.stderr, flush=True)

@@ -115,14 +115,12 @@ def register(app: typer.Typer) -> None:
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,
     ) -> None:
         """Run an experiment; write an MCAP log; print the error summary."""
-        from softbot_cli.calibration.store import find_calibration
         from softbot_cli.campaigns import parallel
         from softbot_cli.cli.common import check_number, check_seed, exit_after_result
         from softbot_cli.errors import UserError
         from softbot_cli.experiment.protocol import count_steps, load_experiment, with_controller
         from softbot_cli.experiment.runner import RunOptions
         from softbot_cli.outputs import check_output_file
-        from softbot_cli.resources import EXPERIMENTS, find
         from softbot_cli.signals import interrupt_exit_code
 
         exp = with_controller(
@@ -150,14 +148,10 @@ def register(app: typer.Typer) -> None:
             progress=not no_progress and not as_json,
             live_port=port if live else None,
         )
-        if rig is not None:
-            find(EXPERIMENTS, rig, "rig file", prefix="rig-")  # a missing rig file: the one error line
-        # which calibration the controller's model uses (and where it came from), before the run
-        cal = find_calibration(exp.protocol.modules, calibration, reduced_kinematics.value)
-        typer.echo(f"softbot: {cal.line()}", err=True)
         say = None if no_progress or as_json else parallel.stderr_say
         n_jobs = parallel.default_jobs() if jobs is None else jobs
-        summary = parallel.run(exp, plant.value, opts, rig, mesh, n_jobs, say)
+        # announced once every input is checked: which calibration the controller's model uses
+        summary = parallel.run(exp, plant.value, opts, rig, mesh, n_jobs, say, announce=parallel.stderr_note)
         emit(summary, as_json, _human)
         if summary.get("fault"):  # the summary is the one JSON object on stdout: no second one
             exit_after_result(f"failed: {summary['fault']} (the other trajectories' logs are complete)", 1)
