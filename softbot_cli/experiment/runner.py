@@ -40,7 +40,7 @@ from softbot_cli.experiment.timing import LoopTiming
 from softbot_cli.logs.live import LiveServer
 from softbot_cli.logs.mcap import LogWriter, new_log_path
 from softbot_cli.plants.base import Measurement, Plant
-from softbot_cli.signals import shielded, sigterm_as_interrupt
+from softbot_cli.signals import deferred, shielded, sigterm_as_interrupt
 
 __all__ = ["RunOptions", "RunSummary", "controller_model", "drive_and_stop", "raise_on_failure", "run_experiment"]
 
@@ -198,9 +198,10 @@ def _drive(
         for ev in meas.events:
             log.writer.write("/events", tg.t, {"t": tg.t, "step": tg.step, **ev})
         rec, meas = loop.step(tg, meas, plant, dt)
-        log.write(rec)
-        pos.done += 1
-        scorer.add(tg, rec.measured)
+        with deferred():  # a signal waits until the step is logged whole and counted
+            log.write(rec)
+            pos.done += 1
+            scorer.add(tg, rec.measured)
         timing.add(rec.solver)
         progress.update(tg.step, tg.trajectory, tg.lap, scorer.running(tg.trajectory))
     last = scorer.running(current[0]) if current[0] else None  # the final line keeps the last error
