@@ -43,6 +43,8 @@ def test_a_calibration_in_the_working_directory_comes_before_the_shipped_one(tmp
     assert str(written) in setup.calibration.line() and "ahead of the shipped one" in setup.calibration.line()
     shipped = find_calibration(2)  # the other module count: shipped
     assert shipped.path.parent == data_dir("calibration") and shipped.found == "shipped"
+    monkeypatch.chdir(data_dir("calibration").parent)  # ./calibration/ is the shipped folder itself
+    assert find_calibration(1).found == "shipped" and "shipped with softbot" in find_calibration(1).line()
 
 
 def test_an_explicit_calibration_wins_and_a_mesh_override_is_recorded(tmp_path):

@@ -233,7 +233,9 @@ def find_calibration(n_modules: int, path: str | Path | None = None, kinematics:
                 f"no calibration for {n_modules} module(s) (looked in {', '.join(map(str, search))}); "
                 f"run `softbot calibrate --modules {n_modules}{flag}` or pass --calibration FILE"
             )
-        cal = replace(read_calibration(found), found="./calibration/" if found == search[0] else "shipped")
+        shipped = search[-1]  # in a checkout, ./calibration/ may be the shipped folder itself
+        is_shipped = found == shipped or (shipped.is_file() and found.samefile(shipped))
+        cal = replace(read_calibration(found), found="shipped" if is_shipped else "./calibration/")
     if cal.n_modules is not None and cal.n_modules != n_modules:
         raise UserError(
             f"{cal.path}: calibrated for {cal.n_modules} module(s), not {n_modules}; "
