@@ -415,7 +415,7 @@ def test_a_foxglove_client_receives_the_scene_live(tmp_path):
         proc.wait(timeout=120)
         proc.stdout.close()
         proc.stderr.close()
-    assert proc.returncode == 130
+    assert proc.returncode == 143  # 128 + SIGTERM
     for topic in SCENE_TOPICS.keys() & want.keys():
         assert_valid(topic, [m for _, m in got[topic]])
     # what was streamed is what the log holds, message for message and time for time
