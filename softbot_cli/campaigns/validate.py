@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from softbot_cli.campaigns.sweep import RunSpec
+from softbot_cli.campaigns.sweep_runs import RunSpec
 from softbot_cli.config import from_dict
 from softbot_cli.errors import UserError
 

@@ -70,7 +70,7 @@ def register(app: typer.Typer) -> None:
         sw = load_sweep(sweep_file, out)
         check_output_folder(sw.out, "--out" if out is not None else f"{sweep_file}: out")
         if dry_run:
-            from softbot_cli.campaigns.sweep import expand
+            from softbot_cli.campaigns.sweep_runs import expand
             from softbot_cli.campaigns.validate import check_runs
 
             check_runs(expand(sw), str(sweep_file))  # a value every run would reject fails here
