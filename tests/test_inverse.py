@@ -9,9 +9,9 @@ import pytest
 from scipy.optimize import minimize
 
 from softbot_cli.config import from_dict
-from softbot_cli.control import qp as inverse
-from softbot_cli.control.qp import QPSettings, active_set_box_qp, pressure_box, scaled_epsilon, solve_pressures
+from softbot_cli.control.qp import QPSettings, pressure_box, scaled_epsilon, solve_pressures
 from softbot_cli.errors import UserError
+from softbot_cli.numerics import boxqp
 
 REST = np.array([0.0, 0.0, 50.0])
 
@@ -245,32 +245,11 @@ def test_fallback_when_clarabel_fails(monkeypatch):
     rng = np.random.default_rng(7)
     y, W_ea, W_aa, lam, y_u = random_instance(rng, 6)
     good = solve_pressures(y, W_ea, W_aa, lam, y_u)
-    monkeypatch.setattr(inverse, "_clarabel_solve", lambda *a: (None, None, "MaxIterations", 50))
+    monkeypatch.setattr(boxqp, "_clarabel_solve", lambda *a: (None, None, "MaxIterations", 50))
     bad = solve_pressures(y, W_ea, W_aa, lam, y_u)
     assert bad.status == "fallback (MaxIterations)" and not bad.ok
     np.testing.assert_allclose(bad.pressures, good.pressures, atol=1e-6)
     assert bad.active == good.active
-
-
-@pytest.mark.parametrize("n", [3, 6])
-def test_active_set_solver_alone_matches_scipy(n):
-    rng = np.random.default_rng(20 + n)
-    for _ in range(20):
-        B = rng.normal(size=(n, n))
-        P = B @ B.T + 1e-3 * np.eye(n)
-        q = rng.normal(size=n) * 5
-        lo, hi = -np.abs(rng.normal(size=n)), np.abs(rng.normal(size=n))
-        x, _, ok = active_set_box_qp(P, q, lo, hi)
-        f = lambda z, P=P, q=q: 0.5 * z @ P @ z + q @ z  # noqa: E731
-        ref = minimize(
-            f,
-            np.zeros(n),
-            jac=lambda z, P=P, q=q: P @ z + q,
-            method="L-BFGS-B",
-            bounds=list(zip(lo, hi)),
-            options={"ftol": 1e-15, "gtol": 1e-12},
-        )
-        assert ok and f(x) <= ref.fun + 1e-9
 
 
 def test_box_collapses_onto_pressure_range():
