@@ -11,7 +11,7 @@ import sys
 import numpy as np
 
 from softbot_cli.logs.mcap import read_log
-from softbot_cli.reporting.report import RunData, run_data
+from softbot_cli.reporting.metrics import RunData, run_data
 
 
 def per_lap(r: RunData, trajectory: str, quantity: str) -> tuple[float, list[float]]:

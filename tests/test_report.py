@@ -15,7 +15,9 @@ from typer.testing import CliRunner
 from softbot_cli.cli.main import app
 from softbot_cli.experiment.synthetic import write_synthetic_log
 from softbot_cli.logs.mcap import MCAP_MAGIC, LogWriter, read_log
-from softbot_cli.reporting.report import box_stats, lap_errors, report, run_data
+from softbot_cli.reporting.figures import lap_errors
+from softbot_cli.reporting.metrics import box_stats, run_data
+from softbot_cli.reporting.report import report
 
 runner = CliRunner()
 UNIT = np.array([0.6, 0.0, 0.8])  # |UNIT| = 1: an offset e * UNIT is an error of e mm

@@ -14,6 +14,7 @@ listens on localhost unless told otherwise. Needs the optional extra ``softbot[l
 from __future__ import annotations
 
 from contextlib import suppress
+from types import ModuleType
 from typing import Any
 
 from softbot_cli.errors import UserError
@@ -23,7 +24,7 @@ BACKLOG_MESSAGES = 4096  # per viewer, ≈ 250 control steps of a run's messages
 Message = tuple[str, str, bytes, int, bytes]  # topic, schema name, schema, log time (ns), data
 
 
-def _foxglove() -> Any:
+def _foxglove() -> ModuleType:
     try:
         import foxglove
     except ImportError:

@@ -6,7 +6,10 @@ import html
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 @dataclass
@@ -16,7 +19,7 @@ class FigureFile:
     svg: Path
 
 
-def new_figure(width: float, height: float) -> Any:
+def new_figure(width: float, height: float) -> Figure:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -25,7 +28,7 @@ def new_figure(width: float, height: float) -> Any:
     return fig
 
 
-def save_figure(fig: Any, folder: Path, stem: str, caption: str) -> FigureFile:
+def save_figure(fig: Figure, folder: Path, stem: str, caption: str) -> FigureFile:
     png, svg = folder / f"{stem}.png", folder / f"{stem}.svg"
     fig.savefig(png, dpi=110)
     fig.savefig(svg, metadata={"Date": None})

@@ -24,7 +24,7 @@ import html
 import math
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -40,6 +40,9 @@ from softbot_cli.reporting.render import (
     safe_name,
     save_figure,
 )
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 
 def fmt_value(v: Any) -> str:
@@ -156,7 +159,7 @@ def _log_axis(desc: dict[str, Any], xs: Sequence[float], categorical: bool) -> b
 
 def fig_error_vs(
     entries: Sequence[dict[str, Any]], key: str, desc: dict[str, Any], trajs: Sequence[str], title: str
-) -> Any:
+) -> Figure:
     fig = new_figure(6.0, 4.0)
     ax = fig.add_subplot()
     ok = [e for e in entries if e.get("status") == "ok"]
@@ -206,7 +209,7 @@ def grid_axes(index: dict[str, Any]) -> tuple[str, str, list[float], list[float]
 
 def fig_error_grid(
     entries: Sequence[dict[str, Any]], axes: tuple[str, str, list[float], list[float]], trajs: Sequence[str], title: str
-) -> Any:
+) -> Figure:
     kx, ky, vx, vy = axes
     n = max(len(trajs), 1)
     fig = new_figure(min(4.2 * n, 12.0), 3.8)
@@ -226,7 +229,7 @@ def fig_error_grid(
         for r, c in cells:
             v = grid[r, c]
             txt = f"{v:.2f}" if math.isfinite(v) else "failed"
-            lum = im.norm(v) if math.isfinite(v) else 1.0
+            lum = cast(float, im.norm(v)) if math.isfinite(v) else 1.0  # a scalar in, a scalar out
             ax.text(c, r, txt, ha="center", va="center", fontsize=8, color="white" if lum < 0.5 else "black")
         ax.set_xticks(range(len(vx)))
         ax.set_xticklabels([f"{v:g}" for v in vx])
