@@ -104,9 +104,8 @@ def test_every_reduced_term_equals_the_plain_model_with_all_elements_sampled(n, 
 
 @pytest.mark.slow
 def test_no_per_step_work_touches_the_full_mesh(models, monkeypatch):
-    from softbot_cli.fem import kernels
     from softbot_cli.models import effectors
-    from softbot_cli.models.reduced import projection
+    from softbot_cli.models.reduced import projection, projection_kernels
 
     plain, hyp = models[1]
     hyp.reset()
@@ -116,7 +115,7 @@ def test_no_per_step_work_touches_the_full_mesh(models, monkeypatch):
     def forbidden(*a, **k):
         raise AssertionError("a full-mesh pass in the control step")
 
-    monkeypatch.setattr(kernels, "project_triangles", forbidden)
+    monkeypatch.setattr(projection_kernels, "project_triangles", forbidden)
     monkeypatch.setattr(projection, "rigid_positions", forbidden)
     monkeypatch.setattr(hyp.beam, "positions", forbidden)
     monkeypatch.setattr(hyp.beam, "jacobian", forbidden)

@@ -1,6 +1,6 @@
 """The fast paths equal the reference formulation.
 
-Compiled element kernels (fem/kernels.py) against the numpy kernels; the full model's one-pass
+Compiled element kernels (fem/kernels.py, fem/material_kernels.py) against the numpy kernels; the full model's one-pass
 assembly against Assembler.vector/matrix; the reduced model's projection onto rigid node groups
 against J, the sparse 3N × 3N K and Jᵀ K J + G; statics, linearisations and the calibration
 derivative against the same quantities computed from the reference path. Everything to 1e-10
@@ -19,6 +19,7 @@ from fem_fixtures import box_mesh
 from softbot_cli.errors import ConvergenceError
 from softbot_cli.fem import kernels
 from softbot_cli.fem.corotational import Corotational
+from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
 from softbot_cli.fem.neohookean import NeoHookean
 from softbot_cli.fem.tet import lame, tet_rest
 from softbot_cli.mesh.resolve import resolve_mesh
@@ -34,8 +35,8 @@ pytestmark = pytest.mark.slow  # physics and end-to-end checks: `make test`, not
 
 E, NU = 0.1, 0.45
 MATERIALS = {
-    "linear": (Corotational, kernels.MATERIAL_COROTATIONAL),
-    "neohookean": (NeoHookean, kernels.MATERIAL_NEOHOOKEAN),
+    "linear": (Corotational, MATERIAL_COROTATIONAL),
+    "neohookean": (NeoHookean, MATERIAL_NEOHOOKEAN),
 }
 
 
@@ -75,10 +76,7 @@ def test_element_kernels_match_the_numpy_reference(material):
     K = np.zeros_like(K_ref)
     mu, lam = lame(E, NU)
     assert (
-        kernels.tet_forces_tangents(
-            code, kernels.readonly(x), kernels.readonly(tets), rest.grad, rest.volume, mu, lam, f, K, True
-        )
-        == 0
+        kernels.tet_forces_tangents(code, readonly(x), readonly(tets), rest.grad, rest.volume, mu, lam, f, K, True) == 0
     )
     assert rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
 
@@ -94,9 +92,9 @@ def test_corotational_kernel_handles_inverted_elements_like_the_reference():
     K = np.zeros_like(K_ref)
     mu, lam = lame(E, NU)
     kernels.tet_forces_tangents(
-        kernels.MATERIAL_COROTATIONAL,
-        kernels.readonly(x),
-        kernels.readonly(tets),
+        MATERIAL_COROTATIONAL,
+        readonly(x),
+        readonly(tets),
         rest.grad,
         rest.volume,
         mu,
@@ -117,9 +115,9 @@ def test_neohookean_kernel_reports_inverted_elements():
     K = np.zeros((len(tets), 12, 12))
     mu, lam = lame(E, NU)
     assert kernels.tet_forces_tangents(
-        kernels.MATERIAL_NEOHOOKEAN,
-        kernels.readonly(x),
-        kernels.readonly(tets),
+        MATERIAL_NEOHOOKEAN,
+        readonly(x),
+        readonly(tets),
         rest.grad,
         rest.volume,
         mu,

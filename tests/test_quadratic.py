@@ -11,6 +11,7 @@ from softbot_cli.errors import UserError
 from softbot_cli.fem import kernels
 from softbot_cli.fem.cavity import volume, volume_gradient, volume_hessian
 from softbot_cli.fem.corotational import Corotational
+from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
 from softbot_cli.fem.neohookean import NeoHookean
 from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, jacobian_ratio_bound, tet10_rest
 from softbot_cli.fem.tet import lame
@@ -108,19 +109,17 @@ def test_tet10_tangent_matches_finite_differences(cls):
     np.testing.assert_allclose(K, np.swapaxes(K, 1, 2), atol=1e-10 * np.abs(K).max())
 
 
-@pytest.mark.parametrize("code", [kernels.MATERIAL_COROTATIONAL, kernels.MATERIAL_NEOHOOKEAN])
+@pytest.mark.parametrize("code", [MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN])
 def test_compiled_tet10_kernel_equals_reference(code):
     nodes, tets10 = curved_box(seed=4)
     rest = tet10_rest(nodes, tets10)
-    cls = Corotational if code == kernels.MATERIAL_COROTATIONAL else NeoHookean
+    cls = Corotational if code == MATERIAL_COROTATIONAL else NeoHookean
     x = nodes + 0.05 * np.random.default_rng(5).standard_normal(nodes.shape)
     f_ref, K_ref = cls(rest, E, NU).force(x[tets10])
     f, K = np.zeros((len(tets10), 10, 3)), np.zeros((len(tets10), 30, 30))
     mu, lam = lame(E, NU)
     assert (
-        kernels.tet_forces_tangents(
-            code, kernels.readonly(x), kernels.readonly(tets10), rest.grad, rest.volume, mu, lam, f, K, True
-        )
+        kernels.tet_forces_tangents(code, readonly(x), readonly(tets10), rest.grad, rest.volume, mu, lam, f, K, True)
         == 0
     )
     np.testing.assert_allclose(f, f_ref, atol=1e-11 * np.abs(f_ref).max())

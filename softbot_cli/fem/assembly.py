@@ -78,7 +78,7 @@ class CompiledAssembly:
     """
 
     def __init__(self, assembler: Assembler, system) -> None:  # system: fem.system.ForceSystem
-        from softbot_cli.fem import kernels
+        from softbot_cli.fem import kernels, material_kernels
 
         self.assembler = assembler
         self.system = system
@@ -95,7 +95,7 @@ class CompiledAssembly:
         import numba
 
         tets = assembler.conns[0]
-        self.tets = kernels.readonly(tets.astype(np.int64, copy=False))
+        self.tets = material_kernels.readonly(tets.astype(np.int64, copy=False))
         zc = system.mesh.nodes[self.tets, 2].mean(axis=1)
         threads = max(1, numba.config.NUMBA_NUM_THREADS)  # type: ignore[attr-defined]
         self.chunk_ptr, self.chunk_elems, self.boundary = kernels.partition_chunks(
@@ -131,12 +131,14 @@ class CompiledAssembly:
         g = np.zeros(a.n_dofs)
         data = np.zeros(a.nnz) if with_tangent else np.zeros(0)
         mat = sysm.material
-        code = kn.MATERIAL_COROTATIONAL if sysm.config.material == "linear" else kn.MATERIAL_NEOHOOKEAN
+        from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
+
+        code = MATERIAL_COROTATIONAL if sysm.config.material == "linear" else MATERIAL_NEOHOOKEAN
         from softbot_cli.fem.tet import lame
 
         mu, lam = lame(mat.young, sysm.config.poisson)
-        xc = kn.readonly(np.asarray(x, dtype=np.float64))
-        if not with_tangent and code == kn.MATERIAL_NEOHOOKEAN and self.tets.shape[1] == 4:
+        xc = readonly(np.asarray(x, dtype=np.float64))
+        if not with_tangent and code == MATERIAL_NEOHOOKEAN and self.tets.shape[1] == 4:
             bad = kn.neohookean_forces4(
                 xc,
                 self.tets,

@@ -9,7 +9,7 @@ r̂_c, so the triangles whose corners lie in the groups (γ₁, γ₂, γ₃) su
 
 with the virtual points X_s,0 = t_γs, X_s,l = R_γs e_l (and arms u_s,0 = 0, u_s,l = R_γs e_l).
 C is computed once from the rest mesh. Every quantity the triangle kernel projects
-(fem.kernels.project_triangles: F_k,γ = Σ ∂V_k/∂x, M_k,γ = Σ u (∂V_k/∂x)ᵀ, the twist blocks
+(projection_kernels.project_triangles: F_k,γ = Σ ∂V_k/∂x, M_k,γ = Σ u (∂V_k/∂x)ᵀ, the twist blocks
 Σ L_aᵀ ∂²V_k/∂x_a∂x_b L_b with L = [I, −[u]^]) is linear in each corner's (x, u) and so is the
 same sum over the virtual points — with the translation part of L weighted by r̂⁰ (1 for X_0,
 0 for the directions X_l). The result equals the triangle kernel's to round-off, at a cost that

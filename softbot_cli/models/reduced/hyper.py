@@ -40,12 +40,11 @@ from numpy.typing import NDArray
 from scipy.linalg import solve_triangular
 
 from softbot_cli.errors import ConvergenceError
-from softbot_cli.fem import kernels
 from softbot_cli.fem.tet import lame
 from softbot_cli.mesh.tetmesh import TetMesh, mesh_digest
 from softbot_cli.models.base import LazyResult, StaticResult, solve_ramped
 from softbot_cli.models.loadcases import calibration_cases
-from softbot_cli.models.reduced import compiled
+from softbot_cli.models.reduced import compiled, projection_kernels
 from softbot_cli.models.reduced.beam import BeamState
 from softbot_cli.models.reduced.cavity import GroupCavities
 from softbot_cli.models.reduced.model import ReducedModel
@@ -181,7 +180,7 @@ def element_contributions(model: ReducedModel, state) -> NDArray[np.float64]:
     F = np.zeros((M, 4, 3))
     Mm = np.zeros((M, 4, 3, 3))
     mu, lam = lame(model.system.material.young, model.config.poisson)
-    bad = kernels.element_group_wrenches(
+    bad = projection_kernels.element_group_wrenches(
         model._material_code, fr.x, fr.u, el.tets, el.grad, el.volume, mu, lam, loc, nloc, F, Mm
     )
     if bad:

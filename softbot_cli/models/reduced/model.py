@@ -7,7 +7,7 @@ G = ∂(J(q)ᵀ g)/∂q at fixed g is the geometric term of the nonlinear mappin
 is exact, which the linearisation W_ea and the calibration's implicit derivative need).
 Equilibrium τ(q) = 0 is solved by Newton in the small space q.
 
-Fast path (projection.py, fem/kernels.py): the element kernels project forces and tangents
+Fast path (projection.py, projection_kernels.py): the element kernels project forces and tangents
 straight onto the rigid node groups (one per mesh layer), so neither J nor the 3N × 3N K is ever
 formed; `evaluate_reference` keeps the direct formulation (J, sparse K, Jᵀ K J) for the tests.
 Between control steps only the pressures change: the cavity terms are stored per actuator pair
@@ -27,18 +27,19 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softbot_cli.errors import ConvergenceError, UserError
-from softbot_cli.fem import kernels
 from softbot_cli.fem.assembly import Assembler
 from softbot_cli.fem.gravity import STANDARD_GRAVITY, gravity_load
+from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
 from softbot_cli.fem.tet import lame
 from softbot_cli.mesh.tetmesh import TetMesh
 from softbot_cli.models.base import Linearization, StaticResult
 from softbot_cli.models.effectors import observers
-from softbot_cli.models.reduced import compiled
+from softbot_cli.models.reduced import compiled, projection_kernels
 from softbot_cli.models.reduced.beam import BeamMapping, BeamState
 from softbot_cli.models.reduced.projection import GroupFrames, RigidGroups
 from softbot_cli.models.reduced.rotations import log_so3
 from softbot_cli.models.system import ForceSystem, MechanicsConfig
+from softbot_cli.numerics import dense
 from softbot_cli.numerics.newton import (
     NewtonResult,
     RemainderPredictor,
@@ -85,8 +86,8 @@ class _ElementSet:
     def __post_init__(self) -> None:
         # read-only views: the full set and a hyper-reduced subset share one compiled kernel
         for name in ("tets", "grad", "volume"):
-            object.__setattr__(self, name, kernels.readonly(getattr(self, name)))
-        object.__setattr__(self, "tables", tuple(kernels.readonly(t) for t in self.tables))
+            object.__setattr__(self, name, readonly(getattr(self, name)))
+        object.__setattr__(self, "tables", tuple(readonly(t) for t in self.tables))
 
     def subset(self, index: NDArray[np.int64], weights: NDArray[np.float64]) -> _ElementSet:
         return _ElementSet(
@@ -97,7 +98,7 @@ class _ElementSet:
 @dataclass
 class _Tangent:
     """Exact reduced tangent at a state for given pressures (dense, n_q ≤ a few hundred), with its
-    LU factorisation made on first use (compiled: fem.kernels.lu_factor_dense — numpy/scipy
+    LU factorisation made on first use (compiled: numerics.dense.lu_factor_dense — numpy/scipy
     LAPACK through a threaded OpenBLAS measured 3–100 ms per small solve inside the loop).
 
     `secant` returns the Broyden-updated tangent T' = T + (y − T d) dᵀ/dᵀd without a new
@@ -112,8 +113,8 @@ class _Tangent:
 
     def solve(self, b: NDArray[np.float64]) -> NDArray[np.float64]:
         if self._lu is None:
-            self._lu = kernels.lu_factor_dense(self.T)
-        z = kernels.lu_solve_dense(self._lu[0], self._lu[1], np.ascontiguousarray(b, dtype=np.float64))
+            self._lu = dense.lu_factor_dense(self.T)
+        z = dense.lu_solve_dense(self._lu[0], self._lu[1], np.ascontiguousarray(b, dtype=np.float64))
         for d, _, p in self.updates:
             z = z + np.multiply.outer(p, d @ z)
         return z
@@ -132,7 +133,7 @@ class _Tangent:
         """The (updated) tangent as a dense matrix."""
         T = self.T
         for d, y, _ in self.updates:
-            T = kernels.broyden_update(T, d, y)
+            T = dense.broyden_update(T, d, y)
         return T
 
 
@@ -164,9 +165,7 @@ class ReducedModel:
         d = np.asarray(config.gravity_direction, float)
         self._gvec = (STANDARD_GRAVITY * d / np.linalg.norm(d)) if config.gravity else np.zeros(3)
         self._chunks = self.groups.n_chunks  # of the element kernel (its parallel work units)
-        self._material_code = (
-            kernels.MATERIAL_COROTATIONAL if config.material == "linear" else kernels.MATERIAL_NEOHOOKEAN
-        )
+        self._material_code = MATERIAL_COROTATIONAL if config.material == "linear" else MATERIAL_NEOHOOKEAN
         self._eval: _Evaluation | None = None  # element passes at the last evaluated state
         self._tangent: _Tangent | None = None  # exact tangent (and LU) at the last state it was asked
         self._load_basis: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None
@@ -213,7 +212,7 @@ class ReducedModel:
         mu, lam = lame(self.system.material.young, self.config.poisson)
         el = self._elements
         loc, nloc, gid, pair = el.tables
-        bad = kernels.project_tets(
+        bad = projection_kernels.project_tets(
             self._material_code,
             fr.x,
             fr.u,
@@ -250,7 +249,7 @@ class ReducedModel:
         Mv = np.zeros((n_pairs, G, 3, 3))
         Kv = np.zeros((n_pairs, P, 6, 6)) if with_tangent else np.zeros((1, 1, 6, 6))
         loc, nloc, gid, pair = grp.tri_tables
-        kernels.project_triangles(
+        projection_kernels.project_triangles(
             fr.x, fr.u, self._tris, self._tri_pair, self._tri_eff, loc, nloc, gid, pair, with_tangent, Fv, Mv, Kv
         )
         return Fv, Mv, (Kv if with_tangent else None)

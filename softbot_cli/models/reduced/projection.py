@@ -13,7 +13,7 @@ so J = L T with L the rigid maps of the nodes, and
     Jᵀ K J = Σ_(γ,γ') T_γᵀ K_γγ' T_γ',   K_γγ' = Σ_e L_e,γᵀ K_e L_e,γ'
     G (the mapping's geometric term) from M_γ = Σ_{n∈γ} u_n g_nᵀ alone
 
-(fem/kernels.py accumulates w_γ, M_γ and K_γγ' element by element). A layered mesh has ~one group
+(projection_kernels.py accumulates w_γ, M_γ and K_γγ' element by element). A layered mesh has ~one group
 per layer and ~three ordered pairs per layer, so everything after the element loop is tiny. An
 unstructured imported mesh degenerates gracefully to one group per node.
 
