@@ -308,7 +308,7 @@ def test_a_recorded_path_run_once_in_closed_loop(model, tmp_path):
 
 def test_scene_and_report_draw_every_kind():
     from softbot_cli.experiment.scene import desired_paths
-    from softbot_cli.reporting.report import _closed_ring
+    from softbot_cli.reporting.figures import _closed_ring
 
     trs = (
         TrajectorySpec("F", "figure8", 30.0, 55.0, 40),

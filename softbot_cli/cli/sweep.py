@@ -70,6 +70,10 @@ def register(app: typer.Typer) -> None:
         sw = load_sweep(sweep_file, out)
         check_output_folder(sw.out, "--out" if out is not None else f"{sweep_file}: out")
         if dry_run:
+            from softbot_cli.campaigns.sweep_runs import expand
+            from softbot_cli.campaigns.validate import check_runs
+
+            check_runs(expand(sw), str(sweep_file))  # a value every run would reject fails here
             emit(plan(sw), as_json, _human_plan)
             return
         result = run_sweep(
@@ -85,7 +89,9 @@ def register(app: typer.Typer) -> None:
         )
         emit(result, as_json, _human)
         if result["stopped_early"]:
-            sys.exit(130)
+            from softbot_cli.signals import interrupt_exit_code
+
+            sys.exit(interrupt_exit_code())
         if result["failed"]:  # the result (with the failures) is the one JSON object on stdout
             first = result["failures"][0]
             exit_after_result(

@@ -47,6 +47,7 @@ from softbot_cli.control.pi import Controller, OpenLoop, PIController, PIGains
 from softbot_cli.control.qp import QPSettings
 from softbot_cli.errors import UserError
 from softbot_cli.experiment.trajectory import MAX_COUNT, PathSamples, TrajectorySpec, check_count, resolve_files
+from softbot_cli.robot.geometry import RobotGeometry
 
 Array = NDArray[np.float64]
 Vec3 = tuple[float, float, float]
@@ -81,6 +82,7 @@ EXPERIMENTS = ("exp1", "exp2", "exp3")
 MAX_STEPS = 10_000_000  # control steps of one run (11.6 days at dt = 0.1 s)
 MAX_LAPS = 10_000  # laps / repetitions
 DT_RANGE = (1e-3, 10.0)  # control period, s
+REACH_FACTOR = 2.0  # reach envelope / rest length: a fiber-reinforced module does not double its length
 
 
 def _check_dt(dt: float) -> None:
@@ -90,6 +92,32 @@ def _check_dt(dt: float) -> None:
 
 def _finite3(v: tuple[float, ...]) -> bool:
     return len(v) == 3 and all(math.isfinite(c) for c in v)
+
+
+def reach_mm(modules: int) -> float:
+    """The reach envelope of an `modules`-module robot: REACH_FACTOR × its rest length, as a
+    distance from the origin (the clamp's top face). A target beyond it is a typo, not a test of
+    the controller (a target just out of reach runs, flagged unreachable per step)."""
+    return REACH_FACTOR * RobotGeometry(n_modules=modules).tip_z
+
+
+def _reach_key(tr: TrajectorySpec, modules: int) -> str:
+    """The key to name for a trajectory beyond the reach envelope: z where its height alone is,
+    else the key of its extent."""
+    if tr.z is not None and abs(tr.z) > reach_mm(modules):
+        return "z"
+    extent = {"lissajous": "a", "spiral": "r_end", "waypoints": "file" if tr.file is not None else "points"}
+    return extent.get(tr.shape, "size")
+
+
+def _check_reach(point: Any, modules: int, key: str) -> None:
+    d, limit = float(np.linalg.norm(point)), reach_mm(modules)
+    check(
+        d <= limit,
+        key,
+        f"{d:.4g} mm from the base, beyond the {modules}-module robot's reach envelope of {limit:g} mm "
+        f"({REACH_FACTOR:g} × its rest length)",
+    )
 
 
 # --------------------------------------------------------------------------------------------
@@ -112,6 +140,7 @@ class Exp1Config:
         check(0 < len(self.points) <= MAX_COUNT, "points", f"needs 1 to {MAX_COUNT} points, got {len(self.points)}")
         for i, p in enumerate(self.points):
             check(_finite3(p), f"points[{i}]", f"must be 3 finite numbers (mm), got {p!r}")
+            _check_reach(p, self.modules, f"points[{i}]")
         check_count(self.hold_steps, "hold_steps", 1, MAX_COUNT)
         check_count(self.repetitions, "repetitions", 1, MAX_LAPS)
         _check_dt(self.dt)
@@ -152,6 +181,7 @@ class TrajectoryExperimentConfig:
     def __post_init__(self) -> None:
         check(self.modules in (1, 2), "modules", f"must be 1 or 2, got {self.modules}")
         check(_finite3(self.home), "home", f"must be 3 finite numbers (mm), got {self.home!r}")
+        _check_reach(self.home, self.modules, "home")
         check_count(self.lead_in_steps, "lead_in_steps", 0, MAX_COUNT)
         check_count(self.laps, "laps", 1, MAX_LAPS)
         check(0 < len(self.trajectories) <= 100, "trajectories", "needs 1 to 100 trajectories")
@@ -166,7 +196,11 @@ class TrajectoryExperimentConfig:
                 s = tr.samples(self.dt)
             except ConfigValueError as e:
                 raise ConfigValueError(f"trajectories[{i}].{e.key}", e.message) from None
-            steps += self.lead_in_steps + s.laps(self.laps) * len(s.points)
+            laps = s.laps(self.laps)
+            far = max((s.lap(k) for k in {0, laps - 1}), key=lambda p: float(np.max(np.linalg.norm(p, axis=1))))
+            point = far[int(np.argmax(np.linalg.norm(far, axis=1)))]  # farthest from the base
+            _check_reach(point, self.modules, f"trajectories[{i}].{_reach_key(tr, self.modules)}")
+            steps += self.lead_in_steps + laps * len(s.points)
         check(steps <= MAX_STEPS, "laps", f"the protocol has {steps} steps, more than {MAX_STEPS}")
 
     def samples(self, name: str) -> PathSamples:
@@ -335,12 +369,11 @@ def experiment_from_dict(
     for section in ("protocol", "controller"):
         if data.get(section) is not None and not isinstance(data[section], dict):
             raise UserError(f"{where}: {section}: expected a mapping, got {type(data[section]).__name__}")
-    protocol = from_dict(PROTOCOLS[name], resolve_files(data["protocol"], base_dir), where, prefix="protocol")
     modules = PROTOCOLS[name]().modules
-    if protocol.modules != modules:
-        raise UserError(
-            f"{where}: protocol.modules: {name} is a {modules}-module experiment, got modules: {protocol.modules}"
-        )
+    given = data["protocol"].get("modules", modules)  # checked first: the reach checks depend on it
+    if type(given) is int and given != modules:
+        raise UserError(f"{where}: protocol.modules: {name} is a {modules}-module experiment, got modules: {given}")
+    protocol = from_dict(PROTOCOLS[name], resolve_files(data["protocol"], base_dir), where, prefix="protocol")
     controller = from_dict(ControllerConfig, data.get("controller"), where, prefix="controller")
     qp = (data.get("controller") or {}).get("qp")
     if not (isinstance(qp, dict) and "damping" in qp):  # a missing key takes this experiment's default
