@@ -13,7 +13,8 @@ it) — and notes every sample of the path the model cannot follow:
   path's start is the lead-in's affair, not the path's.)
 
 The check drives a copy of the model, from rest for each trajectory, so the run's own model (and
-every number of the run) is exactly as without it.
+every number of the run) is exactly as without it. A model that cannot be copied (the
+deformable-section model holds a module) is driven itself and reset before the run starts.
 
 `workspace_slice` maps the reachable region at a height z: along rays from the axis it marches
 outwards, bringing the model to each point by repeated QP steps without the rate limit (the run's QP
@@ -79,7 +80,7 @@ def check_trajectories(
     proto = exp.protocol
     if not isinstance(proto, TrajectoryExperimentConfig):
         return []
-    model = copy.deepcopy(model)
+    model = _copy(model)
     settings = exp.controller.qp
     free = replace(settings, dp_max_kpa=max(settings.p_max_kpa, settings.dp_max_kpa))  # no rate limit
     n_pairs = 3 * proto.modules
@@ -110,7 +111,17 @@ def check_trajectories(
                 reason = f"a step of {step:.0f} kPa, more than {settings.dp_max_kpa:g} kPa per control period"
                 _note(reach, index, tg.desired, reason, None)
         out.append(reach)
+    model.reset()
     return out
+
+
+def _copy(model: Any) -> Any:
+    """A copy of `model` to drive, or `model` itself (reset afterwards by ControlLoop.start) where
+    it cannot be copied (a model that holds a module, as the deformable-section one does)."""
+    try:
+        return copy.deepcopy(model)
+    except (TypeError, copy.Error, RecursionError):
+        return model
 
 
 def refuse_unreachable(reach: list[dict[str, Any]], refuse: bool) -> None:
