@@ -13,7 +13,7 @@ import datetime as _dt
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,8 +21,13 @@ from softbot_cli import __version__
 from softbot_cli.calibration.store import write_document
 from softbot_cli.errors import ConvergenceError, UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
-from softbot_cli.models.base import FULL_YOUNG_KPA, solve_ramped
+from softbot_cli.models.base import FULL_YOUNG_KPA, StaticResult, solve_ramped
 from softbot_cli.models.loadcases import calibration_cases
+
+if TYPE_CHECKING:
+    from softbot_cli.mesh.tetmesh import TetMesh
+    from softbot_cli.models.reduced.deformable import SectionModel
+    from softbot_cli.models.reduced.model import ReducedModel
 
 
 @dataclass
@@ -115,7 +120,7 @@ def _reduced_tip_function(model, cases: dict[str, np.ndarray]) -> SensFunction:
     return f
 
 
-def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> Any:
+def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> StaticResult:
     """The equilibrium at `p`, warm-started from case `key`'s last one in `states` (from rest in
     load steps when there is none, or Newton fails from it); `states[key]` is updated."""
     res = None
@@ -203,7 +208,9 @@ def calibrate_against_full(
     return result, settings
 
 
-def reduced_model(mesh: Any, young_kpa: float, kinematics: str = "rigid", frame_spacing: float | None = None) -> Any:
+def reduced_model(
+    mesh: TetMesh, young_kpa: float, kinematics: str = "rigid", frame_spacing: float | None = None
+) -> ReducedModel | SectionModel:
     """The reduced model to calibrate: rigid sections (ReducedModel) or deformable ones
     (SectionModel, its section modes cached under hyper.cache_dir())."""
     from softbot_cli.models.system import MechanicsConfig

@@ -112,7 +112,7 @@ class HoldPredictor:
             res = solve_warm(self.model, self.states, h.index, prm.gains * h.kpa)
             lin = self.model.linearization()
             sens = self.model.load_sensitivities()
-            outputs = [("tip", res.tip, lin.W_ea)]
+            outputs: list[tuple[str, Any, Any]] = [("tip", res.tip, lin.W_ea)]
             if self.use_middle:
                 outputs.append(("middle", res.middle, lin.W_ea_middle))
             for key, y_r, W in outputs:
