@@ -90,7 +90,9 @@ def test_every_fault_vents_logs_the_vent_and_exits_1(tmp_path: Path, fault: str)
     r, out = run(tmp_path, fast_rig(tmp_path, [f"{fault}:{FAULT_AFTER_S}"]), experiment)
     assert r.exit_code == 1, r.output
     assert "Traceback" not in r.output and NAMED[fault] in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    # one line for the fault, after the run's announcement of its calibration
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("softbot: calibration: "), lines
     topics, closed = read_with_mcap(out)
     assert closed, "the log has no summary: it was not closed"
     events = topics["/events"]

@@ -255,10 +255,11 @@ def test_controller_setup_builds_the_chosen_model(monkeypatch, cache):
 
 @pytest.mark.slow
 def test_run_uses_the_hyper_controller_model_by_default_and_records_it_in_meta(run_main, tmp_path, monkeypatch, cache):
+    from softbot_cli.calibration.setup import DEFAULT_CONTROLLER_MODEL
     from softbot_cli.experiment.runner import RunOptions
     from softbot_cli.logs.mcap import read_log
 
-    assert RunOptions().controller_model == "hyper"
+    assert RunOptions().controller_model is None and DEFAULT_CONTROLLER_MODEL["rigid"] == "hyper"
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(cache))
     out = tmp_path / "hyper.mcap"
     code, _, err = run_main(
