@@ -14,7 +14,9 @@ Calibrations are searched in this order (docs/design.md §9): the file given wit
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
+from typing import Any
 
 from softbot_cli.errors import UserError
 
@@ -58,6 +60,12 @@ def find(folder: str, name_or_path: str | Path, what: str = "file", prefix: str 
     if stem in files:
         return files[stem]
     raise UserError(f"{path}: no such file, and no shipped {what} of that name (shipped: {', '.join(files)})")
+
+
+def file_record(path: str | Path) -> dict[str, Any]:
+    """What a run's /meta records of an input file: its absolute path and the SHA-256 of its bytes."""
+    p = Path(path).absolute()
+    return {"file": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
 
 
 def calibration_name(n_modules: int, kinematics: str = "rigid") -> str:

@@ -98,8 +98,22 @@ def test_report_refuses_the_same_log_twice(run_main, tmp_path, monkeypatch):
     _one_line_error(code, err, "run.mcap", "given twice")
     monkeypatch.chdir(tmp_path)  # the same file under another name
     code, _, err = run_main("report", str(log), "./run.mcap", "--out", str(tmp_path / "r"), "--no-figures")
-    _one_line_error(code, err, "given twice", f"(as {log})")
+    _one_line_error(code, err, "given twice", f"(as {log})", "--allow-duplicates")
     assert not (tmp_path / "r").exists()
+
+
+def test_report_allow_duplicates_counts_the_same_log_once_per_mention(run_main, tmp_path):
+    log = write_synthetic_log(tmp_path / "run.mcap")
+    code, once, err = run_main("report", str(log), "--out", str(tmp_path / "a"), "--no-figures", "--json")
+    assert code == 0, err
+    args = ("report", str(log), str(log), "--out", str(tmp_path / "b"), "--no-figures", "--json")
+    code, twice, err = run_main(*args, "--allow-duplicates")
+    assert code == 0, err
+    one, two = json.loads(once), json.loads(twice)
+    assert len(two["logs"]) == 2
+    tip = [next(r for r in d["tables"]["tracking"] if r["quantity"] == "tip") for d in (one, two)]
+    assert tip[1]["n"] == 2 * tip[0]["n"] > 0
+    assert tip[1]["median"] == tip[0]["median"]  # the same samples twice: the same quantiles
 
 
 def test_calibrate_refuses_an_output_that_is_not_a_yaml_file(run_main, tmp_path):
@@ -280,3 +294,76 @@ def test_the_run_summary_table_keeps_its_columns_apart_and_marks_partial_traject
     assert c40.split() == ["C40*", "123456.78", "99999.50", "234567.00", "1000000.00", "1234567", "0.80"]
     assert any(line.startswith("* partial: cut short") for line in lines)
     assert "not run (interrupted before they started): R20" in lines
+
+
+def _digest(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+@pytest.mark.slow
+def test_a_run_records_its_experiment_and_rig_files_by_absolute_path_and_hash(run_main, tmp_path, monkeypatch):
+    """The experiment file and the rig file change the run: /meta names both by absolute path and
+    the SHA-256 of their bytes."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "tiny.yaml").write_text(
+        yaml.safe_dump({"experiment": "exp1", "protocol": {"points": [[0, 0, 50]], "hold_steps": 3, "repetitions": 1}})
+    )
+    rig = tmp_path / "my-rig.yaml"
+    rig.write_text((data_dir("experiments") / "rig-virtual.yaml").read_text() + "\n# a user's copy\n")
+    code, _, err = run_main(
+        "run",
+        "exp1",
+        "--config",
+        "tiny.yaml",
+        "--rig",
+        "my-rig.yaml",
+        "--out",
+        "run.mcap",
+        "--controller-model",
+        "plain",
+        *FAST,
+    )
+    assert code == 0, err
+    meta = read_log(tmp_path / "run.mcap").meta
+    assert meta["experiment_file"] == {"file": str(tmp_path / "tiny.yaml"), "sha256": _digest(tmp_path / "tiny.yaml")}
+    assert meta["rig_file"] == {"file": str(rig), "sha256": _digest(rig)}
+    assert _digest(rig) != _digest(data_dir("experiments") / "rig-virtual.yaml")
+
+
+def test_parallel_jobs_and_sweep_runs_carry_their_input_files(tmp_path):
+    """Every job of `run --jobs` and every run of a sweep records the same files as a run in one
+    process: the shipped experiment and rig when none is given, the sweep file as well."""
+    from softbot_cli.campaigns.parallel import input_files, job_specs
+    from softbot_cli.campaigns.sweep_file import sweep_from_dict
+    from softbot_cli.campaigns.sweep_runs import expand
+    from softbot_cli.experiment.protocol import load_experiment
+    from softbot_cli.experiment.runner import RunOptions
+    from softbot_cli.plants import virtual_rig_config
+
+    shipped_exp = data_dir("experiments") / "exp2.yaml"
+    shipped_rig = data_dir("experiments") / "rig-virtual.yaml"
+    exp = load_experiment("exp2", "exp2")
+    files = input_files(exp, "reduced", None)
+    assert files == {
+        "experiment": {"file": str(shipped_exp), "sha256": _digest(shipped_exp)},
+        "rig": {"file": str(shipped_rig), "sha256": _digest(shipped_rig)},
+    }
+    assert input_files(exp, "hardware", "rig-emulated")["rig"]["file"] == str(
+        data_dir("experiments") / "rig-emulated.yaml"
+    )
+    opts = RunOptions(out=tmp_path / "run.mcap", inputs=files)
+    specs = job_specs(exp, "reduced", virtual_rig_config(), opts, ("C30", "C40"), "coarse", 100.0)
+    assert [s.inputs for s in specs] == [files, files]
+
+    sweep_file = tmp_path / "sweep.yaml"
+    doc = {
+        "name": "s",
+        "base": {"experiment": "exp2", "plant": "reduced"},
+        "parameters": {"controller.gains.kp[0]": [0.2, 0.5]},
+    }
+    sweep_file.write_text(yaml.safe_dump(doc))
+    sweep = sweep_from_dict(doc, sweep_file, tmp_path / "out")
+    runs = expand(sweep)
+    assert len(runs) == 2
+    for spec in runs:
+        assert spec.inputs == {"sweep": {"file": str(sweep_file), "sha256": _digest(sweep_file)}, **files}

@@ -35,6 +35,7 @@ from softbot_cli.errors import UserError
 from softbot_cli.experiment.protocol import Exp1Config, ExperimentFile, experiment_to_dict, select_trajectories
 from softbot_cli.experiment.runner import RunOptions
 from softbot_cli.logs.mcap import new_log_path
+from softbot_cli.resources import file_record
 from softbot_cli.signals import sigterm_as_interrupt
 
 Say = Callable[[str], None]
@@ -97,6 +98,7 @@ def job_specs(
             force=opts.force,
             controller_model=opts.controller_model,
             reduced_kinematics=opts.reduced_kinematics,
+            inputs=opts.inputs,
         )
         for i, name in enumerate(names)
     ]
@@ -208,6 +210,7 @@ def run(
     n_modules = exp.protocol.modules
     if jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {jobs}")
+    opts = replace(opts, inputs={**input_files(exp, plant_kind, rig), **opts.inputs})
     names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
     if not names:
         cal = find_calibration(n_modules, opts.calibration, opts.reduced_kinematics)
@@ -225,6 +228,20 @@ def run(
     summary = run_jobs(specs, jobs, say)
     summary["calibration"] = setup.calibration.summary() if setup.calibration is not None else None
     return summary
+
+
+def input_files(exp: ExperimentFile, plant_kind: str, rig: str | None) -> dict[str, Any]:
+    """The experiment file and the rig file a run reads, as its /meta records them (absolute path
+    and SHA-256; resources.file_record)."""
+    from softbot_cli.plants import rig_file
+
+    files: dict[str, Any] = {}
+    if Path(exp.source).is_file():
+        files["experiment"] = file_record(exp.source)
+    rig_path = rig_file(plant_kind, rig)
+    if rig_path is not None:
+        files["rig"] = file_record(rig_path)
+    return files
 
 
 def stderr_say(text: str) -> None:

@@ -13,6 +13,7 @@ from typing import Any, Literal
 from softbot_cli.config import MAX_MAGNITUDE, check, from_dict, load_yaml, to_dict
 from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
+from softbot_cli.resources import file_record
 
 NAMESPACES = ("protocol", "controller", "plant", "base")
 BASE_SWEEPABLE = ("plant", "loop", "trajectory", "laps", "mesh", "controller_model")
@@ -107,6 +108,8 @@ class Sweep:
     out: Path
     experiment: dict[str, Any]  # the base experiment file, as plain data (experiment_to_dict)
     rig: dict[str, Any]  # the base virtual-rig configuration, as plain data
+    # the files its runs' values come from, as their /meta records them (resources.file_record)
+    inputs: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_points(self) -> int:
@@ -284,8 +287,16 @@ def sweep_from_dict(data: dict[str, Any], source: Path, out: str | Path | None =
         )
     name = model.name or re.sub(r"[^A-Za-z0-9_.-]+", "_", source.stem)
     out_dir = Path(out) if out is not None else (Path(model.out).expanduser() if model.out else Path("sweeps") / name)
+    from softbot_cli.plants import rig_file
+
+    inputs = {"sweep": file_record(source)}
+    if Path(exp.source).is_file():
+        inputs["experiment"] = file_record(exp.source)
+    rig_used = rig_file(base.plant, base.rig)
+    if rig_used is not None:
+        inputs["rig"] = file_record(rig_used)
     return Sweep(
-        name, source, base, tuple(axes), model.samples, model.repeats, model.seed, out_dir, experiment, rig_doc
+        name, source, base, tuple(axes), model.samples, model.repeats, model.seed, out_dir, experiment, rig_doc, inputs
     )
 
 

@@ -9,7 +9,7 @@ import itertools
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,9 @@ class RunSpec:
     # starts (calibration/setup.py controller_setup, as for `softbot run`); None: the resolver's default
     controller_model: str | None = None
     reduced_kinematics: str = "rigid"  # standalone: its cross-sections, rigid or sections
+    # the input files the run's values come from (experiment, rig, sweep: absolute path and
+    # SHA-256), recorded in its /meta; not part of `hash` (where the values came from, not what)
+    inputs: dict[str, Any] = field(default_factory=dict)
 
     @property
     def hash(self) -> str:
@@ -155,6 +158,7 @@ def _spec(
         controller_model=controller_model,
         log=str(out / f"{rid}.mcap"),
         command=tuple(command) or ("softbot", "sweep", str(sweep.source), "--run", rid),
+        inputs=sweep.inputs,
     )
 
 

@@ -96,6 +96,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             reduced_kinematics=spec.reduced_kinematics,
             progress=False,
             command=list(spec.command),
+            inputs=dict(spec.inputs),
         )
         summary = run_experiment(exp, plant, opts, model=model, setup=setup)
         result.update(

@@ -23,6 +23,12 @@ def register(app: typer.Typer) -> None:
         force: Annotated[
             bool, typer.Option("--force", help="Replace a report already in --out (report.md, report.html).")
         ] = False,
+        allow_duplicates: Annotated[
+            bool,
+            typer.Option(
+                "--allow-duplicates", help="Accept a log given more than once (it then counts once per mention)."
+            ),
+        ] = False,
         no_figures: Annotated[
             bool, typer.Option("--no-figures", help="Tables only (fast); no PNG/SVG figures.")
         ] = False,
@@ -35,7 +41,8 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.outputs import check_output_folder
         from softbot_cli.reporting import report as report_mod
 
-        _refuse_duplicates(logs)
+        if not allow_duplicates:
+            _refuse_duplicates(logs)
         if out is not None:
             check_output_folder(out, "--out")
             taken = [out / name for name in ("report.md", "report.html") if (out / name).exists()]
@@ -45,7 +52,8 @@ def register(app: typer.Typer) -> None:
 
 
 def _refuse_duplicates(logs: list[Path]) -> None:
-    """The same log given twice (under any name) would be pooled with itself: an error."""
+    """The same log given twice (under any name) would be pooled with itself: an error (unless
+    --allow-duplicates)."""
     import os
 
     from softbot_cli.errors import UserError
@@ -55,5 +63,7 @@ def _refuse_duplicates(logs: list[Path]) -> None:
         key = os.path.realpath(log)
         if key in seen:
             same = "" if str(seen[key]) == str(log) else f" (as {seen[key]})"
-            raise UserError(f"{log}: given twice{same}; each log is reported once")
+            raise UserError(
+                f"{log}: given twice{same}; each log is reported once (--allow-duplicates pools it once per mention)"
+            )
         seen[key] = log

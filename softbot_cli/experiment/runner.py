@@ -66,6 +66,9 @@ class RunOptions:
     # the paths' reachability before the first command (experiment/reachability.py): "refuse" (a
     # UserError naming the first unreachable sample), "allow" (checked, reported, run anyway), "off"
     reachability: str = "off"
+    # the input files the run read, as /meta records them (resources.file_record: absolute path
+    # and SHA-256): "experiment" (the experiment file) and "rig" (the rig file); {}: not known
+    inputs: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -125,8 +128,10 @@ def run_meta(
         "softbot_version": __version__,
         "command": opts.command,
         "experiment": exp.experiment,
+        "experiment_file": opts.inputs.get("experiment"),
         "loop": opts.loop,
         "plant": plant_desc,
+        "rig_file": opts.inputs.get("rig"),
         "n_modules": exp.protocol.modules,
         "seed": opts.seed,
         "dt": exp.protocol.dt,

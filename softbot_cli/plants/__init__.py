@@ -23,6 +23,14 @@ def virtual_rig_config(path: str | Path | None = None):
     return load(VirtualRigConfig, find(EXPERIMENTS, "rig-virtual"))
 
 
+def rig_file(kind: str, rig: str | Path | None = None) -> Path | None:
+    """The rig file a `kind` plant reads for `rig` (a path or a shipped rig's name; None: the
+    shipped rig-virtual of the simulated plants, no file for the hardware plant)."""
+    if rig is not None:
+        return find(EXPERIMENTS, rig, "rig file", prefix="rig-")
+    return find(EXPERIMENTS, "rig-virtual") if kind in ("virtual", "reduced") else None
+
+
 def make_plant(
     kind: str, n_modules: int, seed: int = 0, rig: str | Path | None = None, mesh: str | None = None
 ) -> Plant:
@@ -59,4 +67,4 @@ def emulator_physics(
     return physics
 
 
-__all__ = ["Measurement", "Plant", "make_plant", "emulator_physics", "virtual_rig_config"]
+__all__ = ["Measurement", "Plant", "make_plant", "emulator_physics", "rig_file", "virtual_rig_config"]
