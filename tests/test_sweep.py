@@ -5,6 +5,7 @@ bad sweep files; expansion and seeds; the worker's contract; a sweep run's contr
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import shutil
@@ -83,7 +84,7 @@ def local_sweep(tmp_path_factory):
 
 
 def test_local_backend_runs_every_run_and_indexes_it(local_sweep):
-    out, _, result = local_sweep
+    out, sweep_file, result = local_sweep
     assert (result["runs"], result["ok"], result["ran"], result["failed"]) == (3, 3, 3, 0)
     runs = index(out)
     assert [e["id"] for e in runs] == ["run-0000", "run-0001", "run-0002"]
@@ -96,6 +97,10 @@ def test_local_backend_runs_every_run_and_indexes_it(local_sweep):
         # each run ran its own parameters and seed ...
         assert log.meta["seed"] == e["seed"]
         assert log.meta["controller"]["kp"] == [KP[i], 0.5, 0.5]
+        # ... and names the sweep file it came from by absolute path and hash
+        digest = hashlib.sha256(sweep_file.read_bytes()).hexdigest()
+        assert log.meta["sweep_file"] == {"file": str(sweep_file.absolute()), "sha256": digest}
+        assert len(log.meta["rig_file"]["sha256"]) == len(log.meta["experiment_file"]["sha256"]) == 64
         # ... and the index holds its summary errors, as recomputed from its log
         errs = exp1_errors(out / e["log"])
         assert len(errs) == 2

@@ -67,7 +67,8 @@ class RunOptions:
     # UserError naming the first unreachable sample), "allow" (checked, reported, run anyway), "off"
     reachability: str = "off"
     # the input files the run read, as /meta records them (resources.file_record: absolute path
-    # and SHA-256): "experiment" (the experiment file) and "rig" (the rig file); {}: not known
+    # and SHA-256): "experiment" (the experiment file), "rig" (the rig file), "sweep" (the sweep
+    # file of a sweep's run); {}: not known
     inputs: dict[str, Any] = field(default_factory=dict)
 
 
@@ -132,6 +133,7 @@ def run_meta(
         "loop": opts.loop,
         "plant": plant_desc,
         "rig_file": opts.inputs.get("rig"),
+        **({"sweep_file": opts.inputs["sweep"]} if "sweep" in opts.inputs else {}),  # a sweep's run
         "n_modules": exp.protocol.modules,
         "seed": opts.seed,
         "dt": exp.protocol.dt,
