@@ -1,14 +1,21 @@
-"""Fuzzing every YAML loader and the CLI's numeric options with hypothesis.
+"""Fuzzing every YAML file kind and every command's options with hypothesis.
 
-Each case mutates a shipped file (a value replaced by a huge, non-finite, negative or wrongly typed
-one, a key deleted or duplicated, non-UTF-8 bytes, an alias bomb, deep nesting, a truncation) and
-feeds it to a command that reads it and stops before any long work (`sweep --dry-run`, `hw check`
-on the emulated rig, `hw register`, `run` with `--laps 0`). Every case must end without a
-traceback, with exit 2 and a one-line message naming the file (or exit 0 when the mutation left
-the file valid; `hw check` may also fault, exit 1, on a valid rig), change no file, and take
-under 5 s. The commands run in-process, through the real entry point (`softbot_cli.cli.main.main`), so that the
-365 cases (9 loader tests x 35, 50 numeric options) take about 25 s of CPU; derandomize=True makes
-the cases the same on every run.
+Each loader case mutates a shipped file — experiment, emulated and lab rig, virtual rig, sweep,
+calibration, identification protocol, registration points — (a value replaced by a huge,
+non-finite, negative or wrongly typed one, a key deleted or duplicated, non-UTF-8 bytes, an alias
+bomb, deep nesting, a truncation) and feeds it to a command that reads it and stops before any
+long work (`sweep --dry-run`, `hw check` on the emulated rig, `hw register`, `run` with `--laps 0`,
+`identify --plant hardware` without a rig). Every case must end without a traceback, with exit 2
+and a one-line message naming the file (or exit 0 when the mutation left the file valid; `hw check`
+may also fault, exit 1, on a valid rig), change no file, and take under 5 s.
+
+Every option of every command (found from the app itself, so a new option is fuzzed or fails
+`test_every_option_of_every_command_is_fuzzed`) gets random numbers and text beside a "stopper", an
+argument that stops the command with exit 2 before any work whatever the others hold: exit 2, one
+line (click's usage block for a command without --json), no traceback, no file changed.
+
+The commands run in-process, through the real entry point (`softbot_cli.cli.main.main`), so that
+the cases take about 25 s of CPU; derandomize=True makes them the same on every run.
 """
 
 from __future__ import annotations
@@ -235,6 +242,7 @@ def warm_imports() -> None:
         cli(["bench", "scaling", "--plot", "x.pdf"])
         cli(["simulate", "--pressure", "10,0,0", "--mesh", "coarse", "--solver", "magic"])
         cli(["hw", "emulate", "--rig", "rig-emulated", "--write-rig", "/proc/x.yaml"])
+        cli(["identify", "--plant", "hardware"])
         rig = shipped("rig-emulated")
         rig["emulator"].update(physics="linear", speed=10.0)
         cli(["hw", "check", "--rig", str(write(d, "rig.yaml", dump(rig))), "--modules", "1", "--frames", "1"])
@@ -309,6 +317,17 @@ def test_calibration_files(data: st.DataObject) -> None:
 
 @FUZZ
 @given(data=st.data())
+def test_identify_protocol_files(data: st.DataObject) -> None:
+    text = data.draw(mutated(shipped("identify")))
+    with case_dir() as d:
+        f = write(d, "identify.yaml", text)
+        # the protocol is read before the plant is made: a valid one stops at the missing --rig
+        r = invoke(["identify", "--plant", "hardware", "--config", str(f), "--json"], d, {2}, None)
+        assert str(f) in r.stderr or "needs --rig" in r.stderr, r.stderr
+
+
+@FUZZ
+@given(data=st.data())
 def test_registration_point_files(data: st.DataObject) -> None:
     text = data.draw(mutated(GOOD_POINTS))
     with case_dir() as d:
@@ -348,3 +367,119 @@ def test_numeric_options(case: tuple[list[str], str], value: str) -> None:
             number = None
         if number is not None and not math.isfinite(number):  # named as the bad option, not as a later check
             assert option in message or "Invalid value" in message, message
+
+
+# ----------------------------------------------------------------------------- every option
+#: Per command, argument lists that stop it with exit 2 before any work whatever the other options
+#: hold (an output under /proc, a missing input file, a value out of range); every other option of
+#: the command is fuzzed beside them. Two stoppers per command, so that each one's options are
+#: fuzzed beside the other; `test_every_option_of_every_command_is_fuzzed` checks the coverage.
+STOPPERS: dict[tuple[str, ...], list[list[str]]] = {
+    ("build",): [["--export", "/proc/fuzz.vtu"], ["--mesh", "nosuch"]],
+    ("simulate",): [["--pressure", "10,0,0", "--solver", "magic"], ["--export", "/proc/fuzz.vtu"]],
+    ("calibrate",): [["--out", "/proc/fuzz.yaml"], ["--modules", "3"]],
+    ("identify",): [["--plant", "reduced", "--out", "/proc/fuzz.yaml"], ["--seed", "-1"]],
+    ("run",): [["exp1", "--plant", "reduced", "--out", "/proc/fuzz.mcap"], ["exp1", "--laps", "0"]],
+    ("report",): [["/nonexistent/fuzz.mcap"], ["--out", "/proc/fuzz"]],
+    ("export-vtk",): [["/nonexistent/fuzz.mcap"], ["--out", "/proc/fuzz"]],
+    ("sweep",): [["/nonexistent/sweep.yaml", "--dry-run"], ["--dry-run", "--workers", "0"]],
+    ("bench",): [["--solver", "magic"], ["--steps", "0"]],
+    ("bench", "table2"): [["--solver", "magic"], ["--steps", "0"]],
+    ("bench", "control"): [["--threads", "0"], ["--rig-repetitions", "-1"]],
+    ("bench", "plant"): [["--laps", "0"], ["--threads", "0"]],
+    ("bench", "scaling"): [["--plot", "fuzz.pdf"], ["--solver", "magic"]],
+    ("hw", "check"): [["--rig", "/nonexistent/rig.yaml"], ["--frames", "0"]],
+    ("hw", "emulate"): [["--rig", "rig-emulated", "--write-rig", "/proc/fuzz.yaml"], ["--duration", "-1"]],
+    ("hw", "register"): [["--points", "/nonexistent/p.yaml"], ["--rig", "/nonexistent/r.yaml"]],
+}
+TEXT = st.one_of(
+    st.sampled_from(["", " ", "x", "-", "--", "-1", ".", "..", "/", "/proc/x", "/nonexistent/x", "é" * 3, "a" * 300]),
+    st.text(st.characters(blacklist_categories=("Cs",), blacklist_characters="\x00"), max_size=12),
+)
+
+
+def _commands() -> dict[tuple[str, ...], Any]:
+    """Every command and subcommand of the app: path -> its click command."""
+    import typer.main
+
+    from softbot_cli.cli.main import app
+
+    out: dict[tuple[str, ...], Any] = {}
+
+    def walk(cmd: Any, path: tuple[str, ...]) -> None:
+        if path:
+            out[path] = cmd
+        for name, sub in getattr(cmd, "commands", {}).items():
+            walk(sub, (*path, name))
+
+    walk(typer.main.get_command(app), ())
+    return out
+
+
+COMMANDS = _commands()
+
+
+def _values(command: tuple[str, ...]) -> tuple[list[str], list[str]]:
+    """(the options of `command` that take a value, the names of its arguments)."""
+    params = COMMANDS[command].params
+    options = [p.opts[0] for p in params if p.param_type_name == "option" and not p.is_flag and p.opts[0] != "--help"]
+    return options, [p.name for p in params if p.param_type_name == "argument"]
+
+
+def _fuzz_cases() -> list[tuple[tuple[str, ...], list[str], str | None]]:
+    """(command, stopper, the option fuzzed beside it; None: the command's first argument)."""
+    cases = []
+    for command, stoppers in STOPPERS.items():
+        options, arguments = _values(command)
+        for stop in stoppers:
+            cases += [(command, stop, o) for o in options if o not in stop]
+        if arguments:  # the argument beside a stopper's options
+            free = [s for s in stoppers if s[0].startswith("-")]
+            cases.append((command, free[0] if free else stoppers[0][1:], None))
+    return cases
+
+
+FUZZ_CASES = _fuzz_cases()
+
+
+def test_every_option_of_every_command_is_fuzzed() -> None:
+    assert set(STOPPERS) == {c for c in COMMANDS if COMMANDS[c].params}
+    for command in STOPPERS:
+        options, arguments = _values(command)
+        fuzzed = {o for c, _, o in FUZZ_CASES if c == command}
+        assert fuzzed == set(options) | ({None} if arguments else set()), command
+
+
+def _usage_or_one_line(r: Result) -> None:
+    """Exit 2 with one `softbot: error:` line (after any deprecation warnings), or click's usage
+    block ending in its `Error:` line when the command has no --json."""
+    lines = r.stderr.strip().splitlines()
+    assert lines, r.stdout
+    if lines[0].startswith("Usage: "):
+        assert any(line.startswith("Error: ") for line in lines), lines
+        return
+    *before, last = lines
+    assert last.startswith("softbot: error: ") and all(x.startswith("softbot: warning: ") for x in before), lines
+
+
+@settings(FUZZ, max_examples=200)
+@given(case=st.sampled_from(FUZZ_CASES), value=st.one_of(NUMBERS, TEXT))
+def test_every_option_of_every_command(case: tuple[tuple[str, ...], list[str], str | None], value: str) -> None:
+    command, stop, option = case
+    options, _ = _values(command)
+    tail = ["--json"] if "--json" in {o for p in COMMANDS[command].params for o in p.opts} else []
+    fuzzed = [value] if option is None else [option, value]
+    args = [*command, *(fuzzed + stop if option is None else stop + fuzzed), *tail]
+    with case_dir() as d:
+        before = snapshot(d, data_dir("experiments"), data_dir("calibration"))
+        t0 = time.perf_counter()
+        r = cli(args)
+        assert time.perf_counter() - t0 < CASE_SECONDS, args
+        assert "Traceback" not in r.stdout + r.stderr, r.stderr
+        assert r.exit_code == 2, (args, r.exit_code, r.stdout, r.stderr)
+        if tail:
+            json_error(r.stdout, 2)
+            assert len(r.stderr.strip().splitlines()) >= 1
+        _usage_or_one_line(r)
+        assert snapshot(d, data_dir("experiments"), data_dir("calibration")) == before, "a file changed"
+    event(f"{' '.join(command)} {option}")

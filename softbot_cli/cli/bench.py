@@ -298,15 +298,35 @@ def register(app: typer.Typer) -> None:
             return
         chosen = _deprecated_choice(ctx)
         if chosen == "control":
-            run_control((1, 2), steps or 500, mesh, rig_repetitions, threads, quiet, as_json)
+            run_control((1, 2), 500 if steps is None else steps, mesh, rig_repetitions, threads, quiet, as_json)
         elif chosen == "plant":
             run_plant(modules, laps, mesh, reference, threads, quiet, as_json)
         elif chosen == "scaling":
             run_scaling(
-                modules, steps or 100, scaling_mesh, solver, plot, force, threads, quiet, as_json, "--scaling-mesh"
+                modules,
+                100 if steps is None else steps,
+                scaling_mesh,
+                solver,
+                plot,
+                force,
+                threads,
+                quiet,
+                as_json,
+                "--scaling-mesh",
             )
         else:
-            run_table2(modules, steps or 1000, mesh, repeat, solver, hyper, sections, threads, quiet, as_json)
+            run_table2(
+                modules,
+                1000 if steps is None else steps,
+                mesh,
+                repeat,
+                solver,
+                hyper,
+                sections,
+                threads,
+                quiet,
+                as_json,
+            )
 
     @bench_app.command("table2")
     def table2(
