@@ -4,6 +4,7 @@ identified calibration the controller then uses. Plants and models on the `coars
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import json
 import sys
@@ -37,6 +38,7 @@ from softbot_cli.logs.mcap import LogWriter, read_log
 from softbot_cli.models.reduced.model import ReducedModel
 from softbot_cli.models.system import MechanicsConfig
 from softbot_cli.plants.simulated import Regulator, SimulatedPlant, VirtualRigConfig
+from softbot_cli.resources import data_dir
 
 HELD_OUT_KPA = ([130.0, 40.0, 0.0], [20.0, 150.0, 90.0], [90.0, 90.0, 170.0], [200.0, 0.0, 60.0], [0.0, 60.0, 30.0])
 
@@ -306,6 +308,13 @@ def test_the_identified_parameters_follow_the_rig(changed_rig):
     events = [e["event"] for e in read_log(log).events]
     assert events[-2:] == ["vented", "experiment_end"]  # the stop path of every run
     assert read_log(log).messages["/pressure/command"][-1]["kpa"] == [0.0, 0.0, 0.0]
+    # the log names the protocol file and the rig file it ran, by absolute path and hash
+    meta = read_log(log).meta
+    for key, path in (
+        ("experiment_file", data_dir("experiments") / "identify.yaml"),
+        ("rig_file", log.parent / "rig.yaml"),
+    ):
+        assert meta[key] == {"file": str(path.absolute()), "sha256": hashlib.sha256(path.read_bytes()).hexdigest()}
 
 
 @pytest.mark.slow

@@ -128,7 +128,7 @@ def _refuse_existing(path: Path, force: bool, flag: str) -> None:
 def _run(opts: IdentifyOptions) -> IdentifyRunSummary:
     """The identification run on a new plant of `opts.plant`."""
     from softbot_cli.experiment.identification import IdentifyRunOptions, load_identify_protocol, run_identification
-    from softbot_cli.plants import make_plant
+    from softbot_cli.plants import make_plant, rig_file
 
     load_identify_protocol(opts.protocol)  # a bad protocol file stops here, before the plant starts
     plant = make_plant(opts.plant, opts.modules, opts.seed, opts.rig, mesh=opts.mesh)
@@ -139,5 +139,6 @@ def _run(opts: IdentifyOptions) -> IdentifyRunSummary:
         progress=opts.progress,
         protocol_file=opts.protocol,
         command=list(opts.command),
+        rig_file=None if (rig := rig_file(opts.plant, opts.rig)) is None else str(rig),
     )
     return run_identification(plant, run_opts)

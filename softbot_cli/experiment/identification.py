@@ -163,6 +163,7 @@ class IdentifyRunOptions:
     log_dir: Path = Path("logs")
     protocol_file: str = IDENTIFY
     command: list[str] = field(default_factory=lambda: list(sys.argv))
+    rig_file: str | None = None  # the rig file the plant read, recorded in /meta (None: not known)
 
 
 @dataclass
@@ -182,8 +183,10 @@ def identification_meta(
         "softbot_version": __version__,
         "command": opts.command,
         "experiment": IDENTIFY,
+        "experiment_file": resources.file_record(protocol_file),  # the protocol file: path and SHA-256
         "loop": "open",
         "plant": plant.describe(),
+        "rig_file": None if opts.rig_file is None else resources.file_record(opts.rig_file),
         "n_modules": n,
         "seed": opts.seed,
         "dt": proto.dt,
