@@ -390,6 +390,7 @@ STOPPERS: dict[tuple[str, ...], list[list[str]]] = {
     ("bench", "scaling"): [["--plot", "fuzz.pdf"], ["--solver", "magic"]],
     ("hw", "check"): [["--rig", "/nonexistent/rig.yaml"], ["--frames", "0"]],
     ("hw", "emulate"): [["--rig", "rig-emulated", "--write-rig", "/proc/fuzz.yaml"], ["--duration", "-1"]],
+    ("workspace",): [["--plot", "/proc/fuzz.png"], ["--rays", "0"]],
     ("hw", "register"): [["--points", "/nonexistent/p.yaml"], ["--rig", "/nonexistent/r.yaml"]],
 }
 TEXT = st.one_of(

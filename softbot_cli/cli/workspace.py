@@ -45,6 +45,10 @@ def register(app: typer.Typer) -> None:
         check_number(rays, "--rays", 4, 360)
         if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
             raise UserError(f"--plot: expected a .png, .svg or .pdf file name, got {plot}")
+        if plot is not None:  # writable before the slices are computed (a figure file is replaced)
+            from softbot_cli.outputs import check_output_file
+
+            check_output_file(plot, "--plot", force=True, create_folders=True)
         qp = default_controller("exp2" if modules == 1 else "exp3").qp
         model, _ = controller_model(modules, model_mesh, calibration, "hyper")
         n_pairs = 3 * modules
