@@ -297,36 +297,16 @@ def register(app: typer.Typer) -> None:
             _refuse_options_before(ctx)
             return
         chosen = _deprecated_choice(ctx)
+        # --steps 0 reaches the check (it is not "not given")
+        n_steps = {"control": 500, "scaling": 100}.get(chosen or "table2", 1000) if steps is None else steps
         if chosen == "control":
-            run_control((1, 2), 500 if steps is None else steps, mesh, rig_repetitions, threads, quiet, as_json)
+            run_control((1, 2), n_steps, mesh, rig_repetitions, threads, quiet, as_json)
         elif chosen == "plant":
             run_plant(modules, laps, mesh, reference, threads, quiet, as_json)
         elif chosen == "scaling":
-            run_scaling(
-                modules,
-                100 if steps is None else steps,
-                scaling_mesh,
-                solver,
-                plot,
-                force,
-                threads,
-                quiet,
-                as_json,
-                "--scaling-mesh",
-            )
+            run_scaling(modules, n_steps, scaling_mesh, solver, plot, force, threads, quiet, as_json, "--scaling-mesh")
         else:
-            run_table2(
-                modules,
-                1000 if steps is None else steps,
-                mesh,
-                repeat,
-                solver,
-                hyper,
-                sections,
-                threads,
-                quiet,
-                as_json,
-            )
+            run_table2(modules, n_steps, mesh, repeat, solver, hyper, sections, threads, quiet, as_json)
 
     @bench_app.command("table2")
     def table2(
