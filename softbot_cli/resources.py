@@ -5,7 +5,8 @@ calibrations (with the hyper-reduction fits of their models, `calibration/hyper/
 `calibration/`, at the top of the checkout. A wheel carries them as `softbot_cli/data/<folder>`
 (pyproject.toml maps the folders), so an installed package finds the same files wherever it runs:
 `data_root` is that folder when it exists, else the checkout's top. A command argument that
-names an existing file is that file; otherwise it may name a shipped file by its stem (`exp2`, `rig-emulated`, `reduced-1module`).
+names an existing file is that file; otherwise it may name a shipped file by its stem (`exp2`, `rig-emulated`, `reduced-1module`;
+the robot designs of `experiments/robots/`: `paper-1module`, `three-chamber`).
 
 Calibrations are searched in this order (docs/design.md §9): the file given with
 `--calibration`; `calibration/reduced-<n>module.yaml` under the current directory (where
@@ -21,9 +22,15 @@ from softbot_cli.errors import UserError
 EXPERIMENTS = "experiments"
 CALIBRATION = "calibration"
 HYPER = "hyper"  # fitted hyper-reductions of the shipped calibrations (models/reduced/hyper.py)
+ROBOTS = "robots"  # robot description files (robot/description.py), experiments/robots/
 
 
-_FOLDERS = {EXPERIMENTS: Path(EXPERIMENTS), CALIBRATION: Path(CALIBRATION), HYPER: Path(CALIBRATION) / HYPER}
+_FOLDERS = {
+    EXPERIMENTS: Path(EXPERIMENTS),
+    CALIBRATION: Path(CALIBRATION),
+    HYPER: Path(CALIBRATION) / HYPER,
+    ROBOTS: Path(EXPERIMENTS) / ROBOTS,
+}
 
 
 def data_root() -> Path:
@@ -34,7 +41,7 @@ def data_root() -> Path:
 
 
 def data_dir(folder: str) -> Path:
-    """The shipped data folder `folder` (`experiments`, `calibration` or `hyper`) as a file-system path."""
+    """The shipped data folder `folder` (`experiments`, `calibration`, `hyper` or `robots`) as a file-system path."""
     return data_root() / _FOLDERS[folder]
 
 

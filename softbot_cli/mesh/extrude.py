@@ -65,22 +65,24 @@ def extrude(geometry: RobotGeometry, preset: MeshPreset) -> TetMesh:
     n_layers = len(zs) - 1
     z_mid = 0.5 * (zs[:-1] + zs[1:])
     ch_ranges = [geometry.chamber_z_range(m) for m in range(geometry.n_modules)]
-    hollow = np.zeros(n_layers, dtype=bool)
-    for z0, z1 in ch_ranges:
-        hollow |= (z_mid > z0) & (z_mid < z1)
+    hollow = np.zeros((len(sec.sites), n_layers), dtype=bool)  # site s is a cavity in layer l
+    for m, (z0, z1) in enumerate(ch_ranges):
+        hollow[list(sec.module_sites[m])] |= (z_mid > z0) & (z_mid < z1)
 
     tri_sorted = np.sort(sec.triangles, axis=1)
     solid = tri_sorted[sec.region < 0]
     filled = tri_sorted[sec.region >= 0]
     layers_all = np.arange(n_layers)
-    layers_cap = np.flatnonzero(~hollow)
 
     def prisms(tris: NDArray[np.int64], layers: NDArray[np.int64]) -> NDArray[np.int64]:
         off = (layers * ns)[:, None, None]
         b = (tris[None] + off).reshape(-1, 3)
         return _split_prisms(b, b + ns)
 
-    tets = np.concatenate([prisms(solid, layers_all), prisms(filled, layers_cap)])
+    # chamber disks are solid where their site is no cavity: layer by layer, in section order
+    layer, tri = np.nonzero(~hollow[sec.region[sec.region >= 0]].T)
+    b = filled[tri] + (layer * ns)[:, None]
+    tets = np.concatenate([prisms(solid, layers_all), _split_prisms(b, b + ns)])
     xy = np.tile(sec.points, (n_layers + 1, 1))
     nodes = np.column_stack([xy, np.repeat(zs, ns)])
     vol = tet_volumes(nodes, tets)
@@ -97,21 +99,24 @@ def extrude(geometry: RobotGeometry, preset: MeshPreset) -> TetMesh:
     z_index = {float(z): i for i, z in enumerate(zs)}
     for m, (z0, z1) in enumerate(ch_ranges):
         l0, l1 = z_index[float(z0)], z_index[float(z1)]
-        for local in range(geometry.chambers_per_module):
-            loop = sec.loops[local]
+        for local, site in enumerate(sec.module_sites[m]):
+            loop = sec.loops[site]
             a, b = loop, np.roll(loop, -1)  # counter-clockwise edges a→b
-            lay = np.arange(l0, l1)[:, None] * ns
-            a_b, b_b = (a[None] + lay).ravel(), (b[None] + lay).ravel()
-            lateral = _quad_split(a_b, b_b, a_b + ns, b_b + ns, np.tile(a < b, l1 - l0))
-            cap = sec.triangles[sec.region == local]
-            bottom_cap = cap[:, [0, 2, 1]] + l0 * ns  # normal −z: out of the cavity, into the cap below
-            top_cap = cap + l1 * ns
-            tris = new_index[np.concatenate([lateral, bottom_cap, top_cap])]
-            chamber = m * geometry.chambers_per_module + local
-            cavities.append(Cavity(chamber, geometry.pair_of_chamber(chamber), tris))
-            planes = np.arange(l0, l1 + 1)[:, None] * ns
-            fibers.append(np.stack([(a[None] + planes).ravel(), (b[None] + planes).ravel()], axis=1))
-    fib = canonical_edges(new_index[np.concatenate(fibers)])
+            chamber = geometry.chamber_index(m, local)
+            actuator = geometry.actuator_of_chamber(chamber)
+            if actuator >= 0:  # a passive chamber is hollow but has no pressurised surface
+                lay = np.arange(l0, l1)[:, None] * ns
+                a_b, b_b = (a[None] + lay).ravel(), (b[None] + lay).ravel()
+                lateral = _quad_split(a_b, b_b, a_b + ns, b_b + ns, np.tile(a < b, l1 - l0))
+                cap = sec.triangles[sec.region == site]
+                bottom_cap = cap[:, [0, 2, 1]] + l0 * ns  # normal −z: out of the cavity, into the cap below
+                top_cap = cap + l1 * ns
+                tris = new_index[np.concatenate([lateral, bottom_cap, top_cap])]
+                cavities.append(Cavity(chamber, actuator, tris))
+            if geometry.chamber(chamber).fibers:
+                planes = np.arange(l0, l1 + 1)[:, None] * ns
+                fibers.append(np.stack([(a[None] + planes).ravel(), (b[None] + planes).ravel()], axis=1))
+    fib = canonical_edges(new_index[np.concatenate(fibers)]) if fibers else np.empty((0, 2), dtype=np.int64)
     fixed = np.flatnonzero(nodes[:, 2] <= 1e-9)
     mesh = TetMesh(nodes, tets, tuple(cavities), fib, fixed, geometry)
     for arr in (mesh.nodes, mesh.tets, mesh.fibers, mesh.fixed, *(c.triangles for c in mesh.cavities)):

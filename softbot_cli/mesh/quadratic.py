@@ -25,15 +25,16 @@ from numpy.typing import NDArray
 
 from softbot_cli.fem.quadratic import TET10_EDGES, TRI6_EDGES, jacobian_ratio_bound
 from softbot_cli.mesh.section import CrossSection
+from softbot_cli.mesh.sites import site_centres
 from softbot_cli.mesh.tetmesh import Cavity, TetMesh
-from softbot_cli.robot.geometry import RobotGeometry, chamber_centres, slot_centres
+from softbot_cli.robot.geometry import RobotGeometry, slot_centres
 
 
-def _circles(geom: RobotGeometry) -> list[tuple[float, float, float]]:
+def _circles(section: CrossSection, geom: RobotGeometry) -> list[tuple[float, float, float]]:
     """(cx, cy, r) of every circle the cross-section's boundaries and walls are polygons of."""
     out = [(0.0, 0.0, geom.outer_diameter / 2), (0.0, 0.0, geom.lumen_diameter / 2)]
-    for c in chamber_centres(geom):
-        out += [(c[0], c[1], geom.chamber_inner_diameter / 2), (c[0], c[1], geom.chamber_outer_diameter / 2)]
+    for site, c in zip(section.sites, site_centres(section.sites)):
+        out += [(c[0], c[1], site.inner_diameter / 2), (c[0], c[1], site.outer_diameter / 2)]
     out += [(c[0], c[1], geom.slot_diameter / 2) for c in slot_centres(geom)]
     return out
 
@@ -46,7 +47,7 @@ def _arc_midpoints(section: CrossSection, geom: RobotGeometry) -> dict[tuple[int
         tuple(e) for e in np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1).tolist()
     }
     out: dict[tuple[int, int], NDArray[np.float64]] = {}
-    for cx, cy, r in _circles(geom):
+    for cx, cy, r in _circles(section, geom):
         d = p - (cx, cy)
         on = np.flatnonzero(np.abs(np.hypot(d[:, 0], d[:, 1]) - r) < 1e-9 * max(r, 1.0))
         if len(on) < 2:

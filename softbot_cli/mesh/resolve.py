@@ -35,11 +35,11 @@ def resolve_mesh(modules: int, mesh: str, geometry: RobotGeometry | None = None)
     """The mesh for a `--mesh` argument: a preset name or spec (see `get_preset`), or a file that
     meshio reads (a preset name wins over a file of the same name).
 
-    `geometry` defaults to the paper robot with `modules` modules. UserError for an unknown preset,
-    a missing or bad file, or a geometry whose module count differs from `modules`."""
-    if modules not in (1, 2):
-        raise UserError(f"--modules must be 1 or 2, got {modules}")
+    `geometry` defaults to the paper robot with `modules` (1 or 2) modules. UserError for an
+    unknown preset, a missing or bad file, or a geometry whose module count differs from `modules`."""
     if geometry is None:
+        if modules not in (1, 2):
+            raise UserError(f"--modules must be 1 or 2, got {modules}")
         geometry = RobotGeometry(n_modules=modules)
     elif geometry.n_modules != modules:
         raise UserError(f"geometry has {geometry.n_modules} module(s) but {modules} were asked for")

@@ -1,5 +1,7 @@
-"""The robot's cross-section: one 60° sector triangulated by `triangle`, mirrored and rotated
-(exact D3 symmetry). See the package docstring, step 1."""
+"""The robot's cross-section. The paper's kind (six equal chambers at 30° + 60°·k, slots at 60°,
+180°, 300°): one 60° sector triangulated by `triangle`, mirrored and rotated (exact D3 symmetry).
+Any other layout: mesh/wedge.py (one wedge of its rotational symmetry, rotated). See the package
+docstring, step 1."""
 
 from __future__ import annotations
 
@@ -13,7 +15,13 @@ from numpy.typing import NDArray
 
 from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import MeshPreset, get_preset
+from softbot_cli.mesh.sites import chamber_sites, paper_order
+from softbot_cli.mesh.wedge import arc as _arc
+from softbot_cli.mesh.wedge import polygon_radius as _polygon_radius
+from softbot_cli.mesh.wedge import segments_for as _segments_for
+from softbot_cli.mesh.wedge import wedge_section
 from softbot_cli.robot.geometry import RobotGeometry
+from softbot_cli.robot.layout import Body, Chamber
 
 
 def _rot(deg: float) -> NDArray[np.float64]:
@@ -32,17 +40,21 @@ def _mirror(deg: float) -> NDArray[np.float64]:
 
 @dataclass(frozen=True)
 class CrossSection:
-    """Triangulated section of one module (x-y, mm).
+    """Triangulated section every module's layers are cut from (x-y, mm).
 
-    points (P, 2); triangles (T, 3) counter-clockwise; region (T,) −1 solid, c = chamber disk c
-    (local chamber index 0…5, the index into geometry.chamber_angles_deg); loops[c]: the chamber
-    polygon's vertex indices counter-clockwise.
+    points (P, 2); triangles (T, 3) counter-clockwise; region (T,) −1 solid, s = the chamber disk
+    of site s (mesh/sites.py; for a geometry whose modules all have the same chambers, site s is
+    local chamber s, the index into its chamber list); loops[s]: site s's cavity polygon's vertex
+    indices counter-clockwise. sites[s] is the chamber of site s; module_sites[m][j] the site of
+    module m's chamber j.
     """
 
     points: NDArray[np.float64]
     triangles: NDArray[np.int64]
     region: NDArray[np.int64]
     loops: tuple[NDArray[np.int64], ...]
+    sites: tuple[Chamber, ...]
+    module_sites: tuple[tuple[int, ...], ...]
 
     def areas(self) -> NDArray[np.float64]:
         p = self.points[self.triangles]
@@ -50,34 +62,15 @@ class CrossSection:
         return 0.5 * (d1[:, 0] * d2[:, 1] - d1[:, 1] * d2[:, 0])
 
 
-def _arc(cx: float, cy: float, r: float, t0: float, t1: float, n: int) -> NDArray[np.float64]:
-    """n+1 points on the circle (cx, cy, r) from angle t0 to t1 (radians), ends included."""
-    t = np.linspace(t0, t1, n + 1)
-    return np.stack([cx + r * np.cos(t), cy + r * np.sin(t)], axis=1)
-
-
-def _segments_for(radius: float, span: float, preset: MeshPreset, h: float) -> int:
-    return max(1, math.ceil(max(preset.circle_segments * span / (2 * math.pi), radius * span / h) - 1e-9))
-
-
-def _polygon_radius(radius: float, segments: int, preset: MeshPreset) -> float:
-    """Vertex radius of the polygon of a full circle: the circle's (inscribed), or with
-    `preset.equal_area` the radius whose regular polygon has the circle's area."""
-    if not preset.equal_area:
-        return radius
-    theta = 2 * math.pi / segments
-    return radius * math.sqrt(theta / math.sin(theta))
-
-
-def _sector(geom: RobotGeometry, preset: MeshPreset) -> dict[str, Any]:
+def _sector(body: Body, site: Chamber, preset: MeshPreset) -> dict[str, Any]:
     """Triangulate the 0…60° sector (chamber at 30°, half slot at 60°); return sector data."""
-    r_o = geom.outer_diameter / 2
-    r_l = geom.lumen_diameter / 2
-    r_s = geom.slot_diameter / 2
-    d_s = geom.slot_radius
-    r_ci = geom.chamber_inner_diameter / 2
-    r_co = geom.chamber_outer_diameter / 2
-    r_cp = geom.chamber_circle_diameter / 2
+    r_o = body.outer_diameter / 2
+    r_l = body.lumen_diameter / 2
+    r_s = body.slot_diameter / 2
+    d_s = body.slot_radius
+    r_ci = site.inner_diameter / 2
+    r_co = site.outer_diameter / 2
+    r_cp = site.circle_diameter / 2
     h = math.sqrt(4 * preset.max_area / math.sqrt(3))
     sixty = math.pi / 3
     # lumen ∩ slot (slot centred on the 60° ray): half-angle φ seen from the axis, ψ seen from the slot
@@ -161,25 +154,14 @@ def _sector(geom: RobotGeometry, preset: MeshPreset) -> dict[str, Any]:
     }
 
 
-def _chamber_slot(geom: RobotGeometry) -> list[int]:
-    """Index into geom.chamber_angles_deg of the chamber at 30° + 60°·k, k = 0…5 (checks the layout)."""
-    angles = [a % 360.0 for a in geom.chamber_angles_deg]
-    out = []
-    for k in range(6):
-        hits = [i for i, a in enumerate(angles) if abs(((a - (30.0 + 60.0 * k)) + 180) % 360 - 180) < 1e-9]
-        if len(hits) != 1:
-            raise UserError("geometry: mesh generation supports chambers at 30°, 90°, …, 330° only")
-        out.append(hits[0])
-    slots = sorted(a % 360.0 for a in geom.slot_angles_deg)
-    if len(slots) != 3 or any(abs(a - b) > 1e-9 for a, b in zip(slots, (60.0, 180.0, 300.0))):
-        raise UserError("geometry: mesh generation supports slots at 60°, 180°, 300° only")
-    return out
-
-
 @functools.lru_cache(maxsize=16)
 def section_of(geom: RobotGeometry, preset: MeshPreset) -> CrossSection:
-    slot_of = _chamber_slot(geom)
-    sec = _sector(geom, preset)
+    sites = chamber_sites(geom)
+    slot_of = paper_order(geom.body, sites)
+    if slot_of is None:
+        points, triangles, region, loops = wedge_section(geom.body, sites.chambers, preset)
+        return _frozen(CrossSection(points, triangles, region, loops, sites.chambers, sites.of_module))
+    sec = _sector(geom.body, sites.chambers[0], preset)
     p_s, t_s = sec["points"], sec["triangles"]
     n_s = len(p_s)
     a_idx, b_idx = sec["ray0"], sec["ray60"]
@@ -213,7 +195,12 @@ def section_of(geom: RobotGeometry, preset: MeshPreset) -> CrossSection:
         tris.append(t)
         region.append(np.where(sec["chamber"], slot_of[k], -1))
         loops[slot_of[k]] = loop
-    section = CrossSection(points, np.concatenate(tris), np.concatenate(region), tuple(loops))
+    regions = np.concatenate(region)
+    return _frozen(CrossSection(points, np.concatenate(tris), regions, tuple(loops), sites.chambers, sites.of_module))
+
+
+def _frozen(section: CrossSection) -> CrossSection:
+    """`section` with read-only arrays, after checking that no triangle is inverted."""
     for arr in (section.points, section.triangles, section.region, *section.loops):
         arr.setflags(write=False)
     if np.any(section.areas() <= 0):
@@ -222,5 +209,5 @@ def section_of(geom: RobotGeometry, preset: MeshPreset) -> CrossSection:
 
 
 def build_section(geometry: RobotGeometry, preset: str | MeshPreset = "default") -> CrossSection:
-    """Triangulated cross-section of one module (exact D3 symmetry; see the module docstring)."""
+    """Triangulated cross-section of the robot (exact symmetry; see the module docstring)."""
     return section_of(geometry, get_preset(preset))

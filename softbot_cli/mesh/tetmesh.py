@@ -16,8 +16,8 @@ from softbot_cli.robot.geometry import RobotGeometry
 class Cavity:
     """One chamber's closed cavity surface."""
 
-    chamber: int  # global chamber index (module m: 6m … 6m+5)
-    pair: int  # global pair index (module m: 3m … 3m+2)
+    chamber: int  # global chamber index (RobotGeometry.chamber_index; the paper's module m: 6m … 6m+5)
+    pair: int  # global actuator (pair) index (the paper's module m: 3m … 3m+2); passive chambers have no cavity
     triangles: NDArray[np.int64]  # (T, 3) node indices (T, 6 for order 2); normals (right-hand rule) out of the cavity
 
 
@@ -58,6 +58,14 @@ class TetMesh:
     def middle_nodes(self) -> NDArray[np.int64] | None:
         z = self.geometry.middle_z
         return None if z is None else self.layer_nodes(z)
+
+    def tracker_nodes(self, name: str) -> NDArray[np.int64]:
+        """Nodes of the rest plane of tracker `name` (KeyError when the geometry has none of that name);
+        the tracker is their mean, the centre of the section there."""
+        z = self.geometry.tracker_z(name)
+        if z is None:
+            raise KeyError(name)
+        return self.layer_nodes(z)
 
 
 def mesh_digest(mesh: TetMesh, extra: tuple[NDArray, ...], text: str) -> str:

@@ -1,0 +1,74 @@
+# Three of the paper's modules in a row (docs/robots.md): six fiber-reinforced chambers in three
+# pairs per module, nine pressure lines, a tracker at each module junction and at the tip.
+# Lengths mm, angles degrees about +z from +x.
+# Chambers are named m<module>.c<chamber> (both from 0, in the order of angles_deg).
+name: three-module
+notes: three paper modules, 165 mm; RobotGeometry(n_modules=3)
+
+body:                          # the paper's cross-section
+  outer_diameter_mm: 11.5      # D_ro
+  lumen_diameter_mm: 4.5       # D_ri: the central lumen (hollow, through the whole body)
+  clamp_length_mm: 5.0         # lowest part of module m0 held in the base clamp (fixed)
+  slots:                       # actuation-pipe slots, merged with the lumen into one hole
+    diameter_mm: 1.5           # D_s
+    radius_mm: 2.6             # distance of the slot centres from the axis
+    angles_deg: [60, 180, 300] # slot positions
+
+modules:                       # base to tip
+  - length_mm: 55.0            # L, module m0: z = −5 … 50
+    cap_lengths_mm: [2.0, 2.0] # closed chamber ends: [bottom, top]
+    frame_spacing_mm: 5.0      # beam frames of the reduced model (approximate spacing)
+    chambers:
+      count: 6                 # chambers of this module
+      angles_deg: [30, 90, 150, 210, 270, 330]  # chamber centres (m0.c0 … m0.c5)
+      circle_radius_mm: 4.0    # circle through the chamber centres (D_cp / 2)
+      inner_diameter_mm: 1.5   # D_ci: the cavity
+      outer_diameter_mm: 2.5   # D_co: the fiber-reinforced wall
+      fibers: true             # fiber rings on the cavity walls
+  - length_mm: 55.0            # L, module m1: z = 50 … 105
+    cap_lengths_mm: [2.0, 2.0] # closed chamber ends: [bottom, top]
+    frame_spacing_mm: 5.0      # beam frames of the reduced model (approximate spacing)
+    chambers:
+      count: 6                 # chambers of this module
+      angles_deg: [30, 90, 150, 210, 270, 330]  # chamber centres (m1.c0 … m1.c5)
+      circle_radius_mm: 4.0    # circle through the chamber centres (D_cp / 2)
+      inner_diameter_mm: 1.5   # D_ci: the cavity
+      outer_diameter_mm: 2.5   # D_co: the fiber-reinforced wall
+      fibers: true             # fiber rings on the cavity walls
+  - length_mm: 55.0            # L, module m2: z = 105 … 160
+    cap_lengths_mm: [2.0, 2.0] # closed chamber ends: [bottom, top]
+    frame_spacing_mm: 5.0      # beam frames of the reduced model (approximate spacing)
+    chambers:
+      count: 6                 # chambers of this module
+      angles_deg: [30, 90, 150, 210, 270, 330]  # chamber centres (m2.c0 … m2.c5)
+      circle_radius_mm: 4.0    # circle through the chamber centres (D_cp / 2)
+      inner_diameter_mm: 1.5   # D_ci: the cavity
+      outer_diameter_mm: 2.5   # D_co: the fiber-reinforced wall
+      fibers: true             # fiber rings on the cavity walls
+
+material:                      # the paper's silicone
+  law: linear                  # linear (corotational) | neohookean
+  young_kpa: 100.0             # E, kPa
+  poisson: 0.45                # ν, dimensionless
+  density_kg_m3: 1070.0        # ρ, kg/m³
+
+fibers:                        # fiber reinforcement of the chambers that have it
+  stiffness_n_per_mm: 100.0    # per spring segment of the mesh, N/mm (0 = no fibers)
+
+actuators:                     # pressure lines: pair k of module m is the chambers at 120°·k ± 30°
+  - {name: pair-0, chambers: [m0.c0, m0.c5]}   # module m0, 30° and 330°
+  - {name: pair-1, chambers: [m0.c1, m0.c2]}   # module m0, 90° and 150°
+  - {name: pair-2, chambers: [m0.c3, m0.c4]}   # module m0, 210° and 270°
+  - {name: pair-3, chambers: [m1.c0, m1.c5]}   # module m1, 30° and 330°
+  - {name: pair-4, chambers: [m1.c1, m1.c2]}   # module m1, 90° and 150°
+  - {name: pair-5, chambers: [m1.c3, m1.c4]}   # module m1, 210° and 270°
+  - {name: pair-6, chambers: [m2.c0, m2.c5]}   # module m2, 30° and 330°
+  - {name: pair-7, chambers: [m2.c1, m2.c2]}   # module m2, 90° and 150°
+  - {name: pair-8, chambers: [m2.c3, m2.c4]}   # module m2, 210° and 270°
+
+passive: []                    # chambers in no actuator (hollow, never pressurised)
+
+trackers:                      # named points on the axis (the centre of the section there)
+  - {name: tip, at: tip}                # centre of the top face, z = 160 mm
+  - {name: junction-1, at: junction-1}  # junction of m0 and m1, z = 50 mm
+  - {name: junction-2, at: junction-2}  # junction of m1 and m2, z = 105 mm
