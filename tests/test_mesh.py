@@ -384,10 +384,11 @@ def test_resolve_mesh(mesh1: TetMesh, tmp_path: Path) -> None:
     assert np.array_equal(resolve_mesh(1, str(path)).tets, mesh1.tets)
 
 
-def test_unsupported_layout_is_a_user_error() -> None:
-    g = RobotGeometry(chamber_angles_deg=(0.0, 60.0, 120.0, 180.0, 240.0, 300.0))
-    with pytest.raises(UserError, match="chambers at 30°"):
-        build_mesh(g, "coarse")
+def test_a_chamber_on_a_slot_is_refused_naming_the_field() -> None:
+    # chambers at 60° k sit on the slots at 60°, 180°, 300°
+    with pytest.raises(ConfigValueError, match="wall to the slot at 60°") as e:
+        RobotGeometry(chamber_angles_deg=(0.0, 60.0, 120.0, 180.0, 240.0, 300.0))
+    assert e.value.key == "chamber_circle_diameter"
 
 
 # --- meshio I/O -----------------------------------------------------------------------------

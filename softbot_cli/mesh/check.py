@@ -21,7 +21,6 @@ from softbot_cli.mesh.section import build_section
 from softbot_cli.mesh.tetmesh import TetMesh, tet_quality
 from softbot_cli.outputs import atomic_path, check_output_file
 from softbot_cli.robot.description import Design, load_design
-from softbot_cli.robot.geometry import RobotGeometry
 
 #: what runs on a design that is not the paper's robot of one or two modules (docs/robots.md)
 PAPER_ONLY = ("reduced model", "calibration", "control (softbot run, sweeps, bench)", "virtual rig")
@@ -92,7 +91,7 @@ def describe(design: Design) -> dict[str, Any]:
         }
         for k in range(g.n_actuators)
     ]
-    paper = paper_modules(g)
+    paper = design.paper_modules
     return {
         "design": design.name,
         "file": str(design.path),
@@ -110,12 +109,6 @@ def describe(design: Design) -> dict[str, Any]:
             **{what: paper is not None for what in PAPER_ONLY},
         },
     }
-
-
-def paper_modules(geom: RobotGeometry) -> int | None:
-    """n when `geom` is the paper's robot of n = 1 or 2 modules (what the reduced model, the
-    calibrations and the controllers are made for), else None."""
-    return next((n for n in (1, 2) if geom == RobotGeometry(n_modules=n)), None)
 
 
 def _finite(x: float) -> float | None:

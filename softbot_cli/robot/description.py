@@ -17,6 +17,7 @@ is meshed. A design that is the paper's robot yields exactly `RobotGeometry(n_mo
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -25,7 +26,7 @@ from typing import Any, Literal
 from softbot_cli import resources
 from softbot_cli.config import ConfigValueError, check, load
 from softbot_cli.errors import UserError
-from softbot_cli.robot.geometry import RobotGeometry
+from softbot_cli.robot.geometry import RobotGeometry, paper_modules
 from softbot_cli.robot.layout import Chamber, LayoutError, ModuleLayout, Tracker, chamber_name
 
 MAX_MODULES = 20
@@ -196,10 +197,29 @@ class Design:
     path: Path
     spec: RobotDescription
     geometry: RobotGeometry
+    text: str = ""  # the file as read
 
     @property
     def name(self) -> str:
         return self.spec.name
+
+    @property
+    def paper_modules(self) -> int | None:
+        """n when the design is the paper's robot of n = 1 or 2 modules, else None."""
+        return paper_modules(self.geometry)
+
+    @property
+    def is_paper(self) -> bool:
+        """True for the paper's robot (its shipped calibrations, rig values and defaults apply)."""
+        return self.paper_modules is not None
+
+    @property
+    def sha256(self) -> str:
+        return hashlib.sha256(self.text.encode()).hexdigest()
+
+    def meta(self) -> dict[str, Any]:
+        """What a run's /meta and a calibration record of the design: name, file, hash, content."""
+        return {"name": self.name, "file": str(self.path), "sha256": self.sha256, "content": self.text}
 
     def actuator_names(self) -> list[str]:
         return [a.name for a in self.spec.actuators]
@@ -221,7 +241,22 @@ def load_design(name_or_path: str | Path) -> Design:
     the file and the key of the first problem)."""
     path = resources.find(resources.ROBOTS, name_or_path, "robot design")
     spec = load(RobotDescription, path)
-    return Design(path, spec, design_geometry(spec, str(path)))
+    return Design(path, spec, design_geometry(spec, str(path)), path.read_text(encoding="utf-8"))
+
+
+def resolve_design(robot: str | Path | None, n_modules: int | None = None, option: str = "--robot") -> Design:
+    """The design a command runs: `robot` (a file or a shipped stem), else the paper's robot of
+    `n_modules` (default 1) modules. UserError when the design's module count is not `n_modules`."""
+    if robot is None:
+        return load_design(f"paper-{n_modules or 1}module")
+    design = load_design(robot)
+    n = design.geometry.n_modules
+    if n_modules is not None and n != n_modules:
+        raise UserError(
+            f"{option}: {design.name} has {n} module{'s' if n != 1 else ''}, "
+            f"but {n_modules} module{'s are' if n_modules != 1 else ' is'} asked for"
+        )
+    return design
 
 
 def design_geometry(spec: RobotDescription, where: str) -> RobotGeometry:

@@ -381,6 +381,12 @@ class RobotGeometry:
         return sorted(zs)
 
 
+def paper_modules(geom: RobotGeometry) -> int | None:
+    """n when `geom` is the paper's robot of n = 1 or 2 modules (what the shipped calibrations,
+    hyper-reduction fits and rig values are made for), else None."""
+    return next((n for n in (1, 2) if geom == RobotGeometry(n_modules=n)), None)
+
+
 def chamber_centres(geom: RobotGeometry, module: int = 0) -> np.ndarray:
     """(C, 2) x-y centres of module `module`'s chambers (in its chamber order)."""
     chambers = geom.module_chambers(module)
