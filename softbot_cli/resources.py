@@ -10,7 +10,8 @@ the robot designs of `experiments/robots/`: `paper-1module`, `three-chamber`).
 
 Calibrations are searched in this order (docs/design.md §9): the file given with
 `--calibration`; `calibration/reduced-<n>module.yaml` under the current directory (where
-`softbot calibrate` writes by default); the shipped calibration.
+`softbot calibrate` writes by default); the shipped calibration. A robot design other than the
+paper's has its own: `calibration/<design>-<kinematics>.yaml` (`three-chamber-rigid.yaml`).
 """
 
 from __future__ import annotations
@@ -64,21 +65,25 @@ def find(folder: str, name_or_path: str | Path, what: str = "file") -> Path:
     raise UserError(f"{path}: no such file, and no shipped {what} of that name (shipped: {', '.join(files)})")
 
 
-def calibration_name(n_modules: int, kinematics: str = "rigid") -> str:
-    """reduced-<n>module.yaml (rigid sections) or reduced-<kinematics>-<n>module.yaml."""
+def calibration_name(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> str:
+    """reduced-<n>module.yaml (rigid sections) or reduced-<kinematics>-<n>module.yaml for the
+    paper's robot; <robot>-<kinematics>.yaml for the design named `robot`."""
+    if robot is not None:
+        return f"{robot}-{kinematics}.yaml"
     return (
         f"reduced-{n_modules}module.yaml" if kinematics == "rigid" else f"reduced-{kinematics}-{n_modules}module.yaml"
     )
 
 
-def user_calibration_path(n_modules: int, kinematics: str = "rigid") -> Path:
+def user_calibration_path(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> Path:
     """Where `softbot calibrate` writes by default: ./calibration/<calibration_name>."""
-    return Path("calibration") / calibration_name(n_modules, kinematics)
+    return Path("calibration") / calibration_name(n_modules, kinematics, robot)
 
 
-def calibration_search(n_modules: int, kinematics: str = "rigid") -> list[Path]:
-    """The default calibration files, in the order they are tried."""
+def calibration_search(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> list[Path]:
+    """The default calibration files, in the order they are tried (`robot`: a design other than
+    the paper's, by name)."""
     return [
-        user_calibration_path(n_modules, kinematics),
-        data_dir(CALIBRATION) / calibration_name(n_modules, kinematics),
+        user_calibration_path(n_modules, kinematics, robot),
+        data_dir(CALIBRATION) / calibration_name(n_modules, kinematics, robot),
     ]

@@ -229,3 +229,93 @@ def test_robot_check_describes_and_meshes_a_design(tmp_path: Path) -> None:
     assert plot.stat().st_size > 1000
     text = runner.invoke(app, ["robot", "check", "paper-2module"])
     assert text.exit_code == 0 and "the paper's robot, 2 modules" in text.stdout
+
+
+# --- a design through the pipeline: calibrations per robot, experiments, plants --------------
+
+
+def _calibration(tmp_path: Path, name: str, **settings: Any) -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump({"young_kpa": 30.0, "settings": {"modules": 1, "mesh": "coarse", **settings}}))
+    return path
+
+
+def test_a_design_has_calibrations_of_its_own() -> None:
+    from softbot_cli.resources import calibration_search
+
+    search = calibration_search(1, "rigid", "three-chamber")
+    assert [p.name for p in search] == ["three-chamber-rigid.yaml"] * 2
+    assert search[0] == Path("calibration/three-chamber-rigid.yaml")
+    assert calibration_search(1)[0] == Path("calibration/reduced-1module.yaml")  # the paper's, unchanged
+
+
+def test_a_calibration_for_another_robot_is_refused(tmp_path: Path) -> None:
+    from softbot_cli.calibration.store import find_calibration
+
+    three = load_design("three-chamber")
+    mine = _calibration(tmp_path, "mine.yaml", robot="three-chamber", actuators=3)
+    assert find_calibration(1, mine, robot=three).robot == "three-chamber"
+    with pytest.raises(UserError, match="for the robot three-chamber, not paper-1module"):
+        find_calibration(1, mine)
+    paper = _calibration(tmp_path, "paper.yaml")
+    with pytest.raises(UserError, match="for the robot paper-1module, not three-chamber"):
+        find_calibration(1, paper, robot=three)
+    # the paper's own design file takes the paper's calibrations
+    assert find_calibration(1, paper, robot=load_design("paper-1module")).young_kpa == 30.0
+    assert find_calibration(1, robot=load_design("paper-1module")).path.name == "reduced-1module.yaml"
+
+
+def test_no_calibration_for_a_design_names_the_command(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    from softbot_cli.calibration.store import find_calibration
+
+    monkeypatch.chdir(tmp_path)
+    doc = _doc("three-chamber")
+    doc["name"] = "my-robot"
+    with pytest.raises(UserError, match=r"no calibration for my-robot .*softbot calibrate --robot my-robot"):
+        find_calibration(1, robot=load_design(_write(tmp_path, doc)))
+
+
+def test_the_cli_refuses_a_calibration_for_another_robot(tmp_path: Path) -> None:
+    mine = _calibration(tmp_path, "mine.yaml", robot="three-chamber", actuators=3)
+    result = runner.invoke(
+        app, ["simulate", "--model", "reduced", "-p", "0,0,0", "--calibration", str(mine), "--mesh", "coarse", "--json"]
+    )
+    assert result.exit_code == 2
+    err = json_error(result.stdout, 2)["error"]
+    assert "three-chamber" in err and "paper-1module" in err
+
+
+def test_pressures_are_one_per_actuator_of_the_design() -> None:
+    result = runner.invoke(app, ["simulate", "--robot", "three-chamber", "-p", "10,0", "--json"])
+    assert result.exit_code == 2
+    assert "expected 3 values" in json_error(result.stdout, 2)["error"]
+    result = runner.invoke(app, ["simulate", "--robot", "three-module", "--modules", "1", "-p", "0,0,0", "--json"])
+    assert result.exit_code == 2
+    assert "three-module has 3 modules" in json_error(result.stdout, 2)["error"]
+
+
+def test_an_experiment_file_may_name_its_robot(tmp_path: Path) -> None:
+    from softbot_cli.experiment.protocol import experiment_from_dict, experiment_to_dict, load_experiment, with_robot
+
+    exp2 = yaml.safe_load((data_dir("experiments") / "exp2.yaml").read_text())
+    exp = experiment_from_dict({**exp2, "robot": "three-chamber"}, "exp.yaml")
+    assert exp.robot == "three-chamber"
+    assert experiment_from_dict(experiment_to_dict(exp)) == exp.__class__(**{**exp.__dict__, "source": "config"})
+    assert "robot" not in experiment_to_dict(load_experiment("exp2"))  # the paper's files say nothing
+    with pytest.raises(UserError, match=r"exp.yaml: robot: three-module has 3 modules"):
+        experiment_from_dict({**exp2, "robot": "three-module"}, "exp.yaml")
+    with pytest.raises(UserError, match=r"exp.yaml: robot: expected"):
+        experiment_from_dict({**exp2, "robot": 3}, "exp.yaml")
+    with pytest.raises(UserError, match="--robot: three-chamber has 1 module"):
+        with_robot(load_experiment("exp3"), "three-chamber")
+
+
+def test_a_simulated_plant_builds_the_design() -> None:
+    from softbot_cli.plants import make_plant
+
+    plant = make_plant("virtual", 1, robot="three-chamber", mesh="coarse")
+    assert plant.n_pairs == 3 and plant.describe()["robot"] == "three-chamber"
+    assert sorted(c.chamber for c in plant.mesh.cavities) == [0, 1, 2]
+    assert plant.mesh.geometry == load_design("three-chamber").geometry
+    with pytest.raises(UserError, match="hardware rig drives the paper's robot only"):
+        make_plant("hardware", 1, rig="rig-emulated", robot="three-chamber")

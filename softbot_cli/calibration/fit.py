@@ -151,16 +151,19 @@ def calibrate_against_full(
     tol: float = 1e-6,
     progress: Callable[[str], None] | None = None,
     kinematics: str = "rigid",
+    robot: Any = None,
 ) -> tuple[CalibrationResult, dict[str, Any]]:
     """Fit the reduced model's E (rigid or deformable sections) to the full FEM (E = 100 kPa,
-    fibers, linear) in the three tests."""
+    fibers, linear) in the three tests. `robot`: a robot design (robot/description.py Design;
+    None: the paper's robot), whose material the full FEM and the reduced model take."""
     from softbot_cli.mesh.resolve import resolve_mesh
     from softbot_cli.models.full import FullModel
     from softbot_cli.models.system import MechanicsConfig
 
-    m = resolve_mesh(n_modules, mesh, _geometry(n_modules, frame_spacing))
-    cases = calibration_cases(n_modules)
-    full = FullModel(m, MechanicsConfig(young_kpa=FULL_YOUNG_KPA))
+    m = resolve_mesh(n_modules, mesh, _geometry(n_modules, frame_spacing, robot))
+    cases = calibration_cases(n_modules, m.n_pairs)
+    material = {} if robot is None or robot.is_paper else robot.mechanics()
+    full = FullModel(m, MechanicsConfig(**{"young_kpa": FULL_YOUNG_KPA, **material}))
     targets, full_info = {}, {}
     for name, p in cases.items():
         full.reset()
@@ -172,11 +175,14 @@ def calibrate_against_full(
             progress(
                 f"full FEM {name}: tip {np.round(res.tip, 3).tolist()} ({res.iterations} Newton iterations, {res.seconds:.1f} s)"
             )
-    reduced = reduced_model(m, young0, kinematics, frame_spacing)
+    reduced = reduced_model(
+        m, young0, kinematics, frame_spacing, **{k: v for k, v in material.items() if k != "young_kpa"}
+    )
     result = _fit_reduced(reduced, cases, targets, young0, tol, progress)
     settings = {
         "against": "full",
         "modules": n_modules,
+        **_robot_settings(robot, m.n_pairs),
         "mesh": mesh,
         "nodes": m.n_nodes,
         "tetrahedra": int(len(m.tets)),
@@ -187,8 +193,8 @@ def calibrate_against_full(
             else float(m.geometry.frame_spacing if frame_spacing is None else frame_spacing)
         ),  # sections: a frame at every mesh layer
         "full_model": {
-            "young_kpa": FULL_YOUNG_KPA,
-            "material": "linear",
+            "young_kpa": full.config.young_kpa,
+            "material": full.config.material,
             "fibers_n_per_mm": full.config.fiber_stiffness_n_per_mm,
             "solves": full_info,
         },
@@ -200,19 +206,31 @@ def calibrate_against_full(
     return result, settings
 
 
-def reduced_model(mesh: Any, young_kpa: float, kinematics: str = "rigid", frame_spacing: float | None = None) -> Any:
+def reduced_model(
+    mesh: Any, young_kpa: float, kinematics: str = "rigid", frame_spacing: float | None = None, **mechanics: Any
+) -> Any:
     """The reduced model to calibrate: rigid sections (ReducedModel) or deformable ones
-    (SectionModel, its section modes cached under hyper.cache_dir())."""
+    (SectionModel, its section modes cached under hyper.cache_dir()); `mechanics`: the
+    MechanicsConfig fields of a robot design's material."""
     from softbot_cli.models.system import MechanicsConfig
 
+    config = MechanicsConfig(**{**mechanics, "young_kpa": young_kpa})
     if kinematics == "sections":
         from softbot_cli.models.reduced.deformable import SectionModel
         from softbot_cli.models.reduced.hyper import cache_dir
 
-        return SectionModel(mesh, MechanicsConfig(young_kpa=young_kpa), cache=cache_dir())
+        return SectionModel(mesh, config, cache=cache_dir())
     from softbot_cli.models.reduced.model import ReducedModel
 
-    return ReducedModel(mesh, MechanicsConfig(young_kpa=young_kpa), frame_spacing=frame_spacing)
+    return ReducedModel(mesh, config, frame_spacing=frame_spacing)
+
+
+def _robot_settings(robot: Any, n_actuators: int) -> dict[str, Any]:
+    """What a calibration records of a robot design other than the paper's (store.Calibration
+    reads `robot` back and refuses the file for any other design)."""
+    if robot is None or robot.is_paper:
+        return {}
+    return {"robot": robot.name, "robot_sha256": robot.sha256, "actuators": n_actuators}
 
 
 def _kinematics_settings(model: Any) -> dict[str, Any]:
@@ -222,9 +240,15 @@ def _kinematics_settings(model: Any) -> dict[str, Any]:
     return {"kinematics": "rigid"}
 
 
-def _geometry(n_modules: int, frame_spacing: float | None):
+def _geometry(n_modules: int, frame_spacing: float | None, robot: Any = None):
+    """The geometry to mesh: the design `robot` (None: the paper's robot), at `frame_spacing`."""
+    from dataclasses import replace
+
     from softbot_cli.robot.geometry import RobotGeometry
 
+    if robot is not None:
+        geom = robot.geometry
+        return geom if frame_spacing is None else replace(geom, frame_spacing=frame_spacing)
     if frame_spacing is None:
         return RobotGeometry(n_modules=n_modules)
     return RobotGeometry(n_modules=n_modules, frame_spacing=frame_spacing)

@@ -36,6 +36,8 @@ from softbot_cli.models.base import FULL_YOUNG_KPA
 from softbot_cli.models.full import FullModel
 from softbot_cli.models.reduced.model import ReducedModel
 from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.robot.description import Design
+from softbot_cli.robot.geometry import RobotGeometry
 
 ModelKind = Literal["full", "reduced"]
 ControllerModel = Literal["plain", "hyper"]
@@ -55,6 +57,7 @@ class ModelSetup:
     controller_model: ControllerModel = "plain"  # reduced only: every element, or hyper-reduced
     kinematics: str = "rigid"  # reduced only: rigid or deformable ("sections") cross-sections
     basis: tuple[str, ...] = ()  # sections: the section modes (() = the robot size's default)
+    geometry: RobotGeometry | None = None  # a robot design's (None: the paper's robot of n_modules)
 
     def __post_init__(self) -> None:
         if self.controller_model not in CONTROLLER_MODELS:
@@ -65,7 +68,7 @@ class ModelSetup:
             raise UserError(f"reduced kinematics must be one of {', '.join(KINEMATICS)}, got {self.kinematics!r}")
 
     def build_mesh(self) -> TetMesh:
-        return resolve_mesh(self.n_modules, self.mesh)
+        return resolve_mesh(self.n_modules, self.mesh, self.geometry)
 
     def build(self, mesh: TetMesh | None = None, solver: str = "auto") -> Any:
         """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel or
@@ -130,6 +133,7 @@ def controller_setup(
     calibration: str | None = None,
     controller_model: str | None = "plain",
     kinematics: str = "rigid",
+    robot: Design | None = None,
 ) -> ModelSetup:
     """The controller's model: reduced (plain or hyper-reduced; None: hyper-reduced with rigid
     sections, plain with deformable ones, whose fit is shipped for one module only), calibrated E
@@ -137,7 +141,7 @@ def controller_setup(
     gives the material, its pair gains and mounting."""
     if controller_model is None:
         controller_model = "hyper" if kinematics == "rigid" else "plain"
-    cal = find_calibration(n_modules, calibration, kinematics)
+    cal = find_calibration(n_modules, calibration, kinematics, robot)
     chosen = mesh or cal.mesh or EXPERIMENT_MESH
     source = str(cal.path) if chosen == (cal.mesh or chosen) else f"{cal.path} (made on {cal.mesh}, used on {chosen})"
     return ModelSetup(
@@ -151,6 +155,7 @@ def controller_setup(
         controller_model=cast(ControllerModel, controller_model),  # checked in __post_init__
         kinematics=kinematics,
         basis=cal.basis,
+        geometry=_geometry(robot),
     )
 
 
@@ -164,6 +169,7 @@ def model_setup(
     calibration: str | None = None,
     frame_spacing: float | None = None,
     kinematics: str = "rigid",
+    robot: Design | None = None,
     **mechanics: Any,
 ) -> ModelSetup:
     """A model for one static solve or a benchmark. The full model defaults to the `default` mesh
@@ -171,9 +177,12 @@ def model_setup(
     calibration's E and mesh. `young_kpa` overrides E."""
     cal = None
     if kind == "reduced" and (young_kpa is None or mesh is None):
-        cal = find_calibration(n_modules, calibration, kinematics)
+        cal = find_calibration(n_modules, calibration, kinematics, robot)
+    design = _design(robot)
     if young_kpa is not None:
         E, source = young_kpa, "command line"
+    elif kind == "full" and design is not None:
+        E, source = design.spec.material.young_kpa, f"robot {design.name} ({design.path})"
     elif kind == "full":
         E, source = FULL_YOUNG_KPA, "paper (full FEM)"
     else:
@@ -181,19 +190,37 @@ def model_setup(
         E, source = cal.young_kpa, str(cal.path)
     chosen = mesh or ("default" if kind == "full" else (cal.mesh if cal and cal.mesh else EXPERIMENT_MESH))
     mech = MechanicsConfig(material=material, young_kpa=E, gravity=gravity)  # type: ignore[arg-type]
+    if design is not None:  # the design's silicone and fibers (its law where `material` does not say)
+        own = {k: v for k, v in design.mechanics().items() if k not in ("young_kpa", "material")}
+        mech = replace(mech, **own)
     if mechanics:
         mech = replace(mech, **mechanics)
     basis = cal.basis if cal is not None else ()
-    return ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing, kinematics=kinematics, basis=basis)
+    setup = ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing, kinematics=kinematics, basis=basis)
+    return replace(setup, geometry=_geometry(robot))
+
+
+def _design(robot: Design | None) -> Design | None:
+    """`robot` unless it is the paper's robot (whose defaults, calibrations and fits are today's)."""
+    return None if robot is None or robot.is_paper else robot
+
+
+def _geometry(robot: Design | None) -> RobotGeometry | None:
+    """The geometry a setup carries: a design's, None for the paper's robot (built from n_modules)."""
+    design = _design(robot)
+    return None if design is None else design.geometry
 
 
 def plant_young(
-    kind: str, n_modules: int, rig_young_kpa: float | None, calibration: str | None = None
+    kind: str, n_modules: int, rig_young_kpa: float | None, calibration: str | None = None, robot: Design | None = None
 ) -> tuple[float, str]:
-    """(E, source) of a simulated plant's robot."""
+    """(E, source) of a simulated plant's robot (`robot`: a design; None: the paper's)."""
     if rig_young_kpa is not None:
         return rig_young_kpa, "rig file"
+    design = _design(robot)
+    if kind == "virtual" and design is not None:
+        return design.spec.material.young_kpa, f"robot {design.name} ({design.path})"
     if kind == "virtual":
         return FULL_YOUNG_KPA, "paper (full FEM)"
-    cal = find_calibration(n_modules, calibration)
+    cal = find_calibration(n_modules, calibration, robot=robot)
     return cal.young_kpa, str(cal.path)

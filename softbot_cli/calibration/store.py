@@ -29,6 +29,7 @@ from softbot_cli.resources import calibration_search
 
 if TYPE_CHECKING:
     from softbot_cli.calibration.identify import IdentificationResult
+    from softbot_cli.robot.description import Design
 
 # the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
 KINEMATICS = ("rigid", "sections")
@@ -49,6 +50,17 @@ class Calibration:
     mounting: Mounting | None = None  # None: the robot frame is the experiment frame
     kinematics: str = "rigid"  # the reduced model it was fitted for (settings.kinematics)
     basis: tuple[str, ...] = ()  # its section modes (settings.basis; () = the size's default)
+    robot: str | None = None  # the design it was made for (settings.robot; None: the paper's robot)
+
+    @property
+    def design(self) -> str | None:
+        """The design it was made for, None for the paper's robot (no settings.robot, or the
+        paper's design of its module count)."""
+        return None if self.robot in (None, paper_name(self.n_modules or 0)) else self.robot
+
+    def made_for(self, n_modules: int) -> str:
+        """The name of the design it was made for."""
+        return self.design or paper_name(self.n_modules or n_modules)
 
     def meta(self) -> dict[str, Any]:
         """What a run's /meta records of it."""
@@ -65,6 +77,11 @@ class Calibration:
             pair_efficiency=self.pair_gains,
             gravity_direction=gravity,
         )
+
+
+def paper_name(n_modules: int) -> str:
+    """The shipped design of the paper's robot of `n_modules` modules (what a calibration of it records)."""
+    return f"paper-{n_modules}module"
 
 
 #: Largest Young's modulus a calibration may give (1 GPa; the robot's silicone is ~100 kPa).
@@ -103,9 +120,17 @@ class CalibrationFile:
         )
         modules = self.settings.get("modules")
         check(
-            modules is None or (type(modules) is int and modules in (1, 2)),
+            modules is None or (type(modules) is int and 1 <= modules <= 20),
             "settings.modules",
-            f"must be 1 or 2, got {modules!r}",
+            f"must be a number of modules, 1 … 20, got {modules!r}",
+        )
+        robot = self.settings.get("robot")
+        check(robot is None or isinstance(robot, str), "settings.robot", f"must be a design name, got {robot!r}")
+        actuators = self.settings.get("actuators")
+        check(
+            actuators is None or (type(actuators) is int and actuators >= 1),
+            "settings.actuators",
+            f"must be a number of actuators, got {actuators!r}",
         )
         mesh = self.settings.get("mesh")
         check(mesh is None or isinstance(mesh, str), "settings.mesh", f"must be a mesh name, got {mesh!r}")
@@ -137,10 +162,11 @@ def read_calibration(path: str | Path) -> Calibration:
         mesh,
         data,
         _material(p, data.get("material", "linear")),
-        _gains(p, data.get("pair_gains"), modules),
+        _gains(p, data.get("pair_gains"), cal.settings.get("actuators") or (3 * modules if modules else None)),
         _mounting(p, data.get("mounting")),
         cal.settings.get("kinematics", "rigid"),
         tuple(cal.settings.get("basis", [])),
+        cal.settings.get("robot"),
     )
 
 
@@ -158,10 +184,10 @@ def _numbers(p: Path, key: str, value: Any, n: int | None) -> tuple[float, ...]:
     return tuple(float(v) for v in value)
 
 
-def _gains(p: Path, value: Any, n_modules: int | None) -> tuple[float, ...]:
+def _gains(p: Path, value: Any, n_actuators: int | None) -> tuple[float, ...]:
     if value is None:
         return ()
-    gains = _numbers(p, "pair_gains", value, 3 * n_modules if n_modules else None)
+    gains = _numbers(p, "pair_gains", value, n_actuators)
     if not all(g > 0 for g in gains):
         raise UserError(f"{p}: pair_gains: must all be > 0, got {list(gains)}")
     return gains
@@ -179,22 +205,32 @@ def _mounting(p: Path, value: Any) -> Mounting | None:
     return Mounting((rot[0], rot[1]), (off[0], off[1], off[2]))
 
 
-def find_calibration(n_modules: int, path: str | Path | None = None, kinematics: str = "rigid") -> Calibration:
-    """The calibration of the `kinematics` reduced model for an `n_modules` robot: `path`, else the
-    first file of the search path. UserError when there is none, or when the file was made for
-    another module count or kinematics."""
+def find_calibration(
+    n_modules: int, path: str | Path | None = None, kinematics: str = "rigid", robot: Design | None = None
+) -> Calibration:
+    """The calibration of the `kinematics` reduced model for an `n_modules` robot (the design
+    `robot`; None: the paper's): `path`, else the first file of the search path. UserError when
+    there is none, or when the file was made for another robot, module count or kinematics."""
+    design = None if robot is None or robot.is_paper else robot.name
     if path is not None:
         cal = read_calibration(path)
     else:
-        search = calibration_search(n_modules, kinematics)
+        search = calibration_search(n_modules, kinematics, design)
         found = next((p for p in search if p.is_file()), None)
         if found is None:
             flag = "" if kinematics == "rigid" else f" --reduced-kinematics {kinematics}"
+            which = f"--robot {design}" if design else f"--modules {n_modules}"
             raise UserError(
-                f"no calibration for {n_modules} module(s) (looked in {', '.join(map(str, search))}); "
-                f"run `softbot calibrate --modules {n_modules}{flag}` or pass --calibration FILE"
+                f"no calibration for {design or f'{n_modules} module(s)'} (looked in {', '.join(map(str, search))}); "
+                f"run `softbot calibrate {which}{flag}` or pass --calibration FILE"
             )
         cal = read_calibration(found)
+    if cal.design != design:
+        made, wanted = cal.made_for(n_modules), design or paper_name(n_modules)
+        raise UserError(
+            f"{cal.path}: a calibration for the robot {made}, not {wanted}; "
+            f"run `softbot calibrate --robot {wanted}` or pass --calibration with a calibration of {wanted}"
+        )
     if cal.n_modules is not None and cal.n_modules != n_modules:
         raise UserError(
             f"{cal.path}: calibrated for {cal.n_modules} module(s), not {n_modules}; "

@@ -183,17 +183,22 @@ def run(
     from softbot_cli.experiment.runner import run_experiment
     from softbot_cli.mesh.resolve import resolve_mesh
     from softbot_cli.plants import make_plant, virtual_rig_config
+    from softbot_cli.robot.description import resolve_design
 
     n_modules = exp.protocol.modules
     if jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {jobs}")
     names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
     if not names:
-        return asdict(run_experiment(exp, make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh), opts))
-    setup = controller_setup(n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics)
+        plant = make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh, robot=exp.robot)
+        return asdict(run_experiment(exp, plant, opts))
+    robot = None if exp.robot is None else resolve_design(exp.robot, n_modules)
+    setup = controller_setup(
+        n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics, robot
+    )
     config = virtual_rig_config(rig)
     config = replace(config, mesh=mesh or config.mesh)
-    resolve_mesh(n_modules, config.mesh)  # a bad --mesh is an error here, not in every job
+    resolve_mesh(n_modules, config.mesh, setup.geometry)  # a bad --mesh is an error here, not in every job
     specs = job_specs(exp, plant_kind, config, opts, names, setup.mesh, setup.mechanics.young_kpa)
     return run_jobs(specs, jobs, say)
 

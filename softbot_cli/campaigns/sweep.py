@@ -638,7 +638,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             tmp = tempfile.TemporaryDirectory(prefix="softbot-sweep-")
             log = Path(tmp.name) / log.name
         n_modules = exp.protocol.modules
-        plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig)  # type: ignore[arg-type]
+        plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig, robot=exp.robot)  # type: ignore[arg-type]
         model = None if spec.standalone else _controller_model(n_modules, spec.mesh, spec.young_kpa)
         opts = RunOptions(
             loop=spec.loop or exp.controller.loop,

@@ -7,7 +7,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from softbot_cli.cli.common import JsonOpt, emit
+from softbot_cli.cli.common import ROBOT_HELP, JsonOpt, emit, robot_and_modules
 from softbot_cli.mesh.presets import PRESETS
 from softbot_cli.mesh.summary import build_summary
 
@@ -16,6 +16,7 @@ def _human(r: dict[str, Any]) -> str:
     rows = [
         ("mesh", f"{r['mesh']} ({r['source']})"),
         *([("preset", ", ".join(f"{k}={v:g}" for k, v in r["preset"].items()))] if r["preset"] else []),
+        *([("robot", r["robot"])] if r.get("robot") else []),
         ("modules", r["modules"]),
         ("nodes", r["nodes"]),
         ("tetrahedra", f"{r['tetrahedra']} ({'10-node quadratic' if r['order'] == 2 else 'linear'})"),
@@ -36,7 +37,10 @@ def _human(r: dict[str, Any]) -> str:
 def register(app: typer.Typer) -> None:
     @app.command()
     def build(
-        modules: Annotated[int, typer.Option("--modules", help="Number of 55 mm modules (1 or 2).")] = 1,
+        modules: Annotated[
+            Optional[int], typer.Option("--modules", help="Number of 55 mm modules (1 or 2; default 1, or --robot's).")
+        ] = None,
+        robot: Annotated[Optional[str], typer.Option("--robot", help=ROBOT_HELP)] = None,
         mesh: Annotated[
             str,
             typer.Option(
@@ -53,4 +57,8 @@ def register(app: typer.Typer) -> None:
         as_json: bool = JsonOpt,
     ) -> None:
         """Mesh the robot: nodes, tetrahedra, cavities, pairs, frames (and an optional VTU export)."""
-        emit(build_summary(modules, mesh, export, force), as_json, _human)
+        design, n = robot_and_modules(robot, modules)
+        summary = build_summary(n, mesh, export, force, design.geometry if design else None)
+        if design is not None:
+            summary["robot"] = design.name
+        emit(summary, as_json, _human)

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot_cli.cli.common import KINEMATICS_HELP, ReducedKinematics, emit
+from softbot_cli.cli.common import KINEMATICS_HELP, ROBOT_HELP, ReducedKinematics, emit, robot_and_modules
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
 
@@ -15,8 +15,15 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def calibrate(
         modules: Annotated[
-            int, typer.Option("--modules", min=1, max=2, help="1 or 2 modules (ignored with a log: read from it).")
-        ] = 1,
+            Optional[int],
+            typer.Option(
+                "--modules",
+                min=1,
+                max=2,
+                help="1 or 2 modules (default 1, or --robot's; ignored with a log: read from it).",
+            ),
+        ] = None,
+        robot: Annotated[Optional[str], typer.Option("--robot", help=ROBOT_HELP)] = None,
         against: Annotated[
             str, typer.Option("--against", help="'full' (the full FEM, E = 100 kPa) or a run log LOG.mcap.")
         ] = "full",
@@ -24,7 +31,7 @@ def register(app: typer.Typer) -> None:
             Optional[Path],
             typer.Option(
                 "--out",
-                help="Calibration file to write (default calibration/reduced-<n>module.yaml, with --reduced-kinematics sections reduced-sections-<n>module.yaml, when --against full; an existing file is kept unless --force).",
+                help="Calibration file to write (default calibration/reduced-<n>module.yaml, with --reduced-kinematics sections reduced-sections-<n>module.yaml; --robot DESIGN: calibration/<design>-<kinematics>.yaml; when --against full; an existing file is kept unless --force).",
             ),
         ] = None,
         mesh: Annotated[
@@ -59,17 +66,34 @@ def register(app: typer.Typer) -> None:
         kinematics = reduced_kinematics.value
         if kinematics == "sections" and frames is not None:
             raise UserError("--frames: the deformable-section model has a frame at every mesh layer")
+        design, n_modules = robot_and_modules(robot, modules)
+        own = design is not None and not design.is_paper  # a design with calibrations of its own
         log = None
         if against != "full":
             log = Path(against)
             if not log.is_file():
                 raise UserError(f"--against: {against}: neither 'full' nor an existing log file")
-        path = out if out is not None or log is not None else user_calibration_path(modules, kinematics)
+            if own:
+                raise UserError("--robot: a calibration against a log is made for the paper's robot only")
+        path = (
+            out
+            if out is not None or log is not None
+            else user_calibration_path(n_modules, kinematics, design.name if own and design else None)
+        )
         if path is not None:  # before the fit: a path that cannot be written fails now, not after it
             check_output_file(Path(path), "--out" if out is not None else "calibration file", force=force)
         say = None if as_json else (lambda msg: print(msg, file=sys.stderr, flush=True))
         if log is None:
-            result, settings = calibrate_against_full(modules, mesh, frames, young0 or 100.0, tol, say, kinematics)
+            result, settings = calibrate_against_full(
+                n_modules,
+                mesh,
+                frames,
+                young0 or (design.spec.material.young_kpa if own and design else 100.0),
+                tol,
+                say,
+                kinematics,
+                design,
+            )
         else:
             result, settings = calibrate_against_log(log, mesh, young0, tol=tol, progress=say, kinematics=kinematics)
         if path is not None:

@@ -13,12 +13,15 @@ import math
 import sys
 from collections.abc import Callable
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import typer
 
 from softbot_cli.errors import UserError
+
+if TYPE_CHECKING:
+    from softbot_cli.robot.description import Design
 
 
 class ReducedKinematics(str, Enum):
@@ -34,6 +37,27 @@ KINEMATICS_HELP = (
 )
 
 JsonOpt = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else.")
+
+ROBOT_HELP = (
+    "Robot description file or shipped design (paper-1module, paper-2module, three-chamber, "
+    "three-module; docs/robots.md). Default: the paper's robot of --modules modules."
+)
+
+
+def robot_and_modules(robot: str | None, modules: int | None) -> tuple[Design | None, int]:
+    """(design, modules) of `--robot` and `--modules`: no --robot is the paper's robot of --modules
+    (default 1) and no design; a design's modules unless --modules says (then they must agree)."""
+    if robot is None:
+        return None, 1 if modules is None else modules
+    from softbot_cli.robot.description import resolve_design
+
+    design = resolve_design(robot, modules, "--robot")
+    return design, design.geometry.n_modules
+
+
+def actuator_count(design: Design | None, modules: int) -> int:
+    """Pressure lines of the robot: the design's actuators, else the paper's three pairs per module."""
+    return 3 * modules if design is None else design.geometry.n_actuators
 
 
 def _default(o: Any) -> Any:

@@ -21,7 +21,19 @@ app = typer.Typer(
 )
 
 # Each module defines register(app). Listed here so the command order in --help is stable.
-COMMAND_MODULES = ["build", "simulate", "calibrate", "identify", "run", "report", "export_vtk", "bench", "hw", "sweep", "robot"]
+COMMAND_MODULES = [
+    "build",
+    "simulate",
+    "calibrate",
+    "identify",
+    "run",
+    "report",
+    "export_vtk",
+    "bench",
+    "hw",
+    "sweep",
+    "robot",
+]
 
 for _name in COMMAND_MODULES:
     importlib.import_module(f"softbot_cli.cli.{_name}").register(app)

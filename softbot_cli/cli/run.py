@@ -76,6 +76,13 @@ def register(app: typer.Typer) -> None:
                 help="Calibration of the controller's model (default: ./calibration/reduced-<n>module.yaml, else the shipped one).",
             ),
         ] = None,
+        robot: Annotated[
+            Optional[str],
+            typer.Option(
+                "--robot",
+                help="Robot description file or shipped design with the protocol's module count (e.g. three-chamber; docs/robots.md). Default: the experiment file's robot, else the paper's.",
+            ),
+        ] = None,
         seed: Annotated[int, typer.Option("--seed", help="Seed of the tracker noise.")] = 0,
         out: Annotated[Optional[Path], typer.Option("--out", help="Log file (default: a new file in logs/).")] = None,
         force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
@@ -118,13 +125,14 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.campaigns import parallel
         from softbot_cli.cli.common import check_seed
         from softbot_cli.errors import RuntimeFault, UserError
-        from softbot_cli.experiment.protocol import count_steps, load_experiment, with_controller
+        from softbot_cli.experiment.protocol import count_steps, load_experiment, with_controller, with_robot
         from softbot_cli.experiment.runner import RunOptions
         from softbot_cli.outputs import check_output_file
 
         exp = with_controller(
             load_experiment(config if config is not None else experiment.value, experiment.value), controller
         )
+        exp = with_robot(exp, robot)
         if laps is not None and laps < 1:
             raise UserError(f"--laps must be >= 1, got {laps}")
         count_steps(exp, trajectory, laps)  # --trajectory and --laps fit the protocol

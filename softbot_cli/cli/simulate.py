@@ -9,7 +9,16 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot_cli.cli.common import KINEMATICS_HELP, ReducedKinematics, check_number, emit, parse_pressures
+from softbot_cli.cli.common import (
+    KINEMATICS_HELP,
+    ROBOT_HELP,
+    ReducedKinematics,
+    actuator_count,
+    check_number,
+    emit,
+    parse_pressures,
+    robot_and_modules,
+)
 from softbot_cli.errors import UserError
 
 
@@ -27,9 +36,17 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def simulate(
         pressure: Annotated[
-            str, typer.Option("--pressure", "-p", help="kPa per pair, comma-separated (3 per module).")
+            str,
+            typer.Option(
+                "--pressure",
+                "-p",
+                help="kPa per pair (actuator), comma-separated (3 per module; --robot: its actuators).",
+            ),
         ],
-        modules: Annotated[int, typer.Option("--modules", min=1, max=2, help="1 or 2 modules.")] = 1,
+        modules: Annotated[
+            Optional[int], typer.Option("--modules", min=1, max=2, help="1 or 2 modules (default 1, or --robot's).")
+        ] = None,
+        robot: Annotated[Optional[str], typer.Option("--robot", help=ROBOT_HELP)] = None,
         model: Annotated[Model, typer.Option("--model", help="full FEM or beam-reduced FEM.")] = Model.full,
         young: Annotated[
             Optional[float], typer.Option("--young", help="Young's modulus, kPa (full: 100; reduced: calibration).")
@@ -72,7 +89,8 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.outputs import check_output_file
 
         check_number(max_pressure, "--max-pressure", 0.0, REGULATOR_MAX_KPA)
-        p = parse_pressures(pressure, 3 * modules, max_pressure)
+        design, n_modules = robot_and_modules(robot, modules)
+        p = parse_pressures(pressure, actuator_count(design, n_modules), max_pressure)
         if young is not None and not (0 < young <= 1e6):
             raise UserError(f"--young: must be a positive number of kPa (at most 1e6), got {young}")
         if frames is not None and reduced_kinematics is ReducedKinematics.sections:
@@ -91,7 +109,7 @@ def register(app: typer.Typer) -> None:
             check_output_file(export, "--export", force=force, create_folders=False)
         setup = model_setup(
             model.value,
-            modules,
+            n_modules,
             young,
             material.value,
             not no_gravity,
@@ -99,15 +117,19 @@ def register(app: typer.Typer) -> None:
             calibration,
             frame_spacing=frames,
             kinematics=reduced_kinematics.value,
+            robot=design,
         )
         progress = None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
         out = solve_static(setup, p, solver_name, export, progress, force)
+        if design is not None:
+            out["robot"] = design.name
         emit(out, as_json, _human)
 
 
 def _human(r: dict) -> str:
+    robot = f"robot {r['robot']}, " if r.get("robot") else ""
     lines = [
-        f"{r['model']} model, {r['modules']} module(s), {r['material']}, E = {r['young_kpa']:.4g} kPa ({r['young_source']})",
+        f"{r['model']} model, {robot}{r['modules']} module(s), {r['material']}, E = {r['young_kpa']:.4g} kPa ({r['young_source']})",
         f"pressures [kPa]: {', '.join(f'{v:g}' for v in r['pressure_kpa'])}",
         f"tip [mm]:    {r['tip'][0]:9.4f} {r['tip'][1]:9.4f} {r['tip'][2]:9.4f}",
     ]

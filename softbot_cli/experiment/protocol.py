@@ -1,10 +1,12 @@
 """Experiment protocols of the paper (§IV-B, docs/design.md §14): configuration and target generators.
 
-An experiment file (`experiments/exp1.yaml` …) has three sections:
+An experiment file (`experiments/exp1.yaml` …) has three sections and an optional robot:
 
     experiment: exp1 | exp2 | exp3
     protocol:   Exp1Config | Exp2Config | Exp3Config fields (what the robot is asked to do)
     controller: ControllerConfig fields (loop, kind, PI gains, learning, QP settings)
+    robot:      optional: a robot description file or shipped design (docs/robots.md); default
+                the paper's robot; `softbot run --robot` overrides it
 
 Every default below is the paper's protocol; the YAML files write them out.
 
@@ -250,6 +252,7 @@ class ExperimentFile:
     protocol: ProtocolConfig
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     source: str = "built-in defaults"
+    robot: str | None = None  # a robot description file or shipped design (None: the paper's robot)
 
 
 def make_controller(cfg: ControllerConfig, dt: float, loop: str | None = None) -> Controller:
@@ -264,6 +267,22 @@ def make_controller(cfg: ControllerConfig, dt: float, loop: str | None = None) -
     if cfg.kind == "ilc":
         return LearningController(cfg.gains, cfg.learning, dt=dt)
     raise UserError(f"controller kind must be one of {', '.join(CONTROLLERS)}, got {cfg.kind!r}")
+
+
+def with_robot(exp: ExperimentFile, robot: str | None, option: str = "--robot") -> ExperimentFile:
+    """`exp` run on the robot design `robot` (None: the file's robot, else the paper's); UserError
+    when the design is not one or has another module count than the protocol."""
+    if robot is None:
+        return exp
+    check_robot(robot, exp.protocol.modules, option)
+    return replace(exp, robot=robot)
+
+
+def check_robot(robot: str, modules: int, where: str) -> None:
+    """UserError (naming `where`) unless `robot` is a design with `modules` modules."""
+    from softbot_cli.robot.description import resolve_design
+
+    resolve_design(robot, modules, where)
 
 
 def with_controller(exp: ExperimentFile, kind: str | None) -> ExperimentFile:
@@ -320,7 +339,7 @@ def experiment_from_dict(
         raise UserError(f"{where}: empty (an experiment file needs experiment: and protocol:)")
     if not isinstance(data, dict):
         raise UserError(f"{where}: expected a mapping at the top level")
-    known = ("controller", "experiment", "protocol")
+    known = ("controller", "experiment", "protocol", "robot")
     for k in data:
         if k not in known:
             raise UserError(f"{where}: unknown key '{str(k)[:60]}' (known: {', '.join(known)})")
@@ -346,12 +365,18 @@ def experiment_from_dict(
     qp = (data.get("controller") or {}).get("qp")
     if not (isinstance(qp, dict) and "damping" in qp):  # a missing key takes this experiment's default
         controller = replace(controller, qp=replace(controller.qp, damping=default_controller(name).qp.damping))
-    return ExperimentFile(name, protocol, controller, where)  # type: ignore[arg-type]
+    robot = data.get("robot")
+    if robot is not None:
+        if not isinstance(robot, str) or not robot.strip():
+            raise UserError(f"{where}: robot: expected a robot design's file or stem, got {str(robot)[:60]!r}")
+        check_robot(robot, protocol.modules, f"{where}: robot")
+    return ExperimentFile(name, protocol, controller, where, robot)  # type: ignore[arg-type]
 
 
 def experiment_to_dict(ef: ExperimentFile) -> dict[str, Any]:
     """Plain data in the file format (for /meta logs and sweeps); experiment_from_dict inverts it."""
-    return {"experiment": ef.experiment, "protocol": to_dict(ef.protocol), "controller": to_dict(ef.controller)}
+    robot = {} if ef.robot is None else {"robot": ef.robot}
+    return {"experiment": ef.experiment, **robot, "protocol": to_dict(ef.protocol), "controller": to_dict(ef.controller)}
 
 
 def load_experiment(name_or_path: str | Path, experiment: str | None = None) -> ExperimentFile:

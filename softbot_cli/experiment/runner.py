@@ -41,6 +41,7 @@ from softbot_cli.experiment.timing import LoopTiming
 from softbot_cli.logs.live import LiveServer
 from softbot_cli.logs.mcap import LogWriter, new_log_path
 from softbot_cli.plants.base import Measurement, Plant
+from softbot_cli.robot.description import Design, resolve_design
 from softbot_cli.signals import sigterm_as_interrupt
 
 __all__ = ["RunOptions", "RunSummary", "controller_model", "drive_and_stop", "raise_on_failure", "run_experiment"]
@@ -90,11 +91,13 @@ def controller_model(
     calibration: str | None = None,
     kind: str | None = "plain",
     kinematics: str = "rigid",
+    robot: Design | None = None,
 ):
     """The controller's model (docs/design.md §10): reduced (`kind` plain or hyper; `kinematics`
-    rigid or deformable sections), linear material, calibrated E, nominal geometry, on the mesh the
-    calibration was made on unless `mesh` says otherwise."""
-    setup = controller_setup(n_modules, mesh, calibration, kind, kinematics)
+    rigid or deformable sections), linear material, calibrated E, nominal geometry (the design
+    `robot`'s; None: the paper's robot), on the mesh the calibration was made on unless `mesh`
+    says otherwise."""
+    setup = controller_setup(n_modules, mesh, calibration, kind, kinematics, robot)
     return setup.build(), setup
 
 
@@ -123,6 +126,7 @@ def run_meta(
         "loop": opts.loop,
         "plant": plant_desc,
         "n_modules": exp.protocol.modules,
+        "robot": resolve_design(exp.robot, exp.protocol.modules).meta(),
         "seed": opts.seed,
         "dt": exp.protocol.dt,
         "trajectory": opts.trajectory,
@@ -231,10 +235,11 @@ def run_experiment(exp: ExperimentFile, plant: Plant, opts: RunOptions, model: A
     proto = exp.protocol
     setup = None
     if model is None:
+        robot = None if exp.robot is None else resolve_design(exp.robot, proto.modules)
         model, setup = controller_model(
-            proto.modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics
+            proto.modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics, robot
         )
-    n_pairs = 3 * proto.modules
+    n_pairs = model.mesh.n_pairs
     loop = ControlLoop(make_controller(exp.controller, proto.dt, opts.loop), model, exp.controller.qp, n_pairs)
     total = count_steps(exp, opts.trajectory, opts.laps)
     plant_desc = plant.describe()

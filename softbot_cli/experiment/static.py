@@ -4,6 +4,7 @@ pressures, and what the solve reports (tip, middle, iterations, det F, optional 
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -29,11 +30,9 @@ def solve_static(
     """Solve `setup`'s model at `pressures_kpa` from rest; the result as plain data."""
     n = setup.n_modules
     # the mesh gets a layer plane at every beam frame (so the reduced model's J has full rank)
-    geometry = (
-        RobotGeometry(n_modules=n)
-        if setup.frame_spacing is None
-        else RobotGeometry(n_modules=n, frame_spacing=setup.frame_spacing)
-    )
+    geometry = setup.geometry or RobotGeometry(n_modules=n)
+    if setup.frame_spacing is not None:
+        geometry = replace(geometry, frame_spacing=setup.frame_spacing)
     mesh = resolve_mesh(n, setup.mesh, geometry)
     model = setup.build(mesh, solver=solver)
     res = solve_ramped(model, pressures_kpa, progress=progress)

@@ -22,8 +22,10 @@ from softbot_cli.mesh.tetmesh import TetMesh, tet_quality
 from softbot_cli.outputs import atomic_path, check_output_file
 from softbot_cli.robot.description import Design, load_design
 
-#: what runs on a design that is not the paper's robot of one or two modules (docs/robots.md)
-PAPER_ONLY = ("reduced model", "calibration", "control (softbot run, sweeps, bench)", "virtual rig")
+#: what runs on the paper's robot only (docs/robots.md §5)
+PAPER_ONLY = ("sweeps and bench", "hardware rig")
+#: the most actuators the shipped virtual rig lists efficiencies for (rig-virtual.yaml)
+RIG_ACTUATORS = 6
 
 
 def check_design(source: str, mesh: str = "coarse", plot: Path | None = None, force: bool = False) -> dict[str, Any]:
@@ -104,10 +106,19 @@ def describe(design: Design) -> dict[str, Any]:
         "material": dataclasses.asdict(design.spec.material),
         "fibers": dataclasses.asdict(design.spec.fibers),
         "tip_z_mm": g.tip_z,
-        "pipeline": {
-            "full FEM": True,
-            **{what: paper is not None for what in PAPER_ONLY},
-        },
+        "pipeline": pipeline(design),
+    }
+
+
+def pipeline(design: Design) -> dict[str, bool]:
+    """Which parts of softbot run on `design` (docs/robots.md §5)."""
+    g = design.geometry
+    return {
+        "full FEM": True,
+        "reduced model and calibration": True,
+        # the protocols are of one and two modules; the shipped rig lists six efficiencies
+        "control on the simulated plants (softbot run)": g.n_modules in (1, 2) and g.n_actuators <= RIG_ACTUATORS,
+        **{what: design.is_paper for what in PAPER_ONLY},
     }
 
 

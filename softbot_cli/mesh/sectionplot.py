@@ -45,7 +45,7 @@ def _draw(ax: Any, geom: RobotGeometry, section: CrossSection, modules: list[int
     p, t = section.points, section.triangles
     own = set(section.module_sites[m])
     solid = ~np.isin(section.region, list(own))  # the material of this module's section
-    ax.add_collection(PolyCollection(p[t[solid]], facecolor="#e4e4e4", edgecolor="#a8a8a8", lw=0.3))
+    ax.add_collection(PolyCollection(list(p[t[solid]]), facecolor="#e4e4e4", edgecolor="#a8a8a8", lw=0.3))
     for s, site in enumerate(section.sites):
         if s not in own:  # another module's chamber: solid in this one
             ax.add_patch(Circle(site.centre, site.inner_diameter / 2, fill=False, ls=":", lw=0.6, color="#808080"))

@@ -15,14 +15,18 @@ from softbot_cli.mesh.presets import get_preset, is_preset
 from softbot_cli.mesh.resolve import resolve_mesh
 from softbot_cli.mesh.tetmesh import tet_quality
 from softbot_cli.outputs import atomic_path, check_output_file
+from softbot_cli.robot.geometry import RobotGeometry
 
 
-def build_summary(modules: int, mesh: str, export: Path | None, force: bool = False) -> dict[str, Any]:
-    """Build (or load) the mesh, optionally export it, and collect the numbers `build` prints."""
+def build_summary(
+    modules: int, mesh: str, export: Path | None, force: bool = False, geometry: RobotGeometry | None = None
+) -> dict[str, Any]:
+    """Build (or load) the mesh of `geometry` (None: the paper's robot of `modules` modules),
+    optionally export it, and collect the numbers `build` prints."""
     if export is not None:  # before the mesh is built: a bad path fails at once
         check_output_file(export, "--export", force=force, create_folders=False)
     t0 = time.perf_counter()
-    tm = resolve_mesh(modules, mesh)
+    tm = resolve_mesh(modules, mesh, geometry)
     seconds = time.perf_counter() - t0
     quality = tet_quality(tm.nodes, tm.tets[:, :4])  # of the corner tets
     result: dict[str, Any] = {

@@ -24,16 +24,29 @@ def virtual_rig_config(path: str | Path | None = None):
 
 
 def make_plant(
-    kind: str, n_modules: int, seed: int = 0, rig: str | Path | None = None, mesh: str | None = None
+    kind: str,
+    n_modules: int,
+    seed: int = 0,
+    rig: str | Path | None = None,
+    mesh: str | None = None,
+    robot: str | None = None,
 ) -> Plant:
-    """`virtual` (full FEM robot), `reduced` (reduced-model robot) or `hardware` (needs `rig`)."""
+    """`virtual` (full FEM robot), `reduced` (reduced-model robot) or `hardware` (needs `rig`);
+    `robot`: a robot design (file or shipped stem; None: the paper's robot of `n_modules`)."""
     if kind in ("virtual", "reduced"):
         from softbot_cli.plants.simulated import SimulatedPlant
 
-        return SimulatedPlant(kind, n_modules, seed, virtual_rig_config(rig), mesh=mesh)  # type: ignore[arg-type]
+        return SimulatedPlant(kind, n_modules, seed, virtual_rig_config(rig), mesh=mesh, robot=robot)  # type: ignore[arg-type]
     if kind == "hardware":
         if rig is None:
             raise UserError("--plant hardware needs --rig FILE (the shipped rig-example is a template)")
+        if robot is not None:
+            from softbot_cli.robot.description import resolve_design
+
+            if not resolve_design(robot, n_modules).is_paper:
+                raise UserError(
+                    f"--robot: the hardware rig drives the paper's robot only (its board channels are its pairs), not {robot}"
+                )
         from softbot_cli.plants.hardware import make_hardware_plant
 
         return make_hardware_plant(str(rig), n_modules)

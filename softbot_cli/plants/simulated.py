@@ -21,11 +21,13 @@ from numpy.typing import NDArray
 
 from softbot_cli.calibration.setup import ModelSetup, plant_young
 from softbot_cli.config import check, to_dict
+from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.mesh.resolve import resolve_mesh
 from softbot_cli.models.reduced.rotations import exp_so3
 from softbot_cli.models.system import MechanicsConfig
 from softbot_cli.plants.base import Measurement
+from softbot_cli.robot.description import resolve_design
 
 
 @dataclass(frozen=True)
@@ -63,6 +65,17 @@ class VirtualRigConfig:
 
     def efficiencies(self, n_modules: int) -> tuple[float, ...]:
         return self.pair_efficiency + (self.pair_efficiency_module2 if n_modules == 2 else ())
+
+    def actuator_efficiencies(self, n_actuators: int, robot: str) -> tuple[float, ...]:
+        """The first `n_actuators` of pair_efficiency then pair_efficiency_module2: a robot design's
+        actuators in order (UserError when the rig lists fewer)."""
+        listed = self.pair_efficiency + self.pair_efficiency_module2
+        if len(listed) < n_actuators:
+            raise UserError(
+                f"pair_efficiency: the rig lists {len(listed)} actuator efficiencies, the robot {robot} has "
+                f"{n_actuators} actuators (give them in pair_efficiency)"
+            )
+        return listed[:n_actuators]
 
     def tilt_matrix(self) -> NDArray[np.float64]:
         axis = np.asarray(self.tilt_axis, float)
@@ -110,13 +123,18 @@ class SimulatedPlant:
         config: VirtualRigConfig = VirtualRigConfig(),
         mesh: str | None = None,
         calibration: str | None = None,
+        robot: str | None = None,
     ):
         self.kind, self.n_modules, self.seed, self.config = kind, n_modules, seed, config
-        self.n_pairs = 3 * n_modules
+        # a robot design (a file or shipped stem; None: the paper's robot of n_modules)
+        self.design = None if robot is None else resolve_design(robot, n_modules)
+        own = None if self.design is None or self.design.is_paper else self.design
+        geometry = None if own is None else own.geometry
+        self.n_pairs = 3 * n_modules if own is None else own.geometry.n_actuators
         self.mesh_name = mesh or config.mesh
-        self.mesh = resolve_mesh(n_modules, self.mesh_name)
+        self.mesh = resolve_mesh(n_modules, self.mesh_name, geometry)
         self.R_tilt = config.tilt_matrix()
-        E, self.young_source = plant_young(kind, n_modules, config.young_kpa, calibration)
+        E, self.young_source = plant_young(kind, n_modules, config.young_kpa, calibration, self.design)
         mech = MechanicsConfig(
             material=config.material,
             young_kpa=E,
@@ -124,10 +142,17 @@ class SimulatedPlant:
             fiber_stiffness_n_per_mm=config.fiber_stiffness_n_per_mm,
             gravity=config.gravity,
             gravity_direction=tuple(self.R_tilt.T @ np.array([0.0, 0.0, 1.0])),
-            pair_efficiency=config.efficiencies(n_modules),
+            pair_efficiency=(
+                config.efficiencies(n_modules) if own is None else config.actuator_efficiencies(self.n_pairs, own.name)
+            ),
         )
         self.model = ModelSetup(
-            "full" if kind == "virtual" else "reduced", n_modules, self.mesh_name, mech, self.young_source
+            "full" if kind == "virtual" else "reduced",
+            n_modules,
+            self.mesh_name,
+            mech,
+            self.young_source,
+            geometry=geometry,
         ).build(self.mesh)
         self.regulator = Regulator(
             self.n_pairs, config.regulator_tau_s, config.regulator_max_kpa, config.regulator_bits
@@ -170,6 +195,7 @@ class SimulatedPlant:
     def describe(self) -> dict[str, Any]:
         return {
             "kind": self.kind,
+            **({} if self.design is None else {"robot": self.design.name}),
             "n_modules": self.n_modules,
             "seed": self.seed,
             "mesh": self.mesh_name,

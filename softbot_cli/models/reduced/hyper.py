@@ -568,7 +568,7 @@ def compare_to_plain(plain: ReducedModel, hyper: ReducedModel) -> dict[str, floa
     """|tip_hyper − tip_plain| (mm) in the calibration tests (load-ramped solves from rest; not
     training states)."""
     out = {}
-    for name, p in calibration_cases(plain.mesh.geometry.n_modules).items():
+    for name, p in calibration_cases(plain.mesh.geometry.n_modules, plain.mesh.n_pairs).items():
         tips = []
         for m in (plain, hyper):
             m.reset()
