@@ -1,0 +1,105 @@
+"""A design other than the paper's through the pipeline (docs/robots.md §4): `three-chamber`
+calibrated on `coarse`, its reduced model found by the search path, one closed-loop lap on the
+reduced plant."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+import yaml
+from typer.testing import CliRunner
+
+from softbot_cli.cli.main import app
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.resources import ROBOTS, data_dir
+
+pytestmark = pytest.mark.slow
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, Any]]]:
+    """A folder whose ./calibration/ holds three-chamber's calibration on coarse (the cwd while
+    the module's tests run), and what `softbot calibrate` printed."""
+    folder = tmp_path_factory.mktemp("three-chamber")
+    old = os.getcwd()
+    os.chdir(folder)
+    try:
+        result = runner.invoke(app, ["calibrate", "--robot", "three-chamber", "--mesh", "coarse", "--json"])
+        assert result.exit_code == 0, result.output
+        yield folder, json.loads(result.stdout)
+    finally:
+        os.chdir(old)
+
+
+def test_calibrate_writes_the_designs_own_calibration(calibrated: tuple[Path, dict[str, Any]]) -> None:
+    folder, r = calibrated
+    path = folder / "calibration" / "three-chamber-rigid.yaml"
+    assert r["file"] == "calibration/three-chamber-rigid.yaml" and path.is_file()
+    doc = yaml.safe_load(path.read_text())
+    design = (data_dir(ROBOTS) / "three-chamber.yaml").read_bytes()
+    assert doc["settings"]["robot"] == "three-chamber" and doc["settings"]["actuators"] == 3
+    assert doc["settings"]["robot_sha256"] == hashlib.sha256(design).hexdigest()
+    assert doc["settings"]["cases_kpa"] == {
+        "elongation_all_pairs_100kpa": [100.0, 100.0, 100.0],
+        "one_pair_200kpa": [200.0, 0.0, 0.0],
+        "two_pairs_150kpa": [150.0, 150.0, 0.0],
+    }
+    # chamber-0 at 0° alone bends the tip towards −x; chambers 0 and 1 (0°, 120°) towards 240°
+    one, two = (np.array(doc["targets_mm"][k]) for k in ("one_pair_200kpa", "two_pairs_150kpa"))
+    assert one[0] < -5 and abs(one[1]) < 0.1 * abs(one[0])
+    assert np.degrees(np.arctan2(two[1], two[0])) % 360 == pytest.approx(240.0, abs=3.0)
+    # the rigid sections stiffen the reduced model: its E is below the full FEM's, and the fit helps every test
+    assert 0 < r["young_kpa"] < 100.0 and r["converged"]
+    for case, before in r["errors_before_mm"].items():
+        assert r["errors_after_mm"][case] < before
+
+
+def test_the_reduced_model_takes_the_designs_calibration(calibrated: tuple[Path, dict[str, Any]]) -> None:
+    folder, r = calibrated
+    doc = yaml.safe_load((folder / "calibration" / "three-chamber-rigid.yaml").read_text())
+    result = runner.invoke(
+        app, ["simulate", "--robot", "three-chamber", "--model", "reduced", "-p", "200,0,0", "--quiet", "--json"]
+    )
+    assert result.exit_code == 0, result.output
+    out = json.loads(result.stdout)
+    assert out["robot"] == "three-chamber" and out["young_kpa"] == pytest.approx(doc["young_kpa"])
+    # the calibration's own record of this test: |reduced tip − full FEM tip|
+    err = float(np.linalg.norm(np.array(out["tip"]) - doc["targets_mm"]["one_pair_200kpa"]))
+    assert err == pytest.approx(doc["errors_after_mm"]["one_pair_200kpa"], abs=1e-5)
+    # the paper's robot does not take it
+    paper = runner.invoke(
+        app, ["simulate", "--model", "reduced", "-p", "0,0,0", "--calibration", "calibration/three-chamber-rigid.yaml"]
+    )
+    assert paper.exit_code == 2
+
+
+def test_a_closed_loop_lap_on_the_reduced_plant(calibrated: tuple[Path, dict[str, Any]]) -> None:
+    folder, _ = calibrated
+    log = folder / "lap.mcap"
+    args = ["run", "exp2", "--robot", "three-chamber", "--plant", "reduced", "--mesh", "coarse"]
+    args += ["--trajectory", "C30", "--laps", "1", "--controller-model", "plain", "--out", str(log), "--json"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    c30 = summary["trajectories"]["C30"]
+    assert c30["n"] == 100 and c30["median_mm"] <= 0.8  # the design's target (docs/robots.md)
+    data = read_log(log)
+    robot = data.meta["robot"]
+    text = (data_dir(ROBOTS) / "three-chamber.yaml").read_text()
+    assert robot["name"] == "three-chamber" and robot["content"] == text
+    assert robot["sha256"] == hashlib.sha256(text.encode()).hexdigest()
+    assert data.meta["plant"]["robot"] == "three-chamber"
+    assert data.meta["calibration"]["settings"]["robot"] == "three-chamber"
+    commands = np.array([m["kpa"] for m in data.messages["/pressure/command"]])
+    assert commands.shape[1] == 3 and np.all(commands >= 0) and np.all(commands <= 250.0)
+    # every chamber works around the circle: each is the largest command somewhere on the lap
+    assert set(np.argmax(commands[20:], axis=1).tolist()) == {0, 1, 2}
