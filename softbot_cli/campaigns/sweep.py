@@ -639,7 +639,9 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             log = Path(tmp.name) / log.name
         n_modules = exp.protocol.modules
         plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig, robot=exp.robot)  # type: ignore[arg-type]
-        model = None if spec.standalone else _controller_model(n_modules, spec.mesh, spec.young_kpa)
+        # a robot design's run builds its own controller model (runner.controller_model, the design's calibration)
+        shared = not spec.standalone and exp.robot is None
+        model = _controller_model(n_modules, spec.mesh, spec.young_kpa) if shared else None
         opts = RunOptions(
             loop=spec.loop or exp.controller.loop,
             trajectory=spec.trajectory,
