@@ -319,3 +319,15 @@ def test_a_simulated_plant_builds_the_design() -> None:
     assert plant.mesh.geometry == load_design("three-chamber").geometry
     with pytest.raises(UserError, match="hardware rig drives the paper's robot only"):
         make_plant("hardware", 1, rig="rig-emulated", robot="three-chamber")
+
+
+@pytest.mark.parametrize("kinematics", ["rigid", "sections"])
+def test_three_chamber_ships_its_calibrations(kinematics: str) -> None:
+    from softbot_cli.calibration.store import find_calibration
+
+    design = load_design("three-chamber")
+    cal = find_calibration(1, kinematics=kinematics, robot=design)
+    assert cal.path.name == f"three-chamber-{kinematics}.yaml" and cal.kinematics == kinematics
+    # made from the shipped design file as it is, on the experiments' mesh
+    assert cal.data["settings"]["robot_sha256"] == design.sha256 and cal.mesh == "medium"
+    assert cal.data["settings"]["actuators"] == design.geometry.n_actuators

@@ -182,7 +182,7 @@ def model_setup(
     if young_kpa is not None:
         E, source = young_kpa, "command line"
     elif kind == "full" and design is not None:
-        E, source = design.spec.material.young_kpa, f"robot {design.name} ({design.path})"
+        E, source = design.spec.material.young_kpa, f"robot file {design.path}"
     elif kind == "full":
         E, source = FULL_YOUNG_KPA, "paper (full FEM)"
     else:
@@ -219,7 +219,7 @@ def plant_young(
         return rig_young_kpa, "rig file"
     design = _design(robot)
     if kind == "virtual" and design is not None:
-        return design.spec.material.young_kpa, f"robot {design.name} ({design.path})"
+        return design.spec.material.young_kpa, f"robot file {design.path}"
     if kind == "virtual":
         return FULL_YOUNG_KPA, "paper (full FEM)"
     cal = find_calibration(n_modules, calibration, robot=robot)
