@@ -30,7 +30,6 @@ from softbot_cli.experiment.steplog import StepLog, StepRecord
 from softbot_cli.logs import foxglove as fg
 from softbot_cli.logs.mcap import LogWriter, read_log
 from softbot_cli.models.reduced.rotations import exp_so3
-from softbot_cli.numerics.newton import CostModel
 from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
 from softbot_cli.resources import data_dir
 
@@ -60,7 +59,7 @@ def run_tiny(out: Path, live_port: int | None = None, model=None):
     plant = SimulatedPlant("reduced", 1, 3, VirtualRigConfig(mesh="coarse"))
     opts = RunOptions(loop="closed", out=out, progress=False, seed=3, mesh="coarse", live_port=live_port)
     return run_experiment(
-        tiny_exp2(), plant, opts, model=model if model is not None else controller_model(1, "coarse")[0]
+        tiny_exp2(), plant, opts, model=model if model is not None else controller_model(1, "coarse", kind="plain")[0]
     )
 
 
@@ -327,9 +326,6 @@ def _without_timings(log) -> dict[str, list[dict[str, Any]]]:
 
 
 def test_a_log_written_with_live_equals_one_written_without(tmp_path, monkeypatch):
-    # the reduced model's Newton picks its tangent refresh from measured timings; fix that choice
-    # so two runs follow the same iterations and any difference would come from the live view
-    monkeypatch.setattr(CostModel, "ratio", property(lambda self: self.initial))
     run_tiny(tmp_path / "plain.mcap")
     run_tiny(tmp_path / "live.mcap", live_port=0)
     plain, live = read_log(tmp_path / "plain.mcap"), read_log(tmp_path / "live.mcap")

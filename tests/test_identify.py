@@ -20,11 +20,13 @@ from softbot_cli.calibration.identification_log import HoldSample, read_identifi
 from softbot_cli.calibration.identify import HoldPredictor, StaticParams
 from softbot_cli.calibration.mounting import MountedModel, Mounting
 from softbot_cli.calibration.setup import controller_setup, plant_young
+from softbot_cli.campaigns.identify import IdentifyOptions, identify_rig
 from softbot_cli.cli.main import main
 from softbot_cli.config import load
 from softbot_cli.errors import RuntimeFault, UserError
 from softbot_cli.experiment.identification import (
     IdentifyRunOptions,
+    IdentifyRunSummary,
     hold_list,
     load_identify_protocol,
     run_identification,
@@ -164,7 +166,7 @@ def test_an_identified_calibration_makes_the_controller_model_mounted(tmp_path, 
         "settings": {"modules": 1, "mesh": "coarse"},
     }
     cal.write_text(yaml.safe_dump(doc))
-    setup = controller_setup(1, calibration=str(cal))
+    setup = controller_setup(1, calibration=str(cal), controller_model="plain")
     mech = setup.mechanics
     mount = Mounting((1.5, -0.5), (0.2, -0.1, 0.3))
     assert mech.material == "neohookean" and mech.young_kpa == 31.0 and mech.pair_efficiency == (1.05, 0.95, 1.0)
@@ -219,6 +221,33 @@ def test_a_log_that_is_not_an_identification_run_exits_2(tmp_path):
     code, _, err = _softbot("identify", "--from-log", str(log), "--out", str(tmp_path / "c.yaml"))
     assert code == 2 and "not an identification run" in err and "exp2" in err
     assert not (tmp_path / "c.yaml").exists()
+
+
+def test_the_workflow_checks_every_input_before_the_run_and_fits_nothing_when_interrupted(tmp_path, monkeypatch):
+    """identify_rig (campaigns/identify.py), called directly: an existing calibration or log is
+    refused before the plant starts; an interrupted run writes no calibration."""
+    import softbot_cli.experiment.identification as identification
+
+    runs: list[Path] = []
+
+    def interrupted(plant: Any, opts: IdentifyRunOptions) -> IdentifyRunSummary:
+        runs.append(opts.out)
+        return IdentifyRunSummary(str(opts.out), "reduced", 3, 0.1, interrupted=True)
+
+    monkeypatch.setattr(identification, "run_identification", interrupted)
+    rig = str(_rig(tmp_path / "rig.yaml"))
+    out, log = tmp_path / "cal.yaml", tmp_path / "run.mcap"
+    opts = IdentifyOptions(plant="reduced", rig=rig, out=out, log=log, model_mesh="coarse", progress=False)
+    for existing, flag in ((out, "--out"), (log, "--log")):
+        existing.write_text("taken\n")
+        with pytest.raises(UserError, match=f"{flag}: .* exists"):
+            identify_rig(opts)
+        existing.unlink()
+    with pytest.raises(UserError, match="--log: expected a .mcap"):
+        identify_rig(replace(opts, log=tmp_path / "run.txt"))
+    assert runs == []
+    outcome = identify_rig(opts)
+    assert runs == [log] and outcome.interrupted and outcome.document is None and not out.exists()
 
 
 class _FaultyPlant(SimulatedPlant):
@@ -283,8 +312,8 @@ def test_the_identified_parameters_follow_the_rig(changed_rig):
 def test_the_identified_model_predicts_held_out_pressures(changed_rig):
     _, cal, _, cfg = changed_rig
     plant = SimulatedPlant("reduced", 1, 0, cfg)
-    model = controller_setup(1, calibration=str(cal)).build()
-    before = controller_setup(1, mesh="coarse").build()  # the default calibration
+    model = controller_setup(1, calibration=str(cal), controller_model="plain").build()
+    before = controller_setup(1, mesh="coarse", controller_model="plain").build()  # the default calibration
     err, err0 = [], []
     for p in map(np.array, HELD_OUT_KPA):
         truth = plant.R_tilt @ plant.model.solve(p).tip
@@ -312,6 +341,25 @@ def test_the_fit_reads_neither_the_truth_nor_the_plant(changed_rig, tmp_path):
     assert blind_det.keys() == det.keys()
     for k, v in det.items():  # the same fit (to the round-off of the parallel element sums)
         assert blind_det[k]["value"] == pytest.approx(v["value"], rel=1e-6, abs=1e-8), k
+
+
+@pytest.mark.slow
+def test_the_workflow_called_directly_writes_the_calibration_the_command_writes(changed_rig, tmp_path):
+    """identify_rig on the changed rig's log (read → fit → write, no run) gives the calibration
+    `softbot identify` wrote after its run, recording the command line it is given."""
+    summary, cal, log, _ = changed_rig
+    out = tmp_path / "direct.yaml"
+    outcome = identify_rig(IdentifyOptions(from_log=log, out=out, model_mesh="coarse", command=("direct",)))
+    assert outcome.run is None and not outcome.interrupted and outcome.path == out
+    direct, by_command = yaml.safe_load(out.read_text()), yaml.safe_load(cal.read_text())
+    assert direct["provenance"]["command"] == ["direct"] and by_command["provenance"]["command"][0] == "softbot"
+    for key in ("log", "sha256"):
+        assert direct["provenance"][key] == by_command["provenance"][key]
+    assert direct["settings"] == by_command["settings"] and direct["material"] == by_command["material"]
+    got, want = outcome.summary()["determined"], summary["determined"]
+    assert got.keys() == want.keys()
+    for k, v in want.items():  # the same fit (to the round-off of the parallel element sums)
+        assert got[k]["value"] == pytest.approx(v["value"], rel=1e-6, abs=1e-8), k
 
 
 @pytest.mark.slow

@@ -42,8 +42,8 @@ from typing import Any, Literal, Union
 
 import numpy as np
 from numpy.typing import NDArray
-from softbot_cli import resources
 
+from softbot_cli import resources
 from softbot_cli.config import check, from_dict, load_yaml, to_dict
 from softbot_cli.control.ilc import LearningController, LearningGains
 from softbot_cli.control.pi import Controller, OpenLoop, PIController, PIGains
@@ -376,7 +376,12 @@ def experiment_from_dict(
 def experiment_to_dict(ef: ExperimentFile) -> dict[str, Any]:
     """Plain data in the file format (for /meta logs and sweeps); experiment_from_dict inverts it."""
     robot = {} if ef.robot is None else {"robot": ef.robot}
-    return {"experiment": ef.experiment, **robot, "protocol": to_dict(ef.protocol), "controller": to_dict(ef.controller)}
+    return {
+        "experiment": ef.experiment,
+        **robot,
+        "protocol": to_dict(ef.protocol),
+        "controller": to_dict(ef.controller),
+    }
 
 
 def load_experiment(name_or_path: str | Path, experiment: str | None = None) -> ExperimentFile:
