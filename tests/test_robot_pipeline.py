@@ -103,3 +103,24 @@ def test_a_closed_loop_lap_on_the_reduced_plant(calibrated: tuple[Path, dict[str
     assert commands.shape[1] == 3 and np.all(commands >= 0) and np.all(commands <= 250.0)
     # every chamber works around the circle: each is the largest command somewhere on the lap
     assert set(np.argmax(commands[20:], axis=1).tolist()) == {0, 1, 2}
+
+
+def test_three_module_calibrates_on_coarse(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    result = runner.invoke(app, ["calibrate", "--robot", "three-module", "--mesh", "coarse", "--json"])
+    assert result.exit_code == 0, result.output
+    r = json.loads(result.stdout)
+    assert r["file"] == "calibration/three-module-rigid.yaml" and r["settings"]["actuators"] == 9
+    assert r["settings"]["cases_kpa"]["one_pair_200kpa"] == [200.0] + [0.0] * 8
+    assert r["converged"] and 0 < r["young_kpa"] < 100.0
+    for case, before in r["errors_before_mm"].items():
+        assert r["errors_after_mm"][case] < before
+    # the reduced model of nine actuators, from the design's own calibration: pair 8 (module m2,
+    # chambers at 210° and 270°) bends the tip towards 60°
+    p = ",".join(["0"] * 8 + ["150"])
+    sim = runner.invoke(
+        app, ["simulate", "--robot", "three-module", "--model", "reduced", "-p", p, "--quiet", "--json"]
+    )
+    assert sim.exit_code == 0, sim.output
+    tip = json.loads(sim.stdout)["tip"]
+    assert np.degrees(np.arctan2(tip[1], tip[0])) % 360 == pytest.approx(60.0, abs=3.0)
