@@ -189,14 +189,18 @@ def run(
     mesh: str | None = None,
     jobs: int = 1,
     say: Say | None = None,
+    announce: Say | None = None,
 ) -> dict[str, Any]:
     """`softbot run`: the experiment on a `plant_kind` plant (rig file, plant mesh), in one process
     (run_experiment; its RunSummary as a dict), or with its trajectories as parallel jobs
     (`parallel_trajectories`). Raises RuntimeFault for a fault of a one-process run, as
-    run_experiment does; a parallel run reports its failed jobs in the summary."""
+    run_experiment does; a parallel run reports its failed jobs in the summary. `announce` gets
+    the line naming the controller model's calibration (`Calibration.line`) once every input is
+    checked, before the run starts."""
     from dataclasses import asdict, replace
 
     from softbot_cli.calibration.setup import controller_setup
+    from softbot_cli.calibration.store import find_calibration
     from softbot_cli.experiment.runner import run_experiment
     from softbot_cli.mesh.resolve import resolve_mesh
     from softbot_cli.plants import make_plant, virtual_rig_config
@@ -206,10 +210,13 @@ def run(
     if jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {jobs}")
     names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
-    if not names:
-        plant = make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh, robot=exp.robot)
-        return asdict(run_experiment(exp, plant, opts))
     robot = None if exp.robot is None else resolve_design(exp.robot, n_modules)
+    if not names:
+        cal = find_calibration(n_modules, opts.calibration, opts.reduced_kinematics, robot)
+        plant = make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh, robot=exp.robot)
+        if announce:
+            announce(cal.line())
+        return asdict(run_experiment(exp, plant, opts))
     setup = controller_setup(
         n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics, robot=robot
     )
@@ -217,8 +224,17 @@ def run(
     config = replace(config, mesh=mesh or config.mesh)
     resolve_mesh(n_modules, config.mesh, setup.geometry)  # a bad --mesh is an error here, not in every job
     specs = job_specs(exp, plant_kind, config, opts, names, setup.mesh, setup.mechanics.young_kpa)
-    return run_jobs(specs, jobs, say)
+    if announce and setup.calibration is not None:
+        announce(setup.calibration.line())
+    summary = run_jobs(specs, jobs, say)
+    summary["calibration"] = setup.calibration.summary() if setup.calibration is not None else None
+    return summary
 
 
 def stderr_say(text: str) -> None:
     print(text, file=sys.stderr, flush=True)
+
+
+def stderr_note(text: str) -> None:
+    """A line of `softbot run` shown also without progress lines: `softbot: <text>` on stderr."""
+    print(f"softbot: {text}", file=sys.stderr, flush=True)

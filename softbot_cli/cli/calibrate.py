@@ -80,7 +80,13 @@ def register(app: typer.Typer) -> None:
             else user_calibration_path(n_modules, kinematics, design.name if own and design else None)
         )
         if path is not None:  # before the fit: a path that cannot be written fails now, not after it
-            check_output_file(Path(path), "--out" if out is not None else "calibration file", force=force)
+            check_output_file(
+                Path(path),
+                "--out" if out is not None else "calibration file",
+                force=force,
+                create_folders=out is None,  # the default ./calibration/ is created; a named folder must exist
+                suffixes=(".yaml", ".yml"),
+            )
         say = None if as_json else (lambda msg: print(msg, file=sys.stderr, flush=True))
         if log is None:
             result, settings = calibrate_against_full(

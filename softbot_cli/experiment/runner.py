@@ -41,7 +41,7 @@ from softbot_cli.logs.live import LiveServer
 from softbot_cli.logs.mcap import LogWriter, new_log_path
 from softbot_cli.plants.base import Measurement, Plant
 from softbot_cli.robot.description import Design, resolve_design
-from softbot_cli.signals import sigterm_as_interrupt
+from softbot_cli.signals import deferred, shielded, sigterm_as_interrupt
 
 __all__ = ["RunOptions", "RunSummary", "controller_model", "drive_and_stop", "raise_on_failure", "run_experiment"]
 
@@ -80,6 +80,7 @@ class RunSummary:
     points: list[dict[str, Any]] | None = None
     timing: dict[str, Any] | None = None  # experiment/timing.py: control step, fixed-rate periods
     controller: str | None = None  # the closed loop's controller kind (ilc, pi); None in open loop
+    calibration: dict[str, Any] | None = None  # the controller model's calibration (file, sha256, found, E)
 
 
 def controller_model(
@@ -166,6 +167,7 @@ class _Position:
 
     step: int = -1
     t_end: float = 0.0  # end of the last period started
+    done: int = 0  # steps completed and logged (an interrupted step is not one)
 
 
 def _drive(
@@ -199,8 +201,10 @@ def _drive(
         for ev in meas.events:
             log.writer.write("/events", tg.t, {"t": tg.t, "step": tg.step, **ev})
         rec, meas = loop.step(tg, meas, plant, dt)
-        log.write(rec)
-        scorer.add(tg, rec.measured)
+        with deferred():  # a signal waits until the step is logged whole and counted
+            log.write(rec)
+            pos.done += 1
+            scorer.add(tg, rec.measured)
         timing.add(rec.solver)
         progress.update(tg.step, tg.trajectory, tg.lap, scorer.running(tg.trajectory))
     last = scorer.running(current[0]) if current[0] else None  # the final line keeps the last error
@@ -267,7 +271,7 @@ def run_experiment(
         exp.experiment,
         opts.loop,
         str(plant_desc.get("kind")),
-        pos.step + 1,
+        pos.done,
         time.perf_counter() - t_start,
         reason == "interrupted",
         message if reason == "fault" else None,
@@ -276,6 +280,7 @@ def run_experiment(
         points,
         timing.summary(),
         exp.controller.kind if opts.loop == "closed" else None,
+        setup.calibration.summary() if setup is not None and setup.calibration is not None else None,
     )
     raise_on_failure(reason, message, confirmed, path)
     return summary
@@ -298,7 +303,8 @@ def drive_and_stop(
         reason, message = "error", f"{type(e).__name__}: {' '.join(str(e).split())}"
         _write_traceback(path)
     finally:
-        confirmed = _stop(plant, log, n_pairs, pos, reason, message)
+        with shielded():  # a second Ctrl-C / SIGTERM cannot cut the vent and the log's close short
+            confirmed = _stop(plant, log, n_pairs, pos, reason, message)
     return reason, message, confirmed
 
 
