@@ -1,4 +1,4 @@
-young_kpa: 28.856033
+young_kpa: 28.856035
 initial_young_kpa: 100.0
 iterations: 5
 converged: true
@@ -8,44 +8,44 @@ errors_before_mm:
   two_pairs_150kpa: 16.763224
 errors_after_mm:
   elongation_all_pairs_100kpa: 0.203731
-  one_pair_200kpa: 1.01415
-  two_pairs_150kpa: 1.217109
+  one_pair_200kpa: 1.014148
+  two_pairs_150kpa: 1.217111
 targets_mm:
   elongation_all_pairs_100kpa:
-  - 0.00188092972609795
-  - 0.009770451209790362
+  - 0.0018809297260087723
+  - 0.00977045121086964
   - 55.58262494828565
   one_pair_200kpa:
-  - -27.80265023604605
-  - 0.7799565084622925
-  - 41.83029939525538
+  - -27.80265023604712
+  - 0.7799565084613999
+  - 41.83029939525424
   two_pairs_150kpa:
-  - -12.810223659722112
-  - -20.120498194215187
-  - 47.63090379994021
+  - -12.81022365967557
+  - -20.120498194150628
+  - 47.63090379999921
 history:
 - young_kpa: 100.0
   objective: 343.46099
   gradient: 3.012152
 - young_kpa: 50.0
-  objective: 113.8272
-  gradient: 6.475485
+  objective: 113.82744
+  gradient: 6.4754619
   step: 1.0
 - young_kpa: 25.0
   objective: 14.226396
   gradient: -7.5876487
   step: 1.0
 - young_kpa: 28.405517
-  objective: 1.4210643
-  gradient: -0.64554922
+  objective: 1.4210615
+  gradient: -0.64555198
   step: 1.0
-- young_kpa: 28.856027
+- young_kpa: 28.856029
   objective: 1.2755571
-  gradient: -0.0082833889
+  gradient: -0.0082805689
   step: 1.0
-- young_kpa: 28.856033
+- young_kpa: 28.856035
   objective: 1.2756806
-  gradient: -0.0081799968
+  gradient: -0.0081771775
   step: 0.0009765625
 settings:
   against: full
@@ -65,13 +65,13 @@ settings:
     solves:
       elongation_all_pairs_100kpa:
         iterations: 27
-        seconds: 35.312
+        seconds: 8.248
       one_pair_200kpa:
         iterations: 83
-        seconds: 87.264
+        seconds: 39.35
       two_pairs_150kpa:
-        iterations: 86
-        seconds: 78.055
+        iterations: 85
+        seconds: 38.438
   reduced_model:
     material: linear
     gravity: true
@@ -92,4 +92,4 @@ settings:
   kinematics: rigid
 software:
   softbot: 0.1.0
-created: '2026-12-24T22:09:47+00:00'
+created: '2026-12-24T22:57:03+00:00'
