@@ -12,17 +12,17 @@ errors_after_mm:
   two_pairs_150kpa: 0.118524
 targets_mm:
   elongation_all_pairs_100kpa:
-  - 0.0018809297252030616
-  - 0.009770451209427296
+  - 0.0018809297260087723
+  - 0.00977045121086964
   - 55.58262494828565
   one_pair_200kpa:
-  - -27.802650236042183
-  - 0.7799565084607355
-  - 41.830299395259345
+  - -27.80265023604712
+  - 0.7799565084613999
+  - 41.83029939525424
   two_pairs_150kpa:
-  - -12.810223659700373
-  - -20.120498194181053
-  - 47.630903799970355
+  - -12.81022365967557
+  - -20.120498194150628
+  - 47.63090379999921
 history:
 - young_kpa: 100.0
   objective: 0.17033736
@@ -33,11 +33,11 @@ history:
   step: 1.0
 - young_kpa: 98.38542
   objective: 0.010566044
-  gradient: -1.3453469e-05
+  gradient: -1.3453467e-05
   step: 1.0
 - young_kpa: 98.38542
   objective: 0.010566044
-  gradient: -1.3453498e-05
+  gradient: -1.3453499e-05
   step: 0.0009765625
 settings:
   against: full
@@ -57,13 +57,13 @@ settings:
     solves:
       elongation_all_pairs_100kpa:
         iterations: 27
-        seconds: 30.278
+        seconds: 13.367
       one_pair_200kpa:
         iterations: 83
-        seconds: 85.195
+        seconds: 27.555
       two_pairs_150kpa:
         iterations: 85
-        seconds: 83.357
+        seconds: 23.933
   reduced_model:
     material: linear
     gravity: true
@@ -91,4 +91,4 @@ settings:
   - chambers@200
 software:
   softbot: 0.1.0
-created: '2026-12-24T22:17:34+00:00'
+created: '2026-12-24T23:01:48+00:00'
