@@ -28,6 +28,7 @@ COMMAND_MODULES = [
     "calibrate",
     "identify",
     "run",
+    "workspace",
     "report",
     "export_vtk",
     "bench",
