@@ -87,6 +87,9 @@ def test_a_closed_loop_lap_on_the_reduced_plant(calibrated: tuple[Path, dict[str
     log = folder / "lap.mcap"
     args = ["run", "exp2", "--robot", "three-chamber", "--plant", "reduced", "--mesh", "coarse"]
     args += ["--trajectory", "C30", "--laps", "1", "--controller-model", "plain", "--out", str(log), "--json"]
+    # the coarse mesh is stiffer than medium: its model misses C30's radius by about 1 mm at 250 kPa,
+    # so the reach check would refuse the path; the closed loop (on the softer Neo-Hookean plant) tracks it
+    args += ["--allow-unreachable"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output
     summary = json.loads(result.stdout)
