@@ -67,6 +67,10 @@ class RunOptions:
     # the paths' reachability before the first command (experiment/reachability.py): "refuse" (a
     # UserError naming the first unreachable sample), "allow" (checked, reported, run anyway), "off"
     reachability: str = "off"
+    # the input files the run read, as /meta records them (resources.file_record: absolute path
+    # and SHA-256): "experiment" (the experiment file), "rig" (the rig file), "sweep" (the sweep
+    # file of a sweep's run); {}: not known
+    inputs: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -127,8 +131,11 @@ def run_meta(
         "softbot_version": __version__,
         "command": opts.command,
         "experiment": exp.experiment,
+        "experiment_file": opts.inputs.get("experiment"),
         "loop": opts.loop,
         "plant": plant_desc,
+        "rig_file": opts.inputs.get("rig"),
+        **({"sweep_file": opts.inputs["sweep"]} if "sweep" in opts.inputs else {}),  # a sweep's run
         "n_modules": exp.protocol.modules,
         "robot": resolve_design(exp.robot, exp.protocol.modules).meta(),
         "seed": opts.seed,
