@@ -5,11 +5,13 @@ calibrations (with the hyper-reduction fits of their models, `calibration/hyper/
 `calibration/`, at the top of the checkout. A wheel carries them as `softbot_cli/data/<folder>`
 (pyproject.toml maps the folders), so an installed package finds the same files wherever it runs:
 `data_root` is that folder when it exists, else the checkout's top. A command argument that
-names an existing file is that file; otherwise it may name a shipped file by its stem (`exp2`, `rig-emulated`, `reduced-1module`).
+names an existing file is that file; otherwise it may name a shipped file by its stem (`exp2`, `rig-emulated`, `reduced-1module`;
+the robot designs of `experiments/robots/`: `paper-1module`, `three-chamber`).
 
 Calibrations are searched in this order (docs/design.md §9): the file given with
 `--calibration`; `calibration/reduced-<n>module.yaml` under the current directory (where
-`softbot calibrate` writes by default); the shipped calibration.
+`softbot calibrate` writes by default); the shipped calibration. A robot design other than the
+paper's has its own: `calibration/<design>-<kinematics>.yaml` (`three-chamber-rigid.yaml`).
 """
 
 from __future__ import annotations
@@ -23,9 +25,15 @@ from softbot_cli.errors import UserError
 EXPERIMENTS = "experiments"
 CALIBRATION = "calibration"
 HYPER = "hyper"  # fitted hyper-reductions of the shipped calibrations (models/reduced/hyper.py)
+ROBOTS = "robots"  # robot description files (robot/description.py), experiments/robots/
 
 
-_FOLDERS = {EXPERIMENTS: Path(EXPERIMENTS), CALIBRATION: Path(CALIBRATION), HYPER: Path(CALIBRATION) / HYPER}
+_FOLDERS = {
+    EXPERIMENTS: Path(EXPERIMENTS),
+    CALIBRATION: Path(CALIBRATION),
+    HYPER: Path(CALIBRATION) / HYPER,
+    ROBOTS: Path(EXPERIMENTS) / ROBOTS,
+}
 
 
 def data_root() -> Path:
@@ -36,7 +44,7 @@ def data_root() -> Path:
 
 
 def data_dir(folder: str) -> Path:
-    """The shipped data folder `folder` (`experiments`, `calibration` or `hyper`) as a file-system path."""
+    """The shipped data folder `folder` (`experiments`, `calibration`, `hyper` or `robots`) as a file-system path."""
     return data_root() / _FOLDERS[folder]
 
 
@@ -68,21 +76,25 @@ def file_record(path: str | Path) -> dict[str, Any]:
     return {"file": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
 
 
-def calibration_name(n_modules: int, kinematics: str = "rigid") -> str:
-    """reduced-<n>module.yaml (rigid sections) or reduced-<kinematics>-<n>module.yaml."""
+def calibration_name(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> str:
+    """reduced-<n>module.yaml (rigid sections) or reduced-<kinematics>-<n>module.yaml for the
+    paper's robot; <robot>-<kinematics>.yaml for the design named `robot`."""
+    if robot is not None:
+        return f"{robot}-{kinematics}.yaml"
     return (
         f"reduced-{n_modules}module.yaml" if kinematics == "rigid" else f"reduced-{kinematics}-{n_modules}module.yaml"
     )
 
 
-def user_calibration_path(n_modules: int, kinematics: str = "rigid") -> Path:
+def user_calibration_path(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> Path:
     """Where `softbot calibrate` writes by default: ./calibration/<calibration_name>."""
-    return Path("calibration") / calibration_name(n_modules, kinematics)
+    return Path("calibration") / calibration_name(n_modules, kinematics, robot)
 
 
-def calibration_search(n_modules: int, kinematics: str = "rigid") -> list[Path]:
-    """The default calibration files, in the order they are tried."""
+def calibration_search(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> list[Path]:
+    """The default calibration files, in the order they are tried (`robot`: a design other than
+    the paper's, by name)."""
     return [
-        user_calibration_path(n_modules, kinematics),
-        data_dir(CALIBRATION) / calibration_name(n_modules, kinematics),
+        user_calibration_path(n_modules, kinematics, robot),
+        data_dir(CALIBRATION) / calibration_name(n_modules, kinematics, robot),
     ]

@@ -40,6 +40,8 @@ from softbot_cli.models.base import FULL_YOUNG_KPA
 from softbot_cli.models.full import FullModel
 from softbot_cli.models.reduced.model import ReducedModel
 from softbot_cli.models.system import MechanicsConfig
+from softbot_cli.robot.description import Design
+from softbot_cli.robot.geometry import RobotGeometry
 
 ModelKind = Literal["full", "reduced"]
 ControllerModel = Literal["plain", "hyper"]
@@ -63,6 +65,7 @@ class ModelSetup:
     controller_model: ControllerModel = "plain"
     kinematics: str = "rigid"  # reduced only: rigid or deformable ("sections") cross-sections
     basis: tuple[str, ...] = ()  # sections: the section modes (() = the robot size's default)
+    geometry: RobotGeometry | None = None  # a robot design's (None: the paper's robot of n_modules)
 
     def __post_init__(self) -> None:
         if self.controller_model not in CONTROLLER_MODELS:
@@ -73,7 +76,7 @@ class ModelSetup:
             raise UserError(f"reduced kinematics must be one of {', '.join(KINEMATICS)}, got {self.kinematics!r}")
 
     def build_mesh(self) -> TetMesh:
-        return resolve_mesh(self.n_modules, self.mesh)
+        return resolve_mesh(self.n_modules, self.mesh, self.geometry)
 
     def build(self, mesh: TetMesh | None = None, solver: str = "auto") -> Any:
         """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel or
@@ -146,12 +149,14 @@ def controller_setup(
     controller_model: str | None = None,
     kinematics: str = "rigid",
     young_kpa: float | None = None,
+    robot: Design | None = None,
 ) -> ModelSetup:
     """The controller's model: reduced (`controller_kind`: hyper-reduced or plain), calibrated E
     (the calibration of that kinematics is required); linear unless an identified calibration
     gives the material, its pair gains and mounting. `young_kpa` replaces the calibration's E by
-    one resolved elsewhere (a sweep reads the calibration where it is planned, not on the worker)."""
-    cal = find_calibration(n_modules, calibration, kinematics)
+    one resolved elsewhere (a sweep reads the calibration where it is planned, not on the worker).
+    `robot`: a robot design (None: the paper's robot), its geometry and its own calibration."""
+    cal = find_calibration(n_modules, calibration, kinematics, robot)
     chosen = mesh or cal.mesh or EXPERIMENT_MESH
     source = str(cal.path) if chosen == (cal.mesh or chosen) else f"{cal.path} (made on {cal.mesh}, used on {chosen})"
     mech = cal.mechanics()
@@ -168,6 +173,7 @@ def controller_setup(
         controller_model=controller_kind(controller_model, kinematics),
         kinematics=kinematics,
         basis=cal.basis,
+        geometry=_geometry(robot),
     )
 
 
@@ -181,21 +187,27 @@ def model_setup(
     calibration: str | None = None,
     frame_spacing: float | None = None,
     kinematics: str = "rigid",
+    robot: Design | None = None,
     **mechanics: Any,
 ) -> ModelSetup:
     """A model for one static solve or a benchmark. The full model defaults to the `default` mesh
-    and E = 100 kPa; the reduced model (rigid or deformable sections, `kinematics`) to its
-    calibration's E and mesh. `young_kpa` overrides E."""
+    and E = 100 kPa (a robot design's: its material); the reduced model (rigid or deformable
+    sections, `kinematics`) to its calibration's E and mesh. `young_kpa` overrides E."""
     cal = None
     if kind == "reduced" and (young_kpa is None or mesh is None):
-        cal = find_calibration(n_modules, calibration, kinematics)
-    E, source = _young(kind, young_kpa, "command line", cal)
+        cal = find_calibration(n_modules, calibration, kinematics, robot)
+    design = _design(robot)
+    E, source = _young(kind, young_kpa, "command line", cal, design)
     chosen = mesh or ("default" if kind == "full" else (cal.mesh if cal and cal.mesh else EXPERIMENT_MESH))
     mech = MechanicsConfig(material=material, young_kpa=E, gravity=gravity)  # type: ignore[arg-type]
+    if design is not None:  # the design's silicone and fibers (its law where `material` does not say)
+        own = {k: v for k, v in design.mechanics().items() if k not in ("young_kpa", "material")}
+        mech = replace(mech, **own)
     if mechanics:
         mech = replace(mech, **mechanics)
     basis = cal.basis if cal is not None else ()
-    return ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing, kinematics=kinematics, basis=basis)
+    setup = ModelSetup(kind, n_modules, chosen, mech, source, cal, frame_spacing, kinematics=kinematics, basis=basis)
+    return replace(setup, geometry=_geometry(robot))
 
 
 def plant_setup(
@@ -204,34 +216,54 @@ def plant_setup(
     mesh: str,
     rig_young_kpa: float | None,
     calibration: str | None = None,
+    robot: Design | None = None,
     **mechanics: Any,
 ) -> ModelSetup:
     """A simulated plant's robot: the full FEM (virtual rig) or the plain reduced model (reduced
-    rig) on `mesh`, with the rig's `mechanics` (MechanicsConfig fields) and E from `plant_young`."""
-    E, source = plant_young(kind, n_modules, rig_young_kpa, calibration)
+    rig) on `mesh`, with the rig's `mechanics` (MechanicsConfig fields) and E from `plant_young`;
+    `robot`: a robot design (None: the paper's robot)."""
+    E, source = plant_young(kind, n_modules, rig_young_kpa, calibration, robot)
     mech = MechanicsConfig(young_kpa=E, **mechanics)
-    return ModelSetup(_plant_model(kind), n_modules, mesh, mech, source)
+    return ModelSetup(_plant_model(kind), n_modules, mesh, mech, source, geometry=_geometry(robot))
 
 
 def plant_young(
-    kind: str, n_modules: int, rig_young_kpa: float | None, calibration: str | None = None
+    kind: str, n_modules: int, rig_young_kpa: float | None, calibration: str | None = None, robot: Design | None = None
 ) -> tuple[float, str]:
-    """(E, source) of a simulated plant's robot (`kind` virtual or reduced)."""
+    """(E, source) of a simulated plant's robot (`kind` virtual or reduced; `robot`: a design,
+    None: the paper's)."""
     model = _plant_model(kind)
-    cal = find_calibration(n_modules, calibration) if rig_young_kpa is None and model == "reduced" else None
-    return _young(model, rig_young_kpa, "rig file", cal)
+    cal = (
+        find_calibration(n_modules, calibration, robot=robot) if rig_young_kpa is None and model == "reduced" else None
+    )
+    return _young(model, rig_young_kpa, "rig file", cal, _design(robot))
 
 
 def _plant_model(kind: str) -> ModelKind:
     return "full" if kind == "virtual" else "reduced"
 
 
-def _young(kind: ModelKind, young_kpa: float | None, given_by: str, cal: Calibration | None) -> tuple[float, str]:
-    """(E, source) of a model: `young_kpa` (given by `given_by`), else the full FEM's paper value,
-    else the calibration's."""
+def _young(
+    kind: ModelKind, young_kpa: float | None, given_by: str, cal: Calibration | None, design: Design | None = None
+) -> tuple[float, str]:
+    """(E, source) of a model: `young_kpa` (given by `given_by`), else the full FEM's: the design's
+    material, or the paper's value; else the calibration's."""
     if young_kpa is not None:
         return young_kpa, given_by
+    if kind == "full" and design is not None:
+        return design.spec.material.young_kpa, f"robot file {design.path}"
     if kind == "full":
         return FULL_YOUNG_KPA, "paper (full FEM)"
     assert cal is not None
     return cal.young_kpa, str(cal.path)
+
+
+def _design(robot: Design | None) -> Design | None:
+    """`robot` unless it is the paper's robot (whose defaults, calibrations and fits are today's)."""
+    return None if robot is None or robot.is_paper else robot
+
+
+def _geometry(robot: Design | None) -> RobotGeometry | None:
+    """The geometry a setup carries: a design's, None for the paper's robot (built from n_modules)."""
+    design = _design(robot)
+    return None if design is None else design.geometry

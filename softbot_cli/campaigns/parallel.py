@@ -206,22 +206,26 @@ def run(
     from softbot_cli.experiment.runner import run_experiment
     from softbot_cli.mesh.resolve import resolve_mesh
     from softbot_cli.plants import make_plant, virtual_rig_config
+    from softbot_cli.robot.description import resolve_design
 
     n_modules = exp.protocol.modules
     if jobs < 1:
         raise UserError(f"--jobs must be >= 1, got {jobs}")
     opts = replace(opts, inputs={**input_files(exp, plant_kind, rig), **opts.inputs})
     names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
+    robot = None if exp.robot is None else resolve_design(exp.robot, n_modules)
     if not names:
-        cal = find_calibration(n_modules, opts.calibration, opts.reduced_kinematics)
-        plant = make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh)
+        cal = find_calibration(n_modules, opts.calibration, opts.reduced_kinematics, robot)
+        plant = make_plant(plant_kind, n_modules, opts.seed, rig, mesh=mesh, robot=exp.robot)
         if announce:
             announce(cal.line())
         return asdict(run_experiment(exp, plant, opts))
-    setup = controller_setup(n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics)
+    setup = controller_setup(
+        n_modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics, robot=robot
+    )
     config = virtual_rig_config(rig)
     config = replace(config, mesh=mesh or config.mesh)
-    resolve_mesh(n_modules, config.mesh)  # a bad --mesh is an error here, not in every job
+    resolve_mesh(n_modules, config.mesh, setup.geometry)  # a bad --mesh is an error here, not in every job
     specs = job_specs(exp, plant_kind, config, opts, names, setup.mesh, setup.mechanics.young_kpa)
     if announce and setup.calibration is not None:
         announce(setup.calibration.line())

@@ -81,8 +81,10 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             tmp = tempfile.TemporaryDirectory(prefix="softbot-sweep-")
             log = Path(tmp.name) / log.name
         n_modules = exp.protocol.modules
-        plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig)  # type: ignore[arg-type]
-        model, setup = (None, None) if spec.standalone else _controller_model(spec, n_modules)
+        plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig, robot=exp.robot)  # type: ignore[arg-type]
+        # a robot design's run builds its own controller model (runner.controller_model, the design's calibration)
+        shared = not spec.standalone and exp.robot is None
+        model, setup = _controller_model(spec, n_modules) if shared else (None, None)
         opts = RunOptions(
             loop=spec.loop or exp.controller.loop,
             trajectory=spec.trajectory,

@@ -34,6 +34,7 @@ COMMAND_MODULES = [
     "bench",
     "hw",
     "sweep",
+    "robot",
 ]
 
 for _name in COMMAND_MODULES:

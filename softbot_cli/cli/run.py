@@ -96,6 +96,13 @@ def register(app: typer.Typer) -> None:
                 help="Calibration of the controller's model (default: ./calibration/reduced-<n>module.yaml, else the shipped one).",
             ),
         ] = None,
+        robot: Annotated[
+            Optional[str],
+            typer.Option(
+                "--robot",
+                help="Robot description file or shipped design with the protocol's module count (e.g. three-chamber; docs/robots.md). Default: the experiment file's robot, else the paper's.",
+            ),
+        ] = None,
         seed: Annotated[int, typer.Option("--seed", help="Seed of the tracker noise.")] = 0,
         out: Annotated[Optional[Path], typer.Option("--out", help="Log file (default: a new file in logs/).")] = None,
         force: Annotated[bool, typer.Option("--force", help="Overwrite --out if it exists.")] = False,
@@ -142,6 +149,7 @@ def register(app: typer.Typer) -> None:
             count_steps,
             load_experiment,
             with_controller,
+            with_robot,
             with_trajectory_file,
         )
         from softbot_cli.experiment.runner import RunOptions
@@ -158,6 +166,7 @@ def register(app: typer.Typer) -> None:
             if trajectory is not None:
                 raise UserError("--trajectory and --trajectory-file: give one of them")
             exp = with_trajectory_file(exp, trajectory_file, speed)
+        exp = with_robot(exp, robot)
         if laps is not None and laps < 1:
             raise UserError(f"--laps must be >= 1, got {laps}")
         count_steps(exp, trajectory, laps)  # --trajectory and --laps fit the protocol

@@ -41,6 +41,7 @@ from softbot_cli.experiment.timing import LoopTiming
 from softbot_cli.logs.live import LiveServer
 from softbot_cli.logs.mcap import LogWriter, new_log_path
 from softbot_cli.plants.base import Measurement, Plant
+from softbot_cli.robot.description import Design, resolve_design
 from softbot_cli.signals import deferred, shielded, sigterm_as_interrupt
 
 __all__ = ["RunOptions", "RunSummary", "controller_model", "drive_and_stop", "raise_on_failure", "run_experiment"]
@@ -98,12 +99,13 @@ def controller_model(
     calibration: str | None = None,
     kind: str | None = None,
     kinematics: str = "rigid",
+    robot: Design | None = None,
 ):
     """The controller's model (docs/design.md §10) and its setup (calibration/setup.py
     controller_setup): reduced (`kind` hyper or plain, None: the default; `kinematics` rigid or
-    deformable sections), linear material, calibrated E, nominal geometry, on the mesh the
-    calibration was made on unless `mesh` says otherwise."""
-    setup = controller_setup(n_modules, mesh, calibration, kind, kinematics)
+    deformable sections), linear material, calibrated E, nominal geometry (the design `robot`'s;
+    None: the paper's robot), on the mesh the calibration was made on unless `mesh` says otherwise."""
+    setup = controller_setup(n_modules, mesh, calibration, kind, kinematics, robot=robot)
     return setup.build(), setup
 
 
@@ -135,6 +137,7 @@ def run_meta(
         "rig_file": opts.inputs.get("rig"),
         **({"sweep_file": opts.inputs["sweep"]} if "sweep" in opts.inputs else {}),  # a sweep's run
         "n_modules": exp.protocol.modules,
+        "robot": resolve_design(exp.robot, exp.protocol.modules).meta(),
         "seed": opts.seed,
         "dt": exp.protocol.dt,
         "trajectory": opts.trajectory,
@@ -249,10 +252,11 @@ def run_experiment(
     the run cleanly with interrupted=True."""
     proto = exp.protocol
     if model is None:
+        robot = None if exp.robot is None else resolve_design(exp.robot, proto.modules)
         model, setup = controller_model(
-            proto.modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics
+            proto.modules, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics, robot
         )
-    n_pairs = 3 * proto.modules
+    n_pairs = model.mesh.n_pairs
     loop = ControlLoop(make_controller(exp.controller, proto.dt, opts.loop), model, exp.controller.qp, n_pairs)
     total = count_steps(exp, opts.trajectory, opts.laps)
     reach = None
