@@ -31,7 +31,7 @@ lint: install-test
 
 # The suite on every core, one test file per worker (a file's fixtures are built once).
 test: lint
-	$(BIN)/python -m pytest -q -n auto --dist loadfile
+	$(BIN)/python -m pytest -q -n auto --dist loadfile --durations=25
 
 # The inner loop: everything but the tests marked slow (under a minute).
 test-fast: install-test

@@ -264,7 +264,7 @@ def test_run_uses_the_hyper_controller_model_by_default_and_records_it_in_meta(r
     out = tmp_path / "hyper.mcap"
     code, _, err = run_main(
         "run", "exp2", "--plant", "reduced", "--trajectory", "C40", "--laps", "1", "--mesh", "coarse",
-        "--model-mesh", "coarse", "--out", str(out), "--no-progress",
+        "--model-mesh", "coarse", "--out", str(out), "--no-progress", "--allow-unreachable",
     )  # fmt: skip
     assert code == 0, err
     meta = read_log(out).meta

@@ -21,7 +21,12 @@ from softbot_cli.resources import data_dir
 pytestmark = pytest.mark.slow
 
 REPO = Path(__file__).resolve().parent.parent
-COMMON = ("--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--no-progress", "--jobs", "2")
+# the coarse controller model reaches less far than the experiments' one: C40 is run as logged
+# (--allow-unreachable), the reach check is not what these tests are about
+COMMON = (
+    "--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--no-progress", "--jobs", "2",
+    "--allow-unreachable",
+)  # fmt: skip
 
 
 def _exp2(tmp_path: Path, steps_per_lap: int) -> Path:
