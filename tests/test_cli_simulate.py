@@ -52,7 +52,7 @@ def test_simulate_default_mesh_is_default_for_full_and_the_calibrations_for_redu
 
     resolve = mesh_resolve.resolve_mesh
     cal = Calibration(Path("cal.yaml"), 29.0, 1, "the calibration's")
-    monkeypatch.setattr(setup_mod, "find_calibration", lambda n, path=None, kinematics="rigid": cal)
+    monkeypatch.setattr(setup_mod, "find_calibration", lambda n, path=None, kinematics="rigid", robot=None: cal)
     monkeypatch.setattr(static, "resolve_mesh", lambda n, name, g=None: asked.append(name) or resolve(n, "coarse", g))
     res = runner.invoke(app, ["simulate", "--model", model, "--pressure", "1,0,0", "--json"])
     assert res.exit_code == 0, res.output

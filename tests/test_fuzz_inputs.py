@@ -392,6 +392,7 @@ STOPPERS: dict[tuple[str, ...], list[list[str]]] = {
     ("hw", "emulate"): [["--rig", "rig-emulated", "--write-rig", "/proc/fuzz.yaml"], ["--duration", "-1"]],
     ("workspace",): [["--plot", "/proc/fuzz.png"], ["--rays", "0"]],
     ("hw", "register"): [["--points", "/nonexistent/p.yaml"], ["--rig", "/nonexistent/r.yaml"]],
+    ("robot", "check"): [["/nonexistent/robot.yaml"], ["three-chamber", "--mesh", "nosuch"]],
 }
 TEXT = st.one_of(
     st.sampled_from(["", " ", "x", "-", "--", "-1", ".", "..", "/", "/proc/x", "/nonexistent/x", "é" * 3, "a" * 300]),

@@ -44,7 +44,16 @@ def _exp2(tmp_path: Path, steps_per_lap: int) -> Path:
 
 def _spawn(config: Path, out: Path) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "softbot_cli", "run", "exp2", "--config", str(config), "--out", str(out), "--json"]
-    return subprocess.Popen([*cmd, *COMMON], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
+    # SIGINT as from a terminal: a test runner's worker may ignore it, and an ignored signal is
+    # inherited (Python then installs no KeyboardInterrupt handler)
+    return subprocess.Popen(
+        [*cmd, *COMMON],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def _descendants(pid: int) -> set[int]:
