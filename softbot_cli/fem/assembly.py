@@ -10,6 +10,9 @@ import numpy as np
 import scipy.sparse as sp
 from numpy.typing import NDArray
 
+from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
+from softbot_cli.fem.tet import lame
+
 
 def element_dofs(conn: NDArray[np.int64]) -> NDArray[np.int64]:
     """(E, n_loc) node indices -> (E, 3 n_loc) dof indices (node-major, xyz)."""
@@ -131,11 +134,7 @@ class CompiledAssembly:
         g = np.zeros(a.n_dofs)
         data = np.zeros(a.nnz) if with_tangent else np.zeros(0)
         mat = sysm.material
-        from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
-
         code = MATERIAL_COROTATIONAL if sysm.config.material == "linear" else MATERIAL_NEOHOOKEAN
-        from softbot_cli.fem.tet import lame
-
         mu, lam = lame(mat.young, sysm.config.poisson)
         xc = readonly(np.asarray(x, dtype=np.float64))
         if not with_tangent and code == MATERIAL_NEOHOOKEAN and self.tets.shape[1] == 4:

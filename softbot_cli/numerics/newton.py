@@ -29,6 +29,20 @@ class NewtonResult:
     tangents: int = 0  # tangent evaluations (factorisations) made by the solver
 
 
+def _result(
+    state: Any, history: list[float], T: Any, tangents: int, tol: float, raise_on_failure: bool
+) -> NewtonResult:
+    """The NewtonResult of an iteration whose residual norms are `history`; ConvergenceError when
+    it ended above `tol` and the caller asked for that."""
+    converged = history[-1] <= tol
+    if not converged and raise_on_failure:
+        raise ConvergenceError(
+            f"Newton did not converge: residual {history[-1]:.3e} > tolerance {tol:.3e} "
+            f"after {len(history) - 1} iterations"
+        )
+    return NewtonResult(state, len(history) - 1, history[-1], converged, history, T, tangents)
+
+
 def newton(
     state: Any,
     evaluate: Callable[[Any], tuple[np.ndarray, Any]],
@@ -66,14 +80,7 @@ def newton(
             accepted = fallback
         state, r, T, n_new = accepted
         history.append(n_new)
-    converged = history[-1] <= tol
-    result = NewtonResult(state, len(history) - 1, history[-1], converged, history, T)
-    if not converged and raise_on_failure:
-        raise ConvergenceError(
-            f"Newton did not converge: residual {history[-1]:.3e} > tolerance {tol:.3e} "
-            f"after {len(history) - 1} iterations"
-        )
-    return result
+    return _result(state, history, T, 0, tol, raise_on_failure)
 
 
 def modified_newton(
@@ -201,14 +208,7 @@ def modified_newton(
             refreshes += 1
         else:
             fresh = False
-    converged = history[-1] <= tol
-    result = NewtonResult(state, len(history) - 1, history[-1], converged, history, T, refreshes)
-    if not converged and raise_on_failure:
-        raise ConvergenceError(
-            f"Newton did not converge: residual {history[-1]:.3e} > tolerance {tol:.3e} "
-            f"after {len(history) - 1} iterations"
-        )
-    return result
+    return _result(state, history, T, refreshes, tol, raise_on_failure)
 
 
 def anderson_newton(
@@ -294,14 +294,7 @@ def anderson_newton(
         history.append(n_new)
         it += 1
         fresh, dd_prev = False, dd
-    converged = history[-1] <= tol
-    result = NewtonResult(state, len(history) - 1, history[-1], converged, history, T, refreshes)
-    if not converged and raise_on_failure:
-        raise ConvergenceError(
-            f"Newton did not converge: residual {history[-1]:.3e} > tolerance {tol:.3e} "
-            f"after {len(history) - 1} iterations"
-        )
-    return result
+    return _result(state, history, T, refreshes, tol, raise_on_failure)
 
 
 def energy_search(
