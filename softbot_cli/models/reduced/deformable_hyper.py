@@ -24,7 +24,6 @@ the basis and the training set.
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
@@ -34,9 +33,9 @@ from numpy.typing import NDArray
 
 from softbot_cli.fem.elements import rest_data
 from softbot_cli.mesh.tetmesh import Cavity, TetMesh, mesh_digest
-from softbot_cli.models.base import LazyResult, StaticResult
 from softbot_cli.models.effectors import PointObserver, observers
 from softbot_cli.models.reduced.deformable import SectionModel
+from softbot_cli.models.reduced.deformable_step import ReducedStep
 from softbot_cli.models.reduced.hyper import (
     HyperReduction,
     TrainingSet,
@@ -146,8 +145,9 @@ def sampled_body(
     return body, body_modes, body_masses, body_obs
 
 
-class HyperSectionModel(SectionModel):
-    """SectionModel on a sampled body (see the module docstring)."""
+class HyperSectionModel(ReducedStep, SectionModel):
+    """SectionModel on a sampled body (see the module docstring), solved and linearised in the
+    reduced coordinates (deformable_step.py)."""
 
     def __init__(
         self,
@@ -167,22 +167,7 @@ class HyperSectionModel(SectionModel):
         )
         self._attach(body, SectionMapping(body.nodes, modes), system, obs)
         assert np.array_equal(self.mapping.frame_z, self.full_mapping.frame_z)  # the same frames
+        self._setup_step()
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), **self.reduction.describe(), "body_nodes": int(self.body.n_nodes)}
-
-    def _result(self, res, tol: float, t0: float) -> StaticResult:
-        """Tip and middle from the body; the mesh's node positions on first access."""
-        pt = self._evaluate(res.state, False)
-        mid = self.observers.get("middle")
-        state = res.state
-        return LazyResult(
-            lambda: self.full_mapping.positions(state),
-            self.observers["tip"](pt.x),
-            mid(pt.x) if mid else None,
-            res.iterations,
-            res.residual,
-            tol,
-            res.converged,
-            time.perf_counter() - t0,
-        )

@@ -1,0 +1,356 @@
+"""The hyper-reduced deformable-section model's step in the reduced coordinates (docs/design.md §7,
+docs/performance.md): what deformable_hyper.HyperSectionModel solves and linearises with.
+
+SectionModel's evaluation (deformable.py) maps every node of the sampled body, assembles the body's
+3N × 3N tangent and projects it (Jᵀ K J over the CSR matrix). Here:
+
+- the elastic forces and tangent come from the sampled elements alone, in the reduced coordinates
+  (section_kernels.element_pass: F from per-element rest tables and the frames' poses and
+  amplitudes; the stiffness as one dense product per pair of neighbouring frames);
+- fibers, cavity triangles, effectors and the frames' gravity points are mapped on their own nodes
+  only (a SectionMapping of those nodes) and evaluated exactly: the spring forces, each pair's
+  volume gradient (so the residual at a state is kept per pair and a new pressure costs no
+  evaluation) and their tangent blocks;
+- Newton reuses the reduced tangent across iterations and solves, Broyden-updated after every
+  step (Sherman–Morrison on the band LU: no refactorisation), and refreshes it by cost
+  (TANGENT_COST, as the rigid model, models/reduced/model.py) or after MAX_UPDATES updates; the
+  linearisation (W_ea, W_aa) uses that tangent at the solution.
+
+The residual and the exact tangent equal SectionModel's on the same body to round-off (with
+every element at weight 1: the plain model; tests/test_sections_fast.py); the equilibria are the
+same to the Newton tolerance.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg as sla
+from numpy.typing import NDArray
+
+from softbot_cli.errors import ConvergenceError
+from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN
+from softbot_cli.fem.tet import lame
+from softbot_cli.models.base import LazyResult, Linearization, StaticResult
+from softbot_cli.models.effectors import PointObserver
+from softbot_cli.models.reduced import section_kernels as sk
+from softbot_cli.models.reduced.sections import SectionMapping, SectionState, band_lu, band_solve, project_csr
+from softbot_cli.numerics.newton import NewtonResult, modified_newton
+from softbot_cli.units import KPA
+
+FloatArray = NDArray[np.float64]
+
+# A tangent evaluation (element features, the per-frame-pair products, the surface blocks, the band
+# LU) against a residual evaluation (measured, medium, one module, one thread: ≈ 9 against 0.9 ms);
+# a constant, not a timer, so that every run is reproducible to the bit (model.TANGENT_COST).
+TANGENT_COST = 10.0
+# secant updates a reused tangent may carry before the next solve starts with an exact one
+MAX_UPDATES = 24
+MIN_RELATIVE_PIVOT = 1e-10  # below it the band LU without pivoting is not trusted (LAPACK's instead)
+
+
+@dataclass
+class _Point:
+    """The pressure-independent parts of the residual at a state: ρ = w − τ_el − τ_spr + Σ_k p_k H_k."""
+
+    state: SectionState
+    u: FloatArray  # (n, 3) arms of the surface nodes
+    RPhi: FloatArray  # (n, 3, M)
+    x: FloatArray  # (n, 3) their positions
+    f_spr: FloatArray  # (n, 3) spring forces
+    h: FloatArray  # (n, 3, n_pairs) efficiency-weighted volume gradients
+    base: FloatArray  # (n_q,) Jᵀ w − τ_el − Jᵀ f_spr
+    HaJ: FloatArray  # (n_q, n_pairs) Jᵀ h_k
+
+
+@dataclass
+class BandTangent:
+    """A reduced tangent T with its band LU (made on first use; LAPACK's pivoting LU if a pivot is
+    tiny) and the Broyden updates applied since: T' = T + (y − T d) dᵀ/dᵀd, whose solves apply
+    H' = H + (d − H y) dᵀ H / dᵀ H y (z ← z + p (dᵀ z) per update after the LU solve)."""
+
+    state: SectionState | None  # the state it is exact at (None: updated)
+    T: FloatArray
+    bandwidth: int
+    _lu: tuple | None = None
+    d: tuple = field(default_factory=tuple)
+    p: tuple = field(default_factory=tuple)
+
+    def solve(self, b: FloatArray) -> FloatArray:
+        if self._lu is None:
+            LU = self.T.copy()
+            ok = band_lu(LU, self.bandwidth) > MIN_RELATIVE_PIVOT
+            self._lu = ("band", LU) if ok else ("dense", sla.lu_factor(self.T, check_finite=False))
+        B = np.ascontiguousarray(b, dtype=np.float64).reshape(len(b), -1)
+        kind, factors = self._lu
+        X = band_solve(factors, self.bandwidth, B) if kind == "band" else sla.lu_solve(factors, B, check_finite=False)
+        if self.d:
+            X = sk.band_update_solve(np.ascontiguousarray(X), np.array(self.p), np.array(self.d))
+        return np.asarray(X).reshape(b.shape)
+
+    @property
+    def updates(self) -> int:
+        return len(self.d)
+
+    def secant(self, d: FloatArray, y: FloatArray) -> BandTangent:
+        """The tangent updated so that T' d = y (belonging to no state); unchanged where the update
+        would be singular."""
+        Hy = self.solve(y)
+        den = float(d @ Hy)
+        if not abs(den) > 1e-12 * float(np.linalg.norm(d) * np.linalg.norm(Hy)):
+            return BandTangent(None, self.T, self.bandwidth, self._lu, self.d, self.p)
+        return BandTangent(None, self.T, self.bandwidth, self._lu, (*self.d, d), (*self.p, (d - Hy) / den))
+
+
+class ReducedStep:
+    """The evaluation and the solve of the module docstring, for a SectionModel on a sampled body
+    (mixin: HyperSectionModel calls `_setup_step()` once its body, mapping and force system exist)."""
+
+    def _setup_step(self) -> None:
+        mp, body, sysm = self.mapping, self.body, self.system  # type: ignore[attr-defined]
+        self._code = MATERIAL_COROTATIONAL if sysm.config.material == "linear" else MATERIAL_NEOHOOKEAN
+        F, D = mp.n_frames, mp.width
+        tets = np.ascontiguousarray(body.tets, dtype=np.int64)
+        frames, s, B = sk.element_tables(tets, sysm.rest.grad, mp.frame_of_node, mp.offsets, mp.modes, F)
+        order = np.argsort(frames[:, 0], kind="stable")
+        self._el = (
+            np.ascontiguousarray(frames[order]),
+            np.ascontiguousarray(s[order]),
+            np.ascontiguousarray(B[order]),
+            np.ascontiguousarray(sysm.rest.volume[order]),
+        )
+        lower = self._el[0][:, 0]
+        self._pairs = np.unique(lower)
+        self._pair_ptr = np.searchsorted(lower, np.append(self._pairs, F)).astype(np.int64)
+        E = len(order)
+        self._tau = np.empty((E, 2, D))
+        # the surface: fiber and triangle nodes, effector nodes, the frames' gravity points
+        obs = self.observers  # type: ignore[attr-defined]
+        points = np.arange(body.n_nodes - F, body.n_nodes)  # sampled_body puts them last
+        used = [body.fibers.ravel(), sysm.triangles.ravel(), points] + [o.nodes for o in obs.values()]
+        S = np.unique(np.concatenate(used)).astype(np.int64)
+        local = -np.ones(body.n_nodes, dtype=np.int64)
+        local[S] = np.arange(len(S))
+        self._surface_nodes = S
+        self._surface = SectionMapping(body.nodes[S], mp.modes[S])
+        if not np.array_equal(self._surface.frame_of_node, mp.frame_of_node[S]):
+            raise ValueError("the surface nodes' frames differ from the body's")
+        self._fibers = np.ascontiguousarray(local[body.fibers], dtype=np.int64).reshape(-1, 2)
+        springs = sysm.springs
+        self._rest_length = np.asarray(springs.rest_length if springs else np.zeros(0), dtype=np.float64)
+        self._spring_k = float(springs.stiffness) if springs else 0.0
+        if springs is None:
+            self._fibers = np.zeros((0, 2), dtype=np.int64)
+        self._tris = np.ascontiguousarray(local[sysm.triangles], dtype=np.int64)
+        self._tri_pair = np.ascontiguousarray(sysm.tri_pair, dtype=np.int64)
+        self._tri_eff = np.ascontiguousarray(sysm.efficiency[sysm.tri_pair], dtype=np.float64)
+        self._pattern = sk.surface_pattern(self._fibers, self._tris, len(S))
+        n = len(S)
+        self._dof_of_node = np.arange(3 * n, dtype=np.int64).reshape(n, 3)
+        self._node_of_dof = np.arange(3 * n, dtype=np.int64) // 3
+        self._comp_of_dof = np.arange(3 * n, dtype=np.int64) % 3
+        self._surface_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
+        self._fast: _Point | None = None
+        self._tangent: BandTangent | None = None
+        self.step_counts = {"residuals": 0, "tangents": 0}
+
+    # --- evaluation ---------------------------------------------------------------------------------
+    def _material(self) -> tuple[float, float]:
+        sysm = self.system  # type: ignore[attr-defined]
+        return lame(sysm.material.young, sysm.config.poisson)
+
+    def _elements(self, state: SectionState, with_tangent: bool):
+        frames, s, B, vol = self._el
+        E, D = len(vol), self.mapping.width  # type: ignore[attr-defined]
+        M = D - 6
+        mu, lam = self._material()
+        if with_tangent:
+            Gth, Sc = np.empty((E, 2, 3, 3)), np.empty((E, 2, 3, M))
+            Lf, Rf = np.empty((E, sk.FEATURES, 2 * D)), np.empty((E, sk.FEATURES, 2 * D))
+        else:
+            Gth, Sc = np.empty((1, 2, 3, 3)), np.empty((1, 2, 3, M))
+            Lf, Rf = np.empty((1, sk.FEATURES, 2 * D)), np.empty((1, sk.FEATURES, 2 * D))
+        t, R, c = (np.ascontiguousarray(a) for a in (state.t, state.R, state.c))
+        bad = sk.element_pass(self._code, t, R, c, frames, s, B, vol, mu, lam, with_tangent, self._tau, Gth, Sc, Lf, Rf)
+        if bad:
+            raise ConvergenceError(f"{bad} Neo-Hookean element(s) inverted (det F ≤ 0)")
+        tau = np.zeros(self.mapping.n_dofs)  # type: ignore[attr-defined]
+        sk.gather_elements(frames, self._tau, D, tau)
+        return tau, Gth, Sc, Lf, Rf
+
+    def _evaluate_point(self, state: SectionState) -> _Point:
+        pt = self._fast
+        if pt is not None and pt.state is state:
+            return pt
+        t0 = time.perf_counter()
+        tau, *_ = self._elements(state, False)
+        t1 = time.perf_counter()
+        sm = self._surface
+        u, RPhi = sm.arms(state)
+        x = sm.positions(state, u)
+        n, n_pairs = len(x), len(self.system.pressures_kpa)  # type: ignore[attr-defined]
+        f_spr, h = np.empty((n, 3)), np.empty((n, 3, n_pairs))
+        sk.surface_forces(
+            x, self._fibers, self._rest_length, self._spring_k, self._tris, self._tri_pair, self._tri_eff, f_spr, h
+        )
+        w = self.system.weights[self._surface_nodes]  # type: ignore[attr-defined]
+        gen = sm.generalized(u, RPhi, np.concatenate([f_spr[:, :, None], h, w[:, :, None]], axis=2))
+        pt = _Point(state, u, RPhi, x, f_spr, h, gen[:, -1] - tau - gen[:, 0], np.ascontiguousarray(gen[:, 1:-1]))
+        self.timings["elements"] += t1 - t0  # type: ignore[attr-defined]
+        self.timings["projection"] += time.perf_counter() - t1  # type: ignore[attr-defined]
+        self.step_counts["residuals"] += 1
+        self._fast = pt
+        return pt
+
+    def fast_residual(self, state: SectionState) -> FloatArray:
+        """ρ = Jᵀ r at `state` for the current pressures (SectionModel._evaluate(state).rho)."""
+        pt = self._evaluate_point(state)
+        return pt.base + pt.HaJ @ (self.system.pressures_kpa * KPA)  # type: ignore[attr-defined]
+
+    def fast_tangent_matrix(self, state: SectionState) -> FloatArray:
+        """T = Jᵀ K J − G(r) at `state` for the current pressures (SectionModel's pt.T)."""
+        pt = self._evaluate_point(state)
+        t0 = time.perf_counter()
+        mp = self.mapping  # type: ignore[attr-defined]
+        D = mp.width
+        _, Gth, Sc, Lf, Rf = self._elements(state, True)
+        t1 = time.perf_counter()
+        T = np.zeros((mp.n_dofs, mp.n_dofs))
+        sk.element_stiffness(self._pairs, self._pair_ptr, Lf, Rf, D, T)
+        sk.element_geometric(self._el[0], np.ascontiguousarray(state.R), Gth, Sc, D, T)
+        sysm = self.system  # type: ignore[attr-defined]
+        indptr, indices, slot, n_entries = self._pattern
+        vals = np.empty(int(n_entries))
+        sk.surface_blocks(
+            pt.x, self._fibers, self._rest_length, self._spring_k, self._tris, sysm.pressure.pressure_per_tri, vals
+        )
+        data = np.bincount(slot, weights=vals, minlength=len(indices))
+        sm = self._surface
+        project_csr(
+            indptr,
+            indices,
+            data,
+            self._dof_of_node,
+            self._node_of_dof,
+            self._comp_of_dof,
+            sm.frame_of_node,
+            sm.frame_ptr,
+            sm.frame_nodes,
+            sm.node_blocks(pt.u, pt.RPhi),
+            T,
+        )
+        g = pt.f_spr - pt.h @ (sysm.pressures_kpa * KPA) - sysm.weights[self._surface_nodes]
+        T += sm.geometric(state, pt.u, np.ascontiguousarray(g))
+        self.timings["elements"] += t1 - t0  # type: ignore[attr-defined]
+        self.timings["projection"] += time.perf_counter() - t1  # type: ignore[attr-defined]
+        self.step_counts["tangents"] += 1
+        return T
+
+    def fast_tangent(self, state: SectionState) -> BandTangent:
+        tg = self._tangent
+        if tg is not None and tg.state is state:
+            return tg
+        return BandTangent(state, self.fast_tangent_matrix(state), 2 * self.mapping.width - 1)  # type: ignore[attr-defined]
+
+    # --- solving --------------------------------------------------------------------------------
+    def _secant(self, tg: BandTangent, d: FloatArray, r_old: FloatArray, r_new: FloatArray) -> BandTangent:
+        t0 = time.perf_counter()
+        out = tg.secant(np.ascontiguousarray(d), np.ascontiguousarray(r_old - r_new))
+        self.timings["linear_solve"] += time.perf_counter() - t0  # type: ignore[attr-defined]
+        return out
+
+    def _fast_step(self, tg: BandTangent, rho: FloatArray) -> FloatArray:
+        t0 = time.perf_counter()
+        d = tg.solve(rho)
+        if not np.all(np.isfinite(d)):
+            d = np.asarray(np.linalg.lstsq(tg.T, rho, rcond=None)[0], dtype=np.float64)
+        self.timings["linear_solve"] += time.perf_counter() - t0  # type: ignore[attr-defined]
+        return d
+
+    def _solve_once(self, pressures_kpa: FloatArray, warm_start: bool) -> StaticResult:
+        """Modified Newton with the reused, Broyden-updated tangent (module docstring)."""
+        t0 = time.perf_counter()
+        self.system.set_pressures(np.asarray(pressures_kpa, float))  # type: ignore[attr-defined]
+        self._point = None  # SectionModel's nodal evaluation (sensitivities) is stale
+        start = self.state if warm_start else self.mapping.rest_state()  # type: ignore[attr-defined]
+        tg = self._tangent if warm_start else None
+        if tg is not None and tg.updates >= MAX_UPDATES:
+            tg = None
+        tol = self.tolerance()  # type: ignore[attr-defined]
+        res = modified_newton(
+            start,
+            self.fast_residual,
+            self.fast_tangent,
+            self._fast_step,
+            self.mapping.retract,  # type: ignore[attr-defined]
+            tol,
+            self.config.max_iterations,  # type: ignore[attr-defined]
+            tangent0=tg,
+            secant=self._secant,
+            tangent_cost=TANGENT_COST,
+        )
+        self._tangent = res.tangent
+        self.state = res.state
+        self.last_newton = res
+        return self._step_result(res, tol, t0)
+
+    def _step_result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
+        """Tip and middle from the surface nodes; the mesh's node positions on first access."""
+        pt = self._evaluate_point(res.state)
+        mid = self._surface_obs.get("middle")
+        state = res.state
+        return LazyResult(
+            lambda: self.full_mapping.positions(state),  # type: ignore[attr-defined]
+            self._surface_obs["tip"](pt.x),
+            mid(pt.x) if mid else None,
+            res.iterations,
+            res.residual,
+            tol,
+            res.converged,
+            time.perf_counter() - t0,
+        )
+
+    def _effector_rows(self, pt: _Point, key: str) -> FloatArray:
+        """(3, n_q): d(effector)/dq."""
+        nodes = self._surface_obs[key].nodes
+        F = np.zeros((len(pt.x), 3, 3))
+        F[nodes] = np.eye(3) / len(nodes)
+        return self._surface.generalized(pt.u, pt.RPhi, F).T
+
+    def linearization(self) -> Linearization:
+        """W_ea = H_e T⁻¹ (H_a J)ᵀ and W_aa = H_a J T⁻¹ (H_a J)ᵀ at the current equilibrium, with the
+        tangent the last solve ended with (exact at the start if there is none)."""
+        state = self.state  # type: ignore[attr-defined]
+        pt = self._evaluate_point(state)
+        tg = self._tangent if self._tangent is not None else self.fast_tangent(state)
+        self._tangent = tg
+        t0 = time.perf_counter()
+        sol = tg.solve(pt.HaJ)
+        self.timings["linear_solve"] += time.perf_counter() - t0  # type: ignore[attr-defined]
+        W_aa = pt.HaJ.T @ sol * KPA
+        mid = "middle" in self._surface_obs
+        return Linearization(
+            self._surface_obs["tip"](pt.x),
+            self._surface_obs["middle"](pt.x) if mid else None,
+            self._effector_rows(pt, "tip") @ sol * KPA,
+            self._effector_rows(pt, "middle") @ sol * KPA if mid else None,
+            0.5 * (W_aa + W_aa.T),
+        )
+
+    def _forget(self) -> None:
+        self._fast = None
+        self._tangent = None
+
+    def reset(self) -> None:
+        super().reset()  # type: ignore[misc]
+        self._forget()
+
+    def set_young(self, young_kpa: float) -> None:
+        super().set_young(young_kpa)  # type: ignore[misc]
+        self._forget()
+
+    def set_gravity_direction(self, direction) -> None:
+        super().set_gravity_direction(direction)  # type: ignore[misc]
+        self._forget()
