@@ -13,8 +13,10 @@ SectionModel's evaluation (deformable.py) maps every node of the sampled body, a
   evaluation) and their tangent blocks;
 - Newton reuses the reduced tangent across iterations and solves, Broyden-updated after every
   step (Sherman–Morrison on the band LU: no refactorisation), and refreshes it by cost
-  (TANGENT_COST, as the rigid model, models/reduced/model.py) or after MAX_UPDATES updates; the
-  linearisation (W_ea, W_aa) uses that tangent at the solution.
+  (TANGENT_COST, as the rigid model, models/reduced/model.py) or after MAX_UPDATES updates. The
+  linearisation (W_ea, W_aa) evaluates the exact tangent at the solution (a controller's model
+  pays one tangent per step; a secant tangent there measured a closed-loop tracking error ten
+  times the exact one's), and the next solve starts from it.
 
 The residual and the exact tangent equal SectionModel's on the same body to round-off (with
 every element at weight 1: the plain model; tests/test_sections_fast.py); the equilibria are the
@@ -26,6 +28,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import scipy.linalg as sla
 from numpy.typing import NDArray
@@ -42,10 +45,11 @@ from softbot_cli.units import KPA
 
 FloatArray = NDArray[np.float64]
 
-# A tangent evaluation (element features, the per-frame-pair products, the surface blocks, the band
-# LU) against a residual evaluation (measured, medium, one module, one thread: ≈ 9 against 0.9 ms);
-# a constant, not a timer, so that every run is reproducible to the bit (model.TANGENT_COST).
-TANGENT_COST = 10.0
+# The refresh rule's price of a tangent in residual evaluations (modified_newton's tangent_cost): a
+# constant, not a timer, so that every run is reproducible to the bit (model.TANGENT_COST). Measured
+# (medium, one module, closed loop): 4 takes 2.8 residuals and 1.85 tangents a step, 10 takes 5.4
+# and 1.8 (the Newton iterations' contraction is linear far from the solution).
+TANGENT_COST = 4.0
 # secant updates a reused tangent may carry before the next solve starts with an exact one
 MAX_UPDATES = 24
 MIN_RELATIVE_PIVOT = 1e-10  # below it the band LU without pivoting is not trusted (LAPACK's instead)
@@ -173,7 +177,10 @@ class ReducedStep:
             Gth, Sc = np.empty((1, 2, 3, 3)), np.empty((1, 2, 3, M))
             Lf, Rf = np.empty((1, sk.FEATURES, 2 * D)), np.empty((1, sk.FEATURES, 2 * D))
         t, R, c = (np.ascontiguousarray(a) for a in (state.t, state.R, state.c))
-        bad = sk.element_pass(self._code, t, R, c, frames, s, B, vol, mu, lam, with_tangent, self._tau, Gth, Sc, Lf, Rf)
+        chunks = numba.get_num_threads()
+        bad = sk.element_pass(
+            self._code, t, R, c, frames, s, B, vol, mu, lam, with_tangent, chunks, self._tau, Gth, Sc, Lf, Rf
+        )
         if bad:
             raise ConvergenceError(f"{bad} Neo-Hookean element(s) inverted (det F ≤ 0)")
         tau = np.zeros(self.mapping.n_dofs)  # type: ignore[attr-defined]
@@ -320,11 +327,11 @@ class ReducedStep:
         return self._surface.generalized(pt.u, pt.RPhi, F).T
 
     def linearization(self) -> Linearization:
-        """W_ea = H_e T⁻¹ (H_a J)ᵀ and W_aa = H_a J T⁻¹ (H_a J)ᵀ at the current equilibrium, with the
-        tangent the last solve ended with (exact at the start if there is none)."""
+        """W_ea = H_e T⁻¹ (H_a J)ᵀ and W_aa = H_a J T⁻¹ (H_a J)ᵀ at the current equilibrium with
+        its exact tangent, which the next solve starts with."""
         state = self.state  # type: ignore[attr-defined]
         pt = self._evaluate_point(state)
-        tg = self._tangent if self._tangent is not None else self.fast_tangent(state)
+        tg = self.fast_tangent(state)
         self._tangent = tg
         t0 = time.perf_counter()
         sol = tg.solve(pt.HaJ)

@@ -79,17 +79,17 @@ def element_tables(
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def element_pass(material, t, R, c, frames, s, B, vol, mu, lam, with_tangent, tau, Gth, Sc, Lf, Rf):
+def element_pass(material, t, R, c, frames, s, B, vol, mu, lam, with_tangent, n_chunks, tau, Gth, Sc, Lf, Rf):
     """Per element e and part p (module docstring): tau[e, p] (D,) the generalised elastic force
     on frame frames[e, p]; with_tangent: Gth[e, p] (3, 3) = G_θθ, Sc[e, p] (3, M) = S_p and the
-    column features Lf[e], Rf[e] (FEATURES, 2D), Lf already times V. Returns the number of inverted
-    elements (Neo-Hookean)."""
+    column features Lf[e], Rf[e] (FEATURES, 2D), Lf already times V. The elements in `n_chunks`
+    parallel chunks. Returns the number of inverted elements (Neo-Hookean)."""
     E = frames.shape[0]
     M = c.shape[1]
     D = 6 + M
     bad = np.zeros(E, dtype=np.int64)
-    for e in prange(E):
-        F = np.zeros((3, 3))
+    for ch in prange(n_chunks):
+        F = np.empty((3, 3))
         P = np.empty((3, 3))
         Re = np.empty((3, 3))
         S = np.empty((3, 3))
@@ -99,74 +99,150 @@ def element_pass(material, t, R, c, frames, s, B, vol, mu, lam, with_tangent, ta
         C = np.empty((3, 3))
         W = np.empty((3, 3))
         U = np.empty((2, 3, 3))
-        for p in range(2):
-            f = frames[e, p]
-            for i in range(3):
-                for j in range(3):
-                    v = B[e, p, 0, i, j]
-                    for m in range(M):
-                        v += c[f, m] * B[e, p, 1 + m, i, j]
-                    W[i, j] = v
-            for i in range(3):
-                for j in range(3):
-                    u = R[f, i, 0] * W[0, j] + R[f, i, 1] * W[1, j] + R[f, i, 2] * W[2, j]
-                    U[p, i, j] = u
-                    F[i, j] += t[f, i] * s[e, p, j] + u
-        ok = material_state(material, F, mu, lam, P, Re, S, sig0, Ainv, X, C, with_tangent)
-        if material == MATERIAL_NEOHOOKEAN and not ok:
-            bad[e] = 1
-            continue
-        V = vol[e]
-        for p in range(2):
-            f = frames[e, p]
-            for i in range(3):
-                tau[e, p, i] = V * (P[i, 0] * s[e, p, 0] + P[i, 1] * s[e, p, 1] + P[i, 2] * s[e, p, 2])
-            # M_p = V U_p Pᵀ
-            for i in range(3):
-                for j in range(3):
-                    X[i, j] = V * (U[p, i, 0] * P[j, 0] + U[p, i, 1] * P[j, 1] + U[p, i, 2] * P[j, 2])
-            tau[e, p, 3] = X[1, 2] - X[2, 1]
-            tau[e, p, 4] = X[2, 0] - X[0, 2]
-            tau[e, p, 5] = X[0, 1] - X[1, 0]
-            # Q = V R_fᵀ P
-            for i in range(3):
-                for j in range(3):
-                    C[i, j] = V * (R[f, 0, i] * P[0, j] + R[f, 1, i] * P[1, j] + R[f, 2, i] * P[2, j])
-            for m in range(M):
-                v = 0.0
-                for i in range(3):
-                    for j in range(3):
-                        v += C[i, j] * B[e, p, 1 + m, i, j]
-                tau[e, p, 6 + m] = v
-            if not with_tangent:
-                continue
-            tr = X[0, 0] + X[1, 1] + X[2, 2]
-            for i in range(3):
-                for j in range(3):
-                    Gth[e, p, i, j] = X[i, j]
-                Gth[e, p, i, i] -= tr
-            for m in range(M):  # A = Q B_mᵀ, S_i = ε_ijk A_jk
-                a01 = a02 = a10 = a12 = a20 = a21 = 0.0
-                for q in range(3):
-                    a01 += C[0, q] * B[e, p, 1 + m, 1, q]
-                    a02 += C[0, q] * B[e, p, 1 + m, 2, q]
-                    a10 += C[1, q] * B[e, p, 1 + m, 0, q]
-                    a12 += C[1, q] * B[e, p, 1 + m, 2, q]
-                    a20 += C[2, q] * B[e, p, 1 + m, 0, q]
-                    a21 += C[2, q] * B[e, p, 1 + m, 1, q]
-                Sc[e, p, 0, m] = a12 - a21
-                Sc[e, p, 1, m] = a20 - a02
-                Sc[e, p, 2, m] = a01 - a10
-        if with_tangent:
-            _features(material, e, t, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, Lf, Rf)
+        DF = np.empty((9, 2 * D))
+        Xc = np.empty((9, 2 * D))
+        for e in range(ch * E // n_chunks, (ch + 1) * E // n_chunks):
+            _element(
+                material,
+                e,
+                t,
+                R,
+                c,
+                frames,
+                s,
+                B,
+                vol,
+                mu,
+                lam,
+                with_tangent,
+                M,
+                D,
+                tau,
+                Gth,
+                Sc,
+                Lf,
+                Rf,
+                F,
+                P,
+                Re,
+                S,
+                sig0,
+                Ainv,
+                X,
+                C,
+                W,
+                U,
+                DF,
+                Xc,
+                bad,
+            )
     return bad.sum()
 
 
+@njit(cache=True, fastmath=FASTMATH)
+def _element(
+    material,
+    e,
+    t,
+    R,
+    c,
+    frames,
+    s,
+    B,
+    vol,
+    mu,
+    lam,
+    with_tangent,
+    M,
+    D,
+    tau,
+    Gth,
+    Sc,
+    Lf,
+    Rf,
+    F,
+    P,
+    Re,
+    S,
+    sig0,
+    Ainv,
+    X,
+    C,
+    W,
+    U,
+    DF,
+    Xc,
+    bad,
+):
+    """element_pass's work on element e (scratch arrays from the caller)."""
+    F[:] = 0.0
+    for p in range(2):
+        f = frames[e, p]
+        for i in range(3):
+            for j in range(3):
+                v = B[e, p, 0, i, j]
+                for m in range(M):
+                    v += c[f, m] * B[e, p, 1 + m, i, j]
+                W[i, j] = v
+        for i in range(3):
+            for j in range(3):
+                u = R[f, i, 0] * W[0, j] + R[f, i, 1] * W[1, j] + R[f, i, 2] * W[2, j]
+                U[p, i, j] = u
+                F[i, j] += t[f, i] * s[e, p, j] + u
+    ok = material_state(material, F, mu, lam, P, Re, S, sig0, Ainv, X, C, with_tangent)
+    if material == MATERIAL_NEOHOOKEAN and not ok:
+        bad[e] = 1
+        return
+    V = vol[e]
+    for p in range(2):
+        f = frames[e, p]
+        for i in range(3):
+            tau[e, p, i] = V * (P[i, 0] * s[e, p, 0] + P[i, 1] * s[e, p, 1] + P[i, 2] * s[e, p, 2])
+        # M_p = V U_p Pᵀ
+        for i in range(3):
+            for j in range(3):
+                X[i, j] = V * (U[p, i, 0] * P[j, 0] + U[p, i, 1] * P[j, 1] + U[p, i, 2] * P[j, 2])
+        tau[e, p, 3] = X[1, 2] - X[2, 1]
+        tau[e, p, 4] = X[2, 0] - X[0, 2]
+        tau[e, p, 5] = X[0, 1] - X[1, 0]
+        # Q = V R_fᵀ P
+        for i in range(3):
+            for j in range(3):
+                C[i, j] = V * (R[f, 0, i] * P[0, j] + R[f, 1, i] * P[1, j] + R[f, 2, i] * P[2, j])
+        for m in range(M):
+            v = 0.0
+            for i in range(3):
+                for j in range(3):
+                    v += C[i, j] * B[e, p, 1 + m, i, j]
+            tau[e, p, 6 + m] = v
+        if not with_tangent:
+            continue
+        tr = X[0, 0] + X[1, 1] + X[2, 2]
+        for i in range(3):
+            for j in range(3):
+                Gth[e, p, i, j] = X[i, j]
+            Gth[e, p, i, i] -= tr
+        for m in range(M):  # A = Q B_mᵀ, S_i = ε_ijk A_jk
+            a01 = a02 = a10 = a12 = a20 = a21 = 0.0
+            for q in range(3):
+                a01 += C[0, q] * B[e, p, 1 + m, 1, q]
+                a02 += C[0, q] * B[e, p, 1 + m, 2, q]
+                a10 += C[1, q] * B[e, p, 1 + m, 0, q]
+                a12 += C[1, q] * B[e, p, 1 + m, 2, q]
+                a20 += C[2, q] * B[e, p, 1 + m, 0, q]
+                a21 += C[2, q] * B[e, p, 1 + m, 1, q]
+            Sc[e, p, 0, m] = a12 - a21
+            Sc[e, p, 1, m] = a20 - a02
+            Sc[e, p, 2, m] = a01 - a10
+    if with_tangent:
+        _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, Lf, Rf, DF, Xc, X, C)
+
+
 @njit(cache=True, inline="always", fastmath=FASTMATH)
-def _features(material, e, t, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, Lf, Rf):
-    """The element's column features Lf[e] (times V), Rf[e] (module docstring)."""
+def _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, Lf, Rf, DF, Xc, X, Y):
+    """The element's column features Lf[e] (times V), Rf[e] (module docstring); DF, Xc (9, 2D)
+    and X, Y (3, 3) scratch."""
     ncol = 2 * D
-    DF = np.empty((9, ncol))  # dF columns, row-major entries
     for p in range(2):
         f = frames[e, p]
         o = p * D
@@ -192,7 +268,6 @@ def _features(material, e, t, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V,
     L = Lf[e]
     Rr = Rf[e]
     if material == MATERIAL_COROTATIONAL:
-        Xc = np.empty((9, ncol))  # Re_ᵀ dF
         for col in range(ncol):
             for i in range(3):
                 for j in range(3):
@@ -202,10 +277,8 @@ def _features(material, e, t, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V,
             for col in range(ncol):
                 L[r, col] *= V
         return
-    dF = np.empty((3, 3))
-    dP = np.empty((3, 3))
-    X = np.empty((3, 3))
-    Y = np.empty((3, 3))
+    dF = Xc[:3, :3]  # scratch: Xc is free on this branch
+    dP = Xc[3:6, :3]
     for col in range(ncol):
         for i in range(3):
             for j in range(3):
@@ -251,21 +324,46 @@ def element_geometric(frames, R, Gth, Sc, D, out):
                     out[r0 + 6 + m, r0 + 3 + i] += v
 
 
+@njit(cache=True, parallel=True, fastmath=FASTMATH)
+def pair_products(ptr, Lf, Rf, out):
+    """out[g] = Σ_e Lf_eᵀ Rf_e over the elements ptr[g]:ptr[g + 1] (those between one pair of
+    neighbouring frames), compiled: no BLAS, whose threads contend on a shared machine."""
+    n2 = Lf.shape[2]
+    for g in prange(ptr.shape[0] - 1):
+        acc = out[g]
+        acc[:] = 0.0
+        for e in range(ptr[g], ptr[g + 1]):
+            L = Lf[e]
+            Rr = Rf[e]
+            for i in range(n2):
+                l0, l1, l2, l3, l4 = L[0, i], L[1, i], L[2, i], L[3, i], L[4, i]
+                l5, l6, l7, l8, l9 = L[5, i], L[6, i], L[7, i], L[8, i], L[9, i]
+                for j in range(n2):
+                    acc[i, j] += (
+                        l0 * Rr[0, j]
+                        + l1 * Rr[1, j]
+                        + l2 * Rr[2, j]
+                        + l3 * Rr[3, j]
+                        + l4 * Rr[4, j]
+                        + l5 * Rr[5, j]
+                        + l6 * Rr[6, j]
+                        + l7 * Rr[7, j]
+                        + l8 * Rr[8, j]
+                        + l9 * Rr[9, j]
+                    )
+
+
 def element_stiffness(lower: IntArray, ptr: IntArray, Lf: FloatArray, Rf: FloatArray, D: int, T: FloatArray) -> None:
     """T += Σ_e Lf_eᵀ Rf_e, the elements (sorted by their lower frame) of each pair of neighbouring
-    frames stacked into one dense product; frame 0's rows and columns dropped."""
-    for g in range(len(lower)):
-        a, b = ptr[g], ptr[g + 1]
-        if a == b:
-            continue
-        n2 = Lf.shape[2]
-        blk = Lf[a:b].reshape(-1, n2).T @ Rf[a:b].reshape(-1, n2)
-        k = int(lower[g])
+    frames summed into one 2D × 2D block (pair_products); frame 0's rows and columns dropped."""
+    blocks = np.empty((len(lower), 2 * D, 2 * D))
+    pair_products(ptr, Lf, Rf, blocks)
+    for g, k in enumerate(lower):
         if k == 0:
-            T[:D, :D] += blk[D:, D:]
+            T[:D, :D] += blocks[g, D:, D:]
         else:
-            r0 = (k - 1) * D
-            T[r0 : r0 + 2 * D, r0 : r0 + 2 * D] += blk
+            r0 = (int(k) - 1) * D
+            T[r0 : r0 + 2 * D, r0 : r0 + 2 * D] += blocks[g]
 
 
 @njit(cache=True)
