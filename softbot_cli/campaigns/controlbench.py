@@ -192,22 +192,32 @@ def control_bench(
     models: tuple[str, ...] = MODELS,
     progress: Progress | None = None,
     rig_repetitions: int = 2,
+    kinematics: str = "rigid",
 ) -> dict[str, Any]:
-    """Both loops on every model for every module count; every field of the JSON output."""
+    """Both loops on every model for every module count; every field of the JSON output.
+    `kinematics`: the controller model's cross-sections, rigid or deformable (`sections`: its own
+    calibration and hyper-reduction fit)."""
     from softbot_cli.calibration.setup import controller_setup
     from softbot_cli.campaigns.bench import machine_info, scenario
 
     t_start = time.perf_counter()
     before = machine_info()["load_average"]
-    out: dict[str, Any] = {"benchmark": "control_step", "steps": steps, "mesh": mesh, "results": {}}
+    out: dict[str, Any] = {
+        "benchmark": "control_step",
+        "steps": steps,
+        "mesh": mesh,
+        "reduced_kinematics": kinematics,
+        "results": {},
+    }
     for n in modules:
         exp, traj, ys = scenario(n, steps)
         row: dict[str, Any] = {"trajectory": traj, "targets": as_dict(TARGETS.control_step[n]), "models": {}}
         built = {}
         for kind in models:
             if progress:
-                progress(f"{n} module(s): building the {kind} controller model on {mesh}")
-            setup = controller_setup(n, mesh, None, kind)
+                sections = "deformable" if kinematics == "sections" else "rigid"
+                progress(f"{n} module(s): building the {kind} controller model ({sections} sections) on {mesh}")
+            setup = controller_setup(n, mesh, None, kind, kinematics=kinematics)
             t0 = time.perf_counter()
             model = setup.build()
             built[kind] = model
@@ -239,7 +249,8 @@ def human(r: dict[str, Any]) -> str:
     """The table `softbot bench control` prints."""
     m = r["machine"]
     lines = [
-        f"softbot bench control: {r['steps']} steps per loop, mesh '{r['mesh']}'; "
+        f"softbot bench control: {r['steps']} steps per loop, mesh '{r['mesh']}', "
+        f"{r.get('reduced_kinematics', 'rigid')} sections; "
         f"load average {m['load_average_before']} -> {m['load_average']}",
         "",
         f"{'modules':<8}{'model':<7}{'loop':<8}{'median ms':>10}{'p99 ms':>9}{'max ms':>9}"

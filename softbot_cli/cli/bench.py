@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from softbot_cli.cli.bench_text import plant_text, scaling_text, table2_text
-from softbot_cli.cli.common import emit
+from softbot_cli.cli.common import ReducedKinematics, emit
 from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
@@ -205,6 +205,7 @@ def run_control(
     threads: int | None,
     quiet: bool,
     as_json: bool,
+    kinematics: str = "rigid",
 ) -> None:
     for n in modules:
         _check_modules(n)
@@ -214,7 +215,9 @@ def run_control(
     _use_threads(threads)
     from softbot_cli.campaigns.controlbench import control_bench, human
 
-    result = control_bench(modules, steps, mesh, progress=_say(quiet), rig_repetitions=rig_repetitions)
+    result = control_bench(
+        modules, steps, mesh, progress=_say(quiet), rig_repetitions=rig_repetitions, kinematics=kinematics
+    )
     emit(result, as_json, human)
 
 
@@ -333,13 +336,21 @@ def register(app: typer.Typer) -> None:
         steps: Annotated[int, typer.Option("--steps", help="Control steps per loop.")] = 500,
         mesh: MeshOpt = EXPERIMENT_MESH,
         rig_repetitions: RigRepetitionsOpt = 2,
+        reduced_kinematics: Annotated[
+            ReducedKinematics,
+            typer.Option(
+                "--reduced-kinematics",
+                help="The controller model's cross-sections: rigid (the default) or sections (deformable; "
+                "its calibration and hyper-reduction fit; the emulated rig keeps softbot run's model).",
+            ),
+        ] = ReducedKinematics.rigid,
         threads: ThreadsOpt = None,
         quiet: QuietOpt = False,
         as_json: JsonOpt = False,
     ) -> None:
         """The controller's step on the plain and the hyper-reduced model; the loop's jitter on the emulated rig."""
         chosen = tuple(sorted(set(modules))) if modules else (1, 2)
-        run_control(chosen, steps, mesh, rig_repetitions, threads, quiet, as_json)
+        run_control(chosen, steps, mesh, rig_repetitions, threads, quiet, as_json, reduced_kinematics.value)
 
     @bench_app.command("plant")
     def plant_cmd(

@@ -225,7 +225,7 @@ class ReducedStep:
         _, Gth, Sc, Lf, Rf = self._elements(state, True)
         t1 = time.perf_counter()
         T = np.zeros((mp.n_dofs, mp.n_dofs))
-        sk.element_stiffness(self._pairs, self._pair_ptr, Lf, Rf, D, T)
+        sk.element_stiffness(self._pairs, self._pair_ptr, Lf, Rf, D, self._code == MATERIAL_COROTATIONAL, T)
         sk.element_geometric(self._el[0], np.ascontiguousarray(state.R), Gth, Sc, D, T)
         sysm = self.system  # type: ignore[attr-defined]
         indptr, indices, slot, n_entries = self._pattern

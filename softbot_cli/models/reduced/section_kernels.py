@@ -46,6 +46,7 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 FEATURES = 10  # rows of an element's column features (corotational: 10; others use 9)
+SYMMETRIC = 7  # of them, the rows where Lf = V Rf (corotational: 2μ sym X and λ tr X)
 
 
 def element_tables(
@@ -243,6 +244,40 @@ def _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M,
     """The element's column features Lf[e] (times V), Rf[e] (module docstring); DF, Xc (9, 2D)
     and X, Y (3, 3) scratch."""
     ncol = 2 * D
+    L = Lf[e]
+    Rr = Rf[e]
+    if material == MATERIAL_COROTATIONAL:
+        # the rotated columns X = Reᵀ dF straight: r_c s_pᵀ, [r_c]^ (Reᵀ U_p), (Reᵀ R_f) B_pm, with
+        # r_c = Reᵀ e_c (row c of Re)
+        for p in range(2):
+            f = frames[e, p]
+            o = p * D
+            for a in range(3):
+                for b in range(3):
+                    X[a, b] = Re[0, a] * U[p, 0, b] + Re[1, a] * U[p, 1, b] + Re[2, a] * U[p, 2, b]
+                    Y[a, b] = Re[0, a] * R[f, 0, b] + Re[1, a] * R[f, 1, b] + Re[2, a] * R[f, 2, b]
+            for cc in range(3):
+                r0, r1, r2 = Re[cc, 0], Re[cc, 1], Re[cc, 2]
+                for j in range(3):
+                    sj = s[e, p, j]
+                    Xc[j, o + cc] = r0 * sj
+                    Xc[3 + j, o + cc] = r1 * sj
+                    Xc[6 + j, o + cc] = r2 * sj
+                    Xc[j, o + 3 + cc] = r1 * X[2, j] - r2 * X[1, j]
+                    Xc[3 + j, o + 3 + cc] = r2 * X[0, j] - r0 * X[2, j]
+                    Xc[6 + j, o + 3 + cc] = r0 * X[1, j] - r1 * X[0, j]
+            for m in range(M):
+                for a in range(3):
+                    y0, y1, y2 = Y[a, 0], Y[a, 1], Y[a, 2]
+                    for j in range(3):
+                        Xc[3 * a + j, o + 6 + m] = (
+                            y0 * B[e, p, 1 + m, 0, j] + y1 * B[e, p, 1 + m, 1, j] + y2 * B[e, p, 1 + m, 2, j]
+                        )
+        column_features(S, sig0, Ainv, mu, lam, ncol, Xc, L, Rr)
+        for r in range(FEATURES):
+            for col in range(ncol):
+                L[r, col] *= V
+        return
     for p in range(2):
         f = frames[e, p]
         o = p * D
@@ -265,18 +300,6 @@ def _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M,
                         + R[f, i, 1] * B[e, p, 1 + m, 1, j]
                         + R[f, i, 2] * B[e, p, 1 + m, 2, j]
                     )
-    L = Lf[e]
-    Rr = Rf[e]
-    if material == MATERIAL_COROTATIONAL:
-        for col in range(ncol):
-            for i in range(3):
-                for j in range(3):
-                    Xc[3 * i + j, col] = Re[0, i] * DF[j, col] + Re[1, i] * DF[3 + j, col] + Re[2, i] * DF[6 + j, col]
-        column_features(S, sig0, Ainv, mu, lam, ncol, Xc, L, Rr)
-        for r in range(FEATURES):
-            for col in range(ncol):
-                L[r, col] *= V
-        return
     dF = Xc[:3, :3]  # scratch: Xc is free on this branch
     dP = Xc[3:6, :3]
     for col in range(ncol):
@@ -325,20 +348,30 @@ def element_geometric(frames, R, Gth, Sc, D, out):
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def pair_products(ptr, Lf, Rf, out):
+def pair_products(ptr, Lf, Rf, symmetric, out):
     """out[g] = Σ_e Lf_eᵀ Rf_e over the elements ptr[g]:ptr[g + 1] (those between one pair of
-    neighbouring frames), compiled: no BLAS, whose threads contend on a shared machine."""
+    neighbouring frames), compiled: no BLAS, whose threads contend on a shared machine. With
+    `symmetric` the first SYMMETRIC rows of Lf and Rf are the same up to the factor V
+    (column_features): their part is summed on the upper triangle and mirrored."""
     n2 = Lf.shape[2]
     for g in prange(ptr.shape[0] - 1):
         acc = out[g]
         acc[:] = 0.0
+        if not symmetric:
+            for e in range(ptr[g], ptr[g + 1]):
+                for r in range(Lf.shape[1]):
+                    for i in range(n2):
+                        li = Lf[e, r, i]
+                        for j in range(n2):
+                            acc[i, j] += li * Rf[e, r, j]
+            continue
         for e in range(ptr[g], ptr[g + 1]):
             L = Lf[e]
             Rr = Rf[e]
             for i in range(n2):
                 l0, l1, l2, l3, l4 = L[0, i], L[1, i], L[2, i], L[3, i], L[4, i]
-                l5, l6, l7, l8, l9 = L[5, i], L[6, i], L[7, i], L[8, i], L[9, i]
-                for j in range(n2):
+                l5, l6 = L[5, i], L[6, i]
+                for j in range(i, n2):
                     acc[i, j] += (
                         l0 * Rr[0, j]
                         + l1 * Rr[1, j]
@@ -347,17 +380,26 @@ def pair_products(ptr, Lf, Rf, out):
                         + l4 * Rr[4, j]
                         + l5 * Rr[5, j]
                         + l6 * Rr[6, j]
-                        + l7 * Rr[7, j]
-                        + l8 * Rr[8, j]
-                        + l9 * Rr[9, j]
                     )
+        for i in range(n2):
+            for j in range(i):
+                acc[i, j] = acc[j, i]
+        for e in range(ptr[g], ptr[g + 1]):
+            L = Lf[e]
+            Rr = Rf[e]
+            for i in range(n2):
+                l7, l8, l9 = L[7, i], L[8, i], L[9, i]
+                for j in range(n2):
+                    acc[i, j] += l7 * Rr[7, j] + l8 * Rr[8, j] + l9 * Rr[9, j]
 
 
-def element_stiffness(lower: IntArray, ptr: IntArray, Lf: FloatArray, Rf: FloatArray, D: int, T: FloatArray) -> None:
+def element_stiffness(
+    lower: IntArray, ptr: IntArray, Lf: FloatArray, Rf: FloatArray, D: int, symmetric: bool, T: FloatArray
+) -> None:
     """T += Σ_e Lf_eᵀ Rf_e, the elements (sorted by their lower frame) of each pair of neighbouring
     frames summed into one 2D × 2D block (pair_products); frame 0's rows and columns dropped."""
     blocks = np.empty((len(lower), 2 * D, 2 * D))
-    pair_products(ptr, Lf, Rf, blocks)
+    pair_products(ptr, Lf, Rf, symmetric, blocks)
     for g, k in enumerate(lower):
         if k == 0:
             T[:D, :D] += blocks[g, D:, D:]
