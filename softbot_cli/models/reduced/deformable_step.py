@@ -14,9 +14,10 @@ SectionModel's evaluation (deformable.py) maps every node of the sampled body, a
 - Newton reuses the reduced tangent across iterations and solves, Broyden-updated after every
   step (Sherman–Morrison on the band LU: no refactorisation), and refreshes it by cost
   (TANGENT_COST, as the rigid model, models/reduced/model.py) or after MAX_UPDATES updates. The
-  linearisation (W_ea, W_aa) evaluates the exact tangent at the solution (a controller's model
-  pays one tangent per step; a secant tangent there measured a closed-loop tracking error ten
-  times the exact one's), and the next solve starts from it.
+  linearisation (W_ea, W_aa) needs an exact tangent (a secant one measured a closed-loop tracking
+  error ten times the exact one's): the solve's last refresh if it was made within LINEARIZE_NEAR
+  tolerances of the equilibrium, else one made there; the next solve starts from it. A
+  controller's model so pays about one tangent per step.
 
 The residual and the exact tangent equal SectionModel's on the same body to round-off (with
 every element at weight 1: the plain model; tests/test_sections_fast.py); the equilibria are the
@@ -52,6 +53,9 @@ FloatArray = NDArray[np.float64]
 TANGENT_COST = 4.0
 # secant updates a reused tangent may carry before the next solve starts with an exact one
 MAX_UPDATES = 24
+# the linearisation takes the last exact tangent of the solve that found the equilibrium if it was
+# made at an iterate whose residual was within this many tolerances (else it makes one there)
+LINEARIZE_NEAR = 100.0
 MIN_RELATIVE_PIVOT = 1e-10  # below it the band LU without pivoting is not trusted (LAPACK's instead)
 
 
@@ -78,6 +82,8 @@ class BandTangent:
     state: SectionState | None  # the state it is exact at (None: updated)
     T: FloatArray
     bandwidth: int
+    residual: float = np.inf  # ‖ρ‖ at that state (for the pressures then)
+    made_in: int = -1  # the solve (ReducedStep._solves) it was made in
     _lu: tuple | None = None
     d: tuple = field(default_factory=tuple)
     p: tuple = field(default_factory=tuple)
@@ -104,8 +110,8 @@ class BandTangent:
         Hy = self.solve(y)
         den = float(d @ Hy)
         if not abs(den) > 1e-12 * float(np.linalg.norm(d) * np.linalg.norm(Hy)):
-            return BandTangent(None, self.T, self.bandwidth, self._lu, self.d, self.p)
-        return BandTangent(None, self.T, self.bandwidth, self._lu, (*self.d, d), (*self.p, (d - Hy) / den))
+            return BandTangent(None, self.T, self.bandwidth, _lu=self._lu, d=self.d, p=self.p)
+        return BandTangent(None, self.T, self.bandwidth, _lu=self._lu, d=(*self.d, d), p=(*self.p, (d - Hy) / den))
 
 
 class ReducedStep:
@@ -157,7 +163,10 @@ class ReducedStep:
         self._comp_of_dof = np.arange(3 * n, dtype=np.int64) % 3
         self._surface_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
         self._fast: _Point | None = None
-        self._tangent: BandTangent | None = None
+        self._tangent: BandTangent | None = None  # what the next solve starts with
+        self._exact: BandTangent | None = None  # the last exact tangent made
+        self._solves = 0  # solves so far (a tangent's pressures are its solve's)
+        self._tolerance = 0.0  # of the last solve
         self.step_counts = {"residuals": 0, "tangents": 0}
 
     # --- evaluation ---------------------------------------------------------------------------------
@@ -170,22 +179,22 @@ class ReducedStep:
         E, D = len(vol), self.mapping.width  # type: ignore[attr-defined]
         M = D - 6
         mu, lam = self._material()
+        G = len(self._pairs)
         if with_tangent:
-            Gth, Sc = np.empty((E, 2, 3, 3)), np.empty((E, 2, 3, M))
-            Lf, Rf = np.empty((E, sk.FEATURES, 2 * D)), np.empty((E, sk.FEATURES, 2 * D))
+            Gth, Sc, blocks = np.empty((E, 2, 3, 3)), np.empty((E, 2, 3, M)), np.empty((G, 2 * D, 2 * D))
         else:
-            Gth, Sc = np.empty((1, 2, 3, 3)), np.empty((1, 2, 3, M))
-            Lf, Rf = np.empty((1, sk.FEATURES, 2 * D)), np.empty((1, sk.FEATURES, 2 * D))
+            Gth, Sc, blocks = np.empty((1, 2, 3, 3)), np.empty((1, 2, 3, M)), np.empty((1, 2 * D, 2 * D))
         t, R, c = (np.ascontiguousarray(a) for a in (state.t, state.R, state.c))
         chunks = numba.get_num_threads()
         bad = sk.element_pass(
-            self._code, t, R, c, frames, s, B, vol, mu, lam, with_tangent, chunks, self._tau, Gth, Sc, Lf, Rf
-        )
+            self._code, t, R, c, frames, s, B, vol, mu, lam, with_tangent, chunks, self._pair_ptr, self._tau, Gth, Sc,
+            blocks,
+        )  # fmt: skip
         if bad:
             raise ConvergenceError(f"{bad} Neo-Hookean element(s) inverted (det F ≤ 0)")
         tau = np.zeros(self.mapping.n_dofs)  # type: ignore[attr-defined]
         sk.gather_elements(frames, self._tau, D, tau)
-        return tau, Gth, Sc, Lf, Rf
+        return tau, Gth, Sc, blocks
 
     def _evaluate_point(self, state: SectionState) -> _Point:
         pt = self._fast
@@ -222,10 +231,10 @@ class ReducedStep:
         t0 = time.perf_counter()
         mp = self.mapping  # type: ignore[attr-defined]
         D = mp.width
-        _, Gth, Sc, Lf, Rf = self._elements(state, True)
+        _, Gth, Sc, blocks = self._elements(state, True)
         t1 = time.perf_counter()
         T = np.zeros((mp.n_dofs, mp.n_dofs))
-        sk.element_stiffness(self._pairs, self._pair_ptr, Lf, Rf, D, self._code == MATERIAL_COROTATIONAL, T)
+        sk.element_stiffness(self._pairs, blocks, D, T)
         sk.element_geometric(self._el[0], np.ascontiguousarray(state.R), Gth, Sc, D, T)
         sysm = self.system  # type: ignore[attr-defined]
         indptr, indices, slot, n_entries = self._pattern
@@ -256,10 +265,14 @@ class ReducedStep:
         return T
 
     def fast_tangent(self, state: SectionState) -> BandTangent:
-        tg = self._tangent
-        if tg is not None and tg.state is state:
+        """The exact tangent at `state` (the last one made if it is at `state`, for these pressures)."""
+        tg = self._exact
+        if tg is not None and tg.state is state and tg.made_in == self._solves:
             return tg
-        return BandTangent(state, self.fast_tangent_matrix(state), 2 * self.mapping.width - 1)  # type: ignore[attr-defined]
+        norm = float(np.linalg.norm(self.fast_residual(state)))
+        T = self.fast_tangent_matrix(state)
+        self._exact = BandTangent(state, T, 2 * self.mapping.width - 1, norm, self._solves)  # type: ignore[attr-defined]
+        return self._exact
 
     # --- solving --------------------------------------------------------------------------------
     def _secant(self, tg: BandTangent, d: FloatArray, r_old: FloatArray, r_new: FloatArray) -> BandTangent:
@@ -279,6 +292,7 @@ class ReducedStep:
     def _solve_once(self, pressures_kpa: FloatArray, warm_start: bool) -> StaticResult:
         """Modified Newton with the reused, Broyden-updated tangent (module docstring)."""
         t0 = time.perf_counter()
+        self._solves += 1
         self.system.set_pressures(np.asarray(pressures_kpa, float))  # type: ignore[attr-defined]
         self._point = None  # SectionModel's nodal evaluation (sensitivities) is stale
         start = self.state if warm_start else self.mapping.rest_state()  # type: ignore[attr-defined]
@@ -299,6 +313,7 @@ class ReducedStep:
             tangent_cost=TANGENT_COST,
         )
         self._tangent = res.tangent
+        self._tolerance = tol
         self.state = res.state
         self.last_newton = res
         return self._step_result(res, tol, t0)
@@ -327,11 +342,15 @@ class ReducedStep:
         return self._surface.generalized(pt.u, pt.RPhi, F).T
 
     def linearization(self) -> Linearization:
-        """W_ea = H_e T⁻¹ (H_a J)ᵀ and W_aa = H_a J T⁻¹ (H_a J)ᵀ at the current equilibrium with
-        its exact tangent, which the next solve starts with."""
+        """W_ea = H_e T⁻¹ (H_a J)ᵀ and W_aa = H_a J T⁻¹ (H_a J)ᵀ at the current equilibrium with an
+        exact tangent (module docstring: the solve's last one if it was made within LINEARIZE_NEAR
+        tolerances of the equilibrium), which the next solve starts with."""
         state = self.state  # type: ignore[attr-defined]
         pt = self._evaluate_point(state)
-        tg = self.fast_tangent(state)
+        tg = self._exact
+        near = tg is not None and tg.made_in == self._solves and tg.residual <= LINEARIZE_NEAR * self._tolerance
+        if not near or tg is None:
+            tg = self.fast_tangent(state)
         self._tangent = tg
         t0 = time.perf_counter()
         sol = tg.solve(pt.HaJ)
@@ -349,6 +368,7 @@ class ReducedStep:
     def _forget(self) -> None:
         self._fast = None
         self._tangent = None
+        self._exact = None
 
     def reset(self) -> None:
         super().reset()  # type: ignore[misc]

@@ -18,8 +18,8 @@ the same sums as sections.generalized_kernel / geometric_kernel over the element
 stiffness columns of a part are dF = e_i s_pᵀ (δt_i), [e_i]^ U_p (δθ_i), R_f B_pm (δc_m); the
 element's 2D × 2D block V ⟨dF_i, dP[dF_j]⟩ = V Σ_r Lf[r, i] Rf[r, j] from the material's column
 features (corotational: fem.material_kernels.column_features, 10 rows; otherwise Lf = dF,
-Rf = dP, 9 rows). The features of all elements between two frames are stacked and multiplied once
-(one dense product per pair of neighbouring frames).
+Rf = dP, 9 rows), summed per pair of neighbouring frames into one block as they are made (the
+features of all elements are never stored).
 
 Surface. Fiber springs and cavity triangles are evaluated exactly at the positions of their own
 nodes (from sections.SectionMapping on those nodes): spring forces, and each pair's volume
@@ -46,7 +46,6 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 FEATURES = 10  # rows of an element's column features (corotational: 10; others use 9)
-SYMMETRIC = 7  # of them, the rows where Lf = V Rf (corotational: 2μ sym X and λ tr X)
 
 
 def element_tables(
@@ -57,7 +56,8 @@ def element_tables(
     modes: FloatArray,
     n_frames: int,
 ) -> tuple[IntArray, FloatArray, FloatArray]:
-    """(frames (E, 2), s (E, 2, 3), B (E, 2, 1 + M, 3, 3)) of the module docstring: part 0 on the
+    """(frames (E, 2), s (E, 2, 3), B (E, 2, 9, 1 + M): B_p0, B_pm of the module docstring, entry
+    (i, j) at row 3i + j, the amplitudes last): part 0 on the
     element's lower frame k, part 1 on k + 1 (empty for an element below the clamp, all on frame
     0). A ValueError if an element spans frames that are not neighbours."""
     k = frame_of_node[tets]  # (E, 4)
@@ -76,20 +76,25 @@ def element_tables(
         s[rows, part] += g
         B[rows, part, 0] += offsets[n][:, :, None] * g[:, None, :]
         B[rows, part, 1:] += np.einsum("eim,ej->emij", modes[n], g)
-    return frames, s, np.ascontiguousarray(B)
+    return frames, s, np.ascontiguousarray(B.reshape(E, 2, 1 + M, 9).transpose(0, 1, 3, 2))
 
 
 @njit(cache=True, parallel=True, fastmath=FASTMATH)
-def element_pass(material, t, R, c, frames, s, B, vol, mu, lam, with_tangent, n_chunks, tau, Gth, Sc, Lf, Rf):
+def element_pass(material, t, R, c, frames, s, B, vol, mu, lam, with_tangent, n_chunks, ptr, tau, Gth, Sc, blocks):
     """Per element e and part p (module docstring): tau[e, p] (D,) the generalised elastic force
-    on frame frames[e, p]; with_tangent: Gth[e, p] (3, 3) = G_θθ, Sc[e, p] (3, M) = S_p and the
-    column features Lf[e], Rf[e] (FEATURES, 2D), Lf already times V. The elements in `n_chunks`
-    parallel chunks. Returns the number of inverted elements (Neo-Hookean)."""
+    on frame frames[e, p]; with_tangent also Gth[e, p] (3, 3) = G_θθ, Sc[e, p] (3, M) = S_p and
+    blocks[g] (2D, 2D) = Σ_e V Lf_eᵀ Rf_e over the elements ptr[g]:ptr[g + 1] (those between one
+    pair of neighbouring frames, one parallel task each: rank-one updates over whole rows, measured
+    faster than register sums over the features or than the symmetric part on a triangle). Without
+    the tangent the elements run in `n_chunks` parallel chunks. Returns the number of inverted
+    elements (Neo-Hookean)."""
     E = frames.shape[0]
     M = c.shape[1]
     D = 6 + M
+    n2 = 2 * D
     bad = np.zeros(E, dtype=np.int64)
-    for ch in prange(n_chunks):
+    tasks = ptr.shape[0] - 1 if with_tangent else n_chunks
+    for task in prange(tasks):
         F = np.empty((3, 3))
         P = np.empty((3, 3))
         Re = np.empty((3, 3))
@@ -100,43 +105,27 @@ def element_pass(material, t, R, c, frames, s, B, vol, mu, lam, with_tangent, n_
         C = np.empty((3, 3))
         W = np.empty((3, 3))
         U = np.empty((2, 3, 3))
-        DF = np.empty((9, 2 * D))
-        Xc = np.empty((9, 2 * D))
-        for e in range(ch * E // n_chunks, (ch + 1) * E // n_chunks):
+        DF = np.empty((9, n2))
+        Xc = np.empty((9, n2))
+        Lf = np.zeros((1, FEATURES, n2))
+        Rf = np.zeros((1, FEATURES, n2))
+        if with_tangent:
+            e0, e1 = ptr[task], ptr[task + 1]
+            acc = blocks[task]
+            acc[:] = 0.0
+        else:
+            e0, e1 = task * E // n_chunks, (task + 1) * E // n_chunks
+        for e in range(e0, e1):
             _element(
-                material,
-                e,
-                t,
-                R,
-                c,
-                frames,
-                s,
-                B,
-                vol,
-                mu,
-                lam,
-                with_tangent,
-                M,
-                D,
-                tau,
-                Gth,
-                Sc,
-                Lf,
-                Rf,
-                F,
-                P,
-                Re,
-                S,
-                sig0,
-                Ainv,
-                X,
-                C,
-                W,
-                U,
-                DF,
-                Xc,
-                bad,
-            )
+                material, e, t, R, c, frames, s, B, vol, mu, lam, with_tangent, M, D, tau, Gth, Sc, Lf, Rf, 0,
+                F, P, Re, S, sig0, Ainv, X, C, W, U, DF, Xc, bad,
+            )  # fmt: skip
+            if with_tangent and bad[e] == 0:
+                for r in range(FEATURES):
+                    for i in range(n2):
+                        li = Lf[0, r, i]
+                        for j in range(n2):
+                            acc[i, j] += li * Rf[0, r, j]
     return bad.sum()
 
 
@@ -161,6 +150,7 @@ def _element(
     Sc,
     Lf,
     Rf,
+    slot,
     F,
     P,
     Re,
@@ -181,9 +171,9 @@ def _element(
         f = frames[e, p]
         for i in range(3):
             for j in range(3):
-                v = B[e, p, 0, i, j]
+                v = B[e, p, 3 * i + j, 0]
                 for m in range(M):
-                    v += c[f, m] * B[e, p, 1 + m, i, j]
+                    v += c[f, m] * B[e, p, 3 * i + j, 1 + m]
                 W[i, j] = v
         for i in range(3):
             for j in range(3):
@@ -211,11 +201,12 @@ def _element(
             for j in range(3):
                 C[i, j] = V * (R[f, 0, i] * P[0, j] + R[f, 1, i] * P[1, j] + R[f, 2, i] * P[2, j])
         for m in range(M):
-            v = 0.0
-            for i in range(3):
-                for j in range(3):
-                    v += C[i, j] * B[e, p, 1 + m, i, j]
-            tau[e, p, 6 + m] = v
+            tau[e, p, 6 + m] = 0.0
+        for i in range(3):
+            for j in range(3):
+                cij = C[i, j]
+                for m in range(M):
+                    tau[e, p, 6 + m] += cij * B[e, p, 3 * i + j, 1 + m]
         if not with_tangent:
             continue
         tr = X[0, 0] + X[1, 1] + X[2, 2]
@@ -226,26 +217,26 @@ def _element(
         for m in range(M):  # A = Q B_mᵀ, S_i = ε_ijk A_jk
             a01 = a02 = a10 = a12 = a20 = a21 = 0.0
             for q in range(3):
-                a01 += C[0, q] * B[e, p, 1 + m, 1, q]
-                a02 += C[0, q] * B[e, p, 1 + m, 2, q]
-                a10 += C[1, q] * B[e, p, 1 + m, 0, q]
-                a12 += C[1, q] * B[e, p, 1 + m, 2, q]
-                a20 += C[2, q] * B[e, p, 1 + m, 0, q]
-                a21 += C[2, q] * B[e, p, 1 + m, 1, q]
+                a01 += C[0, q] * B[e, p, 3 + q, 1 + m]
+                a02 += C[0, q] * B[e, p, 6 + q, 1 + m]
+                a10 += C[1, q] * B[e, p, q, 1 + m]
+                a12 += C[1, q] * B[e, p, 6 + q, 1 + m]
+                a20 += C[2, q] * B[e, p, q, 1 + m]
+                a21 += C[2, q] * B[e, p, 3 + q, 1 + m]
             Sc[e, p, 0, m] = a12 - a21
             Sc[e, p, 1, m] = a20 - a02
             Sc[e, p, 2, m] = a01 - a10
     if with_tangent:
-        _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, Lf, Rf, DF, Xc, X, C)
+        _features(
+            material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, Lf[slot], Rf[slot], DF, Xc, X, C
+        )
 
 
 @njit(cache=True, inline="always", fastmath=FASTMATH)
-def _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, Lf, Rf, DF, Xc, X, Y):
-    """The element's column features Lf[e] (times V), Rf[e] (module docstring); DF, Xc (9, 2D)
-    and X, Y (3, 3) scratch."""
+def _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M, D, L, Rr, DF, Xc, X, Y):
+    """Element e's column features L (times V), Rr (FEATURES, 2D) (module docstring); DF, Xc
+    (9, 2D) and X, Y (3, 3) scratch."""
     ncol = 2 * D
-    L = Lf[e]
-    Rr = Rf[e]
     if material == MATERIAL_COROTATIONAL:
         # the rotated columns X = Reᵀ dF straight: r_c s_pᵀ, [r_c]^ (Reᵀ U_p), (Reᵀ R_f) B_pm, with
         # r_c = Reᵀ e_c (row c of Re)
@@ -271,7 +262,7 @@ def _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M,
                     y0, y1, y2 = Y[a, 0], Y[a, 1], Y[a, 2]
                     for j in range(3):
                         Xc[3 * a + j, o + 6 + m] = (
-                            y0 * B[e, p, 1 + m, 0, j] + y1 * B[e, p, 1 + m, 1, j] + y2 * B[e, p, 1 + m, 2, j]
+                            y0 * B[e, p, j, 1 + m] + y1 * B[e, p, 3 + j, 1 + m] + y2 * B[e, p, 6 + j, 1 + m]
                         )
         column_features(S, sig0, Ainv, mu, lam, ncol, Xc, L, Rr)
         for r in range(FEATURES):
@@ -296,9 +287,9 @@ def _features(material, e, R, frames, s, B, U, Re, S, sig0, Ainv, mu, lam, V, M,
             for i in range(3):
                 for j in range(3):
                     DF[3 * i + j, o + 6 + m] = (
-                        R[f, i, 0] * B[e, p, 1 + m, 0, j]
-                        + R[f, i, 1] * B[e, p, 1 + m, 1, j]
-                        + R[f, i, 2] * B[e, p, 1 + m, 2, j]
+                        R[f, i, 0] * B[e, p, j, 1 + m]
+                        + R[f, i, 1] * B[e, p, 3 + j, 1 + m]
+                        + R[f, i, 2] * B[e, p, 6 + j, 1 + m]
                     )
     dF = Xc[:3, :3]  # scratch: Xc is free on this branch
     dP = Xc[3:6, :3]
@@ -347,59 +338,9 @@ def element_geometric(frames, R, Gth, Sc, D, out):
                     out[r0 + 6 + m, r0 + 3 + i] += v
 
 
-@njit(cache=True, parallel=True, fastmath=FASTMATH)
-def pair_products(ptr, Lf, Rf, symmetric, out):
-    """out[g] = Σ_e Lf_eᵀ Rf_e over the elements ptr[g]:ptr[g + 1] (those between one pair of
-    neighbouring frames), compiled: no BLAS, whose threads contend on a shared machine. With
-    `symmetric` the first SYMMETRIC rows of Lf and Rf are the same up to the factor V
-    (column_features): their part is summed on the upper triangle and mirrored."""
-    n2 = Lf.shape[2]
-    for g in prange(ptr.shape[0] - 1):
-        acc = out[g]
-        acc[:] = 0.0
-        if not symmetric:
-            for e in range(ptr[g], ptr[g + 1]):
-                for r in range(Lf.shape[1]):
-                    for i in range(n2):
-                        li = Lf[e, r, i]
-                        for j in range(n2):
-                            acc[i, j] += li * Rf[e, r, j]
-            continue
-        for e in range(ptr[g], ptr[g + 1]):
-            L = Lf[e]
-            Rr = Rf[e]
-            for i in range(n2):
-                l0, l1, l2, l3, l4 = L[0, i], L[1, i], L[2, i], L[3, i], L[4, i]
-                l5, l6 = L[5, i], L[6, i]
-                for j in range(i, n2):
-                    acc[i, j] += (
-                        l0 * Rr[0, j]
-                        + l1 * Rr[1, j]
-                        + l2 * Rr[2, j]
-                        + l3 * Rr[3, j]
-                        + l4 * Rr[4, j]
-                        + l5 * Rr[5, j]
-                        + l6 * Rr[6, j]
-                    )
-        for i in range(n2):
-            for j in range(i):
-                acc[i, j] = acc[j, i]
-        for e in range(ptr[g], ptr[g + 1]):
-            L = Lf[e]
-            Rr = Rf[e]
-            for i in range(n2):
-                l7, l8, l9 = L[7, i], L[8, i], L[9, i]
-                for j in range(n2):
-                    acc[i, j] += l7 * Rr[7, j] + l8 * Rr[8, j] + l9 * Rr[9, j]
-
-
-def element_stiffness(
-    lower: IntArray, ptr: IntArray, Lf: FloatArray, Rf: FloatArray, D: int, symmetric: bool, T: FloatArray
-) -> None:
-    """T += Σ_e Lf_eᵀ Rf_e, the elements (sorted by their lower frame) of each pair of neighbouring
-    frames summed into one 2D × 2D block (pair_products); frame 0's rows and columns dropped."""
-    blocks = np.empty((len(lower), 2 * D, 2 * D))
-    pair_products(ptr, Lf, Rf, symmetric, blocks)
+def element_stiffness(lower: IntArray, blocks: FloatArray, D: int, T: FloatArray) -> None:
+    """T += the elements' blocks (element_pass) of the pairs of neighbouring frames (lower[g], lower[g] + 1);
+    frame 0's rows and columns dropped."""
     for g, k in enumerate(lower):
         if k == 0:
             T[:D, :D] += blocks[g, D:, D:]
