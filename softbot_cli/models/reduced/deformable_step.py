@@ -41,7 +41,7 @@ from softbot_cli.models.base import LazyResult, Linearization, StaticResult
 from softbot_cli.models.effectors import PointObserver
 from softbot_cli.models.reduced import section_kernels as sk
 from softbot_cli.models.reduced.sections import SectionMapping, SectionState, band_lu, band_solve, project_csr
-from softbot_cli.numerics.newton import NewtonResult, modified_newton
+from softbot_cli.numerics.newton import NewtonResult, RemainderPredictor, modified_newton
 from softbot_cli.units import KPA
 
 FloatArray = NDArray[np.float64]
@@ -166,6 +166,7 @@ class ReducedStep:
         self._tangent: BandTangent | None = None  # what the next solve starts with
         self._exact: BandTangent | None = None  # the last exact tangent made
         self._solves = 0  # solves so far (a tangent's pressures are its solve's)
+        self._predictor = RemainderPredictor()
         self._tolerance = 0.0  # of the last solve
         self.step_counts = {"residuals": 0, "tangents": 0}
 
@@ -300,6 +301,9 @@ class ReducedStep:
         if tg is not None and tg.updates >= MAX_UPDATES:
             tg = None
         tol = self.tolerance()  # type: ignore[attr-defined]
+        q0, r0, d1 = start, self.fast_residual(start), None
+        if tg is not None:  # the first step from the last equilibrium plus the last solve's remainder
+            start, r0, tg, d1 = self._predicted_start(q0, r0, tg)
         res = modified_newton(
             start,
             self.fast_residual,
@@ -311,12 +315,34 @@ class ReducedStep:
             tangent0=tg,
             secant=self._secant,
             tangent_cost=TANGENT_COST,
+            r0=r0,
         )
+        if d1 is not None:
+            self._predictor.remember(d1, self.mapping.increment(q0, res.state))  # type: ignore[attr-defined]
         self._tangent = res.tangent
         self._tolerance = tol
         self.state = res.state
         self.last_newton = res
         return self._step_result(res, tol, t0)
+
+    def _predicted_start(self, q0: SectionState, r0: FloatArray, tg: BandTangent):
+        """(start, ρ(start), tangent, d1): the first step d1 = T⁻¹ρ from q0 plus the remainder
+        predicted from the last solve (numerics.newton.RemainderPredictor, as the rigid model's
+        ReducedModel._first_step_start), kept if its residual beats q0's — then as a secant of the
+        tangent. Measured (medium, one module, C40 closed loop): the first step from the last
+        equilibrium alone halves the residual; the refresh it then needs was a second exact tangent
+        per step."""
+        d1 = self._fast_step(tg, r0)
+        inc = self._predictor.increment(d1)
+        if inc is not d1:
+            trial = self.mapping.retract(q0, inc)  # type: ignore[attr-defined]
+            try:
+                r_trial = self.fast_residual(trial)
+            except ConvergenceError:
+                return q0, r0, tg, d1
+            if np.linalg.norm(r_trial) < np.linalg.norm(r0):
+                return trial, r_trial, self._secant(tg, inc, r0, r_trial), d1
+        return q0, r0, tg, d1
 
     def _step_result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
         """Tip and middle from the surface nodes; the mesh's node positions on first access."""
@@ -366,6 +392,7 @@ class ReducedStep:
         )
 
     def _forget(self) -> None:
+        self._predictor.reset()
         self._fast = None
         self._tangent = None
         self._exact = None
