@@ -11,6 +11,8 @@ SectionModel's evaluation (deformable.py) maps every node of the sampled body, a
   only (a SectionMapping of those nodes) and evaluated exactly: the spring forces, each pair's
   volume gradient (so the residual at a state is kept per pair and a new pressure costs no
   evaluation) and their tangent blocks;
+- a solve starts at the first step from the last equilibrium plus the last solve's remainder
+  (numerics.newton.RemainderPredictor, as the rigid model);
 - Newton reuses the reduced tangent across iterations and solves, Broyden-updated after every
   step (Sherman–Morrison on the band LU: no refactorisation), and refreshes it by cost
   (TANGENT_COST, as the rigid model, models/reduced/model.py) or after MAX_UPDATES updates. The
@@ -48,8 +50,8 @@ FloatArray = NDArray[np.float64]
 
 # The refresh rule's price of a tangent in residual evaluations (modified_newton's tangent_cost): a
 # constant, not a timer, so that every run is reproducible to the bit (model.TANGENT_COST). Measured
-# (medium, one module, closed loop): 4 takes 2.8 residuals and 1.85 tangents a step, 10 takes 5.4
-# and 1.8 (the Newton iterations' contraction is linear far from the solution).
+# (medium, one module, closed loop, without the predicted start): 4 took 2.8 residuals and 1.85
+# tangents a step, 10 took 5.4 and 1.8.
 TANGENT_COST = 4.0
 # secant updates a reused tangent may carry before the next solve starts with an exact one
 MAX_UPDATES = 24
