@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numba
 import numpy as np
@@ -119,6 +120,9 @@ class BandTangent:
 class ReducedStep:
     """The evaluation and the solve of the module docstring, for a SectionModel on a sampled body
     (mixin: HyperSectionModel calls `_setup_step()` once its body, mapping and force system exist)."""
+
+    state: SectionState  # SectionModel's
+    _point: Any  # SectionModel's nodal evaluation
 
     def _setup_step(self) -> None:
         mp, body, sysm = self.mapping, self.body, self.system  # type: ignore[attr-defined]
