@@ -29,8 +29,10 @@ lint: install-test
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 
-# The suite on every core, one test file per worker (a file's fixtures are built once).
+# The suite on every core, one test file per worker (a file's fixtures are built once), after the
+# compiled kernels are in their cache (scripts/warm_kernels.py: compiled once, not per process).
 test: lint
+	$(BIN)/python scripts/warm_kernels.py
 	$(BIN)/python -m pytest -q -n auto --dist loadfile --durations=25
 
 # The inner loop: everything but the tests marked slow (under a minute).

@@ -1,0 +1,68 @@
+"""Compile softbot's numba kernels into their on-disk cache before the test suite runs.
+
+The kernels compile on first use and are cached beside their sources (`cache=True`). On a fresh
+clone every pytest worker, and every process a test starts (sweep workers, the emulated rig, the
+signal tests), would compile the same kernels again. Two processes here compile them once, each a
+disjoint half (the reduced models and the controller; the full FEM), so the suite only loads them.
+Run: python scripts/warm_kernels.py (`make test` does)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+TINY_EXP1 = "experiment: exp1\nprotocol: {points: [[0, 0, 50], [3, 0, 52]], hold_steps: 2, repetitions: 1}\n"
+
+
+def groups(folder: Path) -> list[list[list[str]]]:
+    """Two lists of softbot command lines; together they reach every compiled kernel."""
+    config = folder / "tiny.yaml"
+    config.write_text(TINY_EXP1)
+    run = ["run", "exp1", "--config", str(config), "--plant", "reduced", "--mesh", "coarse"]
+    reduced = [
+        [*run, "--closed-loop", "--out", str(folder / "closed.mcap")],
+        ["simulate", "-p", "20,0,0", "--model", "reduced", "--reduced-kinematics", "sections", "--mesh", "coarse"],
+    ]
+    full = [
+        ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse"],
+        ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse", "--material", "neohookean"],
+    ]
+    return [reduced, full]
+
+
+def run_group(commands: list[list[str]], log: Path) -> subprocess.Popen[bytes]:
+    """One process that runs the commands one after the other and stops at the first failure."""
+    code = (
+        "import json, sys\n"
+        "from softbot_cli.cli.main import app\n"
+        "for argv in json.loads(sys.argv[1]):\n"
+        "    try:\n"
+        "        app(argv)\n"
+        "    except SystemExit as e:\n"
+        "        if e.code:\n"
+        "            raise\n"
+    )
+    return subprocess.Popen(
+        [sys.executable, "-c", code, json.dumps(commands)], stdout=subprocess.DEVNULL, stderr=log.open("wb")
+    )
+
+
+def main() -> int:
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        logs = [Path(tmp) / f"group-{i}.log" for i in range(2)]
+        procs = [run_group(g, log) for g, log in zip(groups(Path(tmp)), logs, strict=True)]
+        codes = [p.wait() for p in procs]
+        for code, log in zip(codes, logs, strict=True):
+            if code:
+                sys.stderr.write(log.read_text(errors="replace")[-2000:])
+    print(f"warm_kernels: compiled in {time.perf_counter() - t0:.0f} s (exit codes {codes})", file=sys.stderr)
+    return max(codes)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
