@@ -43,6 +43,7 @@ settings:
   against: full
   modules: 1
   robot: three-chamber
+  robot_content_sha256: 3a803c885fc3eb5cc8b999d32b86c642987423a270c6999dd072e048c5838268
   robot_sha256: eb4b277bc1b6f99658202ce92d5bf6e9fa41bd6eaf1d37a2f5fd72162266aa71
   actuators: 3
   mesh: medium

@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from softbot_cli import __version__
-from softbot_cli.calibration.store import write_document
+from softbot_cli.calibration.store import robot_record, write_document
 from softbot_cli.errors import ConvergenceError, UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.models.base import FULL_YOUNG_KPA, StaticResult, solve_ramped
@@ -240,9 +240,7 @@ def reduced_model(
 def _robot_settings(robot: Any, n_actuators: int) -> dict[str, Any]:
     """What a calibration records of a robot design other than the paper's (store.Calibration
     reads `robot` back and refuses the file for any other design)."""
-    if robot is None or robot.is_paper:
-        return {}
-    return {"robot": robot.name, "robot_sha256": robot.sha256, "actuators": n_actuators}
+    return {} if robot is None or robot.is_paper else robot_record(robot, n_actuators)
 
 
 def _kinematics_settings(model: Any) -> dict[str, Any]:

@@ -14,6 +14,7 @@ This module knows the files, not the fits: each fit makes the document of its re
 from __future__ import annotations
 
 import hashlib
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -54,6 +55,7 @@ class Calibration:
     kinematics: str = "rigid"  # the reduced model it was fitted for (settings.kinematics)
     basis: tuple[str, ...] = ()  # its section modes (settings.basis; () = the size's default)
     robot: str | None = None  # the design it was made for (settings.robot; None: the paper's robot)
+    robot_hashes: tuple[str | None, str | None] = (None, None)  # settings.robot_content_sha256, robot_sha256
     sha256: str = ""  # of the file's bytes as read
     found: str = "--calibration"  # how it was chosen: --calibration | ./calibration/ | shipped
 
@@ -109,6 +111,8 @@ def paper_name(n_modules: int) -> str:
     return f"paper-{n_modules}module"
 
 
+_HEX64 = re.compile(r"^[0-9a-f]{64}$")
+
 #: Largest Young's modulus a calibration may give (1 GPa; the robot's silicone is ~100 kPa).
 MAX_YOUNG_KPA = 1e6
 
@@ -151,6 +155,13 @@ class CalibrationFile:
         )
         robot = self.settings.get("robot")
         check(robot is None or isinstance(robot, str), "settings.robot", f"must be a design name, got {robot!r}")
+        for key in ("robot_content_sha256", "robot_sha256"):
+            digest = self.settings.get(key)
+            check(
+                digest is None or (isinstance(digest, str) and _HEX64.match(digest) is not None),
+                f"settings.{key}",
+                f"must be a SHA-256 (64 hex digits), got {digest!r}",
+            )
         actuators = self.settings.get("actuators")
         check(
             actuators is None or (type(actuators) is int and actuators >= 1),
@@ -196,6 +207,7 @@ def read_calibration(path: str | Path) -> Calibration:
         cal.settings.get("kinematics", "rigid"),
         tuple(cal.settings.get("basis", [])),
         robot=cal.settings.get("robot"),
+        robot_hashes=(cal.settings.get("robot_content_sha256"), cal.settings.get("robot_sha256")),
         sha256=hashlib.sha256(p.read_bytes()).hexdigest(),
     )
 
@@ -268,11 +280,16 @@ def find_calibration(
         shipped = search[-1]  # in a checkout, ./calibration/ may be the shipped folder itself
         is_shipped = found == shipped or (shipped.is_file() and found.samefile(shipped))
         cal = replace(read_calibration(found), found="shipped" if is_shipped else "./calibration/")
-    if cal.design != design:
-        made, wanted = cal.made_for(n_modules), design or paper_name(n_modules)
+    made, wanted = cal.made_for(n_modules), design or paper_name(n_modules)
+    if made != wanted:
         raise UserError(
             f"{cal.path}: a calibration for the robot {made}, not {wanted}; "
             f"run `softbot calibrate --robot {wanted}` or pass --calibration with a calibration of {wanted}"
+        )
+    if robot is not None and design is not None and not _same_version(cal, robot):
+        raise UserError(
+            f"{cal.path}: made for a different version of the design {wanted} ({robot.path} has changed "
+            f"since); run `softbot calibrate --robot {robot.path} --force` to recalibrate it"
         )
     if cal.n_modules is not None and cal.n_modules != n_modules:
         raise UserError(
@@ -285,6 +302,30 @@ def find_calibration(
             f"(--reduced-kinematics {cal.kinematics}, or a calibration made with --reduced-kinematics {kinematics})"
         )
     return cal
+
+
+def robot_record(robot: Design, n_actuators: int) -> dict[str, Any]:
+    """What a calibration's settings record of a design other than the paper's: its name, the
+    SHA-256 of its canonical content and of its file, its actuators (find_calibration checks them)."""
+    return {
+        "robot": robot.name,
+        "robot_content_sha256": robot.content_sha256,
+        "robot_sha256": robot.sha256,
+        "actuators": n_actuators,
+    }
+
+
+def _same_version(cal: Calibration, robot: Design) -> bool:
+    """Whether `cal` was made for this version of the design of its name: the recorded canonical
+    content hash is the design's; without one (a calibration made before content hashes), the
+    recorded file hash, if any. A calibration of the paper's robot is not one of a changed paper
+    design (it records no design, and an unchanged paper design is the paper's robot)."""
+    if cal.design is None:
+        return False
+    content, text = cal.robot_hashes
+    if content is not None:
+        return content == robot.content_sha256
+    return text is None or text == robot.sha256
 
 
 def write_document(doc: dict[str, Any], path: Path, force: bool = True) -> None:

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
 from softbot_cli import resources
-from softbot_cli.config import ConfigValueError, check, load
+from softbot_cli.config import ConfigValueError, check, load, to_dict
 from softbot_cli.errors import UserError
 from softbot_cli.robot.geometry import RobotGeometry, paper_modules
 from softbot_cli.robot.layout import Chamber, LayoutError, ModuleLayout, Tracker, chamber_name
@@ -210,12 +211,21 @@ class Design:
 
     @property
     def is_paper(self) -> bool:
-        """True for the paper's robot (its shipped calibrations, rig values and defaults apply)."""
-        return self.paper_modules is not None
+        """True for the paper's robot: its geometry and its silicone and fibers (its shipped
+        calibrations, rig values and defaults apply)."""
+        return self.paper_modules is not None and self.mechanics() == _mechanics(MaterialSpec(), FiberSpec())
 
     @property
     def sha256(self) -> str:
+        """Of the file's text as read (what a run's /meta records with the text)."""
         return hashlib.sha256(self.text.encode()).hexdigest()
+
+    @property
+    def content_sha256(self) -> str:
+        """Of the design's canonical content: every key with its value, defaults filled in, as
+        sorted JSON, without `notes`. Comments, layout, key order and free text leave it unchanged;
+        any value that changes the robot changes it (what a calibration is checked against)."""
+        return content_sha256(self.spec)
 
     def meta(self) -> dict[str, Any]:
         """What a run's /meta and a calibration record of the design: name, file, hash, content."""
@@ -226,14 +236,24 @@ class Design:
 
     def mechanics(self) -> dict[str, Any]:
         """The MechanicsConfig fields the design sets (material and fibers)."""
-        m = self.spec.material
-        return {
-            "material": m.law,
-            "young_kpa": m.young_kpa,
-            "poisson": m.poisson,
-            "density_kg_m3": m.density_kg_m3,
-            "fiber_stiffness_n_per_mm": self.spec.fibers.stiffness_n_per_mm,
-        }
+        return _mechanics(self.spec.material, self.spec.fibers)
+
+
+def _mechanics(m: MaterialSpec, fibers: FiberSpec) -> dict[str, Any]:
+    return {
+        "material": m.law,
+        "young_kpa": m.young_kpa,
+        "poisson": m.poisson,
+        "density_kg_m3": m.density_kg_m3,
+        "fiber_stiffness_n_per_mm": fibers.stiffness_n_per_mm,
+    }
+
+
+def content_sha256(spec: RobotDescription) -> str:
+    """SHA-256 of a description's canonical content (Design.content_sha256)."""
+    data = {k: v for k, v in to_dict(spec).items() if k != "notes"}
+    text = json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def load_design(name_or_path: str | Path) -> Design:
