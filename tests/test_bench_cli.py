@@ -115,7 +115,7 @@ def test_each_subcommand_passes_its_defaults(run_main, calls) -> None:
     _, a, kw, _ = call(run_main, calls, "table2")
     assert a == (1, 1000, EXPERIMENT_MESH, 1, "auto", None) and kw["hyper"] is kw["sections"] is False
     _, a, kw, _ = call(run_main, calls, "control")
-    assert a == ((1, 2), 500, EXPERIMENT_MESH) and kw == {"progress": None, "rig_repetitions": 2}
+    assert a == ((1, 2), 500, EXPERIMENT_MESH) and kw == {"progress": None, "rig_repetitions": 2, "robot": None}
     _, a, kw, _ = call(run_main, calls, "control", "--modules", "2", "--modules", "1", "--modules", "2")
     assert a[0] == (1, 2)
     _, a, kw, _ = call(run_main, calls, "control", "--modules", "1")

@@ -47,6 +47,7 @@ class IdentificationData:
     command: NDArray[np.float64]  # (steps, pairs): the command of every period
     applied: NDArray[np.float64]  # (steps, pairs): the applied pressure at its end
     skipped: list[str] = field(default_factory=list)
+    robot: str | None = None  # the plant's robot design (its /meta plant.robot; None: the paper's)
 
     def sample_scatter_mm(self) -> float:
         """Pooled per-axis standard deviation of the tip within the holds' sample windows: the
@@ -112,6 +113,7 @@ def read_identification(path: str | Path) -> IdentificationData:
         [],
         np.array([command[k] for k in range(n_steps)], dtype=float),
         np.array([applied[k] for k in range(n_steps)], dtype=float),
+        robot=(log.meta.get("plant") or {}).get("robot"),
     )
     _collect_holds(log, holds_meta, data)
     return data

@@ -22,7 +22,7 @@ from __future__ import annotations
 import datetime as _dt
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +35,9 @@ from softbot_cli.calibration.identification_log import HoldSample, Identificatio
 from softbot_cli.calibration.mounting import EXPERIMENT_GRAVITY, Mounting, rotation_matrix
 from softbot_cli.calibration.uncertainty import correlations, covariance, propagate
 from softbot_cli.errors import UserError
+
+if TYPE_CHECKING:
+    from softbot_cli.robot.description import Design
 
 MATERIALS: tuple[Literal["linear", "neohookean"], ...] = ("linear", "neohookean")
 ROBUST_SCALE_MM = 1.0  # soft-L1 loss: residuals below this count quadratically
@@ -283,21 +286,30 @@ def identify(
 
 
 def identify_log(
-    data: IdentificationData, mesh: str, young0: float, progress: Callable[[str], None] | None = None
+    data: IdentificationData,
+    mesh: str,
+    young0: float,
+    progress: Callable[[str], None] | None = None,
+    robot: Design | None = None,
 ) -> IdentificationResult:
-    """`identify` with the controller's reduced model on `mesh`, starting from E = young0."""
+    """`identify` with the controller's reduced model on `mesh`, starting from E = young0;
+    `robot`: a robot design (None: the paper's robot), its geometry, silicone and fibers."""
+    from softbot_cli.calibration.store import robot_record
     from softbot_cli.mesh.resolve import resolve_mesh
     from softbot_cli.models.reduced.model import ReducedModel
     from softbot_cli.models.system import MechanicsConfig
 
-    m = resolve_mesh(data.n_modules, mesh)
+    design = None if robot is None or robot.is_paper else robot
+    m = resolve_mesh(data.n_modules, mesh, None if design is None else design.geometry)
+    own = {} if design is None else {k: v for k, v in design.mechanics().items() if k not in ("young_kpa", "material")}
 
     def make_model(material: str, young_kpa: float) -> ReducedModel:
-        return ReducedModel(m, MechanicsConfig(material=material, young_kpa=young_kpa))  # type: ignore[arg-type]
+        return ReducedModel(m, MechanicsConfig(material=material, young_kpa=young_kpa, **own))  # type: ignore[arg-type]
 
     settings = {
         "against": str(data.path),
         "modules": data.n_modules,
+        **({} if design is None else robot_record(design, m.n_pairs)),
         "mesh": mesh,
         "nodes": m.n_nodes,
         "tetrahedra": int(len(m.tets)),

@@ -28,13 +28,16 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from softbot_cli.campaigns.targets import TARGETS, as_dict
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.paper_results import PAPER
+
+if TYPE_CHECKING:
+    from softbot_cli.robot.description import Design
 
 #: The paper's Table II (paper_results): its step count and, per module count, full and reduced rows.
 PAPER_TABLE_II: dict[str, Any] = PAPER["table_ii"]
@@ -274,12 +277,25 @@ def _summary(runs: list[RunStats], steps: int) -> dict[str, Any]:
     }
 
 
-def _models(n_modules: int, mesh, solver: str, progress: Progress | None):
+def _geometry(robot: Design | None):
+    """The geometry to mesh: a design's (None: the paper's robot of the module count)."""
+    return None if robot is None or robot.is_paper else robot.geometry
+
+
+def _robot(robot: Design | None) -> dict[str, Any]:
+    """What a benchmark's result says of its robot: the design's name and hashes (none: the paper's)."""
+    if robot is None:
+        return {}
+    return {"robot": {"name": robot.name, "file": str(robot.path), "sha256": robot.sha256}}
+
+
+def _models(n_modules: int, mesh, solver: str, progress: Progress | None, robot: Design | None = None):
     from softbot_cli.calibration.setup import model_setup
     from softbot_cli.models.full import FullModel
     from softbot_cli.models.reduced.model import ReducedModel
 
-    full_setup, red_setup = model_setup("full", n_modules), model_setup("reduced", n_modules)
+    full_setup = model_setup("full", n_modules, robot=robot)
+    red_setup = model_setup("reduced", n_modules, robot=robot)
     mech_full, src_full = full_setup.mechanics, full_setup.young_source
     mech_red, src_red = red_setup.mechanics, red_setup.young_source
     mech_red = replace(mech_red, rtol=mech_full.rtol)
@@ -321,19 +337,21 @@ def bench(
     hyper: bool = False,
     sections: bool = False,
     command: list[str] | None = None,
+    robot: Design | None = None,
 ) -> dict[str, Any]:
     """Table II: both models on one mesh; every field of the JSON output. `hyper` adds the
     hyper-reduced model (reduced/hyper.py), `sections` the deformable-section model
     (reduced/deformable.py, at its own calibration's E) as further rows — additions, not the default.
-    `command`: the command line that asked for the result (recorded as `command`; None: not known)."""
+    `command`: the command line that asked for the result (recorded as `command`; None: not known).
+    `robot`: a robot design (None: the paper's robot), its mesh, material and calibration."""
     from softbot_cli.mesh.presets import get_preset, is_preset
     from softbot_cli.mesh.resolve import resolve_mesh
 
     t_start = time.perf_counter()
     machine_before = machine_info()
-    m = resolve_mesh(n_modules, mesh)
+    m = resolve_mesh(n_modules, mesh, _geometry(robot))
     exp, traj, ys = scenario(n_modules, steps)
-    full, reduced, info, mech = _models(n_modules, m, solver, progress)
+    full, reduced, info, mech = _models(n_modules, m, solver, progress, robot)
     results: dict[str, list[RunStats]] = {"full": [], "reduced": []}
     runs = [("reduced", reduced), ("full", full)]
     if hyper:
@@ -362,7 +380,7 @@ def bench(
     if sections:
         from softbot_cli.calibration.setup import ControllerModel, model_setup
 
-        setup = model_setup("reduced", n_modules, kinematics="sections")
+        setup = model_setup("reduced", n_modules, kinematics="sections", robot=robot)
         setup = replace(setup, mechanics=replace(setup.mechanics, rtol=mech.rtol))
         kinds: tuple[tuple[str, ControllerModel], ...] = (("sections", "plain"), ("sections_hyper", "hyper"))
         for kind, controller_model in kinds[: 1 + hyper]:
@@ -409,6 +427,7 @@ def bench(
     return {
         "benchmark": "table_ii",
         "modules": n_modules,
+        **_robot(robot),
         "steps": steps,
         "repeat": repeat,
         "scenario": {
@@ -485,19 +504,21 @@ def scaling(
     solver: str = "auto",
     plot: str | Path | None = "bench-scaling.png",
     progress: Progress | None = None,
+    robot: Design | None = None,
 ) -> dict[str, Any]:
     """Both models over several meshes: steps/s and cost per step; the fitted exponent of cost
-    against element count for each model; a log-log plot."""
+    against element count for each model; a log-log plot. `robot`: a robot design (None: the
+    paper's robot)."""
     from softbot_cli.mesh.resolve import resolve_mesh
 
     t_start = time.perf_counter()
     rows = []
     for spec in meshes:
-        m = resolve_mesh(n_modules, spec)
+        m = resolve_mesh(n_modules, spec, _geometry(robot))
         if progress:
             progress(f"mesh {spec}: {m.n_nodes} nodes, {len(m.tets)} tetrahedra")
         exp, _, ys = scenario(n_modules, steps)
-        full, reduced, info, _ = _models(n_modules, m, solver, progress)
+        full, reduced, info, _ = _models(n_modules, m, solver, progress, robot)
         row: dict[str, Any] = {"mesh": spec, "nodes": int(m.n_nodes), "tetrahedra": len(m.tets)}
         for kind, model in (("reduced", reduced), ("full", full)):
             st = run_open_loop(model, ys, exp.controller.qp, progress, f"{spec} {kind}")
@@ -523,6 +544,7 @@ def scaling(
     out = {
         "benchmark": "scaling",
         "modules": n_modules,
+        **_robot(robot),
         "steps": steps,
         "meshes": rows,
         "element_span": float(el.max() / el.min()),
@@ -582,12 +604,14 @@ def plant_bench(
     reference: bool = True,
     progress: Progress | None = None,
     seed: int = 0,
+    robot: Design | None = None,
 ) -> dict[str, Any]:
     """A short closed-loop run on the full-FEM virtual rig (exp2 C40; two modules exp3 C80): the
     plant's step time per control step from the log's /solver step_ms.plant (median, p90, max),
     its Newton iterations and factorisations. With `reference`, the run's applied pressures are
     solved again by plain Newton (FullModel.solve_reference: a fresh factorisation at every
-    iteration) and the largest tip difference to the run's noiseless tips is reported."""
+    iteration) and the largest tip difference to the run's noiseless tips is reported. `robot`: a
+    robot design (None: the paper's robot) for the plant and the controller."""
     import tempfile
 
     from softbot_cli.experiment.protocol import load_experiment
@@ -599,7 +623,9 @@ def plant_bench(
     machine_before = machine_info()
     exp = load_experiment("exp2" if n_modules == 1 else "exp3")
     traj = "C40" if n_modules == 1 else "C80"
-    plant = SimulatedPlant("virtual", n_modules, seed, mesh=mesh)
+    design = None if robot is None else str(robot.path)
+    exp = replace(exp, robot=design) if design is not None else exp
+    plant = SimulatedPlant("virtual", n_modules, seed, mesh=mesh, robot=design)
     with tempfile.TemporaryDirectory(prefix="softbot-bench-") as tmp:
         path = Path(tmp) / "plant.mcap"
         opts = RunOptions(
@@ -619,6 +645,7 @@ def plant_bench(
     out: dict[str, Any] = {
         "benchmark": "plant",
         "modules": n_modules,
+        **_robot(robot),
         "scenario": {"experiment": exp.experiment, "trajectory": traj, "loop": "closed", "laps": laps, "steps": n},
         "mesh": {"spec": mesh, "nodes": int(plant.mesh.n_nodes), "tetrahedra": len(plant.mesh.tets)},
         "full_dofs": int(model.assembler.n_free),

@@ -30,13 +30,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from softbot_cli.campaigns.targets import TARGETS, as_dict
 from softbot_cli.experiment.timing import percentiles
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
+
+if TYPE_CHECKING:
+    from softbot_cli.robot.description import Design
 
 Progress = Callable[[str], None]
 MODELS: tuple[str, ...] = ("plain", "hyper")
@@ -192,14 +195,18 @@ def control_bench(
     models: tuple[str, ...] = MODELS,
     progress: Progress | None = None,
     rig_repetitions: int = 2,
+    robot: Design | None = None,
 ) -> dict[str, Any]:
-    """Both loops on every model for every module count; every field of the JSON output."""
+    """Both loops on every model for every module count; every field of the JSON output.
+    `robot`: a robot design (None: the paper's robot); its module count is then the one timed."""
     from softbot_cli.calibration.setup import controller_setup
     from softbot_cli.campaigns.bench import machine_info, scenario
 
     t_start = time.perf_counter()
     before = machine_info()["load_average"]
     out: dict[str, Any] = {"benchmark": "control_step", "steps": steps, "mesh": mesh, "results": {}}
+    if robot is not None:
+        out["robot"] = {"name": robot.name, "file": str(robot.path), "sha256": robot.sha256}
     for n in modules:
         exp, traj, ys = scenario(n, steps)
         row: dict[str, Any] = {"trajectory": traj, "targets": as_dict(TARGETS.control_step[n]), "models": {}}
@@ -207,7 +214,7 @@ def control_bench(
         for kind in models:
             if progress:
                 progress(f"{n} module(s): building the {kind} controller model on {mesh}")
-            setup = controller_setup(n, mesh, None, kind)
+            setup = controller_setup(n, mesh, None, kind, robot=robot)
             t0 = time.perf_counter()
             model = setup.build()
             built[kind] = model

@@ -22,6 +22,7 @@ from softbot_cli.errors import UserError
 
 if TYPE_CHECKING:
     from softbot_cli.experiment.identification import IdentifyRunSummary
+    from softbot_cli.robot.description import Design
 
 Say = Callable[[str], None]
 
@@ -33,6 +34,7 @@ class IdentifyOptions:
     plant: str = "virtual"  # virtual | reduced | hardware
     rig: str | None = None  # a hardware rig file, or a virtual-rig file replacing rig-virtual
     modules: int = 1
+    robot: Design | None = None  # the robot design (None: the paper's robot of `modules`)
     out: Path | None = None  # the calibration to write (None: default_out)
     force: bool = False  # overwrite `out` and `log`
     log: Path | None = None  # the run's log (None: a new file in logs/)
@@ -83,9 +85,46 @@ class IdentifyOutcome:
         }
 
 
-def default_out(plant: str, n_modules: int) -> Path:
-    """./calibration/rig-<plant>.yaml (two modules: rig-<plant>-2module.yaml)."""
+def default_out(plant: str, n_modules: int, robot: Design | None = None) -> Path:
+    """./calibration/rig-<plant>.yaml (two modules: rig-<plant>-2module.yaml; a design other than
+    the paper's robot: rig-<plant>-<design>.yaml)."""
+    if robot is not None and not robot.is_paper:
+        return Path("calibration") / f"rig-{plant}-{robot.name}.yaml"
     return Path("calibration") / (f"rig-{plant}.yaml" if n_modules == 1 else f"rig-{plant}-2module.yaml")
+
+
+def _same_robot(logged: str | None, n_modules: int, robot: Design | None, log: Path) -> None:
+    """An identification log is fitted with the model of the robot it ran (its /meta plant.robot)."""
+    from softbot_cli.calibration.store import paper_name
+
+    ran = None if logged in (None, paper_name(n_modules)) else logged
+    asked = None if robot is None or robot.is_paper else robot.name
+    if ran != asked:
+        flag = f"--robot {ran}" if ran else "no --robot"
+        raise UserError(
+            f"--from-log: {log} ran {ran or 'the paper robot'}, not {asked or 'the paper robot'}; fit it with {flag}"
+        )
+
+
+def _check_protocol(opts: IdentifyOptions) -> None:
+    """The protocol's holds give one pressure per actuator of the robot (UserError before the run)."""
+    from softbot_cli.experiment.identification import load_identify_protocol
+
+    proto, path = load_identify_protocol(opts.protocol)  # a bad protocol file stops here, before the plant starts
+    robot = opts.robot
+    if robot is None:
+        return
+    if opts.modules not in (1, 2):
+        raise UserError(
+            f"--robot: {robot.name} has {opts.modules} modules; the identification protocol has holds for 1 or 2"
+        )
+    per_hold = len(proto.holds(opts.modules).holds_kpa[0])
+    if robot.geometry.n_actuators != per_hold:
+        raise UserError(
+            f"--robot: {robot.name} has {robot.geometry.n_actuators} actuators, the identification protocol "
+            f"{path} {per_hold} pressures per hold ({'one' if opts.modules == 1 else 'two'}_module"
+            f"{'' if opts.modules == 1 else 's'}.holds_kpa)"
+        )
 
 
 def identify_rig(opts: IdentifyOptions, say: Say | None = None) -> IdentifyOutcome:
@@ -99,22 +138,27 @@ def identify_rig(opts: IdentifyOptions, say: Say | None = None) -> IdentifyOutco
     if opts.log is not None and opts.log.suffix.lower() != ".mcap":
         raise UserError(f"--log: expected a .mcap file name, got {opts.log}")
     run = None
+    robot = opts.robot
     if opts.from_log is not None:
         data = read_identification(opts.from_log)
-        path = opts.out or default_out(data.plant, data.n_modules)
+        _same_robot(data.robot, data.n_modules, robot, opts.from_log)
+        path = opts.out or default_out(data.plant, data.n_modules, robot)
         _refuse_existing(path, opts.force, "--out")
-        start = controller_setup(data.n_modules, opts.model_mesh, opts.calibration, controller_model="plain")
+        start = controller_setup(
+            data.n_modules, opts.model_mesh, opts.calibration, controller_model="plain", robot=robot
+        )
     else:  # every input checked before the run
-        path = opts.out or default_out(opts.plant, opts.modules)
+        _check_protocol(opts)
+        path = opts.out or default_out(opts.plant, opts.modules, robot)
         _refuse_existing(path, opts.force, "--out")
         if opts.log is not None:
             _refuse_existing(opts.log, opts.force, "--log")
-        start = controller_setup(opts.modules, opts.model_mesh, opts.calibration, controller_model="plain")
+        start = controller_setup(opts.modules, opts.model_mesh, opts.calibration, controller_model="plain", robot=robot)
         run = _run(opts)
         if run.interrupted:
             return IdentifyOutcome(path, None, run)
         data = read_identification(run.log)
-    result = identify_log(data, start.mesh, start.mechanics.young_kpa, say)
+    result = identify_log(data, start.mesh, start.mechanics.young_kpa, say, robot)
     doc = identification_document(result, list(opts.command))
     write_document(doc, path, force=opts.force)
     return IdentifyOutcome(path, doc, run)
@@ -131,7 +175,8 @@ def _run(opts: IdentifyOptions) -> IdentifyRunSummary:
     from softbot_cli.plants import make_plant, rig_file
 
     load_identify_protocol(opts.protocol)  # a bad protocol file stops here, before the plant starts
-    plant = make_plant(opts.plant, opts.modules, opts.seed, opts.rig, mesh=opts.mesh)
+    robot = None if opts.robot is None else str(opts.robot.path)
+    plant = make_plant(opts.plant, opts.modules, opts.seed, opts.rig, mesh=opts.mesh, robot=robot)
     run_opts = IdentifyRunOptions(
         seed=opts.seed,
         out=opts.log,

@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from softbot_cli.cli.bench_text import plant_text, scaling_text, table2_text
-from softbot_cli.cli.common import emit
+from softbot_cli.cli.common import ROBOT_HELP, emit, robot_and_modules
 from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
@@ -27,7 +27,10 @@ DEPRECATED_FLAGS: dict[str, tuple[str, ...]] = {
     "control": ("rig_repetitions",),
 }
 
-ModulesOpt = Annotated[int, typer.Option("--modules", help="1 or 2 modules (C40 / C80).")]
+ModulesOpt = Annotated[
+    int | None, typer.Option("--modules", help="1 or 2 modules (C40 / C80; default 1, or --robot's).")
+]
+RobotOpt = Annotated[str | None, typer.Option("--robot", help=ROBOT_HELP)]
 MeshOpt = Annotated[
     str,
     typer.Option(
@@ -67,10 +70,10 @@ ReferenceOpt = Annotated[
     ),
 ]
 RigRepetitionsOpt = Annotated[
-    int,
+    int | None,
     typer.Option(
         "--rig-repetitions",
-        help="Repetitions of the emulated-rig Experiment 1 closed loop timed for the loop's jitter (0: none).",
+        help="Repetitions of the emulated-rig Experiment 1 closed loop timed for the loop's jitter (0: none; default 2, with a --robot design 0).",
     ),
 ]
 QuietOpt = Annotated[bool, typer.Option("--quiet", help="No progress on stderr.")]
@@ -88,6 +91,16 @@ def _deprecated(flag: str) -> Any:
 def _check_modules(modules: int) -> None:
     if modules not in (1, 2):
         raise UserError(f"--modules must be 1 or 2, got {modules}")
+
+
+def _robot(robot: str | None, modules: int | None):
+    """(design, modules) of --robot and --modules (design None: the paper's robot); the
+    benchmarks' scenarios are the experiments' (one or two modules)."""
+    design, n = robot_and_modules(robot, modules)
+    if design is not None and n not in (1, 2):
+        raise UserError(f"--robot: {design.name} has {n} modules; the benchmarks run robots of 1 or 2 modules")
+    _check_modules(n)
+    return design, n
 
 
 def _check_steps(steps: int) -> None:
@@ -132,7 +145,7 @@ def _command_line() -> list[str] | None:
 
 
 def run_table2(
-    modules: int,
+    modules: int | None,
     steps: int,
     mesh: str,
     repeat: int,
@@ -142,8 +155,9 @@ def run_table2(
     threads: int | None,
     quiet: bool,
     as_json: bool,
+    robot: str | None = None,
 ) -> None:
-    _check_modules(modules)
+    design, modules = _robot(robot, modules)
     _check_steps(steps)
     if not 1 <= repeat <= 1000:
         raise UserError(f"--repeat must be between 1 and 1000, got {repeat}")
@@ -152,13 +166,22 @@ def run_table2(
     from softbot_cli.campaigns.bench import bench
 
     result = bench(
-        modules, steps, mesh, repeat, solver, _say(quiet), hyper=hyper, sections=sections, command=_command_line()
+        modules,
+        steps,
+        mesh,
+        repeat,
+        solver,
+        _say(quiet),
+        hyper=hyper,
+        sections=sections,
+        command=_command_line(),
+        robot=design,
     )
     emit(result, as_json, table2_text)
 
 
 def run_scaling(
-    modules: int,
+    modules: int | None,
     steps: int,
     meshes: list[str] | None,
     solver: str,
@@ -168,11 +191,12 @@ def run_scaling(
     quiet: bool,
     as_json: bool,
     mesh_option: str = "--mesh",
+    robot: str | None = None,
 ) -> None:
     from softbot_cli.campaigns import bench as campaign
     from softbot_cli.outputs import check_output_file
 
-    _check_modules(modules)
+    design, modules = _robot(robot, modules)
     _check_steps(steps)
     _check_solver(solver)
     if plot.suffix.lower() != ".png":
@@ -182,39 +206,63 @@ def run_scaling(
         raise UserError(f"{mesh_option}: the scaling study needs at least two meshes to fit an exponent")
     check_output_file(plot, "--plot", force=force)
     _use_threads(threads)
-    emit(campaign.scaling(modules, steps, chosen, solver, plot, _say(quiet)), as_json, scaling_text)
+    emit(campaign.scaling(modules, steps, chosen, solver, plot, _say(quiet), design), as_json, scaling_text)
 
 
 def run_plant(
-    modules: int, laps: int, mesh: str, reference: bool, threads: int | None, quiet: bool, as_json: bool
+    modules: int | None,
+    laps: int,
+    mesh: str,
+    reference: bool,
+    threads: int | None,
+    quiet: bool,
+    as_json: bool,
+    robot: str | None = None,
 ) -> None:
-    _check_modules(modules)
+    design, modules = _robot(robot, modules)
     if laps < 1:
         raise UserError(f"--laps must be >= 1, got {laps}")
     _use_threads(threads)
     from softbot_cli.campaigns.bench import plant_bench
 
-    emit(plant_bench(modules, laps, mesh, reference, _say(quiet)), as_json, plant_text)
+    emit(plant_bench(modules, laps, mesh, reference, _say(quiet), robot=design), as_json, plant_text)
 
 
 def run_control(
     modules: tuple[int, ...],
     steps: int,
     mesh: str,
-    rig_repetitions: int,
+    rig_repetitions: int | None,
     threads: int | None,
     quiet: bool,
     as_json: bool,
+    robot: str | None = None,
 ) -> None:
+    """`modules` () is the default: 1 and 2, or --robot's module count. `rig_repetitions` None is
+    the default: 2 on the paper's robot, 0 for a design (the emulated rig drives the paper's robot)."""
+    design = None
+    if robot is not None:
+        if len(modules) > 1:
+            raise UserError("--modules: give at most one module count with --robot (the design's)")
+        design, n = _robot(robot, modules[0] if modules else None)
+        modules = (n,)
+    modules = modules or (1, 2)
     for n in modules:
         _check_modules(n)
     _check_steps(steps)
+    own = design is not None and not design.is_paper
+    if own and rig_repetitions and design is not None:
+        raise UserError(
+            f"--rig-repetitions: the emulated rig's loop runs the paper's robot, not {design.name}; "
+            "pass --rig-repetitions 0 with --robot"
+        )
+    rig_repetitions = (0 if own else 2) if rig_repetitions is None else rig_repetitions
     if not 0 <= rig_repetitions <= MAX_RIG_REPETITIONS:
         raise UserError(f"--rig-repetitions must be between 0 and {MAX_RIG_REPETITIONS}, got {rig_repetitions}")
     _use_threads(threads)
     from softbot_cli.campaigns.controlbench import control_bench, human
 
-    result = control_bench(modules, steps, mesh, progress=_say(quiet), rig_repetitions=rig_repetitions)
+    result = control_bench(modules, steps, mesh, progress=_say(quiet), rig_repetitions=rig_repetitions, robot=design)
     emit(result, as_json, human)
 
 
@@ -272,7 +320,8 @@ def register(app: typer.Typer) -> None:
     @bench_app.callback(invoke_without_command=True)
     def bench(
         ctx: typer.Context,
-        modules: ModulesOpt = 1,
+        modules: ModulesOpt = None,
+        robot: RobotOpt = None,
         steps: Annotated[int | None, typer.Option("--steps", help="Control steps of 0.1 s (default 1000).")] = None,
         mesh: MeshOpt = EXPERIMENT_MESH,
         repeat: RepeatOpt = 1,
@@ -290,7 +339,7 @@ def register(app: typer.Typer) -> None:
         laps: Annotated[int, _deprecated("--laps")] = 1,
         reference: Annotated[bool, _deprecated("--reference/--no-reference")] = True,
         control: Annotated[bool, _deprecated("--control")] = False,
-        rig_repetitions: Annotated[int, _deprecated("--rig-repetitions")] = 2,
+        rig_repetitions: Annotated[int | None, _deprecated("--rig-repetitions")] = None,
     ) -> None:
         """Benchmarks; without a name, `table2` (its options may then go right after `bench`)."""
         if ctx.invoked_subcommand is not None:
@@ -300,17 +349,20 @@ def register(app: typer.Typer) -> None:
         # --steps 0 reaches the check (it is not "not given")
         n_steps = {"control": 500, "scaling": 100}.get(chosen or "table2", 1000) if steps is None else steps
         if chosen == "control":
-            run_control((1, 2), n_steps, mesh, rig_repetitions, threads, quiet, as_json)
+            run_control((), n_steps, mesh, rig_repetitions, threads, quiet, as_json, robot)
         elif chosen == "plant":
-            run_plant(modules, laps, mesh, reference, threads, quiet, as_json)
+            run_plant(modules, laps, mesh, reference, threads, quiet, as_json, robot)
         elif chosen == "scaling":
-            run_scaling(modules, n_steps, scaling_mesh, solver, plot, force, threads, quiet, as_json, "--scaling-mesh")
+            run_scaling(
+                modules, n_steps, scaling_mesh, solver, plot, force, threads, quiet, as_json, "--scaling-mesh", robot
+            )
         else:
-            run_table2(modules, n_steps, mesh, repeat, solver, hyper, sections, threads, quiet, as_json)
+            run_table2(modules, n_steps, mesh, repeat, solver, hyper, sections, threads, quiet, as_json, robot)
 
     @bench_app.command("table2")
     def table2(
-        modules: ModulesOpt = 1,
+        modules: ModulesOpt = None,
+        robot: RobotOpt = None,
         steps: Annotated[int, typer.Option("--steps", help="Control steps of 0.1 s (the paper's: 1000).")] = 1000,
         mesh: MeshOpt = EXPERIMENT_MESH,
         repeat: RepeatOpt = 1,
@@ -322,28 +374,30 @@ def register(app: typer.Typer) -> None:
         as_json: JsonOpt = False,
     ) -> None:
         """The paper's Table II: open-loop C40 (two modules C80) on the full and the reduced model (the default)."""
-        run_table2(modules, steps, mesh, repeat, solver, hyper, sections, threads, quiet, as_json)
+        run_table2(modules, steps, mesh, repeat, solver, hyper, sections, threads, quiet, as_json, robot)
 
     @bench_app.command("control")
     def control_cmd(
         modules: Annotated[
             list[int] | None,
-            typer.Option("--modules", help="A module count to time (repeatable; default: 1 and 2)."),
+            typer.Option("--modules", help="A module count to time (repeatable; default: 1 and 2, or --robot's)."),
         ] = None,
+        robot: RobotOpt = None,
         steps: Annotated[int, typer.Option("--steps", help="Control steps per loop.")] = 500,
         mesh: MeshOpt = EXPERIMENT_MESH,
-        rig_repetitions: RigRepetitionsOpt = 2,
+        rig_repetitions: RigRepetitionsOpt = None,
         threads: ThreadsOpt = None,
         quiet: QuietOpt = False,
         as_json: JsonOpt = False,
     ) -> None:
         """The controller's step on the plain and the hyper-reduced model; the loop's jitter on the emulated rig."""
-        chosen = tuple(sorted(set(modules))) if modules else (1, 2)
-        run_control(chosen, steps, mesh, rig_repetitions, threads, quiet, as_json)
+        chosen = tuple(sorted(set(modules))) if modules else ()
+        run_control(chosen, steps, mesh, rig_repetitions, threads, quiet, as_json, robot)
 
     @bench_app.command("plant")
     def plant_cmd(
-        modules: ModulesOpt = 1,
+        modules: ModulesOpt = None,
+        robot: RobotOpt = None,
         laps: LapsOpt = 1,
         mesh: MeshOpt = EXPERIMENT_MESH,
         reference: ReferenceOpt = True,
@@ -352,11 +406,12 @@ def register(app: typer.Typer) -> None:
         as_json: JsonOpt = False,
     ) -> None:
         """The full-FEM virtual rig's plant step along a short closed-loop run (C40; two modules C80)."""
-        run_plant(modules, laps, mesh, reference, threads, quiet, as_json)
+        run_plant(modules, laps, mesh, reference, threads, quiet, as_json, robot)
 
     @bench_app.command("scaling")
     def scaling_cmd(
-        modules: ModulesOpt = 1,
+        modules: ModulesOpt = None,
+        robot: RobotOpt = None,
         steps: Annotated[int, typer.Option("--steps", help="Control steps per mesh.")] = 100,
         meshes: Annotated[
             list[str] | None,
@@ -370,4 +425,4 @@ def register(app: typer.Typer) -> None:
         as_json: JsonOpt = False,
     ) -> None:
         """Both models over several meshes: cost per step against element count, fitted exponents, a plot."""
-        run_scaling(modules, steps, meshes, solver, plot, force, threads, quiet, as_json)
+        run_scaling(modules, steps, meshes, solver, plot, force, threads, quiet, as_json, robot=robot)

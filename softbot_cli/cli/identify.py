@@ -10,7 +10,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from softbot_cli.cli.common import emit
+from softbot_cli.cli.common import ROBOT_HELP, emit, robot_and_modules
 
 
 class PlantKind(str, Enum):
@@ -29,7 +29,10 @@ def register(app: typer.Typer) -> None:
             Optional[str],
             typer.Option("--rig", help="Rig file: a hardware rig, or a virtual-rig file replacing rig-virtual."),
         ] = None,
-        modules: Annotated[int, typer.Option("--modules", min=1, max=2, help="1 or 2 modules.")] = 1,
+        modules: Annotated[
+            Optional[int], typer.Option("--modules", min=1, max=2, help="1 or 2 modules (default 1, or --robot's).")
+        ] = None,
+        robot: Annotated[Optional[str], typer.Option("--robot", help=ROBOT_HELP)] = None,
         out: Annotated[
             Optional[Path],
             typer.Option("--out", help="Calibration file to write (default calibration/rig-<plant>.yaml)."),
@@ -69,6 +72,7 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.signals import interrupt_exit_code
 
         check_seed(seed)  # every value and output checked before minutes of running and fitting
+        design, n_modules = robot_and_modules(robot, modules)
         for given, option, suffixes in ((out, "--out", (".yaml", ".yml")), (log, "--log", (".mcap",))):
             if given is not None:
                 check_output_file(given, option, force=force, suffixes=suffixes)
@@ -76,7 +80,8 @@ def register(app: typer.Typer) -> None:
         opts = IdentifyOptions(
             plant=plant.value,
             rig=rig,
-            modules=modules,
+            modules=n_modules,
+            robot=design,
             out=out,
             force=force,
             log=log,

@@ -8,13 +8,16 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from softbot_cli.cli.common import emit
+from softbot_cli.cli.common import ROBOT_HELP, actuator_count, emit, robot_and_modules
 
 
 def register(app: typer.Typer) -> None:
     @app.command()
     def workspace(
-        modules: Annotated[int, typer.Option("--modules", help="Robot modules (1 or 2).")] = 1,
+        modules: Annotated[
+            Optional[int], typer.Option("--modules", help="Robot modules (1 or 2; default 1, or --robot's).")
+        ] = None,
+        robot: Annotated[Optional[str], typer.Option("--robot", help=ROBOT_HELP)] = None,
         z: Annotated[
             Optional[float],
             typer.Option("--z", help="Height of the slice, mm (default: slices from the rest height up)."),
@@ -39,8 +42,10 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.experiment.reachability import axis_range, workspace_slice
         from softbot_cli.experiment.runner import controller_model
 
+        design, modules = robot_and_modules(robot, modules)
         if modules not in (1, 2):
-            raise UserError(f"--modules: must be 1 or 2, got {modules}")
+            which = f"{design.name} has {modules} modules; " if design is not None else ""
+            raise UserError(f"--modules: must be 1 or 2 (the experiments' controllers), {which}got {modules}")
         check_number(z, "--z", -1000.0, 1000.0)
         check_number(rays, "--rays", 4, 360)
         if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
@@ -50,12 +55,17 @@ def register(app: typer.Typer) -> None:
 
             check_output_file(plot, "--plot", force=True, create_folders=True)
         qp = default_controller("exp2" if modules == 1 else "exp3").qp
-        model, _ = controller_model(modules, model_mesh, calibration, "hyper")
-        n_pairs = 3 * modules
+        model, _ = controller_model(modules, model_mesh, calibration, "hyper", robot=design)
+        n_pairs = actuator_count(design, modules)
         low, high = axis_range(model, qp, n_pairs)
         heights = [z] if z is not None else [low + (high - low) * k / 4 for k in range(5)]
         slices = [asdict(workspace_slice(model, h, qp, n_pairs, rays=rays)) for h in heights]
-        result: dict[str, Any] = {"modules": modules, "axis_z_mm": [low, high], "slices": slices}
+        result: dict[str, Any] = {
+            "modules": modules,
+            **({} if design is None else {"robot": design.name}),
+            "axis_z_mm": [low, high],
+            "slices": slices,
+        }
         if plot is not None:
             from softbot_cli.reporting.workspace import workspace_figure
 
@@ -68,7 +78,8 @@ def register(app: typer.Typer) -> None:
 def _human(r: dict[str, Any]) -> str:
     import math
 
-    lines = [
+    lines = [f"robot: {r['robot']}"] if r.get("robot") else []
+    lines += [
         f"axis: tip from z = {r['axis_z_mm'][0]:.1f} (no pressure) to {r['axis_z_mm'][1]:.1f} mm (all pairs at p_max)"
     ]
     for sl in r["slices"]:

@@ -83,7 +83,7 @@ def check_trajectories(
     model = _copy(model)
     settings = exp.controller.qp
     free = replace(settings, dp_max_kpa=max(settings.p_max_kpa, settings.dp_max_kpa))  # no rate limit
-    n_pairs = 3 * proto.modules
+    n_pairs = model.mesh.n_pairs  # the robot's actuators
     out = []
     for name in select_trajectories(exp, trajectory):
         samples = proto.samples(name)
