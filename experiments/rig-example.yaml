@@ -22,6 +22,11 @@ tracker:                        # NDI Aurora System Control Unit, serial (USB-se
   middle: {port: 2}             # two-module robots: sensor at the module junction (omit for one module)
   # or fix the port handles instead: tip: {handle: "0A"}
 
+# Board channel (0-based) of each actuator of the robot, by its name in the robot description file
+# (docs/robots.md; the paper's robot: pair-0 ... pair-5). Leave it out for the wiring above
+# (actuator k on channel k). E.g. three-chamber on regulators 2, 0, 1:
+# channels: {chamber-0: 2, chamber-1: 0, chamber-2: 1}
+
 # Tracker frame -> experiment frame (docs/design.md §3: origin on the robot axis at the top face of
 # the base clamp, +z along the robot). p_exp = R p_tracker + t. Fit it with a tracked pointer:
 #   softbot hw register --rig my-rig.yaml --points points.yaml --write

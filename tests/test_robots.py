@@ -317,8 +317,8 @@ def test_a_simulated_plant_builds_the_design() -> None:
     assert plant.n_pairs == 3 and plant.describe()["robot"] == "three-chamber"
     assert sorted(c.chamber for c in plant.mesh.cavities) == [0, 1, 2]
     assert plant.mesh.geometry == load_design("three-chamber").geometry
-    with pytest.raises(UserError, match="hardware rig drives the paper's robot only"):
-        make_plant("hardware", 1, rig="rig-emulated", robot="three-chamber")
+    hardware = make_plant("hardware", 1, rig="rig-emulated", robot="three-chamber")  # channels 0, 1, 2
+    assert hardware.n_pairs == 3 and hardware.channels == (0, 1, 2)  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("kinematics", ["rigid", "sections"])

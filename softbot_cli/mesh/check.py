@@ -22,10 +22,10 @@ from softbot_cli.mesh.tetmesh import TetMesh, tet_quality
 from softbot_cli.outputs import atomic_path, check_output_file
 from softbot_cli.robot.description import Design, load_design
 
-#: what runs on the paper's robot only (docs/robots.md §5)
-PAPER_ONLY = ("sweeps and bench", "hardware rig")
 #: the most actuators the shipped virtual rig lists efficiencies for (rig-virtual.yaml)
 RIG_ACTUATORS = 6
+#: the most board channels a hardware rig has (the pressure board's firmware)
+BOARD_CHANNELS = 8
 
 
 def check_design(source: str, mesh: str = "coarse", plot: Path | None = None, force: bool = False) -> dict[str, Any]:
@@ -113,12 +113,15 @@ def describe(design: Design) -> dict[str, Any]:
 def pipeline(design: Design) -> dict[str, bool]:
     """Which parts of softbot run on `design` (docs/robots.md §5)."""
     g = design.geometry
+    # the protocols are of one and two modules; the shipped rig lists six efficiencies
+    control = g.n_modules in (1, 2) and g.n_actuators <= RIG_ACTUATORS
     return {
         "full FEM": True,
         "reduced model and calibration": True,
-        # the protocols are of one and two modules; the shipped rig lists six efficiencies
-        "control on the simulated plants (softbot run)": g.n_modules in (1, 2) and g.n_actuators <= RIG_ACTUATORS,
-        **{what: design.is_paper for what in PAPER_ONLY},
+        "control on the simulated plants (softbot run)": control,
+        "sweeps and bench": control,
+        # a rig file's `channels` map its actuators to the board's channels
+        "hardware rig": g.n_modules in (1, 2) and g.n_actuators <= BOARD_CHANNELS,
     }
 
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -48,28 +49,28 @@ def make_plant(
     if kind == "hardware":
         if rig is None:
             raise UserError("--plant hardware needs --rig FILE (the shipped rig-example is a template)")
+        design = None
         if robot is not None:
             from softbot_cli.robot.description import resolve_design
 
-            if not resolve_design(robot, n_modules).is_paper:
-                raise UserError(
-                    f"--robot: the hardware rig drives the paper's robot only (its board channels are its pairs), not {robot}"
-                )
+            design = resolve_design(robot, n_modules)
         from softbot_cli.plants.hardware import make_hardware_plant
 
-        return make_hardware_plant(str(rig), n_modules)
+        return make_hardware_plant(str(rig), n_modules, robot=None if design is None or design.is_paper else design)
     raise UserError(f"unknown plant {kind!r} (valid: virtual, reduced, hardware)")
 
 
 def emulator_physics(
-    n_modules: int, mesh: str = "coarse"
+    n_modules: int, mesh: str = "coarse", robot: Any = None
 ) -> Callable[[np.ndarray], tuple[np.ndarray, np.ndarray | None]]:
-    """Physics for the hardware emulators: applied pressures (kPa) -> (tip, middle) in the
-    experiment frame, from the reduced-model rig (tilt and pair efficiencies included, no noise:
-    the emulated tracker adds its own)."""
+    """Physics for the hardware emulators: applied pressures (kPa, one per actuator in the robot's
+    order) -> (tip, middle) in the experiment frame, from the reduced-model rig (tilt and pair
+    efficiencies included, no noise: the emulated tracker adds its own). `robot`: a robot design
+    (robot/description.py Design; None: the paper's robot)."""
     from softbot_cli.plants.simulated import SimulatedPlant
 
-    plant = SimulatedPlant("reduced", n_modules, 0, virtual_rig_config(), mesh=mesh)
+    design = None if robot is None else str(robot.path)
+    plant = SimulatedPlant("reduced", n_modules, 0, virtual_rig_config(), mesh=mesh, robot=design)
 
     def physics(applied_kpa: np.ndarray):
         res = plant.model.solve(np.clip(np.asarray(applied_kpa, float), 0.0, None))

@@ -14,9 +14,12 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from softbot_cli.plants.hardware.emulators import Physics
     from softbot_cli.plants.hardware.plant import HardwarePlant
+    from softbot_cli.robot.description import Design
 
 
-def make_hardware_plant(rig_path: str, n_modules: int, physics: Physics | None = None) -> HardwarePlant:
+def make_hardware_plant(
+    rig_path: str, n_modules: int, physics: Physics | None = None, robot: Design | None = None
+) -> HardwarePlant:
     """Load and validate the rig file (UserError naming the key) and build the plant (not started).
 
     With `port: emulated` the plant starts in-process emulators in `start()` and stops them in
@@ -25,7 +28,7 @@ def make_hardware_plant(rig_path: str, n_modules: int, physics: Physics | None =
     from softbot_cli.plants.hardware.plant import HardwarePlant
     from softbot_cli.plants.hardware.rig import load_rig
 
-    return HardwarePlant(load_rig(rig_path), n_modules, rig_path=str(rig_path), physics=physics)
+    return HardwarePlant(load_rig(rig_path), n_modules, rig_path=str(rig_path), physics=physics, robot=robot)
 
 
 __all__ = ["make_hardware_plant"]

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softbot_cli.errors import RuntimeFault
+from softbot_cli.errors import RuntimeFault, UserError
 from softbot_cli.plants.hardware.aurora import (
     BAUD_CODES,
     PORT_ENABLED,
@@ -73,17 +73,29 @@ def linear_physics(n_modules: int, gain_mm_per_kpa: float = 0.08, elongation_mm_
     return physics
 
 
-def resolve_physics(kind: str, n_modules: int) -> tuple[Physics, str]:
-    """('auto' | 'linear', n) -> (physics, description). RuntimeFault if the auto physics fails to build."""
+def resolve_physics(
+    kind: str, n_modules: int, robot: Any = None, n_actuators: int | None = None
+) -> tuple[Physics, str]:
+    """('auto' | 'linear', n) -> (physics, description). RuntimeFault if the auto physics fails to
+    build. `robot`: a robot design (None: the paper's robot), which only the auto physics
+    simulates; the linear stand-in has the paper's three pairs per module."""
+    own = robot is not None and not robot.is_paper
     if kind == "auto":
         plants = importlib.import_module("softbot_cli.plants")
         factory = getattr(plants, "emulator_physics", None)
         if factory is not None:
             name = "softbot_cli.plants.emulator_physics"
             try:
-                return factory(n_modules), name
+                return (factory(n_modules, robot=robot) if own else factory(n_modules)), name
+            except UserError:
+                raise
             except Exception as e:
                 raise RuntimeFault(f"emulator physics {name}({n_modules}) failed: {type(e).__name__}: {e}") from None
+    if own and n_actuators != 3 * n_modules:
+        raise UserError(
+            f"emulator.physics: the linear stand-in has three pairs per module, the robot {robot.name} "
+            f"{n_actuators} actuators; use physics: auto"
+        )
     return linear_physics(n_modules), "linear stand-in (0.08 mm/kPa bending, 0.01 mm/kPa elongation)"
 
 
@@ -326,12 +338,16 @@ class AuroraEmulator(_PtyDevice):
         sample_hz: float,
         noise_mm: float,
         speed: float,
+        channels: tuple[int, ...] | None = None,
     ):
+        """`channels`: the board channel of each of the `n_pairs` actuators the physics takes, in
+        its order (None: actuator k on channel k)."""
         super().__init__(t0, rng)
         self.tools = tools
         self.board = board
         self.physics = physics
         self.n_pairs = n_pairs
+        self.channels = list(range(n_pairs) if channels is None else channels)
         self.reg = np.asarray(registration, dtype=float)
         self.period_s = 1.0 / (sample_hz * speed)
         self.noise_mm = noise_mm
@@ -346,7 +362,7 @@ class AuroraEmulator(_PtyDevice):
         self._next_sample = 0.0
         self._quat = matrix_to_quaternion(self.reg[:3, :3].T)
         try:
-            self._publish(self.physics(self.board.chamber()[: self.n_pairs]))
+            self._publish(self.physics(self.board.chamber()[self.channels]))
         except Exception as e:
             self._close_pty()
             raise RuntimeFault(f"emulator physics failed at rest: {type(e).__name__}: {e}") from None
@@ -374,9 +390,9 @@ class AuroraEmulator(_PtyDevice):
     def _physics_loop(self) -> None:
         """Recompute the physics whenever the chamber pressures moved (it may be slow: a reduced
         model solve takes a fraction of a second); the tracker reports the latest result."""
-        last: NDArray[np.float64] | None = self.board.chamber()[: self.n_pairs]
+        last: NDArray[np.float64] | None = self.board.chamber()[self.channels]
         while not self._stop.is_set():
-            p = self.board.chamber()[: self.n_pairs]
+            p = self.board.chamber()[self.channels]
             if last is not None and np.max(np.abs(p - last), initial=0.0) <= 0.01:
                 self._stop.wait(self.period_s)
                 continue
@@ -532,10 +548,21 @@ class AuroraEmulator(_PtyDevice):
 class RigEmulator:
     """Board + tracker emulators for one rig. Use as a context manager or start()/stop()."""
 
-    def __init__(self, rig: Any, n_modules: int, physics: Physics | None = None, physics_name: str | None = None):
+    def __init__(
+        self,
+        rig: Any,
+        n_modules: int,
+        physics: Physics | None = None,
+        physics_name: str | None = None,
+        channels: tuple[int, ...] | None = None,
+        robot: Any = None,
+    ):
+        """`channels`: the board channel of each actuator (None: actuator k on channel k);
+        `robot`: the robot design the auto physics simulates (None: the paper's robot)."""
         em = rig.emulator
+        self.channels = tuple(range(3 * n_modules)) if channels is None else tuple(channels)
         if physics is None:
-            physics, physics_name = resolve_physics(em.physics, n_modules)
+            physics, physics_name = resolve_physics(em.physics, n_modules, robot, len(self.channels))
         self.physics_name = physics_name or getattr(physics, "__name__", "custom")
         self.n_modules = n_modules
         t0 = time.monotonic()
@@ -565,11 +592,12 @@ class RigEmulator:
             tools,
             self.board,
             physics,
-            3 * n_modules,
+            len(self.channels),
             rig.registration_matrix,
             em.sample_hz,
             em.noise_mm,
             em.speed,
+            self.channels,
         )
 
     @property

@@ -36,7 +36,7 @@ import math
 import sys
 import threading
 import time
-from typing import Any, NoReturn
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 from numpy.typing import NDArray
@@ -48,8 +48,11 @@ from softbot_cli.plants.hardware.aurora import AuroraClient, ToolHandle, Tracker
 from softbot_cli.plants.hardware.board import BoardClient, BoardFault, BoardVersion
 from softbot_cli.plants.hardware.emulators import Physics, RigEmulator
 from softbot_cli.plants.hardware.registration import apply_transform
-from softbot_cli.plants.hardware.rig import EMULATED, RigConfig
+from softbot_cli.plants.hardware.rig import EMULATED, RigConfig, actuator_channels
 from softbot_cli.plants.schedule import FixedRate, Tick
+
+if TYPE_CHECKING:
+    from softbot_cli.robot.description import Design
 
 
 def limit_setpoints(
@@ -83,21 +86,28 @@ class HardwarePlant:
         rig_path: str = "",
         physics: Physics | None = None,
         emulator: RigEmulator | None = None,
+        robot: Design | None = None,
     ):
+        """`robot`: the robot design on the rig (None: the paper's robot of `n_modules`); the rig
+        file's `channels` map its actuators to board channels (rig.actuator_channels)."""
         if n_modules not in (1, 2):
             raise UserError(f"hardware plant: n_modules must be 1 or 2, got {n_modules}")
         where = rig_path or "rig"
-        if rig.board.n_channels < 3 * n_modules:
+        if robot is None and rig.board.n_channels < 3 * n_modules:
             raise UserError(
                 f"{where}: board.n_channels: {rig.board.n_channels} channels cannot drive "
                 f"{3 * n_modules} chamber pairs ({n_modules} module(s))"
             )
         if n_modules == 2 and rig.tracker.middle is None:
             raise UserError(f"{where}: tracker.middle: a two-module robot needs the middle tool configured")
+        self.robot = robot
+        names = (robot or _paper_design(n_modules)).actuator_names()
+        self.actuators = names
+        self.channels = actuator_channels(rig, names, (robot or _paper_design(n_modules)).name, where)
         self.rig = rig
         self.rig_path = rig_path
         self.n_modules = n_modules
-        self.n_pairs = 3 * n_modules
+        self.n_pairs = len(names)
         self.roles = ["tip"] + (["middle"] if n_modules == 2 else [])
         self._physics = physics
         self.emulator = emulator
@@ -137,7 +147,9 @@ class HardwarePlant:
         rig = self.rig
         try:
             if rig.emulated and self.emulator is None:
-                self.emulator = RigEmulator(rig, self.n_modules, self._physics).start()
+                self.emulator = RigEmulator(
+                    rig, self.n_modules, self._physics, channels=self.channels, robot=self.robot
+                ).start()
                 self._owns_emulator = True
             self._connect_board()
             self._connect_tracker()
@@ -171,7 +183,8 @@ class HardwarePlant:
         if self._last_cmd_wall and wall0 - self._last_cmd_wall >= self.rig.board.watchdog_ms / 1000.0:
             base = np.zeros(self.n_pairs)  # the firmware watchdog has vented: ramp up again from 0
         target = limit_setpoints(cmd, base, dt, ceiling, self.rig.board.rate_limit_kpa_per_s)
-        values = np.concatenate([target, np.zeros(self.rig.board.n_channels - self.n_pairs)])
+        values = np.zeros(self.rig.board.n_channels)
+        values[list(self.channels)] = target  # each actuator's set-point on its board channel
         events: list[dict[str, Any]] = []
         error = None
         with self._lock:
@@ -203,7 +216,7 @@ class HardwarePlant:
         return Measurement(
             self.t,
             tip,
-            np.asarray(applied.applied_kpa[: self.n_pairs], dtype=float),
+            np.asarray(applied.applied_kpa, dtype=float)[list(self.channels)],
             middle,
             events=events + ev,
             timing_ms=timing,
@@ -243,6 +256,8 @@ class HardwarePlant:
             "rig_file": self.rig_path,
             "n_modules": self.n_modules,
             "n_pairs": self.n_pairs,
+            **({} if self.robot is None else {"robot": self.robot.name}),
+            "channels": dict(zip(self.actuators, self.channels)),
             "rig": to_dict(self.rig),
             "emulated": self.rig.emulated,
         }
@@ -484,6 +499,13 @@ class HardwarePlant:
             self._vent_reported = True
             message += f" (vent not confirmed: {self._watchdog_note()})"
         raise RuntimeFault(message)
+
+
+def _paper_design(n_modules: int) -> Design:
+    """The paper's robot's description (its actuators' names: pair-0 … pair-5)."""
+    from softbot_cli.robot.description import load_design
+
+    return load_design(f"paper-{n_modules}module")
 
 
 def _tool_dict(t: ToolHandle) -> dict[str, Any]:

@@ -15,6 +15,7 @@ from typing import Literal
 import numpy as np
 
 from softbot_cli.config import check, load
+from softbot_cli.errors import UserError
 from softbot_cli.plants.hardware.aurora import BAUD_CODES
 from softbot_cli.plants.hardware.faults import parse_fault
 from softbot_cli.plants.hardware.replies import LATE_WINDOW
@@ -166,8 +167,19 @@ class RigConfig:
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     emulator: EmulatorConfig = field(default_factory=EmulatorConfig)
     name: str = ""
+    # The board channel (0-based) of each actuator of the robot, by the actuator's name (its robot
+    # description file; the paper's robot: pair-0 … pair-5). Empty: actuator k on channel k.
+    channels: dict[str, int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        n = self.board.n_channels
+        owner: dict[int, str] = {}
+        for name, ch in self.channels.items():
+            key = f"channels.{name}"
+            check(type(ch) is int, key, f"must be a board channel number, got {ch!r}")
+            check(0 <= ch < n, key, f"channel {ch} is out of range: the board has channels 0 … {n - 1}")
+            check(ch not in owner, key, f"channel {ch} is already {owner.get(ch)}'s")
+            owner[ch] = name
         m = self.registration
         check(len(m) == 4 and all(len(r) == 4 for r in m), "registration", "must be a 4x4 matrix (4 rows of 4 numbers)")
         a = np.array(m, dtype=float)
@@ -187,6 +199,32 @@ class RigConfig:
     @property
     def emulated(self) -> bool:
         return self.board.port == EMULATED or self.tracker.port == EMULATED
+
+
+def actuator_channels(rig: RigConfig, actuators: list[str], robot: str, where: str = "rig") -> tuple[int, ...]:
+    """The board channel of each of the robot's `actuators` (in their order): the rig's `channels`
+    map, else the board's order (actuator k on channel k). UserError naming the rig file's key when
+    the board has too few channels, the map names an actuator the robot does not have, or leaves one
+    of its actuators without a channel."""
+    n = rig.board.n_channels
+    if len(actuators) > n:
+        raise UserError(
+            f"{where}: board.n_channels: {n} channels cannot drive the {len(actuators)} actuators of the robot {robot}"
+        )
+    if not rig.channels:
+        return tuple(range(len(actuators)))
+    for name in rig.channels:
+        if name not in actuators:
+            raise UserError(
+                f"{where}: channels.{name}: the robot {robot} has no actuator {name!r} (its actuators: {', '.join(actuators)})"
+            )
+    missing = [a for a in actuators if a not in rig.channels]
+    if missing:
+        raise UserError(
+            f"{where}: channels: actuator {missing[0]!r} of the robot {robot} has no board channel "
+            "(map every actuator, or leave channels out for the board's order)"
+        )
+    return tuple(rig.channels[a] for a in actuators)
 
 
 def load_rig(path: str | Path) -> RigConfig:
