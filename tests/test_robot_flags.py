@@ -149,3 +149,14 @@ def test_identify_refuses_a_design_the_protocol_does_not_fit(tmp_path: Path) -> 
     assert not (tmp_path / "c.yaml").exists()
     err = _error(["identify", "--plant", "reduced", "--robot", "three-module"])
     assert "three-module has 3 modules" in err
+
+
+def test_the_scene_colours_a_robot_of_any_actuator_count() -> None:
+    from softbot_cli.experiment.scene import _module_colors
+
+    # the paper's three pairs a module: red, green, blue
+    assert _module_colors([250.0, 0.0, 125.0], 250.0) == [(1.0, 0.3, 0.3 + 0.7 * 0.5, 1.0)]
+    two = _module_colors([250.0, 0.0, 0.0, 0.0, 0.0, 250.0], 250.0, 2)
+    assert two == [(1.0, 0.3, 0.3, 1.0), (0.3, 0.3, 1.0, 1.0)]
+    # four chambers on one module: chamber 3 shares the red channel with chamber 0
+    assert _module_colors([250.0, 0.0, 0.0, 0.0], 250.0, 1) == [(0.3 + 0.7 * 0.5, 0.3, 0.3, 1.0)]

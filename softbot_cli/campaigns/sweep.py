@@ -174,8 +174,24 @@ def run_sweep(
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise UserError(f"{out}: cannot create the sweep folder ({e.strerror})") from None
+    _write_designs(specs)
     with _folder_lock(out):
         return _run_locked(sweep, specs, backend, n_workers, n_threads, env, address, force, progress, ship_code)
+
+
+def _write_designs(specs: Sequence[RunSpec]) -> None:
+    """A design sweep's point descriptions, in out/robots/ (the runs' /meta record them too)."""
+    import yaml
+
+    from softbot_cli.campaigns.sweep_index import atomic_write
+
+    for spec in specs:
+        if spec.robot is not None:
+            path = Path(spec.robot_file)
+            text = yaml.safe_dump(spec.robot, sort_keys=False)
+            if not path.is_file() or path.read_text() != text:
+                path.parent.mkdir(parents=True, exist_ok=True)
+                atomic_write(path, text)
 
 
 @contextmanager
@@ -301,5 +317,14 @@ def plan(sweep: Sweep) -> dict[str, Any]:
         "out": str(sweep.out),
         "runs": len(specs),
         "parameters": [a.key for a in sweep.axes],
-        "index": [{"id": s.id, "params": plain_data(s.params), "seed": s.seed, "hash": s.hash} for s in specs],
+        "index": [
+            {
+                "id": s.id,
+                "params": plain_data(s.params),
+                "seed": s.seed,
+                "hash": s.hash,
+                **({} if s.robot is None else {"robot": s.robot["name"]}),
+            }
+            for s in specs
+        ],
     }

@@ -15,7 +15,7 @@ from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.resources import file_record
 
-NAMESPACES = ("protocol", "controller", "plant", "base")
+NAMESPACES = ("protocol", "controller", "plant", "base", "robot")
 BASE_SWEEPABLE = ("plant", "loop", "trajectory", "laps", "mesh", "controller_model")
 MAX_RUNS = 100_000  # runs of one sweep (grid points x samples x repeats)
 
@@ -35,6 +35,12 @@ class SweepBase:
     rig: str | None = None
     # the controller's reduced model, hyper or plain (None: `softbot run`'s, calibration/setup.py)
     controller_model: str | None = None
+    # the robot design whose keys `robot.*` parameters vary (a file or shipped stem; None: the
+    # experiment's robot, else the paper's robot of its module count)
+    robot: str | None = None
+    # also map each run's reach (the controller model's, as `softbot workspace`) at the height of
+    # the run's trajectory
+    reach: bool = False
 
     def __post_init__(self) -> None:
         from softbot_cli.calibration.setup import CONTROLLER_MODELS
@@ -108,6 +114,9 @@ class Sweep:
     out: Path
     experiment: dict[str, Any]  # the base experiment file, as plain data (experiment_to_dict)
     rig: dict[str, Any]  # the base virtual-rig configuration, as plain data
+    # the base robot description, as plain data with its defaults (what robot.* keys address);
+    # None: the sweep varies no robot key
+    robot: dict[str, Any] | None = None
     # the files its runs' values come from, as their /meta records them (resources.file_record)
     inputs: dict[str, Any] = field(default_factory=dict)
 
@@ -232,12 +241,16 @@ def sweep_from_dict(data: dict[str, Any], source: Path, out: str | Path | None =
     experiment = experiment_to_dict(exp)
     rig_doc = to_dict(rig)
     _check_base_run(base, experiment, where, "base.trajectory")
+    robot_doc = _base_robot(base, exp, folder, where)
+    if base.robot is not None:
+        base = replace(base, robot=robot_doc["file"])
 
     docs = {
         "protocol": experiment["protocol"],
         "controller": experiment["controller"],
         "plant": rig_doc,
         "base": {k: getattr(base, k) for k in BASE_SWEEPABLE},
+        "robot": robot_doc["spec"],
     }
     axes: list[Axis] = []
     for key, spec in model.parameters.items():
@@ -289,15 +302,48 @@ def sweep_from_dict(data: dict[str, Any], source: Path, out: str | Path | None =
     out_dir = Path(out) if out is not None else (Path(model.out).expanduser() if model.out else Path("sweeps") / name)
     from softbot_cli.plants import rig_file
 
+    varied = any(a.path[0] == "robot" for a in axes)
     inputs = {"sweep": file_record(source)}
     if Path(exp.source).is_file():
         inputs["experiment"] = file_record(exp.source)
     rig_used = rig_file(base.plant, base.rig)
     if rig_used is not None:
         inputs["rig"] = file_record(rig_used)
+    if varied:
+        inputs["robot"] = file_record(robot_doc["file"])
+    elif base.robot is not None:  # every run on the one design
+        experiment = {**experiment, "robot": base.robot}
     return Sweep(
-        name, source, base, tuple(axes), model.samples, model.repeats, model.seed, out_dir, experiment, rig_doc, inputs
+        name,
+        source,
+        base,
+        tuple(axes),
+        model.samples,
+        model.repeats,
+        model.seed,
+        out_dir,
+        experiment,
+        rig_doc,
+        robot={"name": robot_doc["name"], "spec": robot_doc["spec"]} if varied else None,
+        inputs=inputs,
     )
+
+
+def _base_robot(base: SweepBase, exp: Any, folder: Path, where: str) -> dict[str, Any]:
+    """The base design: its file, name and description as plain data with every default (the
+    document `robot.*` keys address; robot/description.py)."""
+    from softbot_cli.robot.description import resolve_design
+
+    ref = base.robot if base.robot is not None else exp.robot
+    if base.robot is not None and Path(base.robot).suffix and not Path(base.robot).is_absolute():
+        ref = str(_resolve(folder, ref))
+    try:
+        design = resolve_design(ref, exp.protocol.modules, "base.robot")
+    except UserError as e:
+        raise UserError(f"{where}: base.robot: {e}") from None
+    spec = to_dict(design.spec)
+    spec.pop("notes", None)
+    return {"file": str(design.path), "name": design.name, "spec": spec}
 
 
 def _check_base_run(base: SweepBase, experiment: dict[str, Any], where: str, key: str) -> None:

@@ -99,6 +99,8 @@ def pending_entry(spec: RunSpec) -> dict[str, Any]:
 def entry_from(spec: RunSpec, result: dict[str, Any]) -> dict[str, Any]:
     e = pending_entry(spec)
     e.update({k: plain_data(result.get(k)) for k in ("status", "error", "errors", "steps", "seconds", "host")})
+    if result.get("reach") is not None:  # base.reach: the controller model's reach (sweep_worker.reach)
+        e["reach"] = plain_data(result["reach"])
     e["seconds"] = round(e["seconds"], 3) if isinstance(e["seconds"], float) else e["seconds"]
     e["finished"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
     return e
@@ -145,6 +147,7 @@ def write_index(out: Path, sweep: Sweep, entries: Sequence[dict[str, Any]]) -> t
     atomic_write(yml, yaml.safe_dump(plain_data(doc), sort_keys=False, default_flow_style=None, width=120))
     keys = [a.key for a in sweep.axes]
     stats = stat_columns(entries)
+    reach = sorted({k for e in entries for k in e.get("reach") or {}})
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(
@@ -154,6 +157,7 @@ def write_index(out: Path, sweep: Sweep, entries: Sequence[dict[str, Any]]) -> t
             "seed",
             *keys,
             *(f"{t}.{s}" for t, s in stats),
+            *(f"reach.{k}" for k in reach),
             "steps",
             "seconds",
             "error",
@@ -171,6 +175,7 @@ def write_index(out: Path, sweep: Sweep, entries: Sequence[dict[str, Any]]) -> t
                 e["seed"],
                 *(_csv_value(e["params"].get(k)) for k in keys),
                 *(_csv_value(errs.get(t, {}).get(s)) for t, s in stats),
+                *(_csv_value((e.get("reach") or {}).get(k)) for k in reach),
                 e.get("steps", 0),
                 _csv_value(e.get("seconds")),
                 _csv_value(e.get("error")),

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from softbot_cli.campaigns.sweep_file import Axis, Sweep, assign_key
+from softbot_cli.errors import UserError
 
 
 @dataclass(frozen=True)
@@ -47,6 +48,13 @@ class RunSpec:
     # starts (calibration/setup.py controller_setup, as for `softbot run`); None: the resolver's default
     controller_model: str | None = None
     reduced_kinematics: str = "rigid"  # standalone: its cross-sections, rigid or sections
+    # a design sweep's point: its robot description (plain data), the file it is written to
+    # (absolute; the experiment's `robot`) and its calibration (`calibration`, made by the run
+    # against the design's full FEM on `mesh` when it does not exist). young_kpa is then 0: the
+    # run reads E from that calibration.
+    robot: dict[str, Any] | None = None
+    robot_file: str = ""
+    reach: bool = False  # also map the controller model's reach at the trajectory's height
     # the input files the run's values come from (experiment, rig, sweep: absolute path and
     # SHA-256), recorded in its /meta; not part of `hash` (where the values came from, not what)
     inputs: dict[str, Any] = field(default_factory=dict)
@@ -65,6 +73,8 @@ class RunSpec:
             "young_kpa": self.young_kpa,
             "controller_model": self.controller_model,
             "seed": self.seed,
+            **({} if self.robot is None else {"robot": self.robot}),
+            **({"reach": True} if self.reach else {}),
         }
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -130,18 +140,24 @@ def _spec(
     plant = {**copy.deepcopy(sweep.rig), "mesh": base.mesh}
     docs = {"protocol": experiment["protocol"], "controller": experiment["controller"], "plant": plant}
     for a in sweep.axes:
-        if a.path[0] != "base":
+        if a.path[0] not in ("base", "robot"):  # robot.*: the point's design (_design_point)
             assign_key(docs[str(a.path[0])], a.path[1:], copy.deepcopy(params[a.key]))
     # The calibration (calibration/*.yaml of the checkout) is read here, not on a cluster node that
     # may not have it: the controller's model and E and, for the reduced plant, the plant's default E.
     modules = experiment["protocol"].get("modules", 1)
     modules = modules if modules in (1, 2) else 1
-    key = (modules, base.controller_model)
-    if key not in calibrated:
-        calibrated[key] = _calibrated(*key)
-    controller_model, young, plant_young = calibrated[key]
-    if base.plant == "reduced" and plant.get("young_kpa") is None:
-        plant["young_kpa"] = plant_young
+    robot, robot_file, calibration = None, "", None
+    if sweep.robot is not None:  # a design sweep: the point's design, checked now
+        robot, robot_file, calibration = _design_point(sweep, rid, params, modules, out)
+        experiment["robot"] = robot_file
+        controller_model, young = _controller_kind(base.controller_model), 0.0
+    else:
+        key = (modules, base.controller_model)
+        if key not in calibrated:
+            calibrated[key] = _calibrated(*key)
+        controller_model, young, plant_young = calibrated[key]
+        if base.plant == "reduced" and plant.get("young_kpa") is None and not experiment.get("robot"):
+            plant["young_kpa"] = plant_young  # (a design's reduced plant takes its own calibration's)
     return RunSpec(
         index=index,
         id=rid,
@@ -159,7 +175,46 @@ def _spec(
         log=str(out / f"{rid}.mcap"),
         command=tuple(command) or ("softbot", "sweep", str(sweep.source), "--run", rid),
         inputs=sweep.inputs,
+        calibration=calibration,
+        robot=robot,
+        robot_file=robot_file,
+        reach=base.reach,
     )
+
+
+def _design_point(
+    sweep: Sweep, rid: str, params: dict[str, Any], modules: int, out: Path
+) -> tuple[dict[str, Any], str, str]:
+    """(description, its file, its calibration file) of a design sweep's point: the base design
+    with the point's robot.* values, named <base>-<hash of its content>, checked as every design
+    is (UserError naming the sweep file, the run, its values and the design's key)."""
+    import copy
+
+    from softbot_cli.robot.description import design_from_dict
+
+    assert sweep.robot is not None
+    doc = copy.deepcopy(sweep.robot["spec"])
+    values = []
+    for a in sweep.axes:
+        if a.path[0] == "robot":
+            assign_key(doc, a.path[1:], copy.deepcopy(params[a.key]))
+            values.append(f"{a.key} = {params[a.key]!r}")
+    digest = hashlib.sha256(json.dumps({**doc, "name": ""}, sort_keys=True).encode()).hexdigest()[:10]
+    doc["name"] = name = f"{sweep.robot['name']}-{digest}"
+    path = out / "robots" / f"{name}.yaml"
+    design = design_from_dict(doc, path, f"{sweep.source}: {rid} ({', '.join(values)}): robot")
+    if design.geometry.n_modules != modules:
+        raise UserError(
+            f"{sweep.source}: {rid} ({', '.join(values)}): robot: modules: the design has "
+            f"{design.geometry.n_modules} module(s), the experiment {modules}"
+        )
+    return doc, str(path), str(out / "calibration" / f"{name}-rigid.yaml")
+
+
+def _controller_kind(controller_model: str | None) -> str:
+    from softbot_cli.calibration.setup import controller_kind
+
+    return controller_kind(controller_model)
 
 
 def _calibrated(n_modules: int, controller_model: str | None) -> tuple[str, float, float]:

@@ -33,6 +33,72 @@ def _controller_model(spec: RunSpec, n_modules: int) -> tuple[Any, Any]:
     return _MODELS[key]
 
 
+def prepare_design(spec: RunSpec, folder: Path | None = None) -> tuple[str, str]:
+    """(robot file, calibration file) of a design sweep's point: the description written (where
+    the spec says, or in `folder` when the run ships its log), and calibrated against its full FEM
+    on the spec's mesh when its calibration does not exist yet (written atomically: runs of the
+    same point may make it at once)."""
+    import yaml
+
+    from softbot_cli.calibration.fit import calibrate_against_full, write_calibration
+    from softbot_cli.campaigns.sweep_index import atomic_write
+    from softbot_cli.robot.description import load_design
+
+    assert spec.robot is not None and spec.calibration is not None
+    robot = Path(spec.robot_file) if folder is None else folder / Path(spec.robot_file).name
+    cal = Path(spec.calibration) if folder is None else folder / Path(spec.calibration).name
+    text = yaml.safe_dump(spec.robot, sort_keys=False)
+    if not robot.is_file() or robot.read_text() != text:
+        robot.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(robot, text)
+    if not cal.is_file():
+        design = load_design(robot)
+        young0 = design.spec.material.young_kpa
+        result, settings = calibrate_against_full(
+            design.geometry.n_modules, spec.mesh, None, young0, 1e-6, None, "rigid", design
+        )
+        cal.parent.mkdir(parents=True, exist_ok=True)
+        write_calibration(result, cal, settings, force=True)
+    return str(robot), str(cal)
+
+
+def _design_model(spec: RunSpec, exp: Any, calibration: str | None) -> tuple[Any, Any]:
+    """The controller model of a run on a robot design (as run_experiment builds it)."""
+    from softbot_cli.experiment.runner import controller_model
+    from softbot_cli.robot.description import resolve_design
+
+    robot = resolve_design(exp.robot, exp.protocol.modules)
+    return controller_model(exp.protocol.modules, spec.mesh, calibration, spec.controller_model, robot=robot)
+
+
+def reach(model: Any, exp: Any, trajectory: str | None, rays: int = 8) -> dict[str, Any]:
+    """The controller model's reach as `softbot workspace` maps it: the tip's height on the axis
+    with no pressure and with every actuator at p_max, and at the height of the run's trajectory
+    (its first, for Exp 1 the first point's) the outer radius reached in `rays` directions."""
+    import math
+
+    from softbot_cli.experiment.protocol import TrajectoryExperimentConfig, select_trajectories
+    from softbot_cli.experiment.reachability import axis_range, workspace_slice
+
+    qp, n = exp.controller.qp, model.mesh.n_pairs
+    low, high = axis_range(model, qp, n)
+    proto = exp.protocol
+    if isinstance(proto, TrajectoryExperimentConfig):
+        z = float(proto.samples(select_trajectories(exp, trajectory)[0]).points[0][2])
+    else:
+        z = float(proto.points[0][2])
+    outer = [r for r in workspace_slice(model, z, qp, n, rays=rays).r_outer_mm if not math.isnan(r)]
+    model.reset()
+    return {
+        "axis_low_mm": low,
+        "axis_high_mm": high,
+        "z_mm": z,
+        "r_outer_min_mm": min(outer) if outer else 0.0,
+        "r_outer_max_mm": max(outer) if outer else 0.0,
+        "directions": len(outer),
+    }
+
+
 def one_line(text: str) -> str:
     """`text` on one line of at most ERROR_CHARS characters."""
     s = " ".join(str(text).split())
@@ -75,16 +141,31 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
         from softbot_cli.experiment.runner import RunOptions, run_experiment
         from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
 
-        exp = experiment_from_dict(spec.experiment, spec.id)
-        rig = from_dict(VirtualRigConfig, spec.plant, spec.id, prefix="plant")
         if spec.ship_log:
             tmp = tempfile.TemporaryDirectory(prefix="softbot-sweep-")
             log = Path(tmp.name) / log.name
+        calibration = spec.calibration
+        experiment = spec.experiment
+        if spec.robot is not None:  # a design sweep's point: its file and its calibration first
+            folder = None if tmp is None else Path(tmp.name)
+            robot_file, calibration = prepare_design(spec, folder)
+            experiment = {**experiment, "robot": robot_file}
+        exp = experiment_from_dict(experiment, spec.id)
+        rig = from_dict(VirtualRigConfig, spec.plant, spec.id, prefix="plant")
         n_modules = exp.protocol.modules
-        plant = SimulatedPlant(spec.plant_kind, n_modules, spec.seed, rig, robot=exp.robot)  # type: ignore[arg-type]
+        plant = SimulatedPlant(
+            spec.plant_kind,  # type: ignore[arg-type]
+            n_modules,
+            spec.seed,
+            rig,
+            calibration=calibration if spec.robot is not None else None,
+            robot=exp.robot,
+        )
         # a robot design's run builds its own controller model (runner.controller_model, the design's calibration)
         shared = not spec.standalone and exp.robot is None
         model, setup = _controller_model(spec, n_modules) if shared else (None, None)
+        if spec.reach and model is None:
+            model, setup = _design_model(spec, exp, calibration)
         opts = RunOptions(
             loop=spec.loop or exp.controller.loop,
             trajectory=spec.trajectory,
@@ -93,7 +174,7 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             out=log,
             force=spec.force,
             mesh=spec.mesh,
-            calibration=spec.calibration,
+            calibration=calibration,
             controller_model=spec.controller_model,
             reduced_kinematics=spec.reduced_kinematics,
             progress=False,
@@ -108,6 +189,8 @@ def execute_run(spec: RunSpec) -> dict[str, Any]:
             unreachable_steps=summary.unreachable_steps,
             error="interrupted" if summary.interrupted else None,
         )
+        if spec.reach and not summary.interrupted:
+            result["reach"] = reach(model, exp, spec.trajectory)
     except KeyboardInterrupt:
         result.update(status="interrupted", error="interrupted")
     except SoftbotError as e:

@@ -20,7 +20,10 @@ def check_runs(specs: Sequence[RunSpec], source: str) -> None:
     for spec in specs:
         params = ", ".join(f"{k}={v!r}" for k, v in spec.params.items())
         where = f"{source}: {spec.id}" + (f" ({params})" if params else "")
-        exp = experiment_from_dict(spec.experiment, where)
+        experiment = spec.experiment
+        if spec.robot is not None:  # a design point, checked by expand; its file is written when it runs
+            experiment = {k: v for k, v in experiment.items() if k != "robot"}
+        exp = experiment_from_dict(experiment, where)
         from_dict(VirtualRigConfig, spec.plant, where, prefix="plant")
         try:
             count_steps(exp, spec.trajectory, spec.laps)

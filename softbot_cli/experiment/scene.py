@@ -107,10 +107,19 @@ def desired_paths(exp: ExperimentFile) -> Paths:
     return path
 
 
-def _module_colors(kpa: Vec, p_max: float) -> list[fg.Color]:
-    """One colour per module: its pairs' pressures on the red, green and blue channels."""
-    p = np.clip(np.asarray(kpa, float) / p_max, 0.0, 1.0).reshape(-1, 3)
-    return [(0.3 + 0.7 * r, 0.3 + 0.7 * g, 0.3 + 0.7 * b, 1.0) for r, g, b in p]
+def _per_module(n_actuators: int, n_modules: int) -> int:
+    """Actuators per module of the colours and labels: an equal share, else all on one module."""
+    return n_actuators // n_modules if n_modules > 0 and n_actuators % n_modules == 0 else max(n_actuators, 1)
+
+
+def _module_colors(kpa: Vec, p_max: float, n_modules: int | None = None) -> list[fg.Color]:
+    """One colour per module: its actuators' pressures on the red, green and blue channels (the
+    paper's three pairs one each; actuator j of a module on channel j mod 3, averaged)."""
+    p = np.clip(np.asarray(kpa, float) / p_max, 0.0, 1.0)
+    k = _per_module(len(p), n_modules if n_modules is not None else max(len(p) // 3, 1))
+    rows = p.reshape(-1, k)
+    rgb = [[float(row[c::3].mean()) if len(row[c::3]) else 0.0 for c in range(3)] for row in rows]
+    return [(0.3 + 0.7 * r, 0.3 + 0.7 * g, 0.3 + 0.7 * b, 1.0) for r, g, b in rgb]
 
 
 class Scene:
@@ -177,7 +186,9 @@ class Scene:
         out = []
         if rec.model_backbone is not None:
             pts = np.asarray(rec.model_backbone, float)
-            colors = _module_colors(rec.applied_kpa, self.p_max)
+            n_modules = None if self.frame_module is None else int(np.max(self.frame_module, initial=0)) + 1
+            colors = _module_colors(rec.applied_kpa, self.p_max, n_modules)
+            k = _per_module(len(rec.applied_kpa), len(colors))
             module = self.frame_module
             if module is None or len(module) != len(pts):
                 module = np.zeros(len(pts), int)
@@ -185,7 +196,7 @@ class Scene:
             texts = []
             for m, c in enumerate(colors):
                 top = pts[np.flatnonzero(module == m)[-1]] if np.any(module == m) else pts[-1]
-                kpa = " / ".join(f"{p:.0f}" for p in rec.applied_kpa[3 * m : 3 * m + 3])
+                kpa = " / ".join(f"{p:.0f}" for p in rec.applied_kpa[k * m : k * m + k])
                 texts.append(fg.text(top + (8.0, 0.0, 0.0), f"M{m + 1}: {kpa} kPa", c))
             if len(colors) == 1:  # one module: one colour for the whole line
                 line = fg.line(pts, colors[0], 1.5)

@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from softbot_cli import resources
-from softbot_cli.config import ConfigValueError, check, load, to_dict
+from softbot_cli.config import ConfigValueError, check, from_dict, load, to_dict
 from softbot_cli.errors import UserError
 from softbot_cli.robot.geometry import RobotGeometry, paper_modules
 from softbot_cli.robot.layout import Chamber, LayoutError, ModuleLayout, Tracker, chamber_name
@@ -262,6 +262,16 @@ def load_design(name_or_path: str | Path) -> Design:
     path = resources.find(resources.ROBOTS, name_or_path, "robot design")
     spec = load(RobotDescription, path)
     return Design(path, spec, design_geometry(spec, str(path)), path.read_text(encoding="utf-8"))
+
+
+def design_from_dict(data: dict[str, Any], path: str | Path, where: str) -> Design:
+    """The checked design of a description given as plain data (a design sweep's point), to be
+    written to `path`; UserError naming `where` and the key of the first problem."""
+    import yaml
+
+    spec = from_dict(RobotDescription, data, where)
+    geometry = design_geometry(spec, where)
+    return Design(Path(path), spec, geometry, yaml.safe_dump(data, sort_keys=False))
 
 
 def resolve_design(robot: str | Path | None, n_modules: int | None = None, option: str = "--robot") -> Design:
