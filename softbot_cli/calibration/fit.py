@@ -10,6 +10,7 @@ backtracking line search on Φ; stops when the relative step is below `tol` (def
 from __future__ import annotations
 
 import datetime as _dt
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,9 +169,18 @@ def calibrate_against_full(
     from softbot_cli.models.full import FullModel
     from softbot_cli.models.system import MechanicsConfig
 
+    t0 = time.perf_counter()
+    name = f"{n_modules}-module paper robot" if robot is None or robot.is_paper else f"robot {robot.name}"
+    if progress:
+        progress(f"stage 1/4: meshing the {name} ({mesh})")
     m = resolve_mesh(n_modules, mesh, _geometry(n_modules, frame_spacing, robot))
     cases = calibration_cases(n_modules, m.n_pairs)
     material = {} if robot is None or robot.is_paper else robot.mechanics()
+    if progress:
+        progress(
+            f"  {m.n_nodes} nodes, {len(m.tets)} tetrahedra, {m.n_pairs} actuators ({time.perf_counter() - t0:.1f} s)"
+        )
+        progress(f"stage 2/4: the full FEM (E = {FULL_YOUNG_KPA:g} kPa) in the {len(cases)} tests")
     full = FullModel(m, MechanicsConfig(**{"young_kpa": FULL_YOUNG_KPA, **material}))
     targets, full_info = {}, {}
     for name, p in cases.items():
@@ -183,10 +193,18 @@ def calibrate_against_full(
             progress(
                 f"full FEM {name}: tip {np.round(res.tip, 3).tolist()} ({res.iterations} Newton iterations, {res.seconds:.1f} s)"
             )
+    if progress:
+        progress(
+            f"stage 3/4: building the {'rigid' if kinematics == 'rigid' else 'deformable'}-section reduced model ({time.perf_counter() - t0:.1f} s)"
+        )
     reduced = reduced_model(
         m, young0, kinematics, frame_spacing, **{k: v for k, v in material.items() if k != "young_kpa"}
     )
+    if progress:
+        progress(f"stage 4/4: fitting E from {young0:g} kPa ({time.perf_counter() - t0:.1f} s)")
     result = _fit_reduced(reduced, cases, targets, young0, tol, progress)
+    if progress:
+        progress(f"done: E = {result.young_kpa:.4f} kPa ({time.perf_counter() - t0:.1f} s)")
     settings = {
         "against": "full",
         "modules": n_modules,
