@@ -337,10 +337,16 @@ def _base_robot(base: SweepBase, exp: Any, folder: Path, where: str) -> dict[str
     ref = base.robot if base.robot is not None else exp.robot
     if base.robot is not None and Path(base.robot).suffix and not Path(base.robot).is_absolute():
         ref = str(_resolve(folder, ref))
+    modules = exp.protocol.modules
     try:
-        design = resolve_design(ref, exp.protocol.modules, "base.robot")
+        design = resolve_design(ref) if ref is not None else resolve_design(None, modules)
     except UserError as e:
         raise UserError(f"{where}: base.robot: {e}") from None
+    n = design.geometry.n_modules
+    if n != modules:
+        raise UserError(
+            f"{where}: base.robot: {design.name} has {n} module{'s' if n != 1 else ''}, the experiment {modules}"
+        )
     spec = to_dict(design.spec)
     spec.pop("notes", None)
     return {"file": str(design.path), "name": design.name, "spec": spec}
