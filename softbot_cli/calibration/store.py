@@ -281,7 +281,7 @@ def find_calibration(
         is_shipped = found == shipped or (shipped.is_file() and found.samefile(shipped))
         cal = replace(read_calibration(found), found="shipped" if is_shipped else "./calibration/")
     made, wanted = cal.made_for(n_modules), design or paper_name(n_modules)
-    if made != wanted:
+    if cal.design != design and made != wanted:
         raise UserError(
             f"{cal.path}: a calibration for the robot {made}, not {wanted}; "
             f"run `softbot calibrate --robot {wanted}` or pass --calibration with a calibration of {wanted}"
