@@ -35,7 +35,10 @@ def register(app: typer.Typer) -> None:
         robot: Annotated[Optional[str], typer.Option("--robot", help=ROBOT_HELP)] = None,
         out: Annotated[
             Optional[Path],
-            typer.Option("--out", help="Calibration file to write (default calibration/rig-<plant>.yaml)."),
+            typer.Option(
+                "--out",
+                help="Calibration file to write (default calibration/rig-<plant>.yaml; --robot DESIGN: rig-<plant>-<design>.yaml).",
+            ),
         ] = None,
         force: Annotated[bool, typer.Option("--force", help="Overwrite --out and --log if they exist.")] = False,
         log: Annotated[

@@ -43,9 +43,13 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.experiment.runner import controller_model
 
         design, modules = robot_and_modules(robot, modules)
+        if modules not in (1, 2) and design is not None:
+            raise UserError(
+                f"--robot: {design.name} has {modules} modules; the workspace maps robots of 1 or 2 modules "
+                "(the experiments' controllers)"
+            )
         if modules not in (1, 2):
-            which = f"{design.name} has {modules} modules; " if design is not None else ""
-            raise UserError(f"--modules: must be 1 or 2 (the experiments' controllers), {which}got {modules}")
+            raise UserError(f"--modules: must be 1 or 2, got {modules}")
         check_number(z, "--z", -1000.0, 1000.0)
         check_number(rays, "--rays", 4, 360)
         if plot is not None and plot.suffix.lower() not in (".png", ".svg", ".pdf"):
