@@ -142,3 +142,23 @@ def test_a_design_tracks_in_closed_loop_on_the_emulated_rig(tmp_path: Path) -> N
     assert meta["plant"]["robot"] == "three-chamber"
     summary = json.loads(result.stdout)
     assert summary["fault"] is None and summary["trajectories"]["points"]["max_mm"] < 1.0
+
+
+def test_hw_check_reports_the_map_of_the_robot_on_the_rig(tmp_path: Path) -> None:
+    from typer.testing import CliRunner
+
+    from softbot_cli.cli.main import app
+
+    rig = yaml.safe_load((data_dir("experiments") / "rig-emulated.yaml").read_text())
+    rig["emulator"].update(physics="linear")
+    rig["channels"] = {"chamber-0": 2, "chamber-1": 4, "chamber-2": 0}
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(rig))
+    runner = CliRunner()
+    result = runner.invoke(app, ["hw", "check", "--rig", str(path), "--robot", "three-chamber", "--json"])
+    assert result.exit_code == 0, result.output
+    r = json.loads(result.stdout)
+    assert r["robot"] == "three-chamber" and r["channels"] == {"chamber-0": 2, "chamber-1": 4, "chamber-2": 0}
+    assert r["vented"] and r["n_modules"] == 1
+    result = runner.invoke(app, ["hw", "check", "--rig", str(path), "--json"])  # the paper's robot: no chamber-0
+    assert result.exit_code == 2 and "channels.chamber-0: the robot paper-2module has no actuator" in result.output

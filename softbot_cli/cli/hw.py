@@ -9,7 +9,7 @@ from typing import Annotated, Any, Optional
 
 import typer
 
-from softbot_cli.cli.common import check_number, emit
+from softbot_cli.cli.common import ROBOT_HELP, check_number, emit
 from softbot_cli.errors import UserError
 
 RigOpt = Annotated[
@@ -65,6 +65,8 @@ def _check_text(r: dict[str, Any]) -> str:
             parts.append(f"{role} #{rec.get('frame', '?')} {rec.get('state')} {_fmt_xyz(rec.get('experiment_mm'))}")
         age = f" (position age {f['tracker_age_ms']:.0f} ms)" if "tracker_age_ms" in f else ""
         lines.append("  frame: " + "; ".join(parts) + age)
+    channels = ", ".join(f"{a} on {c}" for a, c in r.get("channels", {}).items())
+    lines.append(f"channels{' (' + r['robot'] + ')' if r.get('robot') else ''}: {channels}")
     lines.append("vented: " + ("yes" if r["vented"] else "NOT CONFIRMED"))
     return "\n".join(lines)
 
@@ -79,6 +81,10 @@ def register(app: typer.Typer) -> None:
     def check(
         rig: RigOpt,
         modules: ModulesOpt = None,
+        robot: Annotated[
+            Optional[str],
+            typer.Option("--robot", help=ROBOT_HELP + " Its actuators are mapped by the rig file's channels."),
+        ] = None,
         frames: Annotated[int, typer.Option("--frames", min=1, max=1000, help="Tracker frames to read.")] = 5,
         as_json: JsonFlag = False,
     ) -> None:
@@ -88,8 +94,15 @@ def register(app: typer.Typer) -> None:
             from softbot_cli.plants.hardware.plant import check_rig
             from softbot_cli.plants.hardware.rig import load_rig
 
+            design = None
+            if robot is not None:
+                from softbot_cli.robot.description import resolve_design
+
+                design = resolve_design(robot, modules)
             cfg = load_rig(str(rig))
-            return check_rig(cfg, rig_path=str(rig), n_modules=modules, frames=frames)
+            n = modules if design is None else design.geometry.n_modules
+            own = None if design is None or design.is_paper else design
+            return check_rig(cfg, rig_path=str(rig), n_modules=n, frames=frames, robot=own)
 
         _run(as_json, go, _check_text)
 

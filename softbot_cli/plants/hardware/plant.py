@@ -518,11 +518,18 @@ def default_modules(rig: RigConfig) -> int:
 
 
 def check_rig(
-    rig: RigConfig, *, rig_path: str = "", n_modules: int | None = None, frames: int = 5, physics: Physics | None = None
+    rig: RigConfig,
+    *,
+    rig_path: str = "",
+    n_modules: int | None = None,
+    frames: int = 5,
+    physics: Physics | None = None,
+    robot: Design | None = None,
 ) -> dict[str, Any]:
-    """Connect, handshake both devices, read a few frames, vent, report (RuntimeFault on any fault)."""
+    """Connect, handshake both devices, read a few frames, vent, report (RuntimeFault on any fault).
+    `robot`: the design on the rig (None: the paper's robot), mapped by the rig's channels."""
     n = default_modules(rig) if n_modules is None else n_modules
-    plant = HardwarePlant(rig, n, rig_path=rig_path, physics=physics)
+    plant = HardwarePlant(rig, n, rig_path=rig_path, physics=physics, robot=robot)
     try:
         plant.start()
         status = plant.board_status()
@@ -547,6 +554,8 @@ def check_rig(
         "rig": rig_path,
         "emulated": rig.emulated,
         "n_modules": n,
+        **({} if robot is None else {"robot": robot.name}),
+        "channels": desc["channels"],
         "board": {
             "port": desc.get("emulator", {}).get("board_port", rig.board.port),
             "firmware": plant.board_info.firmware,
