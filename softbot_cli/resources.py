@@ -57,10 +57,13 @@ def find(folder: str, name_or_path: str | Path, what: str = "file", prefix: str 
     """An existing file `name_or_path`, else the shipped file of that stem in `folder` (only the
     stems starting with `prefix`: the shipped files of that kind, such as the rig files)."""
     path = Path(name_or_path)
-    if path.is_file():
-        return path
-    if path.exists():
-        raise UserError(f"{path}: not a regular file")
+    try:
+        if path.is_file():
+            return path
+        if path.exists():
+            raise UserError(f"{path}: not a regular file")
+    except OSError as e:  # a name the file system refuses (too long, …): no such file
+        raise UserError(f"{str(path)[:60]}: not a {what} ({e.strerror})") from None
     if str(path.parent) != ".":  # a path, not a shipped name
         raise UserError(f"{path}: no such file")
     files = {k: v for k, v in shipped(folder).items() if k.startswith(prefix)}
