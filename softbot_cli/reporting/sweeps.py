@@ -88,10 +88,13 @@ def _fmt_mm(v: float) -> str:
 
 def runs_table(entries: Sequence[dict[str, Any]], keys: Sequence[str]) -> Table:
     trajs = trajectories(entries)
-    headers = ["run", "status", *keys, "seed", *(f"{t} median [mm]" for t in trajs), "s"]
+    reach = any(e.get("reach") for e in entries)  # base.reach: the controller model's reach
+    headers = ["run", "status", *keys, "seed", *(f"{t} median [mm]" for t in trajs)]
+    headers += ["axis z [mm]", "reach [mm]"] if reach else []
     rows = []
     for e in entries:
         secs = e.get("seconds")
+        r = e.get("reach") or {}
         rows.append(
             [
                 e["id"],
@@ -99,10 +102,26 @@ def runs_table(entries: Sequence[dict[str, Any]], keys: Sequence[str]) -> Table:
                 *(fmt_value(e["params"].get(k)) for k in keys),
                 str(e.get("seed", "")),
                 *(_fmt_mm(median(e, t)) for t in trajs),
+                *(_reach(r) if reach else ()),
                 f"{secs:.1f}" if isinstance(secs, (int, float)) else "—",
             ]
         )
-    return Table("Runs", headers, rows, "median tip error over the scored steps of each run, mm")
+    note = "median tip error over the scored steps of each run, mm"
+    if reach:
+        note += (
+            "; axis z: the tip's height with no pressure … every actuator at p_max; reach: the outer "
+            "radius the controller model reaches at the path's height, least … most over 8 directions"
+        )
+    return Table("Runs", [*headers, "s"], rows, note)
+
+
+def _reach(r: dict[str, Any]) -> tuple[str, str]:
+    if not r:
+        return "—", "—"
+    return (
+        f"{r['axis_low_mm']:.1f} … {r['axis_high_mm']:.1f}",
+        f"{r['r_outer_min_mm']:.1f} … {r['r_outer_max_mm']:.1f} at z = {r['z_mm']:g}",
+    )
 
 
 def best_rows(entries: Sequence[dict[str, Any]], keys: Sequence[str]) -> list[dict[str, Any]]:
