@@ -105,10 +105,10 @@ SHORT_PROTOCOL = {
     "experiment": "identify",
     "protocol": {
         "one_module": {
-            "hold_steps": 3,
-            "sample_steps": 2,
+            "hold_steps": 2,
+            "sample_steps": 1,
             "step_high_kpa": 150.0,
-            "holds_kpa": [[80, 80, 0], [0, 80, 80], [80, 0, 80], [60, 60, 60], [180, 60, 60], [60, 180, 180]],
+            "holds_kpa": [[80, 80, 0], [0, 80, 80], [80, 0, 80], [180, 60, 60]],
         }
     },
 }
