@@ -147,7 +147,7 @@ def _spec(
     modules = experiment["protocol"].get("modules", 1)
     modules = modules if modules in (1, 2) else 1
     robot, robot_file, calibration = None, "", None
-    if sweep.robot is not None:  # a design sweep: the point's design, checked now
+    if sweep.robot is not None:  # a design sweep: the point's design, checked where the sweep is planned
         robot, robot_file, calibration = _design_point(sweep, rid, params, modules, out)
         experiment["robot"] = robot_file
         controller_model, young = _controller_kind(base.controller_model), 0.0
