@@ -39,9 +39,6 @@ class Mounting:
         """Robot-frame points (…, 3) in the experiment frame."""
         return np.asarray(p) @ self.matrix().T + np.asarray(self.offset_mm)
 
-    def apply_optional(self, p: NDArray[np.float64] | None) -> NDArray[np.float64] | None:
-        return None if p is None else self.apply(p)
-
     def describe(self) -> dict[str, Any]:
         return {"rotation_deg": list(self.rotation_deg), "offset_mm": list(self.offset_mm)}
 
@@ -53,7 +50,7 @@ def rotation_matrix(angles_rad: NDArray[np.float64] | tuple[float, float]) -> ND
 
 
 class MountedModel:
-    """A static model whose effector outputs are in the experiment frame: tip and middle (and the
+    """A static model whose effector outputs are in the experiment frame: tip and the other trackers (and the
     nodal positions) mapped by the mounting, their pressure sensitivities rotated. Everything else
     (mesh, config, system, frames, set_young, …) is the wrapped model's."""
 
@@ -76,10 +73,14 @@ class MountedModel:
     def linearization(self) -> Linearization:
         lin = self.model.linearization()
         m, R = self.mounting, self._R
+        points = {key: m.apply(p) for key, p in lin.trackers.items()}
+        W = {key: R @ w for key, w in lin.W_trackers.items()}
         return Linearization(
             tip=m.apply(lin.tip),
-            middle=m.apply_optional(lin.middle),
+            middle=points.get("middle"),
             W_ea=R @ lin.W_ea,
-            W_ea_middle=None if lin.W_ea_middle is None else R @ lin.W_ea_middle,
+            W_ea_middle=W.get("middle"),
             W_aa=lin.W_aa,
+            trackers=points,
+            W_trackers=W,
         )

@@ -216,8 +216,11 @@ def _check_parallel(exp, plant: str, opts, jobs: int) -> list | None:
 
     if not parallel.parallel_trajectories(exp, plant, opts.trajectory, jobs):
         return None
+    from softbot_cli.robot.description import resolve_design
+
     n = exp.protocol.modules
-    model, _ = controller_model(n, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics)
+    robot = None if exp.robot is None else resolve_design(exp.robot, n)
+    model, _ = controller_model(n, opts.mesh, opts.calibration, opts.controller_model, opts.reduced_kinematics, robot)
     reach = [asdict(r) for r in check_trajectories(exp, model, opts.trajectory, opts.laps)]
     refuse_unreachable(reach, opts.reachability == "refuse")
     return reach

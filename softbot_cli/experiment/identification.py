@@ -224,9 +224,9 @@ def _drive(proto: IdentifyProtocol, plant: Plant, log: StepLog, progress: Progre
             command_kpa=s.command,
             applied_kpa=np.asarray(meas.applied_kpa, float),
             measured=meas.tip,
-            measured_middle=meas.middle,
             truth=meas.truth_tip,
-            truth_middle=meas.truth_middle,
+            measured_trackers=dict(meas.trackers),
+            truth_trackers=dict(meas.truth_trackers),
             solver=solver,
             events=list(meas.events),
         )

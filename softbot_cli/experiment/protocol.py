@@ -49,6 +49,7 @@ from softbot_cli.control.pi import Controller, OpenLoop, PIController, PIGains
 from softbot_cli.control.qp import QPSettings
 from softbot_cli.errors import UserError
 from softbot_cli.experiment.trajectory import MAX_COUNT, PathSamples, TrajectorySpec, check_count, resolve_files
+from softbot_cli.robot.description import MAX_MODULES
 from softbot_cli.robot.geometry import RobotGeometry
 
 Array = NDArray[np.float64]
@@ -181,7 +182,11 @@ class TrajectoryExperimentConfig:
     dt: float = 0.1
 
     def __post_init__(self) -> None:
-        check(self.modules in (1, 2), "modules", f"must be 1 or 2, got {self.modules}")
+        check(
+            type(self.modules) is int and 1 <= self.modules <= MAX_MODULES,
+            "modules",
+            f"must be 1 … {MAX_MODULES}, got {self.modules}",
+        )
         check(_finite3(self.home), "home", f"must be 3 finite numbers (mm), got {self.home!r}")
         _check_reach(self.home, self.modules, "home")
         check_count(self.lead_in_steps, "lead_in_steps", 0, MAX_COUNT)
@@ -221,7 +226,9 @@ class Exp2Config(TrajectoryExperimentConfig):
 
 @dataclass(frozen=True)
 class Exp3Config(TrajectoryExperimentConfig):
-    """Experiment 3 (two modules): C80 and R60 at z = 110, 200 steps per lap, home [0, 0, 105]."""
+    """Experiment 3 (two modules): C80 and R60 at z = 110, 200 steps per lap, home [0, 0, 105].
+    A robot design of more modules runs the same experiment with its own `modules`, `home` and
+    heights (experiments/exp3-three-module.yaml)."""
 
     modules: int = 2
     home: Vec3 = (0.0, 0.0, 105.0)
@@ -365,7 +372,8 @@ def experiment_from_dict(
     the mapping has no `experiment` key, and an error when it names a different one. The
     `protocol` section is required (a file without it is not an experiment file); keys missing
     within it, and a missing `controller` section, take the experiment's defaults. The protocol's
-    `modules` must be the experiment's (Exp 1 and 2: one module, Exp 3: two). A waypoint
+    `modules` must be the experiment's (Exp 1 and 2: one module, Exp 3: two, or more with a `robot`
+    of that many modules). A waypoint
     trajectory's `file` is looked up beside the experiment file (`base_dir`), then in the current
     directory, then among the shipped experiments, and kept as an absolute path."""
     if not data:
@@ -390,8 +398,17 @@ def experiment_from_dict(
             raise UserError(f"{where}: {section}: expected a mapping, got {type(data[section]).__name__}")
     modules = PROTOCOLS[name]().modules
     given = data["protocol"].get("modules", modules)  # checked first: the reach checks depend on it
-    if type(given) is int and given != modules:
-        raise UserError(f"{where}: protocol.modules: {name} is a {modules}-module experiment, got modules: {given}")
+    more = modules > 1 and type(given) is int and given > modules  # exp3 on a design of more modules
+    if type(given) is int and given != modules and not more:
+        more_text = " (or one of more modules with a robot: of as many)" if modules > 1 else ""
+        raise UserError(
+            f"{where}: protocol.modules: {name} is a {modules}-module experiment{more_text}, got modules: {given}"
+        )
+    if more and data.get("robot") is None:
+        raise UserError(
+            f"{where}: protocol.modules: {given} modules need a robot: key naming a {given}-module design "
+            f"(the paper's robot has {modules})"
+        )
     protocol = from_dict(PROTOCOLS[name], resolve_files(data["protocol"], base_dir), where, prefix="protocol")
     controller = from_dict(ControllerConfig, data.get("controller"), where, prefix="controller")
     qp = (data.get("controller") or {}).get("qp")

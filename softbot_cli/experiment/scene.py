@@ -18,7 +18,8 @@ Topics (all in mm; colours follow the report's figures: desired red, model green
   second module with pairs 3, 4, 5) and a label per module in kPa; entity ``plant`` — simulated
   plants: the plant's deformed axis (`Measurement.backbone`).
 - ``/scene/points`` (SceneUpdate): entities ``desired``, ``simulated``, ``measured``, ``truth`` —
-  a sphere at the tip and, for two modules, a smaller one at the middle.
+  a sphere at the tip and a smaller one at each other tracker (the middle of two modules, the
+  junctions of three), in the robot's order.
 - ``/scene/path`` (SceneUpdate): entity ``desired_path`` — the current trajectory's lap (a closed
   line when the path closes, else an open one: a path run once, a helix's lap at its height) or
   Exp 1's point table, written when a lap starts only.
@@ -197,17 +198,17 @@ class Scene:
         return out
 
     def _points(self, rec: StepRecord, meta: dict[str, str]) -> list[dict[str, Any]]:
-        kinds = {
-            "desired": (rec.target.desired, None),
-            "simulated": (rec.simulated, rec.simulated_middle),
-            "measured": (rec.measured, rec.measured_middle),
-            "truth": (rec.truth, rec.truth_middle),
+        kinds: dict[str, tuple[Vec | None, dict[str, Vec]]] = {
+            "desired": (rec.target.desired, {}),
+            "simulated": (rec.simulated, rec.simulated_trackers),
+            "measured": (rec.measured, rec.measured_trackers),
+            "truth": (rec.truth, rec.truth_trackers),
         }
         out = []
-        for name, (tip, middle) in kinds.items():
+        for name, (tip, trackers) in kinds.items():
             spheres = [
                 fg.sphere(p, d, POINT_COLORS[name])
-                for p, d in ((tip, TIP_MM), (middle, MIDDLE_MM))
+                for p, d in ((tip, TIP_MM), *((q, MIDDLE_MM) for q in trackers.values()))
                 if p is not None and np.all(np.isfinite(p))
             ]
             if spheres:
@@ -230,8 +231,8 @@ def frame_modules(model: Any) -> NDArray[np.int64] | None:
 
 @dataclass
 class SceneStep:
-    """The scene of one control step read from a log: backbones (n, 3), points by kind (tip
-    and middle rows), the desired path in force and the trail, all in the experiment frame."""
+    """The scene of one control step read from a log: backbones (n, 3), points by kind (the tip's
+    row, then one per other tracker), the desired path in force and the trail, all in the experiment frame."""
 
     step: int
     t: float

@@ -32,11 +32,13 @@ class StepRecord:
     applied_kpa: Vec
     input: Vec | None = None  # y_u, the controller's corrected target
     simulated: Vec | None = None  # the controller model's tip
-    simulated_middle: Vec | None = None
     measured: Vec | None = None  # None: the tracker gave no tip this step
-    measured_middle: Vec | None = None
     truth: Vec | None = None  # noise-free tip (simulated plants)
-    truth_middle: Vec | None = None
+    # the robot's other trackers by name, in its order (the paper's two modules: "middle"; three
+    # modules: "junction-1", "junction-2"): the model's, the tracker's and the noise-free ones
+    simulated_trackers: dict[str, Vec] = field(default_factory=dict)
+    measured_trackers: dict[str, Vec] = field(default_factory=dict)
+    truth_trackers: dict[str, Vec] = field(default_factory=dict)
     solver: dict[str, Any] = field(default_factory=dict)  # /solver fields (newton, QP, step_ms, …)
     events: list[dict[str, Any]] = field(default_factory=list)  # /events of this step
     model_backbone: Vec | None = None  # (F, 3) the controller model's beam-frame positions
@@ -75,19 +77,30 @@ def _pressure(rec: StepRecord, kpa: Vec) -> dict[str, Any]:
     return {"t": rec.t, "step": rec.step, "kpa": np.asarray(kpa, float).tolist()}
 
 
-#: topic -> message of a step (None: nothing on that topic this step). Order = write order.
-STEP_TOPICS: tuple[tuple[str, Callable[[StepRecord], dict[str, Any] | None]], ...] = (
-    ("/desired", _desired),
-    ("/input", lambda r: _xyz(r, r.input)),
-    ("/simulated", lambda r: _xyz(r, r.simulated)),
-    ("/simulated/middle", lambda r: _xyz(r, r.simulated_middle)),
-    ("/measured", lambda r: _xyz(r, r.measured)),
-    ("/measured/middle", lambda r: _xyz(r, r.measured_middle)),
-    ("/truth", lambda r: _xyz(r, r.truth)),
-    ("/truth/middle", lambda r: _xyz(r, r.truth_middle)),
-    ("/pressure/command", lambda r: _pressure(r, r.command_kpa)),
-    ("/pressure/applied", lambda r: _pressure(r, r.applied_kpa)),
-    ("/solver", lambda r: {"t": r.t, "step": r.step, **r.solver} if r.solver else None),
+def _points(kind: str, tip: Callable[[StepRecord], Vec | None], trackers: Callable[[StepRecord], dict[str, Vec]]):
+    """`/<kind>` (the tip), then `/<kind>/<name>` for each of the record's other trackers."""
+
+    def messages(r: StepRecord) -> list[tuple[str, dict[str, Any] | None]]:
+        return [(f"/{kind}", _xyz(r, tip(r))), *((f"/{kind}/{k}", _xyz(r, p)) for k, p in trackers(r).items())]
+
+    return messages
+
+
+def _one(topic: str, message: Callable[[StepRecord], dict[str, Any] | None]):
+    return lambda r: [(topic, message(r))]
+
+
+#: the messages of a step, in write order: (topic, message) per topic (None: nothing on that topic
+#: this step). Position topics: the tip, then one per other tracker (/measured/middle, /measured/junction-1, …).
+STEP_TOPICS: tuple[Callable[[StepRecord], list[tuple[str, dict[str, Any] | None]]], ...] = (
+    _one("/desired", _desired),
+    _one("/input", lambda r: _xyz(r, r.input)),
+    _points("simulated", lambda r: r.simulated, lambda r: r.simulated_trackers),
+    _points("measured", lambda r: r.measured, lambda r: r.measured_trackers),
+    _points("truth", lambda r: r.truth, lambda r: r.truth_trackers),
+    _one("/pressure/command", lambda r: _pressure(r, r.command_kpa)),
+    _one("/pressure/applied", lambda r: _pressure(r, r.applied_kpa)),
+    _one("/solver", lambda r: {"t": r.t, "step": r.step, **r.solver} if r.solver else None),
 )
 
 
@@ -122,10 +135,10 @@ class StepLog:
 
     def write(self, rec: StepRecord) -> None:
         """All topics of `rec`, /error, the scene, then its events, then one flush."""
-        for topic, message in STEP_TOPICS:
-            msg = message(rec)
-            if msg is not None:
-                self.writer.write(topic, rec.t, msg)
+        for messages in STEP_TOPICS:
+            for topic, msg in messages(rec):
+                if msg is not None:
+                    self.writer.write(topic, rec.t, msg)
         self.writer.write("/error", rec.t, _error(rec))
         if self.scene is not None:
             for topic, schema_name, scene_msg in self.scene.messages(rec):

@@ -116,8 +116,8 @@ def write_synthetic_log(
         if experiment == "exp3":
             mid = np.r_[desired[:2] * 0.35, 50.0]
             mid_true = mid + bias * 0.3
-            rec.simulated_middle, rec.truth_middle = mid, mid_true
-            rec.measured_middle = mid_true + rng.normal(0, noise_mm, 3)
+            rec.simulated_trackers, rec.truth_trackers = {"middle": mid}, {"middle": mid_true}
+            rec.measured_trackers = {"middle": mid_true + rng.normal(0, noise_mm, 3)}
         log.write(rec)
 
     log.event(0.0, 0, "experiment_start")

@@ -8,8 +8,10 @@ Layout (the contract with the run loop; fields may be added, none removed):
   calibration (dict; "young_kpa"), model (dict) — free-form otherwise.
 - ``/desired``: t, step, x, y, z, trajectory, lap, point, scored, phase, hold_last.
 - position topics ``/input`` (y_u), ``/simulated`` (model tip), ``/measured`` (tracker tip),
-  ``/measured/middle``, ``/simulated/middle``, ``/truth``, ``/truth/middle``: t, step, x, y, z.
-  A step where the tracker missed has no ``/measured`` message.
+  ``/truth`` (noise-free tip), and for each of the robot's other trackers ``/simulated/<name>``,
+  ``/measured/<name>``, ``/truth/<name>`` (the paper's two modules: ``middle``; three modules:
+  ``junction-1``, ``junction-2``): t, step, x, y, z. A step where the tracker missed has no
+  ``/measured`` message.
 - ``/pressure/command``, ``/pressure/applied``: t, step, kpa (one value per pair, kPa).
 - ``/events``: t, step, event (experiment_start, trajectory_start, lap_start, point_start, hold_end,
   tracker_missing, unreachable, fault, interrupted, experiment_end) and free fields.
@@ -90,6 +92,18 @@ POSITION_TOPICS: tuple[str, ...] = (
     "/truth",
     "/truth/middle",
 )
+
+#: the position topics of the trackers other than the tip: /<kind>/<tracker name>
+TRACKER_KINDS: tuple[str, ...] = ("measured", "simulated", "truth")
+
+
+def tracker_topic(topic: str) -> tuple[str, str] | None:
+    """(kind, tracker name) of a tracker's position topic (/measured/junction-1), else None."""
+    parts = topic.split("/")
+    if len(parts) == 3 and not parts[0] and parts[1] in TRACKER_KINDS and parts[2]:
+        return parts[1], parts[2]
+    return None
+
 
 _POSITION_SCHEMA = _object("softbot_cli.Position", {**_BASE, **_XYZ}, ["t", "step", "x", "y", "z"])
 _PRESSURE_SCHEMA = _object(
@@ -326,6 +340,8 @@ class LogWriter:
         cid = self._channels.get(topic)
         if cid is None:
             sch = schema if schema is not None else TOPIC_SCHEMAS.get(topic)
+            if sch is None and tracker_topic(topic) is not None:
+                sch = _POSITION_SCHEMA
             if sch is None:
                 raise ValueError(
                     f"unknown log topic {topic!r} (known: {', '.join(TOPIC_SCHEMAS)}); pass schema= for a new one"
@@ -601,7 +617,8 @@ def read_log(path: str | Path) -> RunLog:
     if meta is None:
         raise UserError(f"{p}: no /meta message (not a softbot run log, or damaged at its start)")
 
-    positions = {topic: _positions(messages[topic]) for topic in POSITION_TOPICS if topic in messages}
+    named = [topic for topic in messages if topic not in POSITION_TOPICS and tracker_topic(topic)]
+    positions = {topic: _positions(messages[topic]) for topic in (*POSITION_TOPICS, *named) if topic in messages}
     n = sum(len(v) for v in messages.values())
     return RunLog(
         path=p,

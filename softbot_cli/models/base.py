@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -27,24 +27,37 @@ class StaticResult:
     tolerance: float
     converged: bool
     seconds: float
+    # every tracked point but the tip, by tracker name in the robot's order (the paper's two
+    # modules: "middle"; three modules: "junction-1", "junction-2"); `middle` is trackers["middle"]
+    trackers: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        with_middle(self.trackers, self.middle)
 
     @classmethod
     def of_newton(
         cls, x: NDArray[np.float64], observers: dict[str, Any], res: Any, tol: float, t0: float
     ) -> StaticResult:
         """The result of a Newton solve `res` (its iterations, residual, convergence) at positions x,
-        the effectors read by `observers` ("tip", and "middle" on two modules), timed from t0."""
-        mid = observers.get("middle")
+        the effectors read by `observers` ("tip", then every other tracker of the robot), timed from t0."""
+        trackers = {key: obs(x) for key, obs in observers.items() if key != "tip"}
         return cls(
             x,
             observers["tip"](x),
-            mid(x) if mid else None,
+            trackers.get("middle"),
             res.iterations,
             res.residual,
             tol,
             res.converged,
             time.perf_counter() - t0,
+            trackers,
         )
+
+
+def with_middle(trackers: dict[str, Any], middle: Any) -> None:
+    """Put `middle` (a result or measurement that fills only its middle) among `trackers`."""
+    if middle is not None and "middle" not in trackers:
+        trackers["middle"] = middle
 
 
 class LazyResult(StaticResult):
@@ -68,17 +81,18 @@ class LazyResult(StaticResult):
 
 
 def mapped(res: StaticResult, point_map: Callable[[NDArray[np.float64]], NDArray[np.float64]]) -> StaticResult:
-    """`res` with its points (tip, middle, and lazily the node positions) mapped by `point_map`."""
-    mid = None if res.middle is None else point_map(res.middle)
+    """`res` with its points (tip, the other trackers, and lazily the node positions) mapped by `point_map`."""
+    trackers = {key: point_map(p) for key, p in res.trackers.items()}
     return LazyResult(
         lambda: point_map(res.x),
         point_map(res.tip),
-        mid,
+        trackers.get("middle"),
         res.iterations,
         res.residual,
         res.tolerance,
         res.converged,
         res.seconds,
+        trackers,
     )
 
 
@@ -91,6 +105,20 @@ class Linearization:
     W_ea: NDArray[np.float64]  # (3, n_pairs) mm/kPa: H_e K_r⁻¹ H_aᵀ
     W_ea_middle: NDArray[np.float64] | None
     W_aa: NDArray[np.float64]  # (n_pairs, n_pairs) mm³/kPa: H_a K_r⁻¹ H_aᵀ
+    # every tracked point but the tip and its (3, n_pairs) W_ea, by tracker name (as StaticResult's)
+    trackers: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    W_trackers: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        with_middle(self.trackers, self.middle)
+        with_middle(self.W_trackers, self.W_ea_middle)
+
+    def stacked(self, names: tuple[str, ...] = ()) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """(y (3k,), W_ea (3k, n_pairs)): the tip then the trackers `names`, stacked (the QP's
+        effectors when more points than the tip are controlled)."""
+        ys = [self.tip, *(self.trackers[n] for n in names)]
+        Ws = [self.W_ea, *(self.W_trackers[n] for n in names)]
+        return np.concatenate(ys), np.vstack(Ws)
 
 
 class StaticModel(Protocol):

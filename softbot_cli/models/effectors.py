@@ -1,4 +1,5 @@
-"""Effector points observed on the mesh: the tip (centre of the top face) and the middle tracker.
+"""Effector points observed on the mesh: the tip (centre of the top face) and every other tracker
+the robot names (the middle of the paper's two modules, the junctions of three).
 
 y(x) = y_rest + mean_{n ∈ face} (x_n − X_n): linear in x, so its Jacobian H_e is a constant
 averaging matrix, used by both models and by the inverse problem.
@@ -33,11 +34,13 @@ class PointObserver:
 
 
 def observers(mesh: TetMesh) -> dict[str, PointObserver]:
-    """'tip' always; 'middle' for two-module robots."""
+    """'tip' first, then every other tracker of the robot by name, in its order (the paper's two
+    modules: 'middle'; one module: the tip only). Each is the centre of its rest section."""
     out = {}
     tip = mesh.tip_nodes()
     out["tip"] = PointObserver(tip, np.array([0.0, 0.0, mesh.geometry.tip_z]), mesh.nodes[tip])
-    mid = mesh.middle_nodes()
-    if mid is not None:
-        out["middle"] = PointObserver(mid, np.array([0.0, 0.0, mesh.geometry.middle_z]), mesh.nodes[mid])
+    for tracker in mesh.geometry.tracker_points:
+        if tracker.name != "tip":
+            nodes = mesh.layer_nodes(tracker.z)
+            out[tracker.name] = PointObserver(nodes, np.array([0.0, 0.0, tracker.z]), mesh.nodes[nodes])
     return out

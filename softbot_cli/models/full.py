@@ -234,12 +234,16 @@ class FullModel:
             H = self.observers[key].matrix(self.mesh.n_nodes)[:, free]
             return np.asarray(H @ sol) * KPA
 
-        mid = self.observers.get("middle")
+        others = [key for key in self.observers if key != "tip"]
+        points = {key: self.observers[key](self.x) for key in others}
+        W = {key: eff(key) for key in others}
         W_aa = Ha @ sol * KPA
         return Linearization(
             self.observers["tip"](self.x),
-            mid(self.x) if mid else None,
+            points.get("middle"),
             eff("tip"),
-            eff("middle") if mid else None,
+            W.get("middle"),
             0.5 * (W_aa + W_aa.T),
+            points,
+            W,
         )

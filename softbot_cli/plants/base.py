@@ -14,6 +14,8 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import NDArray
 
+from softbot_cli.models.base import with_middle
+
 
 @dataclass
 class Measurement:
@@ -30,6 +32,14 @@ class Measurement:
     # request was written), the pressure board's last reply time (board_reply_ms), ms; and the
     # fixed-rate schedule's period_ms, lateness_ms and deadline_missed (plants/schedule.py)
     timing_ms: dict[str, float | bool] | None = None
+    # every tracked point but the tip, by tracker name in the robot's order, measured and noiseless
+    # (a plant that fills only `middle` / `truth_middle` finds them here under "middle")
+    trackers: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+    truth_trackers: dict[str, NDArray[np.float64]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        with_middle(self.trackers, self.middle)
+        with_middle(self.truth_trackers, self.truth_middle)
 
 
 @runtime_checkable

@@ -2,7 +2,8 @@
 with the same deliberate, frozen differences from the controller's model:
 
 - Neo-Hookean material (the controller uses the corotational linear one);
-- pair efficiencies (force per kPa) ×[1.05, 0.95, 1.00], module 2 ×[0.97, 1.03, 1.00];
+- pair efficiencies (force per kPa) ×[1.05, 0.95, 1.00], module 2 ×[0.97, 1.03, 1.00] (a robot with
+  more actuators than listed takes the list again from its start: `actuator_efficiencies`);
 - mounting tilt 1.0° about +x (the robot's base frame is rotated in the experiment frame, so gravity
   acts slightly sideways in the robot and every position is seen rotated);
 - pressure regulator: 12-bit command resolution over 0–400 kPa, first-order lag τ = 0.15 s;
@@ -21,7 +22,6 @@ from numpy.typing import NDArray
 
 from softbot_cli.calibration.setup import plant_setup
 from softbot_cli.config import check, to_dict
-from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.mesh.resolve import resolve_mesh
 from softbot_cli.models.reduced.rotations import exp_so3
@@ -36,8 +36,12 @@ class VirtualRigConfig:
     poisson: float = 0.45
     fiber_stiffness_n_per_mm: float = 100.0
     gravity: bool = True
-    pair_efficiency: tuple[float, float, float] = (1.05, 0.95, 1.00)
-    pair_efficiency_module2: tuple[float, float, float] = (0.97, 1.03, 1.00)
+    # force per kPa of each actuator, in order: pair_efficiency then pair_efficiency_module2 (the
+    # paper's module 1 pairs 0, 1, 2, then module 2's 3, 4, 5); either list may be of any length,
+    # and an actuator beyond the listed ones takes the list again from its start
+    # (`actuator_efficiencies`: module 3 of three-pair modules repeats module 1's values)
+    pair_efficiency: tuple[float, ...] = (1.05, 0.95, 1.00)
+    pair_efficiency_module2: tuple[float, ...] = (0.97, 1.03, 1.00)
     tilt_deg: float = 1.0
     tilt_axis: tuple[float, float, float] = (1.0, 0.0, 0.0)
     regulator_tau_s: float = 0.15
@@ -50,11 +54,9 @@ class VirtualRigConfig:
         check(self.young_kpa is None or 0 < self.young_kpa <= 1e6, "young_kpa", "must be in (0, 1e6] kPa")
         check(-1.0 < self.poisson < 0.5, "poisson", f"must be in (-1, 0.5), got {self.poisson}")
         check(0 <= self.fiber_stiffness_n_per_mm <= 1e6, "fiber_stiffness_n_per_mm", "must be in [0, 1e6] N/mm")
-        check(
-            all(0 < e <= 10 for e in self.pair_efficiency + self.pair_efficiency_module2),
-            "pair_efficiency",
-            "factors must be in (0, 10]",
-        )
+        listed = self.pair_efficiency + self.pair_efficiency_module2
+        check(len(listed) > 0, "pair_efficiency", "needs at least one factor (with pair_efficiency_module2)")
+        check(all(0 < e <= 10 for e in listed), "pair_efficiency", "factors must be in (0, 10]")
         check(abs(self.tilt_deg) < 45, "tilt_deg", "must be below 45°")
         check(bool(np.linalg.norm(self.tilt_axis) > 0), "tilt_axis", "must be non-zero")
         check(0 <= self.regulator_tau_s <= 100, "regulator_tau_s", "must be in [0, 100] s")
@@ -62,19 +64,13 @@ class VirtualRigConfig:
         check(1 <= self.regulator_bits <= 24, "regulator_bits", "must be in 1 … 24")
         check(0 <= self.tracker_noise_mm <= 100, "tracker_noise_mm", "must be in [0, 100] mm")
 
-    def efficiencies(self, n_modules: int) -> tuple[float, ...]:
-        return self.pair_efficiency + (self.pair_efficiency_module2 if n_modules == 2 else ())
-
-    def actuator_efficiencies(self, n_actuators: int, robot: str) -> tuple[float, ...]:
-        """The first `n_actuators` of pair_efficiency then pair_efficiency_module2: a robot design's
-        actuators in order (UserError when the rig lists fewer)."""
+    def actuator_efficiencies(self, n_actuators: int) -> tuple[float, ...]:
+        """The efficiency of each of `n_actuators` actuators in order: pair_efficiency then
+        pair_efficiency_module2, repeated from the start for actuators beyond the listed ones (the
+        shipped six values: the paper's one module takes the first three, two modules all six, three
+        modules of three pairs module 1's values again for module 3)."""
         listed = self.pair_efficiency + self.pair_efficiency_module2
-        if len(listed) < n_actuators:
-            raise UserError(
-                f"pair_efficiency: the rig lists {len(listed)} actuator efficiencies, the robot {robot} has "
-                f"{n_actuators} actuators (give them in pair_efficiency)"
-            )
-        return listed[:n_actuators]
+        return tuple(listed[k % len(listed)] for k in range(n_actuators))
 
     def tilt_matrix(self) -> NDArray[np.float64]:
         axis = np.asarray(self.tilt_axis, float)
@@ -145,9 +141,7 @@ class SimulatedPlant:
             fiber_stiffness_n_per_mm=config.fiber_stiffness_n_per_mm,
             gravity=config.gravity,
             gravity_direction=tuple(self.R_tilt.T @ np.array([0.0, 0.0, 1.0])),
-            pair_efficiency=(
-                config.efficiencies(n_modules) if own is None else config.actuator_efficiencies(self.n_pairs, own.name)
-            ),
+            pair_efficiency=config.actuator_efficiencies(self.n_pairs),
         )
         self.young_source = setup.young_source
         self.model = setup.build(self.mesh)
@@ -163,13 +157,25 @@ class SimulatedPlant:
         res = self.model.solve(self.regulator.applied)  # falls back to load steps if Newton fails
         self.last_solve = res
         tip = self.R_tilt @ res.tip
-        mid = self.R_tilt @ res.middle if res.middle is not None else None
+        truth = {key: self.R_tilt @ p for key, p in res.trackers.items()}
         sigma = self.config.tracker_noise_mm
-        noisy = lambda p: p + sigma * self.rng.standard_normal(3) if p is not None else None  # noqa: E731
+        noisy = lambda p: p + sigma * self.rng.standard_normal(3)  # noqa: E731
+        measured_tip = noisy(tip)  # the tip's noise first, then each tracker's in the robot's order
+        measured = {key: noisy(p) for key, p in truth.items()}
         solver = {"newton_iterations": int(res.iterations)}
         backbone = backbone_points(res.x, self._layers) @ self.R_tilt.T
         return Measurement(
-            self.t, noisy(tip), self.regulator.applied.copy(), noisy(mid), tip, mid, events or [], solver, backbone
+            self.t,
+            measured_tip,
+            self.regulator.applied.copy(),
+            measured.get("middle"),
+            tip,
+            truth.get("middle"),
+            events or [],
+            solver,
+            backbone,
+            trackers=measured,
+            truth_trackers=truth,
         )
 
     def start(self) -> Measurement:

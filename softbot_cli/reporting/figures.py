@@ -14,7 +14,6 @@ from numpy.typing import NDArray
 
 from softbot_cli.paper_results import PAPER, paper_median
 from softbot_cli.reporting.metrics import (
-    QUANTITIES,
     RunData,
     align_to_steps,
     exp1_point_errors,
@@ -22,6 +21,7 @@ from softbot_cli.reporting.metrics import (
     loop_sort_key,
     mode_label,
     paper_loop,
+    quantity_label,
     trajectory_sort_key,
 )
 from softbot_cli.reporting.render import (
@@ -194,7 +194,8 @@ def fig_boxplots(members: Sequence[RunData], trajectories: list[str], quantities
                 data.append(v)
                 labels.append(loop)
                 colors.append(_loop_color(loop))
-                papers.append(paper_median(members[0].experiment, traj, paper_loop(loop)) if q == "tip" else None)
+                paper = q == "tip" and members[0].paper_robot
+                papers.append(paper_median(members[0].experiment, traj, paper_loop(loop)) if paper else None)
             if data:
                 bp = ax.boxplot(data, whis=1.5, widths=0.5, sym="+")
                 ax.set_xticks(np.arange(1, len(labels) + 1))
@@ -211,7 +212,7 @@ def fig_boxplots(members: Sequence[RunData], trajectories: list[str], quantities
                 if xs:
                     ax.scatter(xs, ys, marker="D", s=22, color="grey", zorder=3, label="paper median")
                     _legend(ax, fontsize=7, loc="best")
-            ax.set_title(f"{traj}: {QUANTITIES[q]}")
+            ax.set_title(f"{traj}: {quantity_label(q)}")
             ax.set_ylabel("error (mm)")
             ax.set_xlabel("loop")
             ax.set_ylim(bottom=0)
@@ -382,7 +383,9 @@ def fig_error_per_lap(members: Sequence[RunData], trajectories: list[str], title
                 ax.plot(laps_t + 1, med_t, color=_loop_color(loop), ls="--", lw=0.9, label=f"{mode_label(loop)}, truth")
         exp = members[0].experiment
         ref = (
-            PAPER["experiment_1"]["mean_error_mm"].get("closed")
+            None
+            if not members[0].paper_robot
+            else PAPER["experiment_1"]["mean_error_mm"].get("closed")
             if traj == "points"
             else paper_median(exp, traj, "closed")
         )
@@ -405,10 +408,12 @@ def figures_for(runs: Sequence[RunData], folder: Path) -> list[FigureFile]:
     """Every figure, per experiment × plant."""
     folder.mkdir(parents=True, exist_ok=True)
     out: list[FigureFile] = []
-    groups = group_runs([r for r in runs if r.scored.any()], lambda r: (r.experiment, r.plant))
-    for (exp, plant), members in sorted(groups.items()):
-        stem = safe_name(f"{exp}-{plant}")
-        label = f"{exp}, {plant} plant"
+    groups = group_runs(
+        [r for r in runs if r.scored.any()], lambda r: (r.experiment, "" if r.paper_robot else str(r.robot), r.plant)
+    )
+    for (exp, design, plant), members in sorted(groups.items()):
+        stem = safe_name(f"{exp}-{design}-{plant}" if design else f"{exp}-{plant}")
+        label = f"{exp}, {design}, {plant} plant" if design else f"{exp}, {plant} plant"
         trajectories: list[str] = []
         for r in members:
             for tr in r.trajectories():
@@ -441,7 +446,8 @@ def figures_for(runs: Sequence[RunData], folder: Path) -> list[FigureFile]:
                     f"{label}: x-y path of the first lap (paper Figs. 7/9)",
                 )
             )
-            quantities = ["tip"] + (["middle"] if any(r.has("middle") for r in members) else [])
+            trackers = dict.fromkeys(name for r in members for name in r.trackers())
+            quantities = ["tip", *(name for name in trackers if any(r.has(name) for r in members))]
             out.append(
                 save_figure(
                     fig_boxplots(members, trajectories, quantities, f"{label}: tracking error"),

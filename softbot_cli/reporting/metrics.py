@@ -9,9 +9,12 @@ Definitions (all in mm):
 - True tip error (virtual plants, which log ``/truth``): the noise-free tip vs desired over the
   scored steps that have a ``/truth`` sample (also those the tracker missed). Beside the measured
   error it shows how much of it is tracker noise.
-- Middle error (exp3, two modules): measured middle vs *simulated* middle — the controller's
+- Middle error (exp3, two modules) and, alike, each other tracker's error (``junction-1``,
+  ``junction-2`` of three modules): measured tracker vs *simulated* tracker — the controller's
   model prediction of the junction — because the protocol gives no desired middle. It measures
   how well the model predicts the shape, not how well the middle is controlled.
+- Runs of a robot design other than the paper's (``/meta`` robot) have their own rows, titled
+  with the design, and no paper column: the paper measured its own robot only.
 - A run's loop is its mode: `open`, `closed` (the paper's PI) or `closed-<kind>` for another
   closed-loop controller (`controller.kind` in /meta, e.g. `closed-ilc`); each mode has its own
   rows and its own line in every figure, and is compared with the paper's closed loop.
@@ -34,7 +37,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from softbot_cli.logs.mcap import RunLog
+from softbot_cli.logs.mcap import RunLog, tracker_topic
 from softbot_cli.paper_results import PAPER, paper_max_non_outlier, paper_median
 
 # A run's "loop" in the report is its mode: open, closed (the paper's PI) or closed-<kind> for
@@ -47,6 +50,23 @@ QUANTITIES = {
     "middle": "middle vs model",
     "middle_true": "middle vs model (true)",
 }
+#: the designs whose runs are set beside the paper's numbers (None: a log without a robot in /meta)
+PAPER_ROBOTS = (None, "paper-1module", "paper-2module")
+
+
+def tracker_quantities(name: str) -> tuple[str, str]:
+    """The quantities of a tracker other than the tip: measured and noise-free, vs the model."""
+    return name, f"{name}_true"
+
+
+def quantity_label(q: str) -> str:
+    """How tables and figures name a quantity ("junction-1 vs model (true)")."""
+    if q in QUANTITIES:
+        return QUANTITIES[q]
+    name, true = (q.removesuffix("_true"), True) if q.endswith("_true") else (q, False)
+    return f"{name} vs model" + (" (true)" if true else "")
+
+
 # Panel / row order of the paper's figures (Fig. 8: R20, R30, C30, C40; Fig. 10: C80, R60).
 TRAJECTORY_ORDER = ("R20", "R30", "C30", "C40", "C80", "R60", "points")
 EXPERIMENT_TITLES = {
@@ -129,14 +149,39 @@ class RunData:
     def plant(self) -> str:
         return self.log.plant
 
+    @property
+    def robot(self) -> str | None:
+        """The run's robot design (/meta robot.name; None: a log that does not say)."""
+        robot = self.log.meta.get("robot")
+        name = robot.get("name") if isinstance(robot, dict) else None
+        return str(name) if name is not None else None
+
+    @property
+    def paper_robot(self) -> bool:
+        return self.robot in PAPER_ROBOTS
+
+    def trackers(self) -> list[str]:
+        """The run's trackers other than the tip, in log order (those with a /simulated or /measured series)."""
+        seen: dict[str, None] = {}
+        for topic in self.pos:
+            named = tracker_topic(topic)
+            if named is not None and named[0] in ("simulated", "measured"):
+                seen.setdefault(named[1], None)
+        return list(seen)
+
+    def quantities(self) -> list[str]:
+        """tip, tip_true, then each tracker's two quantities (tracker_quantities)."""
+        return ["tip", "tip_true", *(q for name in self.trackers() for q in tracker_quantities(name))]
+
     def error(self, quantity: str) -> NDArray[np.float64]:
-        """Per-step error (mm) for a quantity of `QUANTITIES`; NaN where a sample is missing."""
-        a, b = {
-            "tip": ("/measured", None),
-            "tip_true": ("/truth", None),
-            "middle": ("/measured/middle", "/simulated/middle"),
-            "middle_true": ("/truth/middle", "/simulated/middle"),
-        }[quantity]
+        """Per-step error (mm) for a quantity (tip, tip_true, <tracker>, <tracker>_true); NaN where a
+        sample is missing."""
+        if quantity in ("tip", "tip_true"):
+            a, b = ("/measured" if quantity == "tip" else "/truth"), None
+        else:
+            name = quantity.removesuffix("_true")
+            a = f"/truth/{name}" if quantity.endswith("_true") else f"/measured/{name}"
+            b = f"/simulated/{name}"
         ref = self.desired if b is None else self.pos.get(b)
         got = self.pos.get(a)
         if got is None or ref is None:
@@ -257,26 +302,34 @@ def trajectory_sort_key(name: str) -> tuple[int, str]:
 
 def tracking_rows(runs: Sequence[RunData]) -> list[dict[str, Any]]:
     """Exp 2/3 (and any non-exp1 run): statistics per plant × trajectory × loop × quantity."""
-    cells: dict[tuple[str, str, str, str], list[RunData]] = {}
+    cells: dict[tuple[str, str, str, str, str], list[RunData]] = {}
     for r in runs:
         if r.experiment == "exp1":
             continue
         for traj in r.trajectories():
             if r.mask(traj).any():
-                cells.setdefault((r.experiment, r.plant, traj, r.loop), []).append(r)
+                design = "" if r.paper_robot else str(r.robot)
+                cells.setdefault((r.experiment, design, r.plant, traj, r.loop), []).append(r)
     rows = []
-    for (exp, plant, traj, loop), members in sorted(
-        cells.items(), key=lambda kv: (kv[0][0], kv[0][1], trajectory_sort_key(kv[0][2]), loop_sort_key(kv[0][3]))
+    for (exp, design, plant, traj, loop), members in sorted(
+        cells.items(),
+        key=lambda kv: (kv[0][0], kv[0][1], kv[0][2], trajectory_sort_key(kv[0][3]), loop_sort_key(kv[0][4])),
     ):
-        for q in QUANTITIES:
+        quantities: dict[str, None] = {}
+        for r in members:
+            quantities.update(dict.fromkeys(r.quantities()))
+        for q in quantities:
             if q != "tip" and not any(r.has(q) for r in members):
                 continue
             values = np.concatenate([r.error(q)[r.mask(traj)] for r in members])
             row: dict[str, Any] = {"experiment": exp, "plant": plant, "trajectory": traj, "loop": loop, "quantity": q}
+            if design:
+                row["robot"] = design
             row.update(box_stats(values))
             row["runs"] = [r.name for r in members]
-            row["paper_median"] = paper_median(exp, traj, paper_loop(loop)) if q == "tip" else None
-            row["paper_max_non_outlier"] = paper_max_non_outlier(exp, traj, paper_loop(loop)) if q == "tip" else None
+            paper = q == "tip" and not design
+            row["paper_median"] = paper_median(exp, traj, paper_loop(loop)) if paper else None
+            row["paper_max_non_outlier"] = paper_max_non_outlier(exp, traj, paper_loop(loop)) if paper else None
             rows.append(row)
     return rows
 

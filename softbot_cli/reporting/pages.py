@@ -10,7 +10,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from softbot_cli.reporting.metrics import EXPERIMENT_TITLES, QUANTITIES, RunData, loop_sort_key
+from softbot_cli.reporting.metrics import EXPERIMENT_TITLES, RunData, loop_sort_key, quantity_label
 from softbot_cli.reporting.render import (
     PAGE_CSS,
     FigureFile,
@@ -99,12 +99,12 @@ def config_table(runs: Sequence[RunData]) -> Table:
 
 def tracking_tables(rows: list[dict[str, Any]]) -> list[Table]:
     tables = []
-    for (exp, plant), group in _group_rows(rows, ("experiment", "plant")).items():
+    for (exp, design, plant), group in _group_rows(rows, ("experiment", "robot", "plant")).items():
         body = [
             [
                 r["trajectory"],
                 r["loop"],
-                QUANTITIES[r["quantity"]],
+                quantity_label(r["quantity"]),
                 str(r["n"]),
                 fmt_cell(r["median"]),
                 fmt_cell(r["p25"]),
@@ -121,14 +121,23 @@ def tracking_tables(rows: list[dict[str, Any]]) -> list[Table]:
             "tip: measured vs desired tip; (true): the noise-free /truth instead of the tracker. "
             "Pooled over the runs of each row. Paper: the paper's median tip error (and its maximum non-outlier, given for C30/C40 open loop)."
         )
-        if exp == "exp3":
+        others = {r["quantity"].removesuffix("_true") for r in group} - {"tip", "middle"}
+        if exp == "exp3" and not others:
             note += (
                 " middle vs model: measured middle vs the model's simulated middle (there is no desired middle),"
                 " i.e. how well the model predicts the junction."
             )
+        elif others:
+            note += (
+                f" {', '.join(sorted(others))} vs model: the measured tracker vs the model's simulated one (there is"
+                " no desired position for it), i.e. how well the model predicts the junction."
+            )
+        title = EXPERIMENT_TITLES.get(exp, exp)
+        if design is not None:
+            title = f"{title.split(' (')[0]}, robot {design} (no paper numbers: another robot)"
         tables.append(
             Table(
-                f"{EXPERIMENT_TITLES.get(exp, exp)}, {plant} plant: error (mm)",
+                f"{title}, {plant} plant: error (mm)",
                 [
                     "trajectory",
                     "loop",
@@ -201,7 +210,7 @@ def exp1_tables(summary: list[dict[str, Any]], points: list[dict[str, Any]]) -> 
 def _group_rows(rows: list[dict[str, Any]], keys: tuple[str, ...]) -> dict[tuple[Any, ...], list[dict[str, Any]]]:
     out: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for r in rows:
-        out.setdefault(tuple(r[k] for k in keys), []).append(r)
+        out.setdefault(tuple(r.get(k) for k in keys), []).append(r)
     return out
 
 

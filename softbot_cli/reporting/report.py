@@ -15,7 +15,7 @@ from typing import Any
 from softbot_cli.errors import UserError
 from softbot_cli.logs.mcap import read_log
 from softbot_cli.reporting.figures import figures_for
-from softbot_cli.reporting.metrics import QUANTITIES, exp1_rows, run_data, run_warnings, tracking_rows
+from softbot_cli.reporting.metrics import exp1_rows, quantity_label, run_data, run_warnings, tracking_rows
 from softbot_cli.reporting.pages import fmt_cell, write_html, write_markdown
 
 
@@ -118,7 +118,7 @@ def summary_text(result: dict[str, Any]) -> str:
         )
     for row in result["tables"]["tracking"]:
         lines.append(
-            f"{row['experiment']} {row['plant']} {row['trajectory']:4s} {row['loop']:10s} {QUANTITIES[row['quantity']]:22s} "
+            f"{row['experiment']} {row['plant']} {row['trajectory']:4s} {row['loop']:10s} {quantity_label(row['quantity']):22s} "
             f"n {row['n']:5d}  median {fmt_cell(row['median'])} [{fmt_cell(row['p25'])}, {fmt_cell(row['p75'])}]  "
             f"max non-outlier {fmt_cell(row['max_non_outlier'])}  outliers {row['outliers']}  paper median {fmt_cell(row['paper_median'], 1)}"
         )

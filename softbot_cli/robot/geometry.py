@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,9 @@ PAPER_PAIR_ANGLES_DEG = (30.0, 90.0, 150.0, 210.0, 270.0, 330.0)
 MIN_FRAME_SPACING_MM = 0.5
 
 # the RobotGeometry field a LayoutError part names when the paper's fields describe the modules
+#: a tracker's name: one segment of its log topics (/measured/<name>)
+_TRACKER_NAME = re.compile(r"^[A-Za-z0-9_-]+$")
+
 _FIELD_OF_PART = {
     "lumen": "lumen_diameter",
     "angles": "chamber_angles_deg",
@@ -157,6 +161,17 @@ class RobotGeometry:
             if t.name in names or not t.name.strip():
                 return LayoutError("trackers", f"tracker name {t.name!r} is empty or used twice", index=i)
             names.add(t.name)
+            if not _TRACKER_NAME.match(t.name):
+                return LayoutError(
+                    "trackers",
+                    f"tracker name {t.name[:40]!r}: letters, digits, '-' and '_' only (it names the log topics "
+                    "/measured/<name>, /simulated/<name>, /truth/<name>)",
+                    index=i,
+                )
+            if t.name == "tip" and abs(t.z - self.tip_z) > 1e-9:
+                return LayoutError(
+                    "trackers", f"tracker 'tip' at z = {t.z:g} mm: the tip is at z = {self.tip_z:g} mm", index=i
+                )
             if not 0 < t.z <= self.tip_z:
                 where = "in the clamp (z ≤ 0)" if self.z_bottom <= t.z <= 0 else "outside the body"
                 return LayoutError(

@@ -14,7 +14,7 @@ triangles and the node positions. Here every per-step term is reduced:
   the element kernel runs over the sampled elements and the positions of their nodes only;
 - cavity pressure forces and their tangents: exact, from per-group moment tensors (cavity.py);
 - gravity: exact per-group sums (as in the plain model);
-- effectors (tip, middle): exact — their nodes ride on a few groups, so the mean of the face is a
+- effectors (tip and the other trackers): exact — their nodes ride on a few groups, so the mean of the face is a
   weighted sum of one point per group; W_ea from the same points;
 - group poses, twist maps, the reduced stiffness and geometric term, the retraction: compiled per
   group (compiled.py).
@@ -551,15 +551,17 @@ class HyperReducedModel(ReducedModel):
         ev = self._eval
         fr = ev.frames if ev is not None and ev.state is res.state else self._frames(res.state)
         state = res.state
+        trackers = {key: self._point(key, fr) for key in self._points if key != "tip"}
         return LazyResult(
             lambda: self.beam.positions(state),
             self._point("tip", fr),
-            self._point("middle", fr) if "middle" in self._points else None,
+            trackers.get("middle"),
             res.iterations,
             res.residual,
             tol,
             res.converged,
             time.perf_counter() - t0,
+            trackers,
         )
 
 

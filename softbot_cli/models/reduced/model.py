@@ -273,7 +273,7 @@ class ReducedModel:
         return self.beam.retract(state, dq)
 
     def _point(self, key: str, fr: GroupFrames) -> NDArray[np.float64]:
-        """Effector `key` (tip, middle) at the frames' state."""
+        """Effector `key` (tip, or another tracker) at the frames' state."""
         return self.observers[key](fr.x)
 
     def _result(self, res: NewtonResult, tol: float, t0: float) -> StaticResult:
@@ -511,11 +511,12 @@ class ReducedModel:
         W_aa = HaJ @ sol * KPA
         tip = self._point("tip", fr)
         W_tip = self._effector_rows("tip", fr) @ sol * KPA
-        mid = "middle" in self.observers
-        W_mid = self._effector_rows("middle", fr) @ sol * KPA if mid else None
+        others = [key for key in self.observers if key != "tip"]
+        points = {key: self._point(key, fr) for key in others}
+        W = {key: self._effector_rows(key, fr) @ sol * KPA for key in others}
         self.timings["projection"] += (t1 - t0) + (time.perf_counter() - t2)
         self.timings["linear_solve"] += t2 - t1
-        return Linearization(tip, self._point("middle", fr) if mid else None, W_tip, W_mid, 0.5 * (W_aa + W_aa.T))
+        return Linearization(tip, points.get("middle"), W_tip, W.get("middle"), 0.5 * (W_aa + W_aa.T), points, W)
 
     def tip_sensitivity_to_young(self) -> NDArray[np.float64]:
         """d tip / d E (mm per kPa) at the current equilibrium, by implicit differentiation:
@@ -523,7 +524,7 @@ class ReducedModel:
         return self.load_sensitivities()["tip"][0]
 
     def load_sensitivities(self) -> dict[str, tuple[NDArray[np.float64], NDArray[np.float64]]]:
-        """Per effector ("tip", and "middle" on two modules): (d y/dE (3,) mm per kPa, d y/dĝ (3, 3)
+        """Per effector ("tip", then the robot's other trackers): (d y/dE (3,) mm per kPa, d y/dĝ (3, 3)
         mm per unit of the gravity direction ĝ at fixed weight magnitude) at the current equilibrium,
         by implicit differentiation with one factorised tangent: dq/dθ = −K_r⁻¹ ∂τ/∂θ, where
         ∂τ/∂E = Jᵀ g_elastic / E and ∂τ/∂ĝ_i = Jᵀ (weights along e_i) (the weights are linear in ĝ)."""

@@ -1,0 +1,42 @@
+# Experiment 3 on the three-module robot (experiments/robots/three-module.yaml; docs/robots.md §6):
+# the paper's two-module protocol (exp3.yaml) on three of its modules, tip tracked, the two junction
+# trackers observed. Units: mm, kPa, s. The heights follow the paper's rule: the trajectories run
+# 5 mm beyond the rest tip (one module: rest 50, z 55; two: rest 105, z 110; three: rest 160,
+# z 165). Lead-in from home (not scored), then `laps` laps (--laps overrides), circles from +x,
+# squares from (+size/2, −size/2), both counter-clockwise about +z, centred on the robot axis.
+experiment: exp3
+robot: three-module         # the design (--robot overrides it with another three-module design)
+
+protocol:
+  modules: 3                # robot modules (the design's)
+  dt: 0.1                   # control period, s
+  home: [0, 0, 160]         # rest tip of three modules, mm
+  lead_in_steps: 20         # steps from home to the start point
+  laps: 10                  # laps of each trajectory
+  trajectories:
+    - {name: C80, shape: circle, size: 80, z: 165, steps_per_lap: 200}  # size = diameter, mm
+    - {name: R60, shape: square, size: 60, z: 165, steps_per_lap: 200}  # size = side, mm
+
+controller:
+  loop: closed              # closed | open (y_u = y_d); --open-loop/--closed-loop override
+  kind: ilc                 # closed loop: ilc (learned per path phase, PI on the residual; the default) | pi (paper eq. 11); --controller overrides
+  gains:                    # y_u = y_d + kp·e + ki·∫e dt, e = y_d − y_m, per axis [x, y, z]
+    kp: [0.5, 0.5, 0.5]     # proportional gain, dimensionless
+    ki: [2.0, 2.0, 2.0]     # integral gain, 1/s
+    integral_limit_mm: 15.0 # anti-windup backstop: |ki·∫e dt| <= this, per axis, mm
+  learning:                 # kind ilc only (docs/control.md): C ← C + γ·Q[u + e − C] after each lap / hold
+    learning_rate: 0.6      # γ per lap, dimensionless (the first lap is copied whole)
+    filter_steps: 3.0       # σ of the Gaussian smoothing along the path, control steps (0 = none)
+    hold_window: 5          # Exp 1: last steps of a hold averaged into the point's correction
+    correction_limit_mm: 20.0 # |learned correction| <= this, per axis, mm
+    regression: true        # an affine fit of the correction on the target, used where the table has no entry yet
+  qp:                       # inverse kinematics QP (docs/design.md §11)
+    p_min_kpa: 0.0          # lowest pair pressure, kPa
+    p_max_kpa: 250.0        # highest pair pressure, kPa (at most 400, the regulator range)
+    dp_max_kpa: 40.0        # largest pressure change per control step (0.1 s), kPa
+    epsilon: 0.001          # deformation-energy regularisation ε (ε' = ε·‖W_eaᵀW_ea‖/‖W_aa‖)
+    epsilon_norm: fro       # norm in ε': fro | 2 | inf (inf = SoftRobots.Inverse's choice)
+    unreachable_tol_mm: 0.5 # predicted residual above which a target is logged as unreachable, mm
+    damping: 0.001          # step damping ρ: + ½ρ‖W_eaᵀW_ea‖·‖λ'−λ‖² (0 = none). Nine pairs, a 3D tip target:
+                            # undamped, the null-space pressures jump to a period-2 cycle at the rate
+                            # limit (docs/design.md §11); damping vanishes where pressures settle
