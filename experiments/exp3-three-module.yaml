@@ -1,9 +1,11 @@
-# Experiment 3 on the three-module robot (experiments/robots/three-module.yaml; docs/robots.md §6):
+# Experiment 3 on the three-module robot (experiments/robots/three-module.yaml; docs/robots.md §7):
 # the paper's two-module protocol (exp3.yaml) on three of its modules, tip tracked, the two junction
-# trackers observed. Units: mm, kPa, s. The heights follow the paper's rule: the trajectories run
-# 5 mm beyond the rest tip (one module: rest 50, z 55; two: rest 105, z 110; three: rest 160,
-# z 165). Lead-in from home (not scored), then `laps` laps (--laps overrides), circles from +x,
-# squares from (+size/2, −size/2), both counter-clockwise about +z, centred on the robot axis.
+# trackers observed. Units: mm, kPa, s. The working height is 10 mm beyond the rest tip (160 mm):
+# the paper's 5 mm (z = 165) leaves 16 of C80's 200 samples beyond the pressure bounds of the
+# calibrated controller model (its reach check, experiment/reachability.py), 168 mm is the first
+# whole millimetre where all of C80 is in reach, and 170 mm keeps a margin (R60 is in reach too).
+# Lead-in from home (not scored), then `laps` laps (--laps overrides), circles from +x, squares
+# from (+size/2, −size/2), both counter-clockwise about +z, centred on the robot axis.
 experiment: exp3
 robot: three-module         # the design (--robot overrides it with another three-module design)
 
@@ -14,8 +16,8 @@ protocol:
   lead_in_steps: 20         # steps from home to the start point
   laps: 10                  # laps of each trajectory
   trajectories:
-    - {name: C80, shape: circle, size: 80, z: 165, steps_per_lap: 200}  # size = diameter, mm
-    - {name: R60, shape: square, size: 60, z: 165, steps_per_lap: 200}  # size = side, mm
+    - {name: C80, shape: circle, size: 80, z: 170, steps_per_lap: 200}  # size = diameter, mm
+    - {name: R60, shape: square, size: 60, z: 170, steps_per_lap: 200}  # size = side, mm
 
 controller:
   loop: closed              # closed | open (y_u = y_d); --open-loop/--closed-loop override

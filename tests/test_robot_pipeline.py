@@ -1,6 +1,6 @@
-"""A design other than the paper's through the pipeline (docs/robots.md §4): `three-chamber`
-calibrated on `coarse`, its reduced model found by the search path, one closed-loop lap on the
-reduced plant."""
+"""Designs other than the paper's through the pipeline (docs/robots.md §4): `three-chamber` and
+`three-module` calibrated on `coarse`, their reduced models found by the search path, one
+closed-loop lap on the reduced plant each."""
 
 from __future__ import annotations
 
@@ -18,11 +18,14 @@ from typer.testing import CliRunner
 
 from softbot_cli.cli.main import app
 from softbot_cli.logs.mcap import read_log
-from softbot_cli.resources import ROBOTS, data_dir
+from softbot_cli.resources import EXPERIMENTS, ROBOTS, data_dir
 
 pytestmark = pytest.mark.slow
 
 runner = CliRunner()
+
+#: the median tip error of a short C80 lap (60 steps) of the three-module robot on coarse (1.97 mm measured)
+TRACKS_C80_COARSE_MM = 2.5
 
 
 @pytest.fixture(scope="module")
@@ -108,11 +111,23 @@ def test_a_closed_loop_lap_on_the_reduced_plant(calibrated: tuple[Path, dict[str
     assert set(np.argmax(commands[20:], axis=1).tolist()) == {0, 1, 2}
 
 
-def test_three_module_calibrates_on_coarse(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.chdir(tmp_path)
-    result = runner.invoke(app, ["calibrate", "--robot", "three-module", "--mesh", "coarse", "--json"])
-    assert result.exit_code == 0, result.output
-    r = json.loads(result.stdout)
+@pytest.fixture(scope="module")
+def three_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, Any]]]:
+    """A folder whose ./calibration/ holds three-module's calibration on coarse (the cwd while
+    the module's tests run), and what `softbot calibrate` printed."""
+    folder = tmp_path_factory.mktemp("three-module")
+    old = os.getcwd()
+    os.chdir(folder)
+    try:
+        result = runner.invoke(app, ["calibrate", "--robot", "three-module", "--mesh", "coarse", "--json"])
+        assert result.exit_code == 0, result.output
+        yield folder, json.loads(result.stdout)
+    finally:
+        os.chdir(old)
+
+
+def test_three_module_calibrates_on_coarse(three_module: tuple[Path, dict[str, Any]]) -> None:
+    _, r = three_module
     assert r["file"] == "calibration/three-module-rigid.yaml" and r["settings"]["actuators"] == 9
     assert r["settings"]["cases_kpa"]["one_pair_200kpa"] == [200.0] + [0.0] * 8
     assert r["converged"] and 0 < r["young_kpa"] < 100.0
@@ -127,3 +142,55 @@ def test_three_module_calibrates_on_coarse(tmp_path: Path, monkeypatch: pytest.M
     assert sim.exit_code == 0, sim.output
     tip = json.loads(sim.stdout)["tip"]
     assert np.degrees(np.arctan2(tip[1], tip[0])) % 360 == pytest.approx(60.0, abs=3.0)
+
+
+def test_three_module_closed_loop_lap(three_module: tuple[Path, dict[str, Any]]) -> None:
+    """A short C80 lap of the three-module protocol on the reduced plant (coarse): nine pressure
+    lines, the tip tracked, both junctions observed by the model, the plant and the log, and the
+    report and the 3D scene show all three trackers."""
+    folder, _ = three_module
+    doc = yaml.safe_load((data_dir(EXPERIMENTS) / "exp3-three-module.yaml").read_text())
+    doc["protocol"].update(lead_in_steps=10, trajectories=[{**doc["protocol"]["trajectories"][0], "steps_per_lap": 60}])
+    exp = folder / "exp3-short.yaml"
+    exp.write_text(yaml.safe_dump(doc, sort_keys=False))
+    log = folder / "three-module-lap.mcap"
+    args = ["run", "exp3", "--config", str(exp), "--plant", "reduced", "--mesh", "coarse", "--trajectory", "C80"]
+    args += ["--laps", "1", "--controller-model", "plain", "--out", str(log), "--json"]
+    result = runner.invoke(app, args)
+    assert result.exit_code == 0, result.output
+    c80 = json.loads(result.stdout)["trajectories"]["C80"]
+    assert c80["n"] == 60 and c80["median_mm"] <= TRACKS_C80_COARSE_MM
+    data = read_log(log)
+    assert data.meta["robot"]["name"] == "three-module" and data.meta["n_modules"] == 3
+    commands = np.array([m["kpa"] for m in data.messages["/pressure/command"]])
+    assert commands.shape[1] == 9 and np.all(commands >= 0) and np.all(commands <= 250.0)
+    for kind in ("simulated", "measured", "truth"):
+        for name in ("junction-1", "junction-2"):
+            assert len(data.positions[f"/{kind}/{name}"].xyz) == 70
+    # the junctions bend out with the tip, in its direction, less far; the model predicts them
+    tip, j1, j2 = (data.positions[t].xyz[-30] for t in ("/truth", "/truth/junction-1", "/truth/junction-2"))
+    radius = [float(np.linalg.norm(p[:2])) for p in (j1, j2, tip)]
+    assert 1.0 < radius[0] < radius[1] < radius[2]
+    for p in (j1, j2):
+        assert float(np.dot(p[:2], tip[:2])) > 0.0
+    # the model's mismatch with the plant (material, efficiencies, tilt) adds up along the body:
+    # junction-1's prediction is the closest, then junction-2's, then the tip's
+    gap = [
+        float(
+            np.median(np.linalg.norm(data.positions[f"/truth{t}"].xyz - data.positions[f"/simulated{t}"].xyz, axis=1))
+        )
+        for t in ("/junction-1", "/junction-2", "")
+    ]
+    assert 0.0 < gap[0] < gap[1] < gap[2]
+    # the 3D scene: a sphere for the tip and one per junction
+    spheres = data.messages["/scene/points"][-1]["entities"]
+    assert {e["id"]: len(e["spheres"]) for e in spheres} == {"desired": 1, "simulated": 3, "measured": 3, "truth": 3}
+    # the report: the design's own rows, no paper column, each junction against the model
+    rep = runner.invoke(app, ["report", str(log), "--out", str(folder / "report"), "--json"])
+    assert rep.exit_code == 0, rep.output
+    rows = {r["quantity"]: r for r in json.loads(rep.stdout)["tables"]["tracking"]}
+    assert {"tip", "junction-1", "junction-2"} <= set(rows)
+    assert rows["tip"]["median"] == pytest.approx(c80["median_mm"], rel=1e-6) and rows["tip"]["paper_median"] is None
+    assert all(r["robot"] == "three-module" for r in rows.values())
+    md = (folder / "report" / "report.md").read_text()
+    assert "robot three-module" in md and "junction-2 vs model" in md

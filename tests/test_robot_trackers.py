@@ -184,17 +184,16 @@ def test_tracker_rules(tmp_path: Path) -> None:
 
 
 def test_three_module_protocol() -> None:
-    """exp3 on the three-module design: C80 and R60 at 165 mm (5 mm beyond the rest tip, as the
-    paper's protocols), home at the rest tip; three modules without a design, or with a two-module
-    one, are refused naming the key."""
+    """exp3 on the three-module design: C80 and R60 at 170 mm, home at the rest tip; three modules
+    without a design, or with a two-module one, are refused naming the key."""
     exp = load_experiment("exp3-three-module")
     p = exp.protocol
     assert exp.experiment == "exp3" and exp.robot == "three-module" and p.modules == 3
     assert p.home == (0.0, 0.0, 160.0) and exp.controller.qp.damping == 1e-3
     c80 = next(t for t in p.trajectories if t.name == "C80")
-    assert (c80.shape, c80.size, c80.z, c80.steps_per_lap) == ("circle", 80.0, 165.0, 200)
+    assert (c80.shape, c80.size, c80.z, c80.steps_per_lap) == ("circle", 80.0, 170.0, 200)
     pts = p.samples("C80").points
-    assert np.allclose(np.linalg.norm(pts[:, :2], axis=1), 40.0) and np.allclose(pts[:, 2], 165.0)
+    assert np.allclose(np.linalg.norm(pts[:, :2], axis=1), 40.0) and np.allclose(pts[:, 2], 170.0)
     proto = {
         "modules": 3,
         "home": [0, 0, 160],

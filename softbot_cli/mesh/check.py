@@ -24,8 +24,6 @@ from softbot_cli.robot.description import Design, load_design
 
 #: what runs on the paper's robot only (docs/robots.md §5)
 PAPER_ONLY = ("sweeps and bench", "hardware rig")
-#: the most actuators the shipped virtual rig lists efficiencies for (rig-virtual.yaml)
-RIG_ACTUATORS = 6
 
 
 def check_design(source: str, mesh: str = "coarse", plot: Path | None = None, force: bool = False) -> dict[str, Any]:
@@ -112,12 +110,12 @@ def describe(design: Design) -> dict[str, Any]:
 
 def pipeline(design: Design) -> dict[str, bool]:
     """Which parts of softbot run on `design` (docs/robots.md §5)."""
-    g = design.geometry
     return {
         "full FEM": True,
         "reduced model and calibration": True,
-        # the protocols are of one and two modules; the shipped rig lists six efficiencies
-        "control on the simulated plants (softbot run)": g.n_modules in (1, 2) and g.n_actuators <= RIG_ACTUATORS,
+        # every design has a protocol (exp1/exp2: one module; exp3: two or more, with the design's
+        # own heights) and rig efficiencies (the rig's list repeats for more actuators)
+        "control on the simulated plants (softbot run)": True,
         **{what: design.is_paper for what in PAPER_ONLY},
     }
 
