@@ -11,6 +11,7 @@ from softbot_cli.calibration.setup import controller_setup, mesh_spec, model_set
 from softbot_cli.calibration.store import find_calibration, read_calibration
 from softbot_cli.errors import UserError
 from softbot_cli.resources import data_dir
+from softbot_cli.robot.description import load_design
 
 
 def _write(path, young=42.0, modules=1, mesh="coarse"):
@@ -95,9 +96,12 @@ def test_the_shipped_calibrations_come_with_their_hyper_reduced_fits(mesh, tmp_p
 
     monkeypatch.setenv("SOFTBOT_CACHE_DIR", str(tmp_path))  # an empty cache
     monkeypatch.setattr(hyper, "training_states", lambda *a, **k: pytest.fail("trained"))
-    for n in (1, 2):
-        model = controller_setup(n, mesh, controller_model="hyper").build()
-        info = model.describe()
+    setups = [controller_setup(n, mesh, controller_model="hyper") for n in (1, 2)]
+    if mesh == "medium":  # the designs' shipped calibrations are made on medium
+        for stem, n in (("three-chamber", 1), ("three-module", 3)):
+            setups.append(controller_setup(n, None, controller_model="hyper", robot=load_design(stem)))
+    for setup in setups:
+        info = setup.build().describe()
         assert info["cache"] == str(hyper.SHIPPED / f"hyper-{info['key']}.npz")
         assert 0 < info["elements"] < info["elements_total"]
     assert not list(tmp_path.iterdir())  # nothing written to the cache
