@@ -41,6 +41,6 @@ def observers(mesh: TetMesh) -> dict[str, PointObserver]:
     out["tip"] = PointObserver(tip, np.array([0.0, 0.0, mesh.geometry.tip_z]), mesh.nodes[tip])
     for tracker in mesh.geometry.tracker_points:
         if tracker.name != "tip":
-            nodes = mesh.layer_nodes(tracker.z)
+            nodes = mesh.tracker_nodes(tracker.name)
             out[tracker.name] = PointObserver(nodes, np.array([0.0, 0.0, tracker.z]), mesh.nodes[nodes])
     return out
