@@ -21,7 +21,7 @@ from softbot_cli.models.effectors import observers
 from softbot_cli.models.reduced.model import ReducedModel
 from softbot_cli.models.system import MechanicsConfig
 from softbot_cli.plants import virtual_rig_config
-from softbot_cli.plants.simulated import VirtualRigConfig
+from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
 from softbot_cli.reporting.metrics import run_data, tracking_rows
 from softbot_cli.resources import ROBOTS, data_dir
 from softbot_cli.robot.description import load_design
@@ -118,6 +118,15 @@ def test_rig_efficiencies_per_actuator(tmp_path: Path) -> None:
     path.write_text(yaml.safe_dump({"pair_efficiency": nine, "pair_efficiency_module2": []}))
     assert virtual_rig_config(path).actuator_efficiencies(9) == tuple(nine)
     assert virtual_rig_config(path).actuator_efficiencies(3) == tuple(nine[:3])
+    # the virtual rig of the three-module design applies them, and measures both junctions (noise
+    # on the tracker, not on the truth)
+    plant = SimulatedPlant("virtual", 3, 0, VirtualRigConfig(mesh="coarse"), robot="three-module")
+    assert plant.n_pairs == 9 and plant.model.config.pair_efficiency == rig.actuator_efficiencies(9)
+    rest = plant.start()
+    assert list(rest.trackers) == list(JUNCTIONS) == list(rest.truth_trackers) and rest.middle is None
+    for name, z in zip(JUNCTIONS, (50.0, 105.0)):
+        assert abs(rest.truth_trackers[name][2] - z) < 2.0
+        assert 0 < np.linalg.norm(rest.trackers[name] - rest.truth_trackers[name]) < 2.0
     for bad, says in ((((), ()), "needs at least one factor"), (((1.0, 0.0, 1.0), ()), "factors must be in (0, 10]")):
         with pytest.raises(ConfigValueError) as e:
             VirtualRigConfig(pair_efficiency=bad[0], pair_efficiency_module2=bad[1])
