@@ -22,8 +22,6 @@ from softbot_cli.mesh.tetmesh import TetMesh, tet_quality
 from softbot_cli.outputs import atomic_path, check_output_file
 from softbot_cli.robot.description import Design, load_design
 
-#: the most actuators the shipped virtual rig lists efficiencies for (rig-virtual.yaml)
-RIG_ACTUATORS = 6
 #: the most board channels a hardware rig has (the pressure board's firmware)
 BOARD_CHANNELS = 8
 
@@ -113,13 +111,13 @@ def describe(design: Design) -> dict[str, Any]:
 def pipeline(design: Design) -> dict[str, bool]:
     """Which parts of softbot run on `design` (docs/robots.md §5)."""
     g = design.geometry
-    # the protocols are of one and two modules; the shipped rig lists six efficiencies
-    control = g.n_modules in (1, 2) and g.n_actuators <= RIG_ACTUATORS
     return {
         "full FEM": True,
         "reduced model and calibration": True,
-        "control on the simulated plants (softbot run)": control,
-        "sweeps and bench": control,
+        # every design has a protocol (exp1/exp2: one module; exp3: two or more, with the design's
+        # own heights) and rig efficiencies (the rig's list repeats for more actuators)
+        "control on the simulated plants (softbot run)": True,
+        "sweeps and bench": True,
         # a rig file's `channels` map its actuators to the board's channels
         "hardware rig": g.n_modules in (1, 2) and g.n_actuators <= BOARD_CHANNELS,
     }
