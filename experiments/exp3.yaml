@@ -26,7 +26,8 @@ controller:
     filter_steps: 3.0       # σ of the Gaussian smoothing along the path, control steps (0 = none)
     hold_window: 5          # Exp 1: last steps of a hold averaged into the point's correction
     correction_limit_mm: 20.0 # |learned correction| <= this, per axis, mm
-    regression: true        # an affine fit of the correction on the target, used where the table has no entry yet
+    regression: true        # a fit of the correction on the target, used where the table has no entry yet
+    regression_lead: true   # ... and on the target's step: the lead a moving target needs behind the regulators' lag
   qp:                       # inverse kinematics QP (docs/design.md §11)
     p_min_kpa: 0.0          # lowest pair pressure, kPa
     p_max_kpa: 250.0        # highest pair pressure, kPa (at most 400, the regulator range)

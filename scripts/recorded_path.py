@@ -1,9 +1,10 @@
 """Write experiments/recorded-path.csv: a seeded random smooth path of 60 s (x, y, z in mm, t in
 s, 20 samples per second) inside the one-module robot's workspace at z = 55 ± 2 mm.
 
-Each axis is a sum of four sines with random frequencies (0.02–0.12 Hz), phases and amplitudes
-(x, y: 12 mm in all, z: 2 mm), so the path is smooth, never repeats within its minute and moves at
-most about 8 mm/s (seed 0: 3.0 mm/s on average, 5.6 at most). Run: python scripts/recorded_path.py [--seed 0] [--out PATH]."""
+Each axis is a sum of four sines with random frequencies (0.08–0.35 Hz), phases and amplitudes
+(x, y: 12 mm in all, z: 2 mm), so the path is smooth, never repeats within its minute and moves as
+fast as the paper's circles (seed 0: 8.9 mm/s on average, 17.3 at most; C40 and C80 run at 9.4 and
+12.6 mm/s), where a controller's lag behind the target shows. Run: python scripts/recorded_path.py [--seed 0] [--out PATH]."""
 
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ def recorded_path(seed: int = 0) -> np.ndarray:
     t = np.arange(int(DURATION_S * RATE_HZ) + 1) / RATE_HZ
     cols = []
     for total, base in ((12.0, 0.0), (12.0, 0.0), (2.0, 55.0)):
-        f = rng.uniform(0.02, 0.12, 4)
+        f = rng.uniform(0.08, 0.35, 4)
         phase = rng.uniform(0.0, 2.0 * np.pi, 4)
         amp = rng.dirichlet(np.ones(4)) * total
         cols.append(base + (amp[:, None] * np.sin(2.0 * np.pi * f[:, None] * t + phase[:, None])).sum(axis=0))

@@ -116,7 +116,8 @@ class SmoothLagPlant(LagPlant):
 
 def test_a_figure_eight_keeps_a_correction_for_each_pass_through_its_crossing():
     """The table is keyed on the index in the lap: the two passes through the centre (in two
-    directions: the lag asks for opposite corrections) learn apart, and both end small."""
+    directions: the lag asks for opposite corrections) learn apart, and both end as small as the
+    rest of the lap."""
     n = 40
     proto = Exp2Config(lead_in_steps=5, laps=8, trajectories=(TrajectorySpec("F", "figure8", 24.0, 55.0, n),))
     ctrl, plant = LearningController(dt=DT), SmoothLagPlant()
@@ -131,7 +132,8 @@ def test_a_figure_eight_keeps_a_correction_for_each_pass_through_its_crossing():
     table = ctrl.tables[("F", "track", -1)]
     assert np.linalg.norm(table[a] - table[b]) > 0.5  # one position, two corrections
     assert np.median(err[-1]) < 0.2 * np.median(err[0]), np.median(err, axis=1)
-    assert max(err[-1, a], err[-1, b]) < 0.2 * min(err[0, a], err[0, b]), (err[:, a], err[:, b])
+    # the crossing ends as small as the rest of the lap (one correction for both passes would not)
+    assert max(err[-1, a], err[-1, b]) < 1.2 * np.median(err[-1]), (err[:, a], err[:, b], np.median(err[-1]))
 
 
 def test_regression_predicts_the_first_lap_and_hands_over_from_the_integrator():
@@ -142,15 +144,40 @@ def test_regression_predicts_the_first_lap_and_hands_over_from_the_integrator():
     # the regression recovers an affine correction from samples, and predicts it elsewhere
     reg = AffineMismatch()
     B = np.array([[0.1, -0.2, 0.0], [0.3, 0.05, 0.1], [0.0, 0.0, -0.1]])
-    for y in np.random.default_rng(1).uniform(-10, 10, (30, 3)) + REST:
-        reg.update(y, 2.0 + B @ (y - REST))
-    np.testing.assert_allclose(reg.predict(REST + [15.0, -15.0, 5.0]), 2.0 + B @ [15.0, -15.0, 5.0], atol=1e-2)
+    S = np.diag([1.1, 0.9, 1.0])  # and a part proportional to the target's step
+    rng = np.random.default_rng(1)
+    for y, step in zip(rng.uniform(-10, 10, (30, 3)) + REST, rng.uniform(-1, 1, (30, 3)), strict=True):
+        reg.update(y, step, 2.0 + B @ (y - REST) + S @ step)
+    far, step = np.array([15.0, -15.0, 5.0]), np.array([0.5, -0.3, 0.2])
+    np.testing.assert_allclose(reg.predict(REST + far, step), 2.0 + B @ far + S @ step, atol=1e-2)
     # handing a correction to a feed-forward takes it out of the integral
     pi = PIController(dt=DT)
     pi.correct(np.array([1.0, -1.0, 0.5]))
     before = 2.0 * pi.integral
     pi.absorb(np.array([0.1, 0.2, -0.05]))
     np.testing.assert_allclose(2.0 * pi.integral, before - [0.1, 0.2, -0.05])
+
+
+class ConstantMismatchLag(LagPlant):
+    def mismatch(self, y_d: np.ndarray) -> np.ndarray:
+        return np.array([1.0, -0.5, 0.8])
+
+
+def test_regression_learns_the_lead_a_moving_target_needs_on_a_path_run_once():
+    """A first-order lag x_k = a x_(k-1) + (1 - a) u_k follows a moving target only if the command
+    leads it by a/(1 - a) times the target's step: the regression's step terms must find that lead,
+    so a path that never repeats is tracked without the lag's trail."""
+    ctrl, plant = LearningController(dt=DT), ConstantMismatchLag()
+    t = np.arange(400) * DT
+    path = REST + np.column_stack([8 * np.sin(0.9 * t), 6 * np.sin(1.3 * t + 1.0), 2 * np.sin(0.5 * t)])
+    y_m, errs = REST.copy(), []
+    for y_d in path:  # no phase: nothing is learned in a table, every step is a first visit
+        y_m = plant.step(ctrl.update(y_d, y_m), y_d)
+        errs.append(np.linalg.norm(plant.truth - y_d))
+    lead = plant.a / (1 - plant.a)
+    np.testing.assert_allclose(np.diag(ctrl.regression.theta[4:]), lead, rtol=0.05)
+    speed = np.median(np.linalg.norm(np.diff(path, axis=0), axis=1))
+    assert np.median(errs[200:]) < 0.05 * lead * speed, (np.median(errs[200:]), lead * speed)
 
 
 @pytest.mark.parametrize("rate_factor", [0.7, 1.3])

@@ -40,9 +40,9 @@ smoothing averages ≈ 2√π σ_Q phases). γ = 0.6 (chosen by the sweep in doc
 margin for a plant gain up to 3.3× the model's.
 
 First visits. Where the table has no entry yet (a path's first lap, a point's first hold, the
-lead-in) the feed-forward is an online affine regression of n on the target
+lead-in) the feed-forward is an online regression of n on the target and the target's step
 (softbot_cli.control.mismatch): fitted from every sample so far, it predicts the correction ahead of
-the tip — the part of the mismatch a PI would trail. When a sample moves the regression's
+the tip — the part of the mismatch a PI would trail, and the regulators' lag behind a moving target. When a sample moves the regression's
 prediction at the current target, the integrator gives that amount up, so the total correction
 does not jump and the PI keeps only the regression's residual.
 
@@ -95,7 +95,9 @@ class LearningGains:
 
     learning_rate γ (per lap, dimensionless), filter_steps σ of the smoothing along the path
     (control steps; 0 = none), hold_window: last steps of an Exp 1 hold averaged, correction_limit_mm: |C| per axis,
-    regression: the affine regression's feed-forward where the table has no entry.
+    regression: the first-visit regression's feed-forward where the table has no entry;
+    regression_lead: its terms in the target's step (the lead the regulators' lag asks for on a
+    moving target; off: affine in the target only).
     residual_kp, residual_ki: the residual PI's gains (None: the controller's `gains`, the
     paper's PI's). A lower K_p passes less tracker noise into the command where the table
     already holds the correction (Exp 1's holds: docs/control.md).
@@ -106,6 +108,7 @@ class LearningGains:
     hold_window: int = 5
     correction_limit_mm: float = 20.0
     regression: bool = True
+    regression_lead: bool = True
     residual_kp: tuple[float, float, float] | None = None
     residual_ki: tuple[float, float, float] | None = None
 
@@ -174,10 +177,10 @@ class LearningController:
 
     def reset(self) -> None:
         self.pi.reset()
-        self.regression = AffineMismatch() if self.learning.regression else None
+        self.regression = AffineMismatch(self.learning.regression_lead) if self.learning.regression else None
         self.tables: dict[tuple[str, str, int], Array] = {}
         self._segment: _Segment | None = None
-        self._prev: tuple[Array, Array, int] | None = None  # (y_d, u, phase index) of the last step
+        self._prev: tuple[Array, Array, int, Array] | None = None  # (y_d, u, phase index, y_d step) of the last step
         self._correction = np.zeros(3)
         self._parts: dict[str, list[float]] = {
             "table": [0, 0.0],
@@ -202,9 +205,10 @@ class LearningController:
             y_m = _vec3(y_m, "y_m")
             e = (self._prev[0] if self._prev is not None else y_d) - y_m
             if self._prev is not None and not unreachable:
-                sample = (self._prev[0], self._prev[1] + e)
+                sample = (self._prev[0], self._prev[3], self._prev[1] + e)
                 if self._segment is not None:
-                    self._observe(self._prev[2], sample[1])
+                    self._observe(self._prev[2], sample[2])
+        step = y_d - self._prev[0] if self._prev is not None else np.zeros(3)
         index = self._enter(phase)
         table = self.tables.get(self._segment.key) if self._segment is not None else None
         if table is not None and index < len(table):
@@ -213,7 +217,7 @@ class LearningController:
             if self.regression is not None and sample is not None:
                 self.regression.update(*sample)
         else:
-            feed = self._predicted(y_d, sample)
+            feed = self._predicted(y_d, step, sample)
             part = "regression" if self.regression is not None else None
         pi = self.pi.correct(e, saturated)
         u = feed + pi
@@ -221,20 +225,21 @@ class LearningController:
             if name is not None:
                 self._parts[name][0] += 1
                 self._parts[name][1] += float(np.linalg.norm(value))
-        self._prev = (y_d, u, index)
+        self._prev = (y_d, u, index, step)
         self._correction = u
         return y_d + u
 
-    def _predicted(self, y_d: Array, sample: tuple[Array, Array] | None) -> Array:
-        """The regression's correction at y_d where the table has none, after learning `sample`;
+    def _predicted(self, y_d: Array, step: Array, sample: tuple[Array, Array, Array] | None) -> Array:
+        """The regression's correction at y_d (reached by `step`) where the table has none, after
+        learning `sample` (a target, its step, its n);
         the integrator gives up what the update added here, so the total correction does not
         jump (the PI keeps only the residual of the regression)."""
         if self.regression is None:
             return np.zeros(3)
-        before = self.regression.predict(y_d)
+        before = self.regression.predict(y_d, step)
         if sample is not None:
             self.regression.update(*sample)
-        after = self.regression.predict(y_d)
+        after = self.regression.predict(y_d, step)
         self.pi.absorb(after - before)
         return after
 
