@@ -43,8 +43,8 @@ class AffineMismatch:
     def _phi(self, y: Array, step: Array) -> Array:
         if self.origin is None:
             self.origin = np.asarray(y, float).copy()
-        terms = [[1.0], (y - self.origin) / SCALE_MM]
-        return np.concatenate([*terms, step / STEP_SCALE_MM] if self.lead else terms)
+        affine = np.concatenate([[1.0], (y - self.origin) / SCALE_MM])
+        return np.concatenate([affine, step / STEP_SCALE_MM]) if self.lead else affine
 
     def predict(self, y: Array, step: Array) -> Array:
         return self._phi(y, step) @ self.theta
