@@ -83,3 +83,29 @@ def test_existing_job_logs_are_refused_without_force(run_main, tmp_path, tiny_ex
     assert taken.read_bytes() == b"keep"
     code, _, stderr = run_main("run", "exp2", "--config", str(tiny_exp2), "--jobs", "0", *COMMON)
     assert code == 2 and "--jobs" in stderr
+
+
+def test_ray_backend_runs_the_jobs_and_gives_the_local_pools_numbers(run_main, tmp_path, tiny_exp2):
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'softbot[ray]')")
+    args = ("run", "exp2", "--config", str(tiny_exp2), "--jobs", "2", "--json", *COMMON)
+    code, stdout, _ = run_main(*args, "--out", str(tmp_path / "local.mcap"))
+    assert code == 0
+    local = json.loads(stdout)
+    code, stdout, stderr = run_main(*args, "--out", str(tmp_path / "ray.mcap"), "--backend", "ray")
+    assert code == 0, stderr
+    ray = json.loads(stdout)
+    assert [j["status"] for j in ray["jobs"]] == ["ok"] * 3
+    for name, t in local["trajectories"].items():  # same specs, same threads: the same numbers
+        assert ray["trajectories"][name] == t
+        log = read_log(tmp_path / f"ray-{name}.mcap")  # shipped back to its path by the driver
+        assert not log.truncated and log.messages["/events"][-1]["event"] == "experiment_end"
+
+
+def test_ray_backend_options_are_checked_before_the_run(run_main, tiny_exp2):
+    base = ("run", "exp2", "--config", str(tiny_exp2), *COMMON)
+    code, _, stderr = run_main(*base, "--address", "auto")
+    assert code == 2 and "--address needs --backend ray" in stderr
+    code, _, stderr = run_main(*base, "--backend", "ray", "--trajectory", "C40")
+    assert code == 2 and "nothing to send to Ray" in stderr and "Traceback" not in stderr
+    code, _, stderr = run_main(*base, "--backend", "ray", "--jobs", "1")
+    assert code == 2 and "nothing to send to Ray" in stderr

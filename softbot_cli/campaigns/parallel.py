@@ -1,10 +1,11 @@
 """Independent trajectories of one `softbot run` as parallel jobs.
 
 Exp 2's four trajectories and Exp 3's two do not depend on each other: each starts from rest with
-its own lead-in. `run_trajectories` runs each as a job of its own — exactly a
+its own lead-in. `run_jobs` runs each as a job of its own — exactly a
 `softbot run … --trajectory T` (same plant, controller model, calibration, seed, options) — on the
 sweeps' local process pool (campaigns/pool.py running sweep_worker.execute_run), at most `jobs` at
-a time, with one BLAS/OpenMP/numba thread per job when more than one runs
+a time, or as Ray tasks (`--backend ray`: sweep_backends.run_ray, the sweeps' Ray backend; on a
+cluster a campaign takes the time of its slowest trajectory), with one BLAS/OpenMP/numba thread per job when more than one runs
 (sweep_backends.thread_env). Each job writes its own log: the --out stem with `-<trajectory>`
 appended (`run.mcap` → `run-C40.mcap`), or the default name of a one-trajectory run in the log
 folder. The result is one summary in the shape of
@@ -27,7 +28,8 @@ from pathlib import Path
 from typing import Any
 
 from softbot_cli.campaigns.pool import run_pool
-from softbot_cli.campaigns.sweep_backends import thread_env
+from softbot_cli.campaigns.sweep_backends import run_ray, thread_env
+from softbot_cli.campaigns.sweep_index import atomic_write
 from softbot_cli.campaigns.sweep_runs import RunSpec
 from softbot_cli.campaigns.sweep_worker import execute_run, failed_result
 from softbot_cli.config import to_dict
@@ -48,6 +50,17 @@ def parallel_trajectories(exp: ExperimentFile, plant_kind: str, trajectory: str 
         return ()
     names = select_trajectories(exp, trajectory)
     return names if len(names) > 1 else ()
+
+
+def check_backend(names: tuple[str, ...], backend: str, address: str | None) -> None:
+    """--backend and --address fit the run: Ray only for a run with parallel jobs (`names`)."""
+    if address is not None and backend != "ray":
+        raise UserError("--address needs --backend ray")
+    if backend == "ray" and not names:
+        raise UserError(
+            "--backend ray: this run is one process (one trajectory, Exp 1's point table, the hardware rig "
+            "or --jobs 1): nothing to send to Ray"
+        )
 
 
 def job_logs(exp: ExperimentFile, opts: RunOptions, plant_kind: str, names: tuple[str, ...]) -> dict[str, Path]:
@@ -104,11 +117,18 @@ def job_specs(
     ]
 
 
-def run_jobs(specs: list[RunSpec], jobs: int, say: Say | None = None) -> dict[str, Any]:
-    """Run the jobs on the local pool; the combined summary (see the module docstring)."""
+def run_jobs(
+    specs: list[RunSpec], jobs: int, say: Say | None = None, backend: str = "local", address: str | None = None
+) -> dict[str, Any]:
+    """Run the jobs on the local pool, or as Ray tasks (`backend` "ray": on the cluster at
+    `address`, else a local Ray instance; the logs come back to their paths here); the combined
+    summary (see the module docstring)."""
     results: dict[str, dict[str, Any]] = {}
 
     def on_result(spec: RunSpec, result: dict[str, Any]) -> None:
+        data = result.pop("log_bytes", None)  # a Ray task's log, shipped back
+        if data is not None:
+            atomic_write(Path(spec.log), data)
         results[spec.id] = result
         if say:
             state = result["status"] + (f": {result['error']}" if result["error"] else "")
@@ -119,10 +139,14 @@ def run_jobs(specs: list[RunSpec], jobs: int, say: Say | None = None) -> dict[st
     t0 = time.perf_counter()
     interrupted = False
     if say:
-        say(f"{len(specs)} trajectories as parallel jobs, {workers} at a time")
+        where = f"on Ray ({address or 'a local instance'})" if backend == "ray" else f"{workers} at a time"
+        say(f"{len(specs)} trajectories as parallel jobs, {where}")
     try:
         with sigterm_as_interrupt():
-            run_pool(specs, execute_run, workers, env, on_result, failed_result, lambda s: s.id, say or _quiet)
+            if backend == "ray":
+                run_ray(specs, workers, 1, thread_env(1, explicit=True), on_result, address)
+            else:
+                run_pool(specs, execute_run, workers, env, on_result, failed_result, lambda s: s.id, say or _quiet)
     except KeyboardInterrupt:
         interrupted = True
     return combine(specs, results, time.perf_counter() - t0, interrupted)
@@ -176,11 +200,11 @@ def combine(
     }
 
 
-def default_jobs() -> int:
-    """The default of --jobs: the number of cores."""
+def default_jobs(on_cluster: bool = False) -> int:
+    """The default of --jobs: the number of cores; on a Ray cluster no cap (every trajectory at once)."""
     import os
 
-    return os.cpu_count() or 1
+    return sys.maxsize if on_cluster else os.cpu_count() or 1
 
 
 def run(
@@ -192,13 +216,16 @@ def run(
     jobs: int = 1,
     say: Say | None = None,
     announce: Say | None = None,
+    backend: str = "local",
+    address: str | None = None,
 ) -> dict[str, Any]:
     """`softbot run`: the experiment on a `plant_kind` plant (rig file, plant mesh), in one process
     (run_experiment; its RunSummary as a dict), or with its trajectories as parallel jobs
     (`parallel_trajectories`). Raises RuntimeFault for a fault of a one-process run, as
     run_experiment does; a parallel run reports its failed jobs in the summary. `announce` gets
     the line naming the controller model's calibration (`Calibration.line`) once every input is
-    checked, before the run starts."""
+    checked, before the run starts. `backend` "ray" sends the parallel jobs to Ray (`run_jobs`);
+    a run that stays one process is refused there (nothing to distribute)."""
     from dataclasses import asdict, replace
 
     from softbot_cli.calibration.setup import controller_setup
@@ -213,6 +240,7 @@ def run(
         raise UserError(f"--jobs must be >= 1, got {jobs}")
     opts = replace(opts, inputs={**input_files(exp, plant_kind, rig), **opts.inputs})
     names = parallel_trajectories(exp, plant_kind, opts.trajectory, jobs)
+    check_backend(names, backend, address)
     robot = None if exp.robot is None else resolve_design(exp.robot, n_modules)
     if not names:
         cal = find_calibration(n_modules, opts.calibration, opts.reduced_kinematics, robot)
@@ -229,7 +257,7 @@ def run(
     specs = job_specs(exp, plant_kind, config, opts, names, setup.mesh, setup.mechanics.young_kpa)
     if announce and setup.calibration is not None:
         announce(setup.calibration.line())
-    summary = run_jobs(specs, jobs, say)
+    summary = run_jobs(specs, jobs, say, backend, address)
     summary["calibration"] = setup.calibration.summary() if setup.calibration is not None else None
     return summary
 

@@ -24,6 +24,16 @@ if TYPE_CHECKING:
     from softbot_cli.robot.description import Design
 
 
+class Backend(str, Enum):
+    """Where runs execute: the local process pool or Ray (campaigns/sweep_backends.py)."""
+
+    local = "local"
+    ray = "ray"
+
+
+ADDRESS_HELP = "Ray cluster address (auto, HOST:6379, ray://HOST:10001); default: start a local Ray instance."
+
+
 class ReducedKinematics(str, Enum):
     """The reduced model's cross-sections: rigid (the paper's beam) or deformable (section modes)."""
 

@@ -9,7 +9,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot_cli.cli.common import KINEMATICS_HELP, ReducedKinematics, emit
+from softbot_cli.cli.common import ADDRESS_HELP, KINEMATICS_HELP, Backend, ReducedKinematics, emit
 from softbot_cli.paper_results import PAPER, paper_median
 
 
@@ -120,9 +120,17 @@ def register(app: typer.Typer) -> None:
             Optional[int],
             typer.Option(
                 "--jobs",
-                help="Trajectories run at the same time, one process and one log each (default: the number of cores; 1: one process, one log).",
+                help="Trajectories run at the same time, one process and one log each (default: the number of cores; on a Ray cluster: all; 1: one process, one log).",
             ),
         ] = None,
+        backend: Annotated[
+            Backend,
+            typer.Option(
+                "--backend",
+                help="Where the parallel jobs run: local (process pool) or ray (a Ray cluster, or a local Ray instance).",
+            ),
+        ] = Backend.local,
+        address: Annotated[Optional[str], typer.Option("--address", help=ADDRESS_HELP)] = None,
         controller_model: Annotated[
             Optional[ControllerModelKind],
             typer.Option(
@@ -191,10 +199,14 @@ def register(app: typer.Typer) -> None:
             reachability="allow" if allow_unreachable else "refuse",
         )
         say = None if no_progress or as_json else parallel.stderr_say
-        n_jobs = parallel.default_jobs() if jobs is None else jobs
+        n_jobs = parallel.default_jobs(backend == Backend.ray and address is not None) if jobs is None else jobs
+        names = parallel.parallel_trajectories(exp, plant.value, opts.trajectory, n_jobs)
+        parallel.check_backend(names, backend.value, address)
         reach = _check_parallel(exp, plant.value, opts, n_jobs)
         # announced once every input is checked: which calibration the controller's model uses
-        summary = parallel.run(exp, plant.value, opts, rig, mesh, n_jobs, say, announce=parallel.stderr_note)
+        summary = parallel.run(
+            exp, plant.value, opts, rig, mesh, n_jobs, say, parallel.stderr_note, backend.value, address
+        )
         if reach is not None:
             summary["reachability"] = reach
         emit(summary, as_json, _human)

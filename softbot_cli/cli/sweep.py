@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import sys
-from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, Optional
 
 import typer
 
-from softbot_cli.cli.common import emit, exit_after_result
-
-
-class Backend(str, Enum):
-    local = "local"
-    ray = "ray"
+from softbot_cli.cli.common import ADDRESS_HELP, Backend, emit, exit_after_result
 
 
 def register(app: typer.Typer) -> None:
@@ -31,7 +25,7 @@ def register(app: typer.Typer) -> None:
             Optional[str],
             typer.Option(
                 "--address",
-                help="Ray cluster address (auto, HOST:6379, ray://HOST:10001); default: start a local Ray instance.",
+                help=ADDRESS_HELP,
             ),
         ] = None,
         workers: Annotated[
