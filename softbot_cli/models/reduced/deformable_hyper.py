@@ -4,10 +4,12 @@ SectionModel (deformable.py) evaluates every tetrahedron of the mesh at every Ne
 and projects the whole stiffness matrix. Here the forces are evaluated on a *sampled body*:
 
 - elastic forces and tangents: ECSW, as for the rigid beam (hyper.py): Σ_e τ_e(q) ≈ Σ_{e ∈ S} ξ_e τ_e(q)
-  with τ_e = J_eᵀ g_e the generalised elastic force of element e, S and ξ > 0 from the sparse
-  non-negative least-squares fit of the τ_e at the plain model's equilibria on the training set
-  (hyper.TrainingSet). The weights scale the element volumes, so the tangent is still the exact
-  derivative of the model's own residual;
+  with τ_e = J_eᵀ g_e the generalised elastic force of element e, S and ξ > 0 from sparse
+  non-negative least-squares fits of the τ_e at the plain model's equilibria on the training set
+  (hyper.TrainingSet), one per pair of adjacent frames (hyper.blockwise_ecsw_fit): a tet's nodes
+  are on two adjacent frames, so its τ_e has entries on their coordinates only, and each pair's
+  elements are fitted to the pair's own force. The weights scale the element volumes, so the
+  tangent is still the exact derivative of the model's own residual;
 - fiber springs and cavity pressures: exact (all of them — a few thousand segments and triangles
   on the chamber walls, where the sections balloon);
 - gravity: exact with one point per frame. J_n = [I | −[R(r_n + Φ_n c)]^ | R Φ_n] is affine in the
@@ -40,8 +42,8 @@ from softbot_cli.models.reduced.deformable import SectionModel
 from softbot_cli.models.reduced.hyper import (
     HyperReduction,
     TrainingSet,
+    blockwise_ecsw_fit,
     cached_reduction,
-    ecsw_fit,
     training_states,
 )
 from softbot_cli.models.reduced.sections import SectionMapping, SectionState
@@ -49,13 +51,10 @@ from softbot_cli.models.system import ForceSystem, MechanicsConfig, node_masses
 
 FloatArray = NDArray[np.float64]
 
-FORMAT_VERSION = 1  # of the cached fit; a change of the training or fitting code bumps it
+FORMAT_VERSION = 2  # of the cached fit; a change of the training or fitting code bumps it
 SOLVER = MechanicsConfig()  # the Newton settings, which the key leaves out
-# per robot size: the fit stops at the candidates' NNLS optimum, which their number per frame decides
-# (on `medium`, one module, 6000 candidates: 2827 of 35676 tets kept at a relative residual of
-# 2.9e-3, calibration-test tips within 0.02 / 0.13 / 0.12 mm of the plain model; two modules, 6000
-# of 71352 candidates: 1.7e-2 and 0.97 mm on one pair, hence twice the candidates there)
-TRAINING = {1: TrainingSet(tolerance=1e-3), 2: TrainingSet(tolerance=1e-3, max_candidates=12000)}
+# per robot size; every element a candidate (the blocks are small: blockwise_ecsw_fit)
+TRAINING = {n: TrainingSet(tolerance=3e-3, max_candidates=1_000_000) for n in (1, 2)}
 
 
 def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...], training: TrainingSet) -> str:
@@ -65,26 +64,35 @@ def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...]
     return mesh_digest(mesh, (mesh.fibers,), json.dumps(meta, sort_keys=True, default=str))
 
 
-def element_contributions(
-    model: SectionModel, state: SectionState, elements: NDArray[np.int64]
-) -> tuple[FloatArray, FloatArray]:
-    """(n_q, len(elements)): τ_e = Σ_a J_aᵀ g_e,a, each listed element's generalised elastic force,
-    and (n_q,) their sum over every element of the mesh."""
+def frame_pairs(model: SectionModel) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(M,) each element's block, the lower of its frames (a tet spans one layer of the mesh: its
+    nodes are on at most two adjacent frames k, k + 1), and (F, 2D) the block's rows, the
+    coordinates of frames k and k + 1 (−1: frame 0, the clamp, or past the last frame)."""
+    mp = model.mapping
+    fo = mp.frame_of_node[model.mesh.tets]
+    lo = fo.min(axis=1)
+    assert np.all(fo.max(axis=1) - lo <= 1)
+    D, F = mp.width, mp.n_frames
+    frames = np.arange(F)[:, None] + np.arange(2)[None, :]  # (F, 2)
+    rows = ((frames - 1)[:, :, None] * D + np.arange(D)).reshape(F, 2 * D)
+    rows[np.repeat((frames == 0) | (frames >= F), D, axis=1)] = -1
+    return lo.astype(np.int64), rows
+
+
+def pair_contributions(model: SectionModel, state: SectionState, block: NDArray[np.int64]) -> FloatArray:
+    """(M, 2D): τ_e = Σ_a J_aᵀ g_e,a, each element's generalised elastic force on the coordinates
+    of its frames `block` and `block` + 1 (zero on frame 0's)."""
     mp = model.mapping
     u, RPhi = mp.arms(state)
-    x = mp.positions(state, u)
-    g = model.system.elastic_local(x)  # (M, n, 3)
-    total = mp.generalized(u, RPhi, model.assembler.vector([g]))
-    tets = model.mesh.tets[elements]
-    L = mp.node_blocks(u, RPhi)[tets]  # (C, n, 3, D)
-    tau = np.einsum("cakd,cak->cad", L, g[elements])  # (C, n, D)
+    g = model.system.elastic_local(mp.positions(state, u))  # (M, n, 3)
+    tets = model.mesh.tets
+    tau = np.einsum("cakd,cak->cad", mp.node_blocks(u, RPhi)[tets], g)  # (M, n, D); zero on frame 0
     D = mp.width
-    cols = (mp.frame_of_node[tets] - 1)[:, :, None] * D + np.arange(D)  # frame 0: negative, dropped
-    out = np.zeros((mp.n_dofs, len(elements)))
-    keep = cols >= 0
-    rows = np.broadcast_to(np.arange(len(elements))[:, None, None], cols.shape)
-    np.add.at(out, (cols[keep], rows[keep]), tau[keep])
-    return out, total
+    slot = mp.frame_of_node[tets] - block[:, None]  # 0 or 1
+    out = np.zeros((len(tets), 2, D))
+    for a in range(tets.shape[1]):
+        out[np.arange(len(tets)), slot[:, a]] += tau[:, a]
+    return out.reshape(len(tets), 2 * D)
 
 
 def fitted_reduction(
@@ -103,7 +111,8 @@ def fitted_reduction(
     def train() -> HyperReduction:
         plain = SectionModel(mesh, config, basis, cache)
         states = training_states(plain, training)  # type: ignore[arg-type]
-        return ecsw_fit(lambda state, cand: element_contributions(plain, state, cand), states, len(mesh.tets), training)
+        block, _ = frame_pairs(plain)
+        return blockwise_ecsw_fit(lambda state: pair_contributions(plain, state, block), states, block, training)
 
     return cached_reduction(f"sections-hyper-{key}.npz", cache, train, training, key)
 

@@ -106,7 +106,11 @@ class HyperReduction:
             "training_states": int(self.n_training_states),
             "fit_relative_residual": float(self.relative_residual),
             "fit_seconds": float(self.seconds),
-            **{k: v for k, v in self.info.items() if k in ("training", "training_seconds", "key", "cache")},
+            **{
+                k: v
+                for k, v in self.info.items()
+                if k in ("training", "training_seconds", "key", "cache", "block_residual_max")
+            },
         }
 
     def save(self, path: Path) -> None:
@@ -346,6 +350,74 @@ def ecsw_fit(
     sel = np.flatnonzero(xi > 0)
     res = float(np.linalg.norm(A[:, sel] @ xi[sel] - b) / np.linalg.norm(b))
     return HyperReduction(cand[sel], xi[sel], n_elements, len(cand), len(blocks), res, time.perf_counter() - t0)
+
+
+def blockwise_ecsw_fit(
+    contributions: Callable[[Any], NDArray[np.float64]],
+    states,
+    block_of_element: NDArray[np.int64],
+    training: TrainingSet,
+    progress: Callable[[str], None] | None = None,
+) -> HyperReduction:
+    """ECSW weights fitted block by block, for forces whose elements each act on a few rows only
+    (a deformable-section element on the coordinates of its two frames). `contributions(state)`
+    gives every element's force on its block's rows, (M, W); block b's elements sum to the block's
+    force b_b, and Σ_b b_b is the total. Each block is its own sparse NNLS (rows: its W rows at
+    every training state, scaled per state to a unit block force; columns: its elements, or a
+    seeded draw of a share of `training.max_candidates` proportional to the block's size), stopped
+    at ‖A_b ξ_b − b_b‖ ≤ tolerance ‖b_b‖. So every block keeps elements, each block's force is
+    reproduced to the tolerance, and the problems are small (W × states rows, the block's
+    elements as columns) where the one NNLS over all blocks is as wide as its candidate set.
+    `relative_residual`: over the stacked block problems; info["block_residual_max"]: the worst block's."""
+    t0 = time.perf_counter()
+    block_of_element = np.asarray(block_of_element, dtype=np.int64)
+    M = len(block_of_element)
+    rng = np.random.default_rng(training.seed)
+    members = []
+    for b in range(int(block_of_element.max()) + 1):
+        el = np.flatnonzero(block_of_element == b)
+        n = min(len(el), max(1, int(np.ceil(training.max_candidates * len(el) / M))))
+        members.append(el if n == len(el) else np.sort(rng.choice(el, size=n, replace=False)))
+    cols: list[list[NDArray[np.float64]]] = [[] for _ in members]
+    rhs: list[list[NDArray[np.float64]]] = [[] for _ in members]
+    n_states = 0
+    for _, state in states:
+        T = contributions(state)
+        totals = np.zeros((len(members), T.shape[1]))
+        np.add.at(totals, block_of_element, T)
+        for b, el in enumerate(members):
+            nb = float(np.linalg.norm(totals[b]))
+            if nb > 0.0:
+                cols[b].append(T[el].T / nb)
+                rhs[b].append(totals[b] / nb)
+        n_states += 1
+    if progress:
+        progress(f"contributions of {n_states} states: {time.perf_counter() - t0:.1f} s")
+    elements, weights, worst, r2, b2 = [], [], 0.0, 0.0, 0.0
+    for b, el in enumerate(members):
+        if not rhs[b]:
+            continue
+        A, y = np.vstack(cols[b]), np.concatenate(rhs[b])
+        xi = sparse_nnls(A, y, training.tolerance)
+        sel = np.flatnonzero(xi > 0)
+        r = float(np.linalg.norm(A[:, sel] @ xi[sel] - y))
+        worst = max(worst, r / float(np.linalg.norm(y)))
+        r2, b2 = r2 + r * r, b2 + float(y @ y)
+        elements.append(el[sel])
+        weights.append(xi[sel])
+    if progress:
+        progress(f"NNLS of {len(members)} blocks: {time.perf_counter() - t0:.1f} s")
+    order = np.argsort(np.concatenate(elements))
+    return HyperReduction(
+        np.concatenate(elements)[order],
+        np.concatenate(weights)[order],
+        M,
+        int(sum(len(el) for el in members)),
+        n_states,
+        float(np.sqrt(r2 / b2)),
+        time.perf_counter() - t0,
+        {"blocks": len(members), "block_residual_max": worst},
+    )
 
 
 def fitted_reduction(
