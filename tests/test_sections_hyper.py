@@ -168,16 +168,21 @@ def test_a_two_module_fit_follows_the_plain_model(mesh2, tmp_path):
         assert np.linalg.norm(tips[1] - tips[0]) < 0.05, name
 
 
-def test_the_shipped_one_module_calibration_comes_with_its_fit():
+def test_the_shipped_calibrations_come_with_their_fits():
     """`softbot run --reduced-kinematics sections --controller-model hyper` on the shipped
-    one-module calibration trains nothing."""
+    calibrations, one and two modules, `medium` and `coarse`, trains nothing."""
     from softbot_cli.calibration.setup import controller_setup
     from softbot_cli.mesh.resolve import resolve_mesh
     from softbot_cli.models.reduced.deformable_hyper import TRAINING, reduction_key
     from softbot_cli.models.reduced.hyper import SHIPPED
     from softbot_cli.models.reduced.section_modes import DEFAULT_BASIS
 
-    for n in (1,):
-        setup = controller_setup(n, kinematics="sections", controller_model="hyper")
-        key = reduction_key(resolve_mesh(n, setup.mesh), setup.mechanics, setup.basis or DEFAULT_BASIS[n], TRAINING[n])
-        assert (SHIPPED / f"sections-hyper-{key}.npz").exists(), n
+    for n in (1, 2):
+        for mesh in (None, "coarse"):
+            setup = controller_setup(n, mesh, kinematics="sections", controller_model="hyper")
+            m = resolve_mesh(n, setup.mesh)
+            key = reduction_key(m, setup.mechanics, setup.basis or DEFAULT_BASIS[n], TRAINING[n])
+            path = SHIPPED / f"sections-hyper-{key}.npz"
+            assert path.exists(), (n, setup.mesh)
+            red = HyperReduction.load(path)
+            assert red.n_elements_total == len(m.tets) and red.relative_residual <= TRAINING[n].tolerance
