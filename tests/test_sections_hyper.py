@@ -3,10 +3,10 @@
 With every tetrahedron sampled at weight 1 the sampled body must be the plain model exactly —
 gravity through one point per frame, fibers, cavities and effectors included; with an ECSW fit
 it must follow the plain model closely with a fraction of the elements. The fit is block by
-block (one sparse NNLS per pair of adjacent frames, hyper.blockwise_ecsw_fit). Measured when the
-tests were written (coarse, the robot sizes' training sets, block tolerance 3e-3): one module 1104
-of 6930 tets, calibration-test tips within 0.009 / 0.013 / 0.005 mm of the plain model; two
-modules 2352 of 13860, 0.010 / 0.009 / 0.020 mm.
+block (one sparse NNLS per pair of adjacent frames, hyper.blockwise_ecsw_fit). Measured for the
+shipped calibrations' fits on `coarse` (deformable_hyper.TRAINING, block tolerance 3e-3): one
+module 1100 of 6930 tets, calibration-test tips within 0.009 / 0.013 / 0.003 mm of the plain
+model; two modules 2348 of 13860, 0.010 / 0.009 / 0.020 mm.
 """
 
 from __future__ import annotations

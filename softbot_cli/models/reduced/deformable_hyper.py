@@ -55,12 +55,16 @@ FORMAT_VERSION = 2  # of the cached fit; a change of the training or fitting cod
 SOLVER = MechanicsConfig()  # the Newton settings, which the key leaves out
 # per robot size; every element a candidate (the blocks are small: blockwise_ecsw_fit)
 TRAINING = {n: TrainingSet(tolerance=3e-3, max_candidates=1_000_000) for n in (1, 2)}
+# the training equilibria's load steps: 125 kPa took 37 % fewer Newton iterations than 50 kPa on
+# `coarse`, two modules (161 against 256 over 6 training states; 250 kPa: 134, but 2–3× the time
+# on two of them), the equilibria the same to the solver's tolerance (tips within 4e-4 mm)
+RAMP_KPA = 125.0
 
 
 def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...], training: TrainingSet) -> str:
     """Hash of what the fit depends on: the mesh arrays, the mechanics, the basis, the training."""
     mechanics = asdict(replace(config, rtol=SOLVER.rtol, max_iterations=SOLVER.max_iterations))  # not the solver's
-    meta = [FORMAT_VERSION, mechanics, list(basis), asdict(training)]
+    meta = [FORMAT_VERSION, mechanics, list(basis), asdict(training), RAMP_KPA]
     return mesh_digest(mesh, (mesh.fibers,), json.dumps(meta, sort_keys=True, default=str))
 
 
@@ -110,7 +114,7 @@ def fitted_reduction(
 
     def train() -> HyperReduction:
         plain = SectionModel(mesh, config, basis, cache)
-        states = training_states(plain, training)  # type: ignore[arg-type]
+        states = training_states(plain, training, RAMP_KPA)  # type: ignore[arg-type]
         block, _ = frame_pairs(plain)
         return blockwise_ecsw_fit(lambda state: pair_contributions(plain, state, block), states, block, training)
 

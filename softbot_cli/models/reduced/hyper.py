@@ -160,15 +160,15 @@ def reduction_key(mesh: TetMesh, config: MechanicsConfig, frame_z: NDArray[np.fl
 
 
 def training_states(
-    model: ReducedModel, training: TrainingSet = TrainingSet()
+    model: ReducedModel, training: TrainingSet = TrainingSet(), max_step_kpa: float = 50.0
 ) -> list[tuple[NDArray[np.float64], BeamState]]:
     """(pressures, equilibrium state) of the plain model at the training set's pressures
-    (load-ramped solves from rest)."""
+    (load-ramped solves from rest, load steps of at most `max_step_kpa`)."""
     out = []
     for p in training.pressures(model.mesh.n_pairs):
         model.reset()
         model.system.set_pressures(np.zeros(model.mesh.n_pairs))
-        solve_ramped(model, p)
+        solve_ramped(model, p, max_step_kpa)
         out.append((p, model.state))
     model.reset()
     return out
