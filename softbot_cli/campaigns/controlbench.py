@@ -30,13 +30,16 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from softbot_cli.campaigns.targets import TARGETS, as_dict
 from softbot_cli.experiment.timing import percentiles
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
+
+if TYPE_CHECKING:
+    from softbot_cli.robot.description import Design
 
 Progress = Callable[[str], None]
 MODELS: tuple[str, ...] = ("plain", "hyper")
@@ -192,9 +195,11 @@ def control_bench(
     models: tuple[str, ...] = MODELS,
     progress: Progress | None = None,
     rig_repetitions: int = 2,
+    robot: Design | None = None,
     kinematics: str = "rigid",
 ) -> dict[str, Any]:
     """Both loops on every model for every module count; every field of the JSON output.
+    `robot`: a robot design (None: the paper's robot); its module count is then the one timed.
     `kinematics`: the controller model's cross-sections, rigid or deformable (`sections`: its own
     calibration and hyper-reduction fit)."""
     from softbot_cli.calibration.setup import controller_setup
@@ -209,6 +214,8 @@ def control_bench(
         "reduced_kinematics": kinematics,
         "results": {},
     }
+    if robot is not None:
+        out["robot"] = {"name": robot.name, "file": str(robot.path), "sha256": robot.sha256}
     for n in modules:
         exp, traj, ys = scenario(n, steps)
         row: dict[str, Any] = {"trajectory": traj, "targets": as_dict(TARGETS.control_step[n]), "models": {}}
@@ -217,7 +224,7 @@ def control_bench(
             if progress:
                 sections = "deformable" if kinematics == "sections" else "rigid"
                 progress(f"{n} module(s): building the {kind} controller model ({sections} sections) on {mesh}")
-            setup = controller_setup(n, mesh, None, kind, kinematics=kinematics)
+            setup = controller_setup(n, mesh, None, kind, kinematics=kinematics, robot=robot)
             t0 = time.perf_counter()
             model = setup.build()
             built[kind] = model

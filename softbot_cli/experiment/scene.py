@@ -18,7 +18,8 @@ Topics (all in mm; colours follow the report's figures: desired red, model green
   second module with pairs 3, 4, 5) and a label per module in kPa; entity ``plant`` — simulated
   plants: the plant's deformed axis (`Measurement.backbone`).
 - ``/scene/points`` (SceneUpdate): entities ``desired``, ``simulated``, ``measured``, ``truth`` —
-  a sphere at the tip and, for two modules, a smaller one at the middle.
+  a sphere at the tip and a smaller one at each other tracker (the middle of two modules, the
+  junctions of three), in the robot's order.
 - ``/scene/path`` (SceneUpdate): entity ``desired_path`` — the current trajectory's lap (a closed
   line when the path closes, else an open one: a path run once, a helix's lap at its height) or
   Exp 1's point table, written when a lap starts only.
@@ -107,10 +108,19 @@ def desired_paths(exp: ExperimentFile) -> Paths:
     return path
 
 
-def _module_colors(kpa: Vec, p_max: float) -> list[fg.Color]:
-    """One colour per module: its pairs' pressures on the red, green and blue channels."""
-    p = np.clip(np.asarray(kpa, float) / p_max, 0.0, 1.0).reshape(-1, 3)
-    return [(0.3 + 0.7 * r, 0.3 + 0.7 * g, 0.3 + 0.7 * b, 1.0) for r, g, b in p]
+def _per_module(n_actuators: int, n_modules: int) -> int:
+    """Actuators per module of the colours and labels: an equal share, else all on one module."""
+    return n_actuators // n_modules if n_modules > 0 and n_actuators % n_modules == 0 else max(n_actuators, 1)
+
+
+def _module_colors(kpa: Vec, p_max: float, n_modules: int | None = None) -> list[fg.Color]:
+    """One colour per module: its actuators' pressures on the red, green and blue channels (the
+    paper's three pairs one each; actuator j of a module on channel j mod 3, averaged)."""
+    p = np.clip(np.asarray(kpa, float) / p_max, 0.0, 1.0)
+    k = _per_module(len(p), n_modules if n_modules is not None else max(len(p) // 3, 1))
+    rows = p.reshape(-1, k)
+    rgb = [[float(row[c::3].mean()) if len(row[c::3]) else 0.0 for c in range(3)] for row in rows]
+    return [(0.3 + 0.7 * r, 0.3 + 0.7 * g, 0.3 + 0.7 * b, 1.0) for r, g, b in rgb]
 
 
 class Scene:
@@ -177,7 +187,9 @@ class Scene:
         out = []
         if rec.model_backbone is not None:
             pts = np.asarray(rec.model_backbone, float)
-            colors = _module_colors(rec.applied_kpa, self.p_max)
+            n_modules = None if self.frame_module is None else int(np.max(self.frame_module, initial=0)) + 1
+            colors = _module_colors(rec.applied_kpa, self.p_max, n_modules)
+            k = _per_module(len(rec.applied_kpa), len(colors))
             module = self.frame_module
             if module is None or len(module) != len(pts):
                 module = np.zeros(len(pts), int)
@@ -185,7 +197,7 @@ class Scene:
             texts = []
             for m, c in enumerate(colors):
                 top = pts[np.flatnonzero(module == m)[-1]] if np.any(module == m) else pts[-1]
-                kpa = " / ".join(f"{p:.0f}" for p in rec.applied_kpa[3 * m : 3 * m + 3])
+                kpa = " / ".join(f"{p:.0f}" for p in rec.applied_kpa[k * m : k * m + k])
                 texts.append(fg.text(top + (8.0, 0.0, 0.0), f"M{m + 1}: {kpa} kPa", c))
             if len(colors) == 1:  # one module: one colour for the whole line
                 line = fg.line(pts, colors[0], 1.5)
@@ -197,17 +209,17 @@ class Scene:
         return out
 
     def _points(self, rec: StepRecord, meta: dict[str, str]) -> list[dict[str, Any]]:
-        kinds = {
-            "desired": (rec.target.desired, None),
-            "simulated": (rec.simulated, rec.simulated_middle),
-            "measured": (rec.measured, rec.measured_middle),
-            "truth": (rec.truth, rec.truth_middle),
+        kinds: dict[str, tuple[Vec | None, dict[str, Vec]]] = {
+            "desired": (rec.target.desired, {}),
+            "simulated": (rec.simulated, rec.simulated_trackers),
+            "measured": (rec.measured, rec.measured_trackers),
+            "truth": (rec.truth, rec.truth_trackers),
         }
         out = []
-        for name, (tip, middle) in kinds.items():
+        for name, (tip, trackers) in kinds.items():
             spheres = [
                 fg.sphere(p, d, POINT_COLORS[name])
-                for p, d in ((tip, TIP_MM), (middle, MIDDLE_MM))
+                for p, d in ((tip, TIP_MM), *((q, MIDDLE_MM) for q in trackers.values()))
                 if p is not None and np.all(np.isfinite(p))
             ]
             if spheres:
@@ -230,8 +242,8 @@ def frame_modules(model: Any) -> NDArray[np.int64] | None:
 
 @dataclass
 class SceneStep:
-    """The scene of one control step read from a log: backbones (n, 3), points by kind (tip
-    and middle rows), the desired path in force and the trail, all in the experiment frame."""
+    """The scene of one control step read from a log: backbones (n, 3), points by kind (the tip's
+    row, then one per other tracker), the desired path in force and the trail, all in the experiment frame."""
 
     step: int
     t: float

@@ -4,10 +4,12 @@ SectionModel (deformable.py) evaluates every tetrahedron of the mesh at every Ne
 and projects the whole stiffness matrix. Here the forces are evaluated on a *sampled body*:
 
 - elastic forces and tangents: ECSW, as for the rigid beam (hyper.py): Σ_e τ_e(q) ≈ Σ_{e ∈ S} ξ_e τ_e(q)
-  with τ_e = J_eᵀ g_e the generalised elastic force of element e, S and ξ > 0 from the sparse
-  non-negative least-squares fit of the τ_e at the plain model's equilibria on the training set
-  (hyper.TrainingSet). The weights scale the element volumes, so the tangent is still the exact
-  derivative of the model's own residual;
+  with τ_e = J_eᵀ g_e the generalised elastic force of element e, S and ξ > 0 from sparse
+  non-negative least-squares fits of the τ_e at the plain model's equilibria on the training set
+  (hyper.TrainingSet), one per pair of adjacent frames (hyper.blockwise_ecsw_fit): a tet's nodes
+  are on two adjacent frames, so its τ_e has entries on their coordinates only, and each pair's
+  elements are fitted to the pair's own force. The weights scale the element volumes, so the
+  tangent is still the exact derivative of the model's own residual;
 - fiber springs and cavity pressures: exact (all of them — a few thousand segments and triangles
   on the chamber walls, where the sections balloon);
 - gravity: exact with one point per frame. J_n = [I | −[R(r_n + Φ_n c)]^ | R Φ_n] is affine in the
@@ -39,8 +41,8 @@ from softbot_cli.models.reduced.deformable_step import ReducedStep
 from softbot_cli.models.reduced.hyper import (
     HyperReduction,
     TrainingSet,
+    blockwise_ecsw_fit,
     cached_reduction,
-    ecsw_fit,
     training_states,
 )
 from softbot_cli.models.reduced.sections import SectionMapping, SectionState
@@ -48,42 +50,52 @@ from softbot_cli.models.system import ForceSystem, MechanicsConfig, node_masses
 
 FloatArray = NDArray[np.float64]
 
-FORMAT_VERSION = 1  # of the cached fit; a change of the training or fitting code bumps it
+FORMAT_VERSION = 2  # of the cached fit; a change of the training or fitting code bumps it
 SOLVER = MechanicsConfig()  # the Newton settings, which the key leaves out
-# per robot size: the fit stops at the candidates' NNLS optimum, which their number per frame decides
-# (on `medium`, one module, 6000 candidates: 2827 of 35676 tets kept at a relative residual of
-# 2.9e-3, calibration-test tips within 0.02 / 0.13 / 0.12 mm of the plain model; two modules, 6000
-# of 71352 candidates: 1.7e-2 and 0.97 mm on one pair, hence twice the candidates there)
-TRAINING = {1: TrainingSet(tolerance=1e-3), 2: TrainingSet(tolerance=1e-3, max_candidates=12000)}
+# per robot size; every element a candidate (the blocks are small: blockwise_ecsw_fit)
+TRAINING = {n: TrainingSet(tolerance=3e-3, max_candidates=1_000_000) for n in (1, 2)}
+# the training equilibria's load steps: 125 kPa took 37 % fewer Newton iterations than 50 kPa on
+# `coarse`, two modules (161 against 256 over 6 training states; 250 kPa: 134, but 2–3× the time
+# on two of them), the equilibria the same to the solver's tolerance (tips within 4e-4 mm)
+RAMP_KPA = 125.0
 
 
 def reduction_key(mesh: TetMesh, config: MechanicsConfig, basis: tuple[str, ...], training: TrainingSet) -> str:
     """Hash of what the fit depends on: the mesh arrays, the mechanics, the basis, the training."""
     mechanics = asdict(replace(config, rtol=SOLVER.rtol, max_iterations=SOLVER.max_iterations))  # not the solver's
-    meta = [FORMAT_VERSION, mechanics, list(basis), asdict(training)]
+    meta = [FORMAT_VERSION, mechanics, list(basis), asdict(training), RAMP_KPA]
     return mesh_digest(mesh, (mesh.fibers,), json.dumps(meta, sort_keys=True, default=str))
 
 
-def element_contributions(
-    model: SectionModel, state: SectionState, elements: NDArray[np.int64]
-) -> tuple[FloatArray, FloatArray]:
-    """(n_q, len(elements)): τ_e = Σ_a J_aᵀ g_e,a, each listed element's generalised elastic force,
-    and (n_q,) their sum over every element of the mesh."""
+def frame_pairs(model: SectionModel) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(M,) each element's block, the lower of its frames (a tet spans one layer of the mesh: its
+    nodes are on at most two adjacent frames k, k + 1), and (F, 2D) the block's rows, the
+    coordinates of frames k and k + 1 (−1: frame 0, the clamp, or past the last frame)."""
+    mp = model.mapping
+    fo = mp.frame_of_node[model.mesh.tets]
+    lo = fo.min(axis=1)
+    assert np.all(fo.max(axis=1) - lo <= 1)
+    D, F = mp.width, mp.n_frames
+    frames = np.arange(F)[:, None] + np.arange(2)[None, :]  # (F, 2)
+    rows = ((frames - 1)[:, :, None] * D + np.arange(D)).reshape(F, 2 * D)
+    rows[np.repeat((frames == 0) | (frames >= F), D, axis=1)] = -1
+    return lo.astype(np.int64), rows
+
+
+def pair_contributions(model: SectionModel, state: SectionState, block: NDArray[np.int64]) -> FloatArray:
+    """(M, 2D): τ_e = Σ_a J_aᵀ g_e,a, each element's generalised elastic force on the coordinates
+    of its frames `block` and `block` + 1 (zero on frame 0's)."""
     mp = model.mapping
     u, RPhi = mp.arms(state)
-    x = mp.positions(state, u)
-    g = model.system.elastic_local(x)  # (M, n, 3)
-    total = mp.generalized(u, RPhi, model.assembler.vector([g]))
-    tets = model.mesh.tets[elements]
-    L = mp.node_blocks(u, RPhi)[tets]  # (C, n, 3, D)
-    tau = np.einsum("cakd,cak->cad", L, g[elements])  # (C, n, D)
+    g = model.system.elastic_local(mp.positions(state, u))  # (M, n, 3)
+    tets = model.mesh.tets
+    tau = np.einsum("cakd,cak->cad", mp.node_blocks(u, RPhi)[tets], g)  # (M, n, D); zero on frame 0
     D = mp.width
-    cols = (mp.frame_of_node[tets] - 1)[:, :, None] * D + np.arange(D)  # frame 0: negative, dropped
-    out = np.zeros((mp.n_dofs, len(elements)))
-    keep = cols >= 0
-    rows = np.broadcast_to(np.arange(len(elements))[:, None, None], cols.shape)
-    np.add.at(out, (cols[keep], rows[keep]), tau[keep])
-    return out, total
+    slot = mp.frame_of_node[tets] - block[:, None]  # 0 or 1
+    out = np.zeros((len(tets), 2, D))
+    for a in range(tets.shape[1]):
+        out[np.arange(len(tets)), slot[:, a]] += tau[:, a]
+    return out.reshape(len(tets), 2 * D)
 
 
 def fitted_reduction(
@@ -101,8 +113,9 @@ def fitted_reduction(
 
     def train() -> HyperReduction:
         plain = SectionModel(mesh, config, basis, cache)
-        states = training_states(plain, training)  # type: ignore[arg-type]
-        return ecsw_fit(lambda state, cand: element_contributions(plain, state, cand), states, len(mesh.tets), training)
+        states = training_states(plain, training, RAMP_KPA)  # type: ignore[arg-type]
+        block, _ = frame_pairs(plain)
+        return blockwise_ecsw_fit(lambda state: pair_contributions(plain, state, block), states, block, training)
 
     return cached_reduction(f"sections-hyper-{key}.npz", cache, train, training, key)
 
