@@ -146,7 +146,7 @@ def test_regression_predicts_the_first_lap_and_hands_over_from_the_integrator():
     B = np.array([[0.1, -0.2, 0.0], [0.3, 0.05, 0.1], [0.0, 0.0, -0.1]])
     S = np.diag([1.1, 0.9, 1.0])  # and a part proportional to the target's step
     rng = np.random.default_rng(1)
-    for y, step in zip(rng.uniform(-10, 10, (30, 3)) + REST, rng.uniform(-1, 1, (30, 3)), strict=True):
+    for y, step in zip(rng.uniform(-10, 10, (400, 3)) + REST, rng.uniform(-1, 1, (400, 3)), strict=True):
         reg.update(y, step, 2.0 + B @ (y - REST) + S @ step)
     far, step = np.array([15.0, -15.0, 5.0]), np.array([0.5, -0.3, 0.2])
     np.testing.assert_allclose(reg.predict(REST + far, step), 2.0 + B @ far + S @ step, atol=1e-2)
@@ -166,10 +166,10 @@ class ConstantMismatchLag(LagPlant):
 def test_regression_learns_the_lead_a_moving_target_needs_on_a_path_run_once():
     """A first-order lag x_k = a x_(k-1) + (1 - a) u_k follows a moving target only if the command
     leads it by a/(1 - a) times the target's step: the regression's step terms must find that lead,
-    so a path that never repeats is tracked without the lag's trail."""
+    so a path that never repeats is tracked without the lag's trail (on every axis it moves along)."""
     ctrl, plant = LearningController(dt=DT), ConstantMismatchLag()
     t = np.arange(400) * DT
-    path = REST + np.column_stack([8 * np.sin(0.9 * t), 6 * np.sin(1.3 * t + 1.0), 2 * np.sin(0.5 * t)])
+    path = REST + np.column_stack([8 * np.sin(0.9 * t), 6 * np.sin(1.3 * t + 1.0), 3 * np.sin(1.1 * t)])
     y_m, errs = REST.copy(), []
     for y_d in path:  # no phase: nothing is learned in a table, every step is a first visit
         y_m = plant.step(ctrl.update(y_d, y_m), y_d)

@@ -1,6 +1,6 @@
-"""Designs other than the paper's through the pipeline (docs/robots.md §4): `three-chamber` and
-`three-module` calibrated on `coarse`, their reduced models found by the search path, one
-closed-loop lap on the reduced plant each."""
+"""Designs other than the paper's through the pipeline (docs/robots.md §4): `three-chamber`,
+`three-module` and `four-chamber` calibrated on `coarse`, their reduced models found by the search
+path, one closed-loop lap on the reduced plant each."""
 
 from __future__ import annotations
 
@@ -28,19 +28,23 @@ runner = CliRunner()
 TRACKS_C80_COARSE_MM = 2.5
 
 
-@pytest.fixture(scope="module")
-def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, Any]]]:
-    """A folder whose ./calibration/ holds three-chamber's calibration on coarse (the cwd while
-    the module's tests run), and what `softbot calibrate` printed."""
-    folder = tmp_path_factory.mktemp("three-chamber")
+def calibrate_in_folder(factory: pytest.TempPathFactory, design: str) -> Iterator[tuple[Path, dict[str, Any]]]:
+    """A folder whose ./calibration/ holds `design`'s calibration on coarse (the cwd while the
+    module's tests run), and what `softbot calibrate` printed."""
+    folder = factory.mktemp(Path(design).stem)
     old = os.getcwd()
     os.chdir(folder)
     try:
-        result = runner.invoke(app, ["calibrate", "--robot", "three-chamber", "--mesh", "coarse", "--json"])
+        result = runner.invoke(app, ["calibrate", "--robot", design, "--mesh", "coarse", "--json"])
         assert result.exit_code == 0, result.output
         yield folder, json.loads(result.stdout)
     finally:
         os.chdir(old)
+
+
+@pytest.fixture(scope="module")
+def calibrated(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, Any]]]:
+    yield from calibrate_in_folder(tmp_path_factory, "three-chamber")
 
 
 def test_calibrate_writes_the_designs_own_calibration(calibrated: tuple[Path, dict[str, Any]]) -> None:
@@ -113,17 +117,7 @@ def test_a_closed_loop_lap_on_the_reduced_plant(calibrated: tuple[Path, dict[str
 
 @pytest.fixture(scope="module")
 def three_module(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[Path, dict[str, Any]]]:
-    """A folder whose ./calibration/ holds three-module's calibration on coarse (the cwd while
-    the module's tests run), and what `softbot calibrate` printed."""
-    folder = tmp_path_factory.mktemp("three-module")
-    old = os.getcwd()
-    os.chdir(folder)
-    try:
-        result = runner.invoke(app, ["calibrate", "--robot", "three-module", "--mesh", "coarse", "--json"])
-        assert result.exit_code == 0, result.output
-        yield folder, json.loads(result.stdout)
-    finally:
-        os.chdir(old)
+    yield from calibrate_in_folder(tmp_path_factory, "three-module")
 
 
 def test_three_module_calibrates_on_coarse(three_module: tuple[Path, dict[str, Any]]) -> None:
@@ -194,3 +188,25 @@ def test_three_module_closed_loop_lap(three_module: tuple[Path, dict[str, Any]])
     assert all(r["robot"] == "three-module" for r in rows.values())
     md = (folder / "report" / "report.md").read_text()
     assert "robot three-module" in md and "junction-2 vs model" in md
+
+
+def test_a_design_written_from_the_docs_runs_end_to_end(tmp_path_factory: pytest.TempPathFactory) -> None:
+    """`four-chamber` (written from docs/robots.md alone): calibrated on coarse, one closed-loop lap
+    of C30 on the reduced plant with its four actuators, and its report."""
+    for folder, r in calibrate_in_folder(tmp_path_factory, "four-chamber"):
+        assert r["file"] == "calibration/four-chamber-rigid.yaml" and r["settings"]["actuators"] == 4
+        assert r["converged"] and all(r["errors_after_mm"][c] < b for c, b in r["errors_before_mm"].items())
+        log = folder / "lap.mcap"
+        args = ["run", "exp2", "--robot", "four-chamber", "--plant", "reduced", "--mesh", "coarse", "--trajectory"]
+        args += ["C30", "--laps", "1", "--controller-model", "plain", "--allow-unreachable", "--out", str(log)]
+        result = runner.invoke(app, [*args, "--json"])
+        assert result.exit_code == 0, result.output
+        assert json.loads(result.stdout)["trajectories"]["C30"]["median_mm"] <= 1.0
+        commands = np.array([m["kpa"] for m in read_log(log).messages["/pressure/command"]])
+        assert commands.shape[1] == 4 and set(np.argmax(commands[20:], axis=1).tolist()) == {0, 1, 2, 3}
+        report = runner.invoke(app, ["report", str(log), "--out", str(folder / "report"), "--json"])
+        assert report.exit_code == 0, report.output
+        rep = json.loads(report.stdout)
+        tip = [row for row in rep["tables"]["tracking"] if row["quantity"] == "tip"]
+        assert [row["trajectory"] for row in tip] == ["C30"] and Path(rep["report_html"]).is_file()
+        assert tip[0]["median"] == pytest.approx(json.loads(result.stdout)["trajectories"]["C30"]["median_mm"])

@@ -26,6 +26,10 @@ from softbot_cli.control.pi import Array
 SCALE_MM = 10.0
 STEP_SCALE_MM = 1.0
 PRIOR = 1e2  # initial covariance: the prior Θ = 0 weighs as one sample of 0.1 mm²-scale variance
+# ... of the step terms: a hundred times tighter. A target moving at a constant step (a lead-in's
+# straight ramp) makes the step a constant, which the data cannot tell from the intercept; the
+# tighter prior gives it to the intercept, and the step terms move only once the step varies
+PRIOR_LEAD = 1.0
 
 
 class AffineMismatch:
@@ -36,7 +40,7 @@ class AffineMismatch:
         self.lead = lead
         size = 7 if lead else 4
         self.theta = np.zeros((size, 3))
-        self.P = PRIOR * np.eye(size)
+        self.P = np.diag([PRIOR] * 4 + [PRIOR_LEAD] * (size - 4))
         self.origin: Array | None = None
         self.samples = 0
 
