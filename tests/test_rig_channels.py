@@ -63,19 +63,13 @@ def test_bad_maps_name_the_key() -> None:
 
 
 def test_a_robot_with_more_actuators_than_channels_is_refused(tmp_path: Path) -> None:
-    doc = yaml.safe_load((data_dir(ROBOTS) / "three-chamber.yaml").read_text())
-    doc["name"] = "four"
-    doc["modules"][0]["chambers"].update(count=4, angles_deg=[45, 135, 225, 315], inner_diameter_mm=1.8)
-    doc["modules"][0]["chambers"]["outer_diameter_mm"] = 2.6
-    doc["body"]["slots"]["angles_deg"] = [0, 90, 180, 270]
-    doc["actuators"] = [{"name": f"c{j}", "chambers": [f"m0.c{j}"]} for j in range(4)]
-    robot = tmp_path / "four.yaml"
-    robot.write_text(yaml.safe_dump(doc))
+    robot = data_dir(ROBOTS) / "four-chamber.yaml"
     rig = fast_rig(board={"n_channels": 3})
     rig_file = tmp_path / "rig.yaml"
     rig_file.write_text(yaml.safe_dump(rig))
     with pytest.raises(
-        UserError, match=r"rig.yaml: board.n_channels: 3 channels cannot drive the 4 actuators of the robot four"
+        UserError,
+        match=r"rig.yaml: board.n_channels: 3 channels cannot drive the 4 actuators of the robot four-chamber",
     ):
         make_plant("hardware", 1, rig=str(rig_file), robot=str(robot))
 

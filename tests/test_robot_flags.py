@@ -136,16 +136,8 @@ def test_identify_a_design_writes_a_calibration_of_it(tmp_path: Path) -> None:
 
 
 def test_identify_refuses_a_design_the_protocol_does_not_fit(tmp_path: Path) -> None:
-    doc = _doc("three-chamber")
-    doc["name"] = "four"
-    doc["modules"][0]["chambers"].update(count=4, angles_deg=[45, 135, 225, 315], inner_diameter_mm=1.8)
-    doc["modules"][0]["chambers"]["outer_diameter_mm"] = 2.6
-    doc["body"]["slots"]["angles_deg"] = [0, 90, 180, 270]
-    doc["actuators"] = [{"name": f"c{j}", "chambers": [f"m0.c{j}"]} for j in range(4)]
-    robot = tmp_path / "four.yaml"
-    robot.write_text(yaml.safe_dump(doc))
-    err = _error(["identify", "--plant", "reduced", "--robot", str(robot), "--out", str(tmp_path / "c.yaml")])
-    assert err.startswith("--robot: four has 4 actuators") and "3 pressures per hold" in err
+    err = _error(["identify", "--plant", "reduced", "--robot", "four-chamber", "--out", str(tmp_path / "c.yaml")])
+    assert err.startswith("--robot: four-chamber has 4 actuators") and "3 pressures per hold" in err
     assert not (tmp_path / "c.yaml").exists()
     err = _error(["identify", "--plant", "reduced", "--robot", "three-module"])
     assert "three-module has 3 modules" in err
