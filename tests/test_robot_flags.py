@@ -77,6 +77,10 @@ def test_bench_options_with_a_design_are_checked() -> None:
     assert err.startswith("--rig-repetitions:") and "paper's robot, not three-chamber" in err
     err = _error(["bench", "control", "--robot", "three-chamber", "--modules", "1", "--modules", "2"])
     assert err.startswith("--modules:")
+    # three modules: timed on an experiment file of the design's (--config), whose module count it has
+    assert "or --config" in _error(["bench", "control", "--robot", "three-module"])
+    err = _error(["bench", "control", "--robot", "three-module", "--config", "exp2"])
+    assert err == "--config: exp2 is not a trajectory experiment of 3 module(s)"
     assert "nope" in _error(["bench", "--robot", "nope"])
 
 

@@ -173,13 +173,16 @@ class RunStats:
     cpu_seconds: float  # process CPU time of the run (all threads): a load-independent cross-check
 
 
-def scenario(n_modules: int, steps: int):
-    """(experiment file, trajectory name, targets (steps, 3)) of the benchmark."""
+def scenario(n_modules: int, steps: int, config: str | None = None):
+    """(experiment file, trajectory name, targets (steps, 3)) of the benchmark: Exp 2's C40 (one
+    module) or Exp 3's C80 (two), or the first trajectory of the experiment file `config`."""
+    from softbot_cli.errors import UserError
     from softbot_cli.experiment.protocol import TrajectoryExperimentConfig, load_experiment, targets
 
-    exp = load_experiment("exp2" if n_modules == 1 else "exp3")
-    assert isinstance(exp.protocol, TrajectoryExperimentConfig)
-    name = "C40" if n_modules == 1 else "C80"
+    exp = load_experiment(config or ("exp2" if n_modules == 1 else "exp3"))
+    if not isinstance(exp.protocol, TrajectoryExperimentConfig) or exp.protocol.modules != n_modules:
+        raise UserError(f"--config: {config} is not a trajectory experiment of {n_modules} module(s)")
+    name = exp.protocol.trajectories[0].name if config else ("C40" if n_modules == 1 else "C80")
     laps = max(1, math.ceil(steps / len(exp.protocol.samples(name).points)) + 1)
     ys = [t.desired for t in targets(exp, name, laps)]
     while len(ys) < steps:

@@ -197,11 +197,13 @@ def control_bench(
     rig_repetitions: int = 2,
     robot: Design | None = None,
     kinematics: str = "rigid",
+    config: str | None = None,
 ) -> dict[str, Any]:
     """Both loops on every model for every module count; every field of the JSON output.
     `robot`: a robot design (None: the paper's robot); its module count is then the one timed.
     `kinematics`: the controller model's cross-sections, rigid or deformable (`sections`: its own
-    calibration and hyper-reduction fit)."""
+    calibration and hyper-reduction fit). `config`: the experiment file whose first trajectory is
+    timed (None: C40, two modules C80); there are targets for one and two modules only."""
     from softbot_cli.calibration.setup import controller_setup
     from softbot_cli.campaigns.bench import machine_info, scenario
 
@@ -217,8 +219,9 @@ def control_bench(
     if robot is not None:
         out["robot"] = {"name": robot.name, "file": str(robot.path), "sha256": robot.sha256}
     for n in modules:
-        exp, traj, ys = scenario(n, steps)
-        row: dict[str, Any] = {"trajectory": traj, "targets": as_dict(TARGETS.control_step[n]), "models": {}}
+        exp, traj, ys = scenario(n, steps, config)
+        goal = TARGETS.control_step.get(n)
+        row: dict[str, Any] = {"trajectory": traj, "targets": as_dict(goal) if goal else None, "models": {}}
         built = {}
         for kind in models:
             if progress:

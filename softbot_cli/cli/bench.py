@@ -93,13 +93,17 @@ def _check_modules(modules: int) -> None:
         raise UserError(f"--modules must be 1 or 2, got {modules}")
 
 
-def _robot(robot: str | None, modules: int | None):
+def _robot(robot: str | None, modules: int | None, config: str | None = None):
     """(design, modules) of --robot and --modules (design None: the paper's robot); the
-    benchmarks' scenarios are the experiments' (one or two modules)."""
+    benchmarks' scenarios are the experiments' (one or two modules), or --config's."""
     design, n = robot_and_modules(robot, modules)
-    if design is not None and n not in (1, 2):
-        raise UserError(f"--robot: {design.name} has {n} modules; the benchmarks run robots of 1 or 2 modules")
-    _check_modules(n)
+    if design is not None and n not in (1, 2) and config is None:
+        raise UserError(
+            f"--robot: {design.name} has {n} modules; the benchmarks run robots of 1 or 2 modules "
+            "(bench control: or --config, an experiment file of the design's)"
+        )
+    if config is None:
+        _check_modules(n)
     return design, n
 
 
@@ -238,18 +242,23 @@ def run_control(
     as_json: bool,
     robot: str | None = None,
     kinematics: str = "rigid",
+    config: str | None = None,
 ) -> None:
     """`modules` () is the default: 1 and 2, or --robot's module count. `rig_repetitions` None is
-    the default: 2 on the paper's robot, 0 for a design (the emulated rig drives the paper's robot)."""
+    the default: 2 on the paper's robot, 0 for a design (the emulated rig drives the paper's robot).
+    `config`: the experiment file of the timed trajectory (its first; one module count)."""
     design = None
     if robot is not None:
         if len(modules) > 1:
             raise UserError("--modules: give at most one module count with --robot (the design's)")
-        design, n = _robot(robot, modules[0] if modules else None)
+        design, n = _robot(robot, modules[0] if modules else None, config)
         modules = (n,)
     modules = modules or (1, 2)
+    if config is not None and len(modules) > 1:
+        raise UserError("--config: give one module count (--modules or --robot) with it")
     for n in modules:
-        _check_modules(n)
+        if config is None:
+            _check_modules(n)
     _check_steps(steps)
     own = design is not None and not design.is_paper
     if own and rig_repetitions and design is not None:
@@ -271,6 +280,7 @@ def run_control(
         rig_repetitions=rig_repetitions,
         robot=design,
         kinematics=kinematics,
+        config=config,
     )
     emit(result, as_json, human)
 
@@ -403,13 +413,23 @@ def register(app: typer.Typer) -> None:
                 "its calibration and hyper-reduction fit; the emulated rig keeps softbot run's model).",
             ),
         ] = ReducedKinematics.rigid,
+        config: Annotated[
+            str | None,
+            typer.Option(
+                "--config",
+                help="Experiment file (or shipped name) whose first trajectory is timed, e.g. exp3-three-module "
+                "(default: Exp 2's C40, two modules Exp 3's C80).",
+            ),
+        ] = None,
         threads: ThreadsOpt = None,
         quiet: QuietOpt = False,
         as_json: JsonOpt = False,
     ) -> None:
         """The controller's step on the plain and the hyper-reduced model; the loop's jitter on the emulated rig."""
         chosen = tuple(sorted(set(modules))) if modules else ()
-        run_control(chosen, steps, mesh, rig_repetitions, threads, quiet, as_json, robot, reduced_kinematics.value)
+        run_control(
+            chosen, steps, mesh, rig_repetitions, threads, quiet, as_json, robot, reduced_kinematics.value, config
+        )
 
     @bench_app.command("plant")
     def plant_cmd(
