@@ -43,7 +43,7 @@ controller:
     hold_window: 5          # Exp 1: last steps of a hold averaged into the point's correction
     correction_limit_mm: 20.0 # |learned correction| <= this, per axis, mm
     regression: true        # a fit of the correction on the target, used where the table has no entry yet
-    regression_lead: true   # ... and on the target's step: the lead a moving target needs behind the regulators' lag
+    regression_lead: false  # no step terms: a held point does not move (exp2/exp3: the lead a moving target needs)
     residual_kp: [0.0, 0.0, 0.0]  # the residual PI's gains (default: the PI's): on a hold the table holds the
     residual_ki: [1.0, 1.0, 1.0]  # correction, and K_p only passes tracker noise on (sweep-learning-exp1)
   qp:                       # inverse kinematics QP (docs/design.md §11)

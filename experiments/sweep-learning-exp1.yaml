@@ -16,7 +16,6 @@ base:
 
 parameters:                 # grid: every combination, the last key fastest
   controller.kind: [ilc]
-  controller.learning.regression_lead: [false]        # the regression on the target alone (docs/control.md §3.3)
   controller.learning.residual_kp:
     - [0.0, 0.0, 0.0]
     - [0.25, 0.25, 0.25]

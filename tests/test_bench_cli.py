@@ -120,6 +120,7 @@ def test_each_subcommand_passes_its_defaults(run_main, calls) -> None:
         "rig_repetitions": 2,
         "robot": None,
         "kinematics": "rigid",
+        "config": None,
     }
     _, _, kw, _ = call(run_main, calls, "control", "--reduced-kinematics", "sections")
     assert kw["kinematics"] == "sections"

@@ -59,7 +59,8 @@ def test_every_element_at_weight_one_is_the_plain_model(mesh1, plain):
     assert np.linalg.norm(r_hyper.tip - r_plain.tip) < 1e-8
     assert np.abs(r_hyper.x - r_plain.x).max() < 1e-8  # the mesh's positions from the full mapping
     da, db = plain.load_sensitivities()["tip"], h.load_sensitivities()["tip"]
-    assert np.allclose(db[0], da[0], rtol=1e-8, atol=1e-12) and np.allclose(db[1], da[1], rtol=1e-8, atol=1e-9)
+    for a, b in zip(da, db, strict=True):  # to 1e-9 of each sensitivity's scale, as the residual and tangent
+        assert np.abs(b - a).max() <= 1e-9 * np.abs(a).max()
     wa, wb = plain.linearization().W_ea, h.linearization().W_ea
     assert np.abs(wb - wa).max() <= 1e-8 * np.abs(wa).max()
 

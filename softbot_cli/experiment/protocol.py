@@ -350,8 +350,10 @@ TWO_MODULE_DAMPING = 1e-3
 
 
 #: Exp 1's residual PI of the `ilc` controller: on a hold whose correction the table holds, K_p
-#: only passes tracker noise on (docs/control.md §3.3, sweep-learning-exp1).
-EXP1_LEARNING = LearningGains(residual_kp=(0.0, 0.0, 0.0), residual_ki=(1.0, 1.0, 1.0))
+#: only passes tracker noise on (docs/control.md §3.3, sweep-learning-exp1). Its first-visit
+#: regression has no step terms: a held point does not move, and the jump to the next is no
+#: steady motion for a lead to follow (it would kick the command at each new point).
+EXP1_LEARNING = LearningGains(residual_kp=(0.0, 0.0, 0.0), residual_ki=(1.0, 1.0, 1.0), regression_lead=False)
 
 
 def default_controller(name: str) -> ControllerConfig:
