@@ -23,7 +23,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from softbot_cli.fem.assembly import Assembler, CompiledAssembly
@@ -32,16 +31,12 @@ from softbot_cli.mesh.tetmesh import TetMesh
 from softbot_cli.models.base import Linearization, StaticResult
 from softbot_cli.models.effectors import observers
 from softbot_cli.models.reduced.section_modes import DEFAULT_BASIS, section_modes
-from softbot_cli.models.reduced.sections import SectionMapping, SectionState, band_lu, band_solve, project_csr
+from softbot_cli.models.reduced.sections import SectionMapping, SectionState, banded_solve, project_csr
 from softbot_cli.models.system import ForceSystem, MechanicsConfig
 from softbot_cli.numerics.newton import modified_newton, solve_with_load_steps
 from softbot_cli.units import KPA
 
 FloatArray = NDArray[np.float64]
-
-
-# below this relative pivot the band LU without pivoting is not trusted (LAPACK's pivoting LU instead)
-MIN_RELATIVE_PIVOT = 1e-10
 
 
 @dataclass
@@ -61,13 +56,7 @@ class _Point:
     def solve(self, b: FloatArray) -> FloatArray:
         """T⁻¹ b; T's band LU (n·bw² work) made on first use, LAPACK's if a pivot is tiny."""
         assert self.T is not None
-        if self._lu is None:
-            LU = self.T.copy()
-            ok = band_lu(LU, self.bandwidth) > MIN_RELATIVE_PIVOT
-            self._lu = ("band", LU) if ok else ("dense", sla.lu_factor(self.T, check_finite=False))
-        B = np.ascontiguousarray(b, dtype=np.float64).reshape(len(b), -1)
-        kind, factors = self._lu
-        X = band_solve(factors, self.bandwidth, B) if kind == "band" else sla.lu_solve(factors, B, check_finite=False)
+        X, self._lu = banded_solve(self.T, self.bandwidth, self._lu, b)
         return np.asarray(X).reshape(b.shape)
 
 

@@ -34,7 +34,6 @@ from typing import Any
 
 import numba
 import numpy as np
-import scipy.linalg as sla
 from numpy.typing import NDArray
 
 from softbot_cli.errors import ConvergenceError
@@ -43,7 +42,7 @@ from softbot_cli.fem.tet import lame
 from softbot_cli.models.base import LazyResult, Linearization, StaticResult
 from softbot_cli.models.effectors import PointObserver
 from softbot_cli.models.reduced import section_kernels as sk
-from softbot_cli.models.reduced.sections import SectionMapping, SectionState, band_lu, band_solve, project_csr
+from softbot_cli.models.reduced.sections import SectionMapping, SectionState, banded_solve, project_csr
 from softbot_cli.numerics.newton import NewtonResult, RemainderPredictor, modified_newton
 from softbot_cli.units import KPA
 
@@ -59,7 +58,6 @@ MAX_UPDATES = 24
 # the linearisation takes the last exact tangent of the solve that found the equilibrium if it was
 # made at an iterate whose residual was within this many tolerances (else it makes one there)
 LINEARIZE_NEAR = 100.0
-MIN_RELATIVE_PIVOT = 1e-10  # below it the band LU without pivoting is not trusted (LAPACK's instead)
 
 
 @dataclass
@@ -92,13 +90,7 @@ class BandTangent:
     p: tuple = field(default_factory=tuple)
 
     def solve(self, b: FloatArray) -> FloatArray:
-        if self._lu is None:
-            LU = self.T.copy()
-            ok = band_lu(LU, self.bandwidth) > MIN_RELATIVE_PIVOT
-            self._lu = ("band", LU) if ok else ("dense", sla.lu_factor(self.T, check_finite=False))
-        B = np.ascontiguousarray(b, dtype=np.float64).reshape(len(b), -1)
-        kind, factors = self._lu
-        X = band_solve(factors, self.bandwidth, B) if kind == "band" else sla.lu_solve(factors, B, check_finite=False)
+        X, self._lu = banded_solve(self.T, self.bandwidth, self._lu, b)
         if self.d:
             X = sk.band_update_solve(np.ascontiguousarray(X), np.array(self.p), np.array(self.d))
         return np.asarray(X).reshape(b.shape)

@@ -30,6 +30,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.sparse as sp
 from numba import njit, prange
 from numpy.typing import NDArray
@@ -304,6 +305,22 @@ def band_solve(LU, bw, B):
                 s -= LU[i, j] * X[j, c]
             X[i, c] = s / LU[i, i]
     return X
+
+
+MIN_RELATIVE_PIVOT = 1e-10  # below it the band LU without pivoting is not trusted (LAPACK's instead)
+
+
+def banded_solve(T: FloatArray, bw: int, lu: tuple | None, b: FloatArray) -> tuple[FloatArray, tuple]:
+    """(T⁻¹ b, the factors): T's band LU (n·bw² work) made if `lu` is None, LAPACK's pivoting LU if
+    a pivot is tiny; pass the factors back in for the next solve with the same T."""
+    if lu is None:
+        LU = T.copy()
+        ok = band_lu(LU, bw) > MIN_RELATIVE_PIVOT
+        lu = ("band", LU) if ok else ("dense", sla.lu_factor(T, check_finite=False))
+    B = np.ascontiguousarray(b, dtype=np.float64).reshape(len(b), -1)
+    kind, factors = lu
+    X = band_solve(factors, bw, B) if kind == "band" else sla.lu_solve(factors, B, check_finite=False)
+    return X, lu
 
 
 @njit(cache=True, parallel=True)
