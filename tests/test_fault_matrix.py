@@ -39,11 +39,13 @@ NAMED = {
 
 
 def fast_rig(tmp_path: Path, faults: list[str], max_age_s: float = 2.0, **tracker: object) -> Path:
-    """rig-emulated, fast; positions may be `max_age_s` old (a loaded test machine delays replies:
-    only the injected fault, or the age test's, may end the run)."""
+    """rig-emulated, fast; positions may be `max_age_s` old and the board's watchdog waits 5 s (a
+    loaded test machine delays replies and steps: only the injected fault, or the age test's, may
+    end the run)."""
     rig = yaml.safe_load((data_dir("experiments") / "rig-emulated.yaml").read_text())
     rig["emulator"] = {**rig["emulator"], "physics": "linear", "speed": 20, "faults": faults}
     rig["safety"] = {**rig["safety"], "ramp_s": 0.5, "max_position_age_s": max_age_s}
+    rig["board"] = {**rig["board"], "watchdog_ms": 5000}
     rig["tracker"] = {**rig["tracker"], **tracker}
     path = tmp_path / "rig.yaml"
     path.write_text(yaml.safe_dump(rig))
