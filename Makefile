@@ -2,7 +2,7 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 
-.PHONY: demo demo-virtual test test-fast lint install install-test campaign clean
+.PHONY: demo demo-virtual test test-fast lint lint-checks install install-test campaign clean
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
@@ -22,17 +22,23 @@ demo: install
 demo-virtual: install
 	$(BIN)/softbot run exp2 --closed-loop
 
-# Lint, format check, types, the import-layer contract, then the whole suite.
+# Lint, format check, types, the import-layer contract.
 lint: install-test
+	$(MAKE) --no-print-directory lint-checks
+
+lint-checks:
 	$(BIN)/ruff check softbot_cli tests scripts
 	$(BIN)/ruff format --check softbot_cli tests scripts
 	$(BIN)/mypy
 	$(BIN)/lint-imports
 
 # The suite on every core, one test file per worker (a file's fixtures are built once), after the
-# compiled kernels are in their cache (scripts/warm_kernels.py: compiled once, not per process).
-test: lint
-	$(BIN)/python scripts/warm_kernels.py
+# compiled kernels are in their cache (scripts/warm_kernels.py: compiled once, not per process;
+# the lint runs while they compile).
+test: install-test
+	@$(BIN)/python scripts/warm_kernels.py & warm=$$!; \
+	$(MAKE) --no-print-directory lint-checks; lint=$$?; \
+	wait $$warm; warm=$$?; [ $$lint -eq 0 ] && [ $$warm -eq 0 ]
 	$(BIN)/python -m pytest -q -n auto --dist loadfile --durations=25
 
 # The inner loop: everything but the tests marked slow (under a minute).
@@ -41,9 +47,12 @@ test-fast: install-test
 
 # The paper-scale Experiments 1-3, open and closed loop, on the full-FEM virtual rig, two runs at a
 # time; then the manifest (command, commit, sha256 of each log) and the summaries into docs/results/.
-# Wall time: docs/performance.md.
+# Wall time: docs/performance.md. BACKEND=ray [ADDRESS=URL]: each experiment's trajectories go to a
+# Ray cluster (`softbot run --backend ray`), one run per experiment and loop.
+BACKEND ?= pool
+ADDRESS ?=
 campaign: install
-	scripts/campaign-jobs.sh virtual 2 logs/virtual
+	BACKEND=$(BACKEND) ADDRESS=$(ADDRESS) scripts/campaign-jobs.sh virtual 2 logs/virtual
 	$(BIN)/python scripts/manifest.py logs/virtual --out docs/results/manifest.json --copy-summaries docs/results/summaries
 
 clean:

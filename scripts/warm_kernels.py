@@ -2,8 +2,9 @@
 
 The kernels compile on first use and are cached beside their sources (`cache=True`). On a fresh
 clone every pytest worker, and every process a test starts (sweep workers, the emulated rig, the
-signal tests), would compile the same kernels again. Two processes here compile them once, each a
-disjoint half (the reduced models and the controller; the full FEM), so the suite only loads them.
+signal tests), would compile the same kernels again. Two processes here compile them once, each
+about half of the work (the rigid reduced models and the controller; the full FEM and the deformable
+sections), so the suite only loads them.
 Run: python scripts/warm_kernels.py (`make test` does)."""
 
 from __future__ import annotations
@@ -23,13 +24,11 @@ def groups(folder: Path) -> list[list[list[str]]]:
     config = folder / "tiny.yaml"
     config.write_text(TINY_EXP1)
     run = ["run", "exp1", "--config", str(config), "--plant", "reduced", "--mesh", "coarse"]
-    reduced = [
-        [*run, "--closed-loop", "--out", str(folder / "closed.mcap")],
-        ["simulate", "-p", "20,0,0", "--model", "reduced", "--reduced-kinematics", "sections", "--mesh", "coarse"],
-    ]
-    full = [
+    reduced = [[*run, "--closed-loop", "--out", str(folder / "closed.mcap")]]
+    full = [  # the deformable sections after the full FEM: they share its material kernels
         ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse"],
         ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse", "--material", "neohookean"],
+        ["simulate", "-p", "20,0,0", "--model", "reduced", "--reduced-kinematics", "sections", "--mesh", "coarse"],
     ]
     return [reduced, full]
 

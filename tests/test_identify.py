@@ -332,39 +332,29 @@ def test_the_identified_model_predicts_held_out_pressures(changed_rig):
 
 
 @pytest.mark.slow
-def test_the_fit_reads_neither_the_truth_nor_the_plant(changed_rig, tmp_path):
-    summary, _, log, _ = changed_rig
+def test_the_workflow_fits_a_log_without_the_truth_to_the_calibration_the_command_writes(changed_rig, tmp_path):
+    """identify_rig on the changed rig's log stripped of its /truth topics and of the plant's
+    description (read → fit → write, no run) gives the calibration `softbot identify` wrote after
+    its run: the fit reads neither the truth nor the plant, and records the command line it is
+    given and the log it read."""
+    summary, cal, log, _ = changed_rig
     run = read_log(log)
     blind = tmp_path / "blind.mcap"
-    meta = {**run.meta, "plant": {"kind": "reduced"}}
-    with LogWriter(blind, meta) as w:
+    with LogWriter(blind, {**run.meta, "plant": {"kind": "reduced"}}) as w:
         for topic, msgs in run.messages.items():
             if not topic.startswith("/truth"):
                 for m in msgs:
                     w.write(topic, m["t"], m)
     assert "/truth" not in read_log(blind).messages
-    code, out, err = _softbot("identify", "--from-log", str(blind), "--model-mesh", "coarse", "--json",
-                              "--out", str(tmp_path / "blind.yaml"))  # fmt: skip
-    assert code == 0, err
-    blind_det, det = json.loads(out)["determined"], summary["determined"]
-    assert blind_det.keys() == det.keys()
-    for k, v in det.items():  # the same fit (to the round-off of the parallel element sums)
-        assert blind_det[k]["value"] == pytest.approx(v["value"], rel=1e-6, abs=1e-8), k
-
-
-@pytest.mark.slow
-def test_the_workflow_called_directly_writes_the_calibration_the_command_writes(changed_rig, tmp_path):
-    """identify_rig on the changed rig's log (read → fit → write, no run) gives the calibration
-    `softbot identify` wrote after its run, recording the command line it is given."""
-    summary, cal, log, _ = changed_rig
     out = tmp_path / "direct.yaml"
-    outcome = identify_rig(IdentifyOptions(from_log=log, out=out, model_mesh="coarse", command=("direct",)))
+    outcome = identify_rig(IdentifyOptions(from_log=blind, out=out, model_mesh="coarse", command=("direct",)))
     assert outcome.run is None and not outcome.interrupted and outcome.path == out
     direct, by_command = yaml.safe_load(out.read_text()), yaml.safe_load(cal.read_text())
     assert direct["provenance"]["command"] == ["direct"] and by_command["provenance"]["command"][0] == "softbot"
-    for key in ("log", "sha256"):
-        assert direct["provenance"][key] == by_command["provenance"][key]
-    assert direct["settings"] == by_command["settings"] and direct["material"] == by_command["material"]
+    assert direct["provenance"]["log"] == str(blind)
+    assert direct["provenance"]["sha256"] == hashlib.sha256(blind.read_bytes()).hexdigest()
+    assert direct["settings"] == {**by_command["settings"], "against": str(blind)}
+    assert direct["material"] == by_command["material"]
     got, want = outcome.summary()["determined"], summary["determined"]
     assert got.keys() == want.keys()
     for k, v in want.items():  # the same fit (to the round-off of the parallel element sums)

@@ -34,7 +34,8 @@ def tiny_exp2(tmp_path: Path) -> Path:
     return path
 
 
-def test_trajectories_run_as_jobs_with_one_log_each(run_main, tmp_path, tiny_exp2):
+def test_trajectories_run_as_jobs_with_one_log_each_on_the_pool_and_on_ray(run_main, tmp_path, tiny_exp2):
+    """The local pool's jobs, a job run on its own, and the same jobs sent to Ray (a local cluster)."""
     out = tmp_path / "run.mcap"
     code, stdout, _ = run_main(
         "run", "exp2", "--config", str(tiny_exp2), "--out", str(out), "--jobs", "2", "--json", *COMMON
@@ -60,6 +61,20 @@ def test_trajectories_run_as_jobs_with_one_log_each(run_main, tmp_path, tiny_exp
     done = subprocess.run([sys.executable, "-m", "softbot_cli", *args], capture_output=True, text=True, check=True)
     one = json.loads(done.stdout)["trajectories"]["C40"]
     assert one["median_mm"] == pytest.approx(s["trajectories"]["C40"]["median_mm"], abs=1e-4)
+    # Ray: the same jobs, the same numbers (same specs, same threads), the logs shipped back
+    pytest.importorskip("ray", reason="Ray is not installed (pip install 'softbot[ray]')")
+    ray_out = tmp_path / "ray.mcap"
+    code, stdout, stderr = run_main(
+        "run", "exp2", "--config", str(tiny_exp2), "--out", str(ray_out), "--jobs", "2", "--json", "--backend", "ray",
+        *COMMON,
+    )  # fmt: skip
+    assert code == 0, stderr
+    ray = json.loads(stdout)
+    assert [j["status"] for j in ray["jobs"]] == ["ok"] * 3
+    for name, t in s["trajectories"].items():
+        assert ray["trajectories"][name] == t
+        log = read_log(tmp_path / f"ray-{name}.mcap")  # shipped back to its path by the driver
+        assert not log.truncated and log.messages["/events"][-1]["event"] == "experiment_end"
 
 
 def test_a_failed_job_is_named_and_the_other_logs_are_intact(run_main, tmp_path, tiny_exp2):
@@ -83,22 +98,6 @@ def test_existing_job_logs_are_refused_without_force(run_main, tmp_path, tiny_ex
     assert taken.read_bytes() == b"keep"
     code, _, stderr = run_main("run", "exp2", "--config", str(tiny_exp2), "--jobs", "0", *COMMON)
     assert code == 2 and "--jobs" in stderr
-
-
-def test_ray_backend_runs_the_jobs_and_gives_the_local_pools_numbers(run_main, tmp_path, tiny_exp2):
-    pytest.importorskip("ray", reason="Ray is not installed (pip install 'softbot[ray]')")
-    args = ("run", "exp2", "--config", str(tiny_exp2), "--jobs", "2", "--json", *COMMON)
-    code, stdout, _ = run_main(*args, "--out", str(tmp_path / "local.mcap"))
-    assert code == 0
-    local = json.loads(stdout)
-    code, stdout, stderr = run_main(*args, "--out", str(tmp_path / "ray.mcap"), "--backend", "ray")
-    assert code == 0, stderr
-    ray = json.loads(stdout)
-    assert [j["status"] for j in ray["jobs"]] == ["ok"] * 3
-    for name, t in local["trajectories"].items():  # same specs, same threads: the same numbers
-        assert ray["trajectories"][name] == t
-        log = read_log(tmp_path / f"ray-{name}.mcap")  # shipped back to its path by the driver
-        assert not log.truncated and log.messages["/events"][-1]["event"] == "experiment_end"
 
 
 def test_ray_backend_options_are_checked_before_the_run(run_main, tiny_exp2):

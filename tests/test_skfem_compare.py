@@ -33,6 +33,7 @@ from skfem.models.elasticity import lame_parameters, linear_elasticity
 from softbot_cli.mesh.resolve import build_mesh
 from softbot_cli.models.full import FullModel
 from softbot_cli.models.system import ForceSystem, MechanicsConfig
+from softbot_cli.numerics.linsolve import factorize
 from softbot_cli.robot.geometry import RobotGeometry
 from softbot_cli.units import KPA
 
@@ -140,8 +141,8 @@ def test_quadratic_rest_tangent_is_the_scikit_fem_p2_stiffness():
     """coarse:order=2 (10-node tets, curved on the outer wall, lumen and slots) in skfem.MeshTet2
     with ElementTetP2, its mid nodes moved onto ours; scikit-fem's degree-2 rule is the same 4-point
     rule, so the stiffness, and W_ea for one kPa per pair with the fiber springs in both, must agree
-    to the round-off of two direct solvers (PARDISO, SuperLU: ≈ 2e-10 of ‖W‖ on the near-zero
-    lateral component)."""
+    to the round-off of the direct solves (the same sparse solver on either matrix: ≈ 2e-10 of ‖W‖
+    on the near-zero lateral component)."""
     from skfem.mesh import MeshTet2  # noqa: PLC0415
 
     from softbot_cli.mesh.quadratic import straight_tet10  # noqa: PLC0415
@@ -168,7 +169,7 @@ def test_quadratic_rest_tangent_is_the_scikit_fem_p2_stiffness():
     f = np.zeros((basis.N, mesh.n_pairs))
     f[dof.T.ravel()] = H.reshape(mesh.n_pairs, -1).T * KPA
     u = np.zeros((basis.N, mesh.n_pairs))
-    u[interior] = spla.splu(sp.csc_matrix(A)).solve(f[interior])
+    u[interior] = factorize(sp.csr_matrix(A))(f[interior])
     W_sk = u[dof.T][mesh.tip_nodes()].mean(axis=0) * 1.0  # (3, pairs), mm per kPa
     W = FullModel(mesh, MechanicsConfig(gravity=False, fiber_stiffness_n_per_mm=100.0)).linearization().W_ea
     np.testing.assert_allclose(W, W_sk, rtol=1e-8, atol=1e-9 * np.abs(W).max())
