@@ -44,9 +44,9 @@ def test_workspace_of_a_design_uses_its_calibrated_model() -> None:
     assert {k: v for k, v in same.items() if k != "robot"} == paper  # the paper's file is the paper's robot
 
 
-def test_workspace_refuses_what_has_no_controller() -> None:
-    assert "three-module has 3 modules" in _error(["workspace", "--robot", "three-module"])
+def test_workspace_refuses_a_robot_it_does_not_have() -> None:
     assert "three-chamber has 1 module" in _error(["workspace", "--robot", "three-chamber", "--modules", "2"])
+    assert "--modules: must be 1 or 2" in _error(["workspace", "--modules", "3"])
     assert "nope" in _error(["workspace", "--robot", "nope"])
 
 

@@ -15,7 +15,8 @@ def register(app: typer.Typer) -> None:
     @app.command()
     def workspace(
         modules: Annotated[
-            Optional[int], typer.Option("--modules", help="Robot modules (1 or 2; default 1, or --robot's).")
+            Optional[int],
+            typer.Option("--modules", help="Modules of the paper's robot (1 or 2; default 1, or --robot's)."),
         ] = None,
         robot: Annotated[Optional[str], typer.Option("--robot", help=ROBOT_HELP)] = None,
         z: Annotated[
@@ -43,12 +44,7 @@ def register(app: typer.Typer) -> None:
         from softbot_cli.experiment.runner import controller_model
 
         design, modules = robot_and_modules(robot, modules)
-        if modules not in (1, 2) and design is not None:
-            raise UserError(
-                f"--robot: {design.name} has {modules} modules; the workspace maps robots of 1 or 2 modules "
-                "(the experiments' controllers)"
-            )
-        if modules not in (1, 2):
+        if design is None and modules not in (1, 2):
             raise UserError(f"--modules: must be 1 or 2, got {modules}")
         check_number(z, "--z", -1000.0, 1000.0)
         check_number(rays, "--rays", 4, 360)
@@ -58,7 +54,7 @@ def register(app: typer.Typer) -> None:
             from softbot_cli.outputs import check_output_file
 
             check_output_file(plot, "--plot", force=True, create_folders=True)
-        qp = default_controller("exp2" if modules == 1 else "exp3").qp
+        qp = default_controller("exp2" if modules == 1 else "exp3").qp  # Exp 3's QP for every longer robot
         model, _ = controller_model(modules, model_mesh, calibration, "hyper", robot=design)
         n_pairs = actuator_count(design, modules)
         low, high = axis_range(model, qp, n_pairs)
