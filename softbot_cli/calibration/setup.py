@@ -16,9 +16,11 @@ mesh and calibration.
   (calibration/mounting.py MountedModel).
 - A model for `simulate` and `bench` (`model_setup`): the full FEM at the paper's E = 100 kPa, or
   the reduced model at its calibrated E; `--young` overrides either.
-- A simulated plant's robot (`plant_setup`): the full FEM (virtual rig) or the plain reduced
-  model (reduced rig) with the rig's mechanics; its E (`plant_young`) the rig file's, else the full
-  FEM's 100 kPa for the virtual rig and the calibrated E for the reduced-model rig.
+- A simulated plant's robot (`plant_setup`): the full FEM (virtual rig) or the reduced model
+  (reduced rig: the plain rigid-section model, or with the rig file's `reduced_kinematics:
+  sections` the hyper-reduced deformable-section model) with the rig's mechanics; its E
+  (`plant_young`) the rig file's, else the full FEM's 100 kPa for the virtual rig and the
+  calibrated E of that kinematics for the reduced-model rig.
 
 Every choice records where it came from (`young_source`), and `describe()` is what a run's /meta
 keeps of it, the mesh's numeric resolution included.
@@ -217,24 +219,37 @@ def plant_setup(
     rig_young_kpa: float | None,
     calibration: str | None = None,
     robot: Design | None = None,
+    kinematics: str = "rigid",
     **mechanics: Any,
 ) -> ModelSetup:
-    """A simulated plant's robot: the full FEM (virtual rig) or the plain reduced model (reduced
-    rig) on `mesh`, with the rig's `mechanics` (MechanicsConfig fields) and E from `plant_young`;
-    `robot`: a robot design (None: the paper's robot)."""
-    E, source = plant_young(kind, n_modules, rig_young_kpa, calibration, robot)
+    """A simulated plant's robot: the full FEM (virtual rig) or the reduced model (reduced rig:
+    `kinematics` rigid, every element, or deformable sections, hyper-reduced) on `mesh`, with the
+    rig's `mechanics` (MechanicsConfig fields) and E from `plant_young`; `robot`: a robot design
+    (None: the paper's robot)."""
+    E, source = plant_young(kind, n_modules, rig_young_kpa, calibration, robot, kinematics)
     mech = MechanicsConfig(young_kpa=E, **mechanics)
-    return ModelSetup(_plant_model(kind), n_modules, mesh, mech, source, geometry=_geometry(robot))
+    setup = ModelSetup(_plant_model(kind), n_modules, mesh, mech, source, geometry=_geometry(robot))
+    if kind == "reduced" and kinematics == "sections":
+        basis = find_calibration(n_modules, calibration, kinematics, robot).basis
+        setup = replace(setup, kinematics=kinematics, basis=basis, controller_model="hyper")
+    return setup
 
 
 def plant_young(
-    kind: str, n_modules: int, rig_young_kpa: float | None, calibration: str | None = None, robot: Design | None = None
+    kind: str,
+    n_modules: int,
+    rig_young_kpa: float | None,
+    calibration: str | None = None,
+    robot: Design | None = None,
+    kinematics: str = "rigid",
 ) -> tuple[float, str]:
     """(E, source) of a simulated plant's robot (`kind` virtual or reduced; `robot`: a design,
-    None: the paper's)."""
+    None: the paper's; `kinematics`: the reduced plant's cross-sections, whose calibration gives E)."""
     model = _plant_model(kind)
     cal = (
-        find_calibration(n_modules, calibration, robot=robot) if rig_young_kpa is None and model == "reduced" else None
+        find_calibration(n_modules, calibration, kinematics, robot)
+        if rig_young_kpa is None and model == "reduced"
+        else None
     )
     return _young(model, rig_young_kpa, "rig file", cal, _design(robot))
 

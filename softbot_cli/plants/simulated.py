@@ -28,6 +28,8 @@ from softbot_cli.models.reduced.rotations import exp_so3
 from softbot_cli.plants.base import Measurement
 from softbot_cli.robot.description import resolve_design
 
+_REDUCED_PLANT = {"rigid": "reduced FEM", "sections": "reduced FEM, deformable sections, hyper-reduced"}
+
 
 @dataclass(frozen=True)
 class VirtualRigConfig:
@@ -49,6 +51,10 @@ class VirtualRigConfig:
     regulator_bits: int = 12
     tracker_noise_mm: float = 0.25
     mesh: str = EXPERIMENT_MESH
+    # the reduced plant's cross-sections: rigid (the plain beam-reduced model) or deformable
+    # (`sections`: the hyper-reduced deformable-section model at its calibration's E, fitted with
+    # this rig's material and efficiencies on first use); the virtual rig ignores it
+    reduced_kinematics: Literal["rigid", "sections"] = "rigid"
 
     def __post_init__(self) -> None:
         check(self.young_kpa is None or 0 < self.young_kpa <= 1e6, "young_kpa", "must be in (0, 1e6] kPa")
@@ -142,6 +148,7 @@ class SimulatedPlant:
             gravity=config.gravity,
             gravity_direction=tuple(self.R_tilt.T @ np.array([0.0, 0.0, 1.0])),
             pair_efficiency=config.actuator_efficiencies(self.n_pairs),
+            kinematics=config.reduced_kinematics,
         )
         self.young_source = setup.young_source
         self.model = setup.build(self.mesh)
@@ -196,7 +203,9 @@ class SimulatedPlant:
         self.vent()
 
     def describe(self) -> dict[str, Any]:
+        """The rig file's fields, then what the plant was built with (its mesh, E, model)."""
         return {
+            **to_dict(self.config),
             "kind": self.kind,
             **({} if self.design is None else {"robot": self.design.name}),
             "n_modules": self.n_modules,
@@ -206,6 +215,5 @@ class SimulatedPlant:
             "tetrahedra": int(len(self.mesh.tets)),
             "young_kpa": self.model.system.young_kpa,
             "young_source": self.young_source,
-            "model": "full FEM" if self.kind == "virtual" else "reduced FEM",
-            **to_dict(self.config),
+            "model": "full FEM" if self.kind == "virtual" else _REDUCED_PLANT[self.config.reduced_kinematics],
         }
