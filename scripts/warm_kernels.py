@@ -17,19 +17,30 @@ import time
 from pathlib import Path
 
 TINY_EXP1 = "experiment: exp1\nprotocol: {points: [[0, 0, 50], [3, 0, 52]], hold_steps: 2, repetitions: 1}\n"
+TINY_EXP2 = (  # a short circle: the reach check's QP and the deformable-section step
+    "experiment: exp2\nprotocol:\n  lead_in_steps: 3\n  laps: 1\n"
+    "  trajectories: [{name: C30, shape: circle, size: 30, z: 55, steps_per_lap: 6}]\n"
+)
 
 
 def groups(folder: Path) -> list[list[list[str]]]:
     """Two lists of softbot command lines; together they reach every compiled kernel."""
-    config = folder / "tiny.yaml"
+    config, circle = folder / "tiny.yaml", folder / "circle.yaml"
     config.write_text(TINY_EXP1)
+    circle.write_text(TINY_EXP2)
     run = ["run", "exp1", "--config", str(config), "--plant", "reduced", "--mesh", "coarse"]
-    reduced = [[*run, "--closed-loop", "--out", str(folder / "closed.mcap")]]
+    coarse = ["--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--allow-unreachable"]
+    reduced = [
+        [*run, "--closed-loop", "--out", str(folder / "closed.mcap")],
+        ["run", "exp2", "--config", str(circle), *coarse, "--out", str(folder / "circle.mcap")],
+    ]
     full = [  # the deformable sections after the full FEM: they share its material kernels
         ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse"],
         ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse", "--material", "neohookean"],
         ["simulate", "-p", "20,0,0", "--model", "reduced", "--reduced-kinematics", "sections", "--mesh", "coarse"],
-    ]
+        ["run", "exp2", "--config", str(circle), *coarse, "--reduced-kinematics", "sections",
+         "--controller-model", "hyper", "--out", str(folder / "sections.mcap")],
+    ]  # fmt: skip
     return [reduced, full]
 
 
