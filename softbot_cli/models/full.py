@@ -21,6 +21,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from softbot_cli.errors import ConvergenceError
@@ -32,8 +33,10 @@ from softbot_cli.models.system import ForceSystem, MechanicsConfig
 from softbot_cli.numerics import linsolve
 from softbot_cli.numerics.newton import (
     AndersonMixer,
+    AnswerTest,
     NewtonResult,
     StartPolicy,
+    SubspaceStart,
     TrajectoryPredictor,
     anderson_newton,
     newton,
@@ -54,6 +57,12 @@ class _Factor:
     pressures_kpa: NDArray[np.float64]
     K: object
     solve: Callable[[NDArray[np.float64]], NDArray[np.float64]]
+
+
+def _largest(v: NDArray[np.float64]) -> float:
+    """The largest Euclidean norm of the 3-vectors in v (flat, x y z per point)."""
+    p = v.reshape(-1, 3)
+    return float(np.sqrt(np.max(np.einsum("ij,ij->i", p, p))))
 
 
 class FullModel:
@@ -83,6 +92,9 @@ class FullModel:
         self._reference_solver: linsolve.SparseSolver | None = None
         self.timings: dict[str, float] = {"elements": 0.0, "factorization": 0.0, "linear_solve": 0.0}
         self.load_step_retries = 0  # solves that needed the load-step fallback
+        self.answer: AnswerTest | None = None  # answer-based stop of the fast path (None: ‖r‖ ≤ tol only)
+        # Galerkin correction of warm starts on the last solutions (None: off; the virtual rig's plant sets it)
+        self.subspace: SubspaceStart | None = None
 
     # --- residual and tangent ------------------------------------------------------------------
     def evaluate(self, x: NDArray[np.float64]):
@@ -164,9 +176,13 @@ class FullModel:
                 start = guess
             except ConvergenceError:
                 pass
+        if warm_start and self.subspace is not None:
+            start, r0 = self._subspace_start(start, r0, f0)
         fresh = f0 is None or (warm_start and self._start.fresh())
         if fresh:
             f0 = self.tangent(start)
+        if self.answer is not None:
+            self.answer.restart()
         res = anderson_newton(
             start,
             self.residual,
@@ -179,13 +195,45 @@ class FullModel:
             r0=r0,
             memory=self.anderson,
             mixer=self._mixer,
+            answer=self.answer,
         )
         self._predictor.remember(self.system.pressures_kpa, res.state)
+        if self.subspace is not None:
+            self.subspace.remember(res.state.ravel()[self.assembler.free])
         self.last_newton = res
         self.x = res.state
         if warm_start:
             self._start.record(fresh, self._work() - work0)
         return StaticResult.of_newton(res.state, self.observers, res, tol, t0)
+
+    def _subspace_start(self, start, r0, f: _Factor | None):
+        """SubspaceStart.correct from `start` (its residual r0, if known), the factorisation at
+        hand's step T⁻¹r among the basis."""
+        assert self.subspace is not None
+        if len(self.subspace.solutions) < 2:
+            return start, r0
+        r = self.residual(start) if r0 is None else r0
+        extra = [self._step(f, r)] if f is not None else []
+
+        def evaluate(x, inc):
+            trial = self._retract(x, inc)
+            return trial, self.residual(trial)
+
+        return self.subspace.correct(start, r, evaluate, extra)
+
+    def answer_test(self, node_mm: float, point_mm: float, safety: float = 1.0) -> AnswerTest:
+        """An AnswerTest bounding the error left in every node (`node_mm`, Euclidean per node) and
+        in every tracked point (`point_mm`) of a fast solve; set it as `self.answer` to use it."""
+        free = self.assembler.free
+        n = self.mesh.n_nodes
+        H = sp.vstack([obs.matrix(n) for obs in self.observers.values()]).tocsr()[:, free]
+
+        def measure(s: NDArray[np.float64]) -> NDArray[np.float64]:
+            u = np.zeros(3 * n)
+            u[free] = s
+            return np.array([_largest(u), _largest(H @ s)])
+
+        return AnswerTest(measure, np.array([node_mm, point_mm]), safety)
 
     def _work(self) -> float:
         """Work done so far in residual evaluations, a factorisation counting FACTORISATION_COST."""
@@ -216,6 +264,8 @@ class FullModel:
     def reset(self) -> None:
         self.x = self.mesh.nodes.copy()
         self._predictor.reset()
+        if self.subspace is not None:
+            self.subspace.reset()
 
     def linearization(self):
         """W_ea = H_e K⁻¹ H_aᵀ, W_aa = H_a K⁻¹ H_aᵀ at the current equilibrium (mm/kPa, mm³/kPa),

@@ -30,11 +30,18 @@ class NewtonResult:
 
 
 def _result(
-    state: Any, history: list[float], T: Any, tangents: int, tol: float, raise_on_failure: bool
+    state: Any,
+    history: list[float],
+    T: Any,
+    tangents: int,
+    tol: float,
+    raise_on_failure: bool,
+    answered: bool = False,
 ) -> NewtonResult:
     """The NewtonResult of an iteration whose residual norms are `history`; ConvergenceError when
-    it ended above `tol` and the caller asked for that."""
-    converged = history[-1] <= tol
+    it ended above `tol` (and did not pass an answer-based test: `answered`) and the caller asked
+    for that."""
+    converged = answered or history[-1] <= tol
     if not converged and raise_on_failure:
         raise ConvergenceError(
             f"Newton did not converge: residual {history[-1]:.3e} > tolerance {tol:.3e} "
@@ -225,6 +232,7 @@ def anderson_newton(
     memory: int = 5,
     stall: float = 0.8,
     mixer: AndersonMixer | None = None,
+    answer: Callable[[np.ndarray], bool] | None = None,
 ) -> NewtonResult:
     """Newton for the minimum of an energy (r = −∇E: a conservative system, symmetric tangent)
     with one tangent factorisation reused for as long as it pays, for large sparse tangents.
@@ -244,8 +252,10 @@ def anderson_newton(
       to 2e-9). Refreshing earlier, whenever the contraction predicted more steps than a tangent
       costs, measured dearer on the virtual rig (two modules, coarse, CPU per solve: 435 ms against
       378 ms): after a refresh the iteration is not quadratic for long either.
-    Converged when ‖r‖₂ ≤ tol (the same test as `newton`); `r0` is the residual at `state` if the
-    caller has it. The result's `tangent` is the last tangent used, `tangents` the ones made here."""
+    Converged when ‖r‖₂ ≤ tol (the same test as `newton`), or, with `answer`, as soon as
+    `answer(increment)` accepts the increment a step took (an answer-based test on the remaining
+    error, e.g. AnswerTest); `r0` is the residual at `state` if the caller has it. The result's
+    `tangent` is the last tangent used, `tangents` the ones made here."""
 
     def evaluate(inc: np.ndarray):
         trial = retract(state, inc)
@@ -265,7 +275,8 @@ def anderson_newton(
     mixer.restart(T)
     dd_prev: float | None = None  # r·T⁻¹r of the last step taken with this T
     it = 0
-    while it < max_iterations and history[-1] > tol:
+    answered = False
+    while it < max_iterations and history[-1] > tol and not answered:
         rn = history[-1]
         d = step(T, r)
         dd = float(d @ r)
@@ -294,7 +305,8 @@ def anderson_newton(
         history.append(n_new)
         it += 1
         fresh, dd_prev = False, dd
-    return _result(state, history, T, refreshes, tol, raise_on_failure)
+        answered = answer is not None and answer(alpha * s)
+    return _result(state, history, T, refreshes, tol, raise_on_failure, answered)
 
 
 def energy_search(
@@ -337,6 +349,115 @@ def energy_search(
             t = float(np.clip(s_lo / (s_lo - s), 0.1, 0.9))
             alpha = lo + t * (alpha - lo)
     return None
+
+
+class SubspaceStart:
+    """Galerkin correction of a warm start on the sequence's own global basis (a two-level start:
+    a coarse space recycled from step to step, no factorisation, no assembly).
+
+    The basis V: the differences of the last `depth` + 1 solutions (`remember`, newest first) and
+    the caller's extra directions (the step T⁻¹r of the tangent at hand), orthonormalised. From
+    the start x, `steps` Newton steps restricted to x + V a: (VᵀKV) a = Vᵀr with the columns KV
+    by finite differences of residuals (one residual per column, a displacement of `fd` mm), each
+    cut by the energy line search. Why: along a closed-loop pressure path the error of the
+    extrapolated start (0.1-0.2 mm at the tip on the virtual rig) is the body's bending, which the
+    recent solutions span and a stale factorisation resolves poorly (its first step must be cut
+    to α ≈ 0.3); on that basis the start lands within a few µm of the solution. Measured on the
+    virtual rig (`medium`, closed-loop C40 replay): 4.8 Newton iterations per solve instead of 9.7
+    at the same tolerance, at the cost of 2 (depth + 2) residuals."""
+
+    def __init__(self, depth: int = 6, steps: int = 2, fd: float = 1e-4) -> None:
+        self.depth, self.steps, self.fd = depth, steps, fd
+        self.solutions: list[np.ndarray] = []  # the last solutions (vectors of unknowns), newest first
+
+    def reset(self) -> None:
+        self.solutions = []
+
+    def remember(self, u: np.ndarray) -> None:
+        self.solutions = [np.array(u, float)] + self.solutions[: self.depth]
+
+    def basis(self, extra: list[np.ndarray]) -> np.ndarray | None:
+        """V (orthonormal columns), or None before two solutions are known."""
+        h = self.solutions
+        if len(h) < 2:
+            return None
+        Q, R = np.linalg.qr(np.stack([u - h[0] for u in h[1:]] + list(extra), axis=1))
+        diag = np.abs(np.diag(R))
+        return Q[:, diag > 1e-10 * diag.max()]
+
+    def correct(
+        self,
+        state: Any,
+        r: np.ndarray,
+        evaluate: Callable[[Any, np.ndarray], tuple[Any, np.ndarray]],
+        extra: list[np.ndarray] = [],  # noqa: B006 (never mutated)
+    ) -> tuple[Any, np.ndarray]:
+        """The corrected (state, r); `evaluate(state, increment) -> (state', r')` (ConvergenceError
+        for an inadmissible state). Unchanged when the basis is not known yet or a step fails."""
+        V = self.basis(extra)
+        if V is None:
+            return state, r
+        for _ in range(self.steps):
+            h = self.fd / max(float(np.abs(V).max()), 1e-300)
+            KV = np.empty_like(V)
+            try:
+                for j in range(V.shape[1]):
+                    KV[:, j] = (r - evaluate(state, h * V[:, j])[1]) / h
+            except ConvergenceError:
+                break
+            A = V.T @ KV
+            try:
+                a = np.linalg.solve(0.5 * (A + A.T), V.T @ r)
+            except np.linalg.LinAlgError:
+                break
+            got = energy_search(lambda inc, x=state: evaluate(x, inc), V @ a, r, float(np.linalg.norm(r)))
+            if got is None:
+                break
+            state, r = got[0], got[1]
+        return state, r
+
+
+class AnswerTest:
+    """An answer-based stopping test for an iteration that converges linearly (modified Newton,
+    Anderson-accelerated steps): after a step with increment s, the error left is estimated by the
+    geometric series of the observed contraction, e ≈ |s| c/(1 − c) with c = |s|/|s_prev|, per
+    measure; the iteration may stop when every estimate is within its bound for `confirm`
+    consecutive steps (one is not enough: an Anderson step can be short by chance, so that c is
+    small while the error is not; measured on the virtual rig's closed-loop steps, a single
+    estimate let errors 100x the bound through, two consecutive ones kept every step within 0.45
+    of it). `measure(s)` gives the sizes of an increment that are bounded (e.g. the largest nodal
+    displacement, the largest tracked-point displacement), `bounds` their bounds, divided by
+    `safety`. A contraction of `max_contraction` or more is no evidence (the estimate is then
+    infinite). `restart()` at the start of every solve."""
+
+    def __init__(
+        self,
+        measure: Callable[[np.ndarray], np.ndarray],
+        bounds: np.ndarray,
+        safety: float = 1.0,
+        max_contraction: float = 0.9,
+        confirm: int = 2,
+    ) -> None:
+        self.measure, self.max_contraction, self.confirm = measure, max_contraction, confirm
+        self.bounds = np.asarray(bounds, float) / safety
+        self._last: np.ndarray | None = None
+        self._passed = 0  # consecutive steps whose estimate was within the bounds
+        self.estimate: np.ndarray | None = None  # the last step's error estimate
+
+    def restart(self) -> None:
+        self._last = self.estimate = None
+        self._passed = 0
+
+    def __call__(self, s: np.ndarray) -> bool:
+        m = np.asarray(self.measure(s), float)
+        last, self._last = self._last, m
+        if last is None:
+            return False
+        with np.errstate(divide="ignore", invalid="ignore"):
+            c = np.where(last > 0.0, m / last, np.inf)
+        self.estimate = np.where(c < self.max_contraction, m * c / (1.0 - c), np.inf)
+        self._passed = self._passed + 1 if bool(np.all(self.estimate <= self.bounds)) else 0
+        return self._passed >= self.confirm
 
 
 class AndersonMixer:

@@ -1,0 +1,438 @@
+"""Replay the applied pressures of a logged closed-loop run through candidate solvers of the virtual
+rig's full FEM, and compare every step with the rtol-1e-6 plain-Newton solution.
+
+Usage (one thread for every measurement):
+
+    NUMBA_NUM_THREADS=1 MKL_NUM_THREADS=1 OMP_NUM_THREADS=1 \\
+    python scripts/plant-solver-directions.py LOG.mcap --mesh medium --steps 0:40 \\
+        --reference REF.npz --direction plant --direction answer:2 --json OUT.json
+
+LOG.mcap: a run's log (`softbot run exp2 --closed-loop --trajectory C40 ...`); its
+/pressure/applied messages are the pressures replayed, from `--steps A:B` (the first solve of the
+replay is at the first selected pressures from rest, as the plant's start). The model is the
+virtual rig's (plants.simulated.SimulatedPlant: material, efficiencies, tilted gravity), warm-started
+from step to step as the plant does. The reference (FullModel.solve_reference: a fresh
+factorisation at every Newton iteration, rtol 1e-6, from the last reference solution) is computed
+once and kept in `--reference` (an .npz, reused when its pressures match).
+
+Directions (`--direction NAME[:ARG]`, repeatable; S: the answer-based stop, FullModel.answer_test:
+every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided by the safety S):
+- `plant`          the virtual rig's plant solver as shipped (FullModel.solve with the Galerkin start
+                   on the last solutions, newton.SubspaceStart; rtol 1e-6);
+- `anderson`       FullModel.solve without that start: the predictor's extrapolation, then
+                   Anderson-accelerated modified Newton (rtol 1e-6);
+- `trace`          `anderson`, recording each step's increment and the error left after it (the data
+                   the answer-based stop is calibrated on);
+- `rtol:R`         `anderson` with the residual tolerance rtol R (the residual-norm stop);
+- `answer:S`       `anderson` with the answer-based stop;
+- `stale:S`        `answer:S`, and every solve starts with the factorisation at hand (none at the
+                   start; refactored only when the Anderson/secant iteration stalls);
+- `lbfgs:S`        L-BFGS (Matthies–Strang: the initial inverse the factorisation at hand, memory
+                   10) with the energy line search, refactored when it stalls;
+- `nk:S`           Newton–Krylov: the exact tangent assembled at every Newton iteration (no
+                   factorisation), its system solved by PCG preconditioned with the factorisation at
+                   hand (Eisenstat–Walker forcing terms); refactored when PCG needs more than 25
+                   iterations;
+- `nk-coarse:S`    `nk:S` with a Galerkin coarse correction on the layers' rigid motions
+                   (6 per node layer) added to the preconditioner (two-level, additive);
+- `subspace:S`     `plant` with the answer-based stop; `subspace1` `plant` with one Galerkin step
+                   instead of two; `subspace-stale:S` / `subspace-stale-exact` `subspace:S` / `plant`
+                   with every solve starting on the factorisation at hand.
+
+Per step: CPU seconds (time.process_time), factorisations, Newton iterations, residual
+evaluations, the tip / middle / largest node distance to the reference. Prints one summary row per
+direction (median and p90 CPU ms, means of the counts, largest distances).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+from softbot_cli.errors import ConvergenceError
+from softbot_cli.logs.mcap import read_log
+from softbot_cli.models.full import FullModel
+from softbot_cli.numerics.newton import NewtonResult, SubspaceStart, energy_search
+from softbot_cli.plants.simulated import SimulatedPlant
+
+NODE_MM, POINT_MM = 0.01, 0.002  # the answer's bounds: every node, the tracked points
+
+
+def applied_pressures(log_path: Path, steps: slice) -> np.ndarray:
+    log = read_log(log_path)
+    return np.array([m["kpa"] for m in log.messages["/pressure/applied"]], float)[steps]
+
+
+def build_model(mesh: str, n_modules: int) -> FullModel:
+    model = SimulatedPlant("virtual", n_modules, mesh=mesh).model
+    assert isinstance(model, FullModel)
+    return model
+
+
+def reference(model: FullModel, P: np.ndarray, cache: Path | None) -> np.ndarray:
+    if cache is not None and cache.exists():
+        data = np.load(cache)
+        if data["pressures"].shape == P.shape and np.array_equal(data["pressures"], P):
+            return data["states"]
+    states = []
+    t0 = time.perf_counter()
+    for k, p in enumerate(P):
+        res = model.solve_reference(p, warm_start=k > 0)
+        states.append(res.x.copy())
+        print(f"reference {k + 1}/{len(P)}: {res.iterations} iterations, {time.perf_counter() - t0:.0f} s", flush=True)
+    out = np.array(states)
+    if cache is not None:
+        np.savez(cache, pressures=P, states=out)
+    return out
+
+
+# --- candidate solves ---------------------------------------------------------------------------
+class LBFGS:
+    """L-BFGS inverse with the factorised tangent T as initial inverse (Matthies–Strang BFGS)."""
+
+    def __init__(self, memory: int = 10):
+        self.memory = memory
+        self.pairs: list[tuple[np.ndarray, np.ndarray, float]] = []
+
+    def apply(self, solve, r: np.ndarray) -> np.ndarray:
+        q = r.copy()
+        alphas = []
+        for s, y, rho in reversed(self.pairs):
+            a = rho * float(s @ q)
+            alphas.append(a)
+            q -= a * y
+        z = solve(q)
+        for (s, y, rho), a in zip(self.pairs, reversed(alphas)):
+            b = rho * float(y @ z)
+            z += (a - b) * s
+        return z
+
+    def add(self, s: np.ndarray, y: np.ndarray) -> None:
+        sy = float(s @ y)
+        if sy > 1e-12 * float(np.linalg.norm(s) * np.linalg.norm(y)):
+            self.pairs = (self.pairs + [(s, y, 1.0 / sy)])[-self.memory :]
+
+
+def _start(model: FullModel, p: np.ndarray, warm: bool):
+    """The plant's start (FullModel._solve_once): pressures set, predictor's guess, tolerance."""
+    model.system.set_pressures(np.asarray(p, float))
+    x0 = model.x if warm else model.mesh.nodes.copy()
+    start, r0 = x0, None
+    guess = model._predictor.predict(model.system.pressures_kpa) if warm and model.predictor else None
+    if guess is not None:
+        try:
+            r0 = model.residual(guess)
+            start = guess
+        except ConvergenceError:
+            r0 = None
+    if r0 is None:
+        r0 = model.residual(start)
+    return start, r0, model.tolerance()
+
+
+def _finish(model: FullModel, x, history, tangents) -> None:
+    model._predictor.remember(model.system.pressures_kpa, x)
+    model.x = x
+    model.last_newton = NewtonResult(x, len(history) - 1, history[-1], True, history, model._factor, tangents)
+
+
+def lbfgs_solve(model: FullModel, p: np.ndarray, warm: bool, stall: float = 0.8, max_iter: int = 80) -> None:
+    x, r, tol = _start(model, p, warm)
+    if model._factor is None:
+        model.tangent(x)
+    answer = model.answer
+    assert answer is not None
+    answer.restart()
+    H = LBFGS()
+    history = [float(np.linalg.norm(r))]
+    f0 = model.factorizations
+    dd_prev = None
+    while len(history) <= max_iter and history[-1] > tol:
+        f = model._factor
+        assert f is not None
+        d = H.apply(f.solve, r)
+        dd = float(d @ r)
+        if dd_prev is not None and (dd <= 0.0 or dd >= stall * stall * dd_prev):
+            model.tangent(x)
+            H = LBFGS()
+            dd_prev = None
+            continue
+
+        def evaluate(inc, x=x):
+            trial = model._retract(x, inc)
+            return trial, model.residual(trial)
+
+        got = energy_search(evaluate, d, r, history[-1])
+        if got is None:
+            model.tangent(x)
+            H = LBFGS()
+            dd_prev = None
+            continue
+        x_new, r_new, n_new, alpha = got
+        H.add(alpha * d, r - r_new)  # y = Δg = −Δr
+        x, r = x_new, r_new
+        history.append(n_new)
+        dd_prev = dd
+        if answer(alpha * d):
+            break
+    _finish(model, x, history, model.factorizations - f0)
+
+
+def layer_basis(model: FullModel) -> sp.csr_matrix:
+    """Rigid motions (3 translations, 3 small rotations about the layer's centroid) of every node
+    layer (nodes of one rest height), on the free dofs, at the current positions."""
+    X = model.mesh.nodes
+    z = np.round(X[:, 2], 6)
+    cols, rows, vals = [], [], []
+    col = 0
+    x = model.x
+    for zl in np.unique(z):
+        idx = np.flatnonzero(z == zl)
+        c = x[idx].mean(axis=0)
+        u = x[idx] - c
+        for a in range(3):  # translations
+            rows += list(3 * idx + a)
+            vals += [1.0] * len(idx)
+            cols += [col] * len(idx)
+            col += 1
+        for a in range(3):  # rotations: e_a × u
+            e = np.zeros(3)
+            e[a] = 1.0
+            w = np.cross(e, u)
+            for b in range(3):
+                rows += list(3 * idx + b)
+                vals += list(w[:, b])
+                cols += [col] * len(idx)
+            col += 1
+    Z = sp.csr_matrix((vals, (rows, cols)), shape=(3 * model.mesh.n_nodes, col))
+    Z = Z[model.assembler.free]
+    keep = np.flatnonzero(np.asarray(abs(Z).sum(axis=0)).ravel() > 1e-9)
+    return Z[:, keep].tocsc()
+
+
+def pcg(K, b, precond, rtol: float, max_iter: int):
+    x = np.zeros_like(b)
+    r = b.copy()
+    z = precond(r)
+    pvec = z.copy()
+    rz = float(r @ z)
+    nb = float(np.linalg.norm(b))
+    for k in range(1, max_iter + 1):
+        Kp = K @ pvec
+        pKp = float(pvec @ Kp)
+        if pKp <= 0.0:
+            return x, k, False
+        a = rz / pKp
+        x += a * pvec
+        r -= a * Kp
+        if float(np.linalg.norm(r)) <= rtol * nb:
+            return x, k, True
+        z = precond(r)
+        rz_new = float(r @ z)
+        pvec = z + (rz_new / rz) * pvec
+        rz = rz_new
+    return x, max_iter, False
+
+
+def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inner: int = 25, max_iter: int = 30):
+    x, r, tol = _start(model, p, warm)
+    if model._factor is None:
+        model.tangent(x)
+    answer = model.answer
+    assert answer is not None
+    answer.restart()
+    history = [float(np.linalg.norm(r))]
+    f0 = model.factorizations
+    eta, n_prev = 0.1, None
+    inner_total = 0
+    while len(history) <= max_iter and history[-1] > tol:
+        r_, K = model.evaluate(x)
+        f = model._factor
+        assert f is not None
+        if coarse:
+            Z = layer_basis(model)
+            KZ = K @ Z
+            Ac = np.asarray((Z.T @ KZ).todense())
+            Ac_inv = np.linalg.inv(Ac)
+
+            def precond(v, f=f, Z=Z, Ac_inv=Ac_inv):
+                return f.solve(v) + Z @ (Ac_inv @ (Z.T @ v))
+        else:
+            precond = f.solve
+        if n_prev is not None:  # Eisenstat–Walker choice 2 (γ 0.9, exponent 2), safeguarded
+            eta_new = 0.9 * (history[-1] / n_prev) ** 2
+            eta = float(np.clip(max(eta_new, 0.9 * eta * eta) if 0.9 * eta * eta > 0.1 else eta_new, 1e-4, 0.5))
+        d, k, ok = pcg(K, r, precond, eta, max_inner)
+        inner_total += k
+        if not ok:
+            model.tangent(x)
+            continue
+
+        def evaluate(inc, x=x):
+            trial = model._retract(x, inc)
+            return trial, model.residual(trial)
+
+        got = energy_search(evaluate, d, r, history[-1])
+        if got is None:
+            model.tangent(x)
+            continue
+        x, r, n_new, alpha = got
+        n_prev = history[-1]
+        history.append(n_new)
+        if answer(alpha * d):
+            break
+    _finish(model, x, history, model.factorizations - f0)
+    return inner_total
+
+
+class _Tracer:
+    """An answer hook that never stops: records, per accepted step of solve k, the increment's
+    largest node and tracked-point displacement and the errors left after it (to the reference)."""
+
+    def __init__(self, model: FullModel, ref: np.ndarray, out: list):
+        self.model, self.ref, self.out, self.k = model, ref, out, 0
+        self.measure = model.answer_test(NODE_MM, POINT_MM).measure
+        self.last_x: np.ndarray | None = None
+        residual = model.residual
+
+        def recording(x):
+            self.last_x = x
+            return residual(x)
+
+        model.residual = recording  # type: ignore[method-assign]
+
+    def restart(self) -> None:
+        pass
+
+    def __call__(self, s: np.ndarray) -> bool:
+        x, xr, obs = self.last_x, self.ref[self.k], self.model.observers
+        assert x is not None
+        m = self.measure(s)
+        node = float(np.sqrt(np.max(np.sum((x - xr) ** 2, axis=1))))
+        point = max(float(np.linalg.norm(o(x) - o(xr))) for o in obs.values())
+        self.out.append([self.k, float(m[0]), float(m[1]), node, point, self.model.factorizations])
+        return False
+
+
+# --- the replay ---------------------------------------------------------------------------------
+def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> list[dict]:
+    name, _, arg = direction.partition(":")
+    model.reset()
+    model._factor = None
+    model._start = type(model._start)()
+    model._mixer.reset()
+    rtol = model.config.rtol
+    # the Galerkin start on the last solutions (newton.SubspaceStart): the plant's, and the rows built on it
+    model.subspace = None
+    if name in ("plant", "subspace", "subspace-stale", "subspace-stale-exact", "subspace1"):
+        model.subspace = SubspaceStart(steps=1 if name == "subspace1" else 2)
+        model.subspace.reset()
+    model.answer = None
+    if name == "rtol":
+        model.config = replace(model.config, rtol=float(arg))
+    elif arg:
+        model.answer = model.answer_test(NODE_MM, POINT_MM, float(arg))
+    if "stale" in name:  # every solve starts with the factorisation at hand
+        model._start.fresh = lambda: False  # type: ignore[method-assign]
+    obs = model.observers
+    rows = []
+    trace: list[list] = []
+    if name == "trace":  # the Anderson path, each step's increment and the error after it recorded
+        model.answer = _Tracer(model, ref, trace)
+    for k, p in enumerate(P):
+        if isinstance(model.answer, _Tracer):
+            model.answer.k = k
+        f0, r0 = model.factorizations, model.residuals
+        c0 = time.process_time()
+        inner = 0
+        if name in ("plant", "anderson", "rtol", "answer", "stale", "trace") or name.startswith("subspace"):
+            model.solve(p, warm_start=k > 0)
+        elif name == "lbfgs":
+            lbfgs_solve(model, p, k > 0)
+        elif name in ("nk", "nk-coarse"):
+            inner = nk_solve(model, p, k > 0, coarse=name == "nk-coarse")
+        else:
+            raise SystemExit(f"unknown direction {name!r}")
+        cpu = time.process_time() - c0
+        x, xr = model.x, ref[k]
+        res = model.last_newton
+        rows.append(
+            {
+                "step": k,
+                "cpu_s": cpu,
+                "factorizations": model.factorizations - f0,
+                "iterations": res.iterations if res is not None else 0,
+                "residuals": model.residuals - r0,
+                "inner": inner,
+                "tip_mm": float(np.linalg.norm(obs["tip"](x) - obs["tip"](xr))),
+                "points_mm": max(float(np.linalg.norm(o(x) - o(xr))) for o in obs.values()),
+                "node_mm": float(np.sqrt(np.max(np.sum((x - xr) ** 2, axis=1)))),
+            }
+        )
+        if name == "trace":
+            rows[-1]["trace"] = [t for t in trace if t[0] == k]
+        print(direction, json.dumps(rows[-1]), flush=True)
+    model.config = replace(model.config, rtol=rtol)
+    if isinstance(model.answer, _Tracer):
+        del model.residual  # the instance's recording wrapper
+    return rows
+
+
+def summary(direction: str, rows: list[dict], skip: int) -> dict:
+    r = rows[skip:]
+    cpu = np.array([x["cpu_s"] for x in r]) * 1e3
+    return {
+        "direction": direction,
+        "steps": len(r),
+        "cpu_ms_median": float(np.median(cpu)),
+        "cpu_ms_p90": float(np.percentile(cpu, 90)),
+        "factorizations": float(np.mean([x["factorizations"] for x in r])),
+        "iterations": float(np.mean([x["iterations"] for x in r])),
+        "inner": float(np.mean([x["inner"] for x in r])),
+        "max_points_mm": max(x["points_mm"] for x in rows),
+        "max_node_mm": max(x["node_mm"] for x in rows),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("log", type=Path)
+    ap.add_argument("--mesh", default="medium")
+    ap.add_argument("--modules", type=int, default=1)
+    ap.add_argument("--steps", default="0:40", help="A:B, the applied pressures replayed")
+    ap.add_argument("--skip", type=int, default=3, help="steps left out of the timing summary (the lead-in)")
+    ap.add_argument("--reference", type=Path, default=None)
+    ap.add_argument("--direction", action="append", default=[])
+    ap.add_argument("--json", type=Path, default=None)
+    a = ap.parse_args()
+    lo, hi = (int(v) for v in a.steps.split(":"))
+    P = applied_pressures(a.log, slice(lo, hi))
+    model = build_model(a.mesh, a.modules)
+    model.residual(model.mesh.nodes)  # compile the kernels before any timing
+    ref = reference(model, P, a.reference)
+    out = {"mesh": a.mesh, "modules": a.modules, "steps": [lo, hi], "directions": {}}
+    for d in a.direction or ["plant"]:
+        rows = replay(model, P, ref, d)
+        out["directions"][d] = {"summary": summary(d, rows, a.skip), "rows": rows}
+        print(json.dumps(out["directions"][d]["summary"]), flush=True)
+    if a.json:
+        a.json.write_text(json.dumps(out, indent=1))
+    print(
+        f"{'direction':14s} {'median':>8s} {'p90':>8s} {'fact':>5s} {'iter':>5s} {'inner':>6s} {'points':>9s} {'node':>9s}"
+    )
+    for d, v in out["directions"].items():
+        s = v["summary"]
+        print(
+            f"{d:14s} {s['cpu_ms_median']:8.0f} {s['cpu_ms_p90']:8.0f} {s['factorizations']:5.2f} "
+            f"{s['iterations']:5.1f} {s['inner']:6.1f} {s['max_points_mm']:9.2e} {s['max_node_mm']:9.2e}"
+        )
+
+
+if __name__ == "__main__":
+    main()
