@@ -11,7 +11,15 @@ from softbot_cli.campaigns.bench import plant_bench
 from softbot_cli.mesh.resolve import resolve_mesh
 from softbot_cli.models.full import FullModel
 from softbot_cli.models.system import MechanicsConfig
-from softbot_cli.numerics.newton import AndersonMixer, StartPolicy, anderson_newton, energy_search
+from softbot_cli.numerics.newton import (
+    AndersonMixer,
+    AnswerTest,
+    StartPolicy,
+    SubspaceStart,
+    anderson_newton,
+    energy_search,
+)
+from softbot_cli.plants.simulated import SimulatedPlant
 
 
 def _linear_problem(n: int = 40, seed: int = 0):
@@ -141,3 +149,77 @@ def test_virtual_rig_tips_equal_plain_newton_along_a_closed_loop_c40_lap():
     assert r["reference"]["tip_difference_mm"]["max"] < 1e-3
     ms = r["plant_step_ms"]
     assert 0 < ms["median"] <= ms["p90"] <= ms["max"]
+
+
+# The applied pressures (kPa) of the first 36 steps of a closed-loop C40 run on the virtual rig
+# (coarse mesh, seed 0): the lead-in ramp and the first lap steps, to 0.1 kPa.
+CLOSED_LOOP_C40 = np.array(
+    [[0.8, 0.0, 1.8], [0.4, 1.6, 5.1], [0.2, 7.1, 10.8], [0.1, 15.8, 20.2], [1.1, 28.2, 32.8], [3.0, 41.7, 46.6],
+     [6.2, 56.9, 60.8], [9.3, 70.7, 74.9], [14.2, 86.6, 90.1], [17.5, 101.1, 104.2], [21.9, 115.7, 118.2],
+     [25.1, 127.8, 129.4], [28.6, 140.5, 141.5], [30.8, 149.9, 150.9], [35.8, 162.7, 162.2], [38.7, 174.2, 172.1],
+     [43.9, 185.6, 182.4], [49.6, 199.0, 195.6], [55.3, 211.7, 207.4], [61.3, 222.4, 218.3], [64.7, 232.1, 227.7],
+     [59.3, 223.2, 222.6], [55.2, 212.4, 219.7], [55.3, 204.3, 222.8], [54.9, 192.7, 224.5], [59.5, 187.1, 233.1],
+     [64.0, 181.0, 239.0], [68.0, 173.6, 244.3], [70.0, 165.4, 247.1], [72.2, 155.5, 248.5], [74.9, 147.7, 249.2],
+     [76.8, 138.5, 249.6], [80.6, 130.3, 249.8], [83.2, 122.4, 249.9], [87.2, 114.4, 249.9], [91.3, 107.8, 249.9]]
+)  # fmt: skip
+
+
+def test_subspace_start_is_exact_when_the_new_solution_lies_in_the_span_of_the_last_ones():
+    """A linear problem A u = b whose loads move in a 2-dimensional affine family: after three
+    solutions the Galerkin correction from the last solution lands on the new one (the finite
+    differences of a linear residual are exact up to rounding)."""
+    rng = np.random.default_rng(2)
+    n = 50
+    Q = np.linalg.qr(rng.normal(size=(n, n)))[0]
+    A = Q @ np.diag(np.linspace(1.0, 50.0, n)) @ Q.T
+    b0, B = rng.normal(size=n), rng.normal(size=(n, 2))
+    start = SubspaceStart(depth=4, steps=1)
+    for c in ([0.0, 0.0], [1.0, 0.0], [0.0, 1.0]):
+        start.remember(np.linalg.solve(A, b0 + B @ np.array(c)))
+    b = b0 + B @ np.array([0.7, -1.3])
+    u0 = start.solutions[0]
+    u, r = start.correct(u0, b - A @ u0, lambda u, d: (u + d, b - A @ (u + d)))
+    exact = np.linalg.solve(A, b)
+    assert np.linalg.norm(u0 - exact) > 1.0
+    assert np.linalg.norm(u - exact) < 1e-6 * np.linalg.norm(exact)
+    assert np.allclose(r, b - A @ u)
+    assert SubspaceStart().correct(u0, r, lambda u, d: (u + d, b - A @ (u + d)))[0] is u0  # no basis yet
+
+
+def test_answer_test_needs_two_consecutive_estimates_within_the_bound():
+    """Increments halving each step: the geometric estimate of the error left equals the increment;
+    the test passes at the second step whose estimate is within the bound, not at the first."""
+    test = AnswerTest(lambda s: np.array([abs(s[0])]), np.array([0.1]))
+    passed = [test(np.array([0.5**k])) for k in range(6)]  # estimates -, .5, .25, .125, .0625, .03125
+    assert passed == [False, False, False, False, False, True]  # within the bound from k = 4: passes at k = 5
+    test.restart()
+    assert not test(np.array([0.01]))  # no contraction known after a restart
+    assert not test(np.array([0.02]))  # growing: no evidence
+
+
+def test_virtual_rig_plant_stays_within_the_answer_tolerance_of_plain_newton():
+    """The virtual rig's plant (coarse) on the applied pressures of 36 closed-loop C40 steps: at
+    every step the tracked points within 0.002 mm and every node within 0.01 mm of plain Newton at
+    rtol 1e-6 (FullModel.solve_reference, a fresh factorisation at every iteration), and the
+    Galerkin start on the last solutions takes fewer than 60 % of the Newton iterations the
+    extrapolated start alone needs."""
+    plant = SimulatedPlant("virtual", 1, mesh="coarse")
+    model = plant.model
+    assert isinstance(model.subspace, SubspaceStart)
+    iterations = {}
+    for with_subspace in (True, False):
+        model.subspace = SubspaceStart() if with_subspace else None
+        model.reset()
+        iterations[with_subspace] = 0
+        for k, p in enumerate(CLOSED_LOOP_C40):
+            fast = model.solve(p, warm_start=k > 0)
+            iterations[with_subspace] += fast.iterations
+            if not with_subspace:
+                continue
+            ref = model.solve_reference(p, warm_start=k > 0)
+            assert fast.converged and ref.converged
+            assert np.linalg.norm(fast.tip - ref.tip) <= 0.002, k
+            for key in ref.trackers:
+                assert np.linalg.norm(fast.trackers[key] - ref.trackers[key]) <= 0.002, (k, key)
+            assert np.sqrt(np.max(np.sum((fast.x - ref.x) ** 2, axis=1))) <= 0.01, k
+    assert iterations[True] < 0.6 * iterations[False], iterations
