@@ -17,8 +17,11 @@ once and kept in `--reference` (an .npz, reused when its pressures match).
 
 Directions (`--direction NAME[:ARG]`, repeatable; S: the answer-based stop, FullModel.answer_test:
 every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided by the safety S):
-- `plant`          the virtual rig's plant solver as shipped (FullModel.solve with the Galerkin start
-                   on the last solutions, newton.SubspaceStart; rtol 1e-6);
+- `plant`          the virtual rig's plant solver as shipped (FullModel.configure_plant: the Galerkin
+                   start on the last solutions, newton.SubspaceStart, and single-precision
+                   factorisations; ‖r‖ to a tenth of rtol 1e-6, PLANT_TIGHTEN); `plant-double`
+                   the same with double-precision ones; every other direction factorises in double
+                   precision to rtol 1e-6 (--tighten F: F × rtol for any direction);
 - `anderson`       FullModel.solve without that start: the predictor's extrapolation, then
                    Anderson-accelerated modified Newton (rtol 1e-6);
 - `trace`          `anderson`, recording each step's increment and the error left after it (the data
@@ -35,9 +38,10 @@ every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided
                    iterations;
 - `nk-coarse:S`    `nk:S` with a Galerkin coarse correction on the layers' rigid motions
                    (6 per node layer) added to the preconditioner (two-level, additive);
-- `subspace:S`     `plant` with the answer-based stop; `subspace1` `plant` with one Galerkin step
-                   instead of two; `subspace-stale:S` / `subspace-stale-exact` `subspace:S` / `plant`
-                   with every solve starting on the factorisation at hand.
+- `subspace:S`     `plant-double` with the answer-based stop; `subspace1` with one Galerkin step;
+                   `subspace-stale:S` / `subspace-stale-exact` `subspace:S` / `plant-double` with
+                   every solve starting on the factorisation at hand. The Galerkin start's settings:
+                   --recycle, --subspace-steps, --subspace-refresh (default: SubspaceStart's).
 
 Per step: CPU seconds (time.process_time), factorisations, Newton iterations, residual
 evaluations, the tip / middle / largest node distance to the reference. Prints one summary row per
@@ -58,10 +62,12 @@ import scipy.sparse as sp
 from softbot_cli.errors import ConvergenceError
 from softbot_cli.logs.mcap import read_log
 from softbot_cli.models.full import FullModel
-from softbot_cli.numerics.newton import NewtonResult, SubspaceStart, energy_search
+from softbot_cli.numerics.newton import AndersonMixer, NewtonResult, SubspaceStart, energy_search
 from softbot_cli.plants.simulated import SimulatedPlant
 
 NODE_MM, POINT_MM = 0.01, 0.002  # the answer's bounds: every node, the tracked points
+TIGHTEN: float | None = None  # the fast path's tolerance factor (--tighten; default: the direction's)
+SUBSPACE: dict = {}  # SubspaceStart's settings (--recycle, --subspace-steps, --subspace-refresh)
 
 
 def applied_pressures(log_path: Path, steps: slice) -> np.ndarray:
@@ -251,7 +257,11 @@ def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inne
     f0 = model.factorizations
     eta, n_prev = 0.1, None
     inner_total = 0
+    loops = 0
     while len(history) <= max_iter and history[-1] > tol:
+        loops += 1
+        if loops > 2 * max_iter:
+            raise ConvergenceError("Newton-Krylov: no progress")
         r_, K = model.evaluate(x)
         f = model._factor
         assert f is not None
@@ -329,9 +339,16 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
     model._mixer.reset()
     rtol = model.config.rtol
     # the Galerkin start on the last solutions (newton.SubspaceStart): the plant's, and the rows built on it
+    model.configure_plant(single_precision=name == "plant")  # the plant's settings; double factors
+    if name not in ("plant", "plant-double"):
+        model.tighten = 1.0
+    if TIGHTEN is not None:
+        model.tighten = TIGHTEN
     model.subspace = None
-    if name in ("plant", "subspace", "subspace-stale", "subspace-stale-exact", "subspace1"):
-        model.subspace = SubspaceStart(steps=1 if name == "subspace1" else 2)
+    if name in ("plant", "plant-double") or name.startswith("subspace"):
+        model.subspace = SubspaceStart(**SUBSPACE)
+        if name == "subspace1":
+            model.subspace.steps = 1
         model.subspace.reset()
     model.answer = None
     if name == "rtol":
@@ -351,7 +368,9 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
         f0, r0 = model.factorizations, model.residuals
         c0 = time.process_time()
         inner = 0
-        if name in ("plant", "anderson", "rtol", "answer", "stale", "trace") or name.startswith("subspace"):
+        if name in ("plant", "plant-double", "anderson", "rtol", "answer", "stale", "trace") or name.startswith(
+            "subspace"
+        ):
             model.solve(p, warm_start=k > 0)
         elif name == "lbfgs":
             lbfgs_solve(model, p, k > 0)
@@ -410,12 +429,28 @@ def main() -> None:
     ap.add_argument("--reference", type=Path, default=None)
     ap.add_argument("--direction", action="append", default=[])
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--anderson", type=int, default=None, help="Anderson memory (default: the model's)")
+    ap.add_argument("--tighten", type=float, default=None, help="fast path's tolerance: this × rtol")
+    ap.add_argument("--recycle", type=int, default=None, help="remainders in the Galerkin start's basis")
+    ap.add_argument("--subspace-steps", type=int, default=None, help="Galerkin steps of the start")
+    ap.add_argument("--subspace-refresh", type=int, default=None, help="VᵀKV by differences every N steps")
+    ap.add_argument("--stall", type=float, default=None, help="refactorise below this decrement ratio")
     a = ap.parse_args()
     lo, hi = (int(v) for v in a.steps.split(":"))
     P = applied_pressures(a.log, slice(lo, hi))
     model = build_model(a.mesh, a.modules)
     model.residual(model.mesh.nodes)  # compile the kernels before any timing
     ref = reference(model, P, a.reference)
+    if a.anderson is not None:
+        model.anderson = a.anderson
+        model._mixer = AndersonMixer(a.anderson, carry=True)
+    if a.stall is not None:
+        model.stall = a.stall
+    global TIGHTEN
+    TIGHTEN = a.tighten
+    for key, v in (("recycle", a.recycle), ("steps", a.subspace_steps), ("refresh", a.subspace_refresh)):
+        if v is not None:
+            SUBSPACE[key] = v
     out = {"mesh": a.mesh, "modules": a.modules, "steps": [lo, hi], "directions": {}}
     for d in a.direction or ["plant"]:
         rows = replay(model, P, ref, d)

@@ -48,6 +48,13 @@ from softbot_cli.units import KPA
 # solves (medium mesh: ≈ 0.2 s against ≈ 10 ms + 9 ms on one idle core).
 FACTORISATION_COST = 10.0
 
+# The virtual rig's tolerance on ‖r‖ is this × rtol: ‖r‖ is dominated by the stiff, nearly
+# incompressible modes, so a state just below rtol can be 1e-3 mm off in the soft bending (measured:
+# a solve that the Galerkin start leaves one iteration from rtol 1e-6 ended 1.4e-3 mm from plain
+# Newton's solution at the tip, which overshoots its tolerance); a tenth of it keeps the tracked
+# points within 0.002 mm of that solution with room to spare.
+PLANT_TIGHTEN = 0.1
+
 
 @dataclass
 class _Factor:
@@ -87,6 +94,8 @@ class FullModel:
         self._predictor = TrajectoryPredictor()
         self.anderson = 5  # memory of the Anderson acceleration of reused-tangent steps (0: off)
         self._mixer = AndersonMixer(self.anderson, carry=True)
+        self.stall = 0.8  # refactorise when the Newton decrement falls by less than this in a step
+        self.tighten = 1.0  # the fast path's tolerance: tighten × tolerance() (solve_reference: 1)
         self._start = StartPolicy()  # reuse the last tangent or factorise at the start (measured)
         self._x_reference: NDArray[np.float64] | None = None  # last solution of solve_reference
         self._reference_solver: linsolve.SparseSolver | None = None
@@ -166,7 +175,7 @@ class FullModel:
         t0 = time.perf_counter()
         self.system.set_pressures(np.asarray(pressures_kpa, float))
         x0 = self.x if warm_start else self.mesh.nodes.copy()
-        tol = self.tolerance()
+        tol = self.tolerance() * self.tighten
         work0 = self._work()
         start, f0, r0 = x0, self._factor, None
         guess = self._predictor.predict(self.system.pressures_kpa) if warm_start and self.predictor else None
@@ -176,8 +185,10 @@ class FullModel:
                 start = guess
             except ConvergenceError:
                 pass
+        corrected = None
         if warm_start and self.subspace is not None:
             start, r0 = self._subspace_start(start, r0, f0)
+            corrected = start.ravel()[self.assembler.free]
         fresh = f0 is None or (warm_start and self._start.fresh())
         if fresh:
             f0 = self.tangent(start)
@@ -194,12 +205,13 @@ class FullModel:
             tangent0=f0,
             r0=r0,
             memory=self.anderson,
+            stall=self.stall,
             mixer=self._mixer,
             answer=self.answer,
         )
         self._predictor.remember(self.system.pressures_kpa, res.state)
         if self.subspace is not None:
-            self.subspace.remember(res.state.ravel()[self.assembler.free])
+            self.subspace.remember(res.state.ravel()[self.assembler.free], corrected)
         self.last_newton = res
         self.x = res.state
         if warm_start:
@@ -267,6 +279,18 @@ class FullModel:
         if self.subspace is not None:
             self.subspace.reset()
 
+    def configure_plant(self, single_precision: bool = True) -> None:
+        """The virtual rig's fast path: warm starts corrected on the last solutions' span
+        (newton.SubspaceStart) and, with `single_precision`, tangents factorised in single
+        precision (linsolve: the factor is only the iteration's preconditioner; convergence is
+        still decided by the exact residual at rtol). `linearization` refines its solves against
+        the exact tangent when the factor is single precision."""
+        self.subspace = SubspaceStart()
+        self.tighten = PLANT_TIGHTEN
+        if single_precision != self.sparse.single:
+            self.sparse = linsolve.SparseSolver(self.solver, single=single_precision)
+            self._factor = None
+
     def linearization(self):
         """W_ea = H_e K⁻¹ H_aᵀ, W_aa = H_a K⁻¹ H_aᵀ at the current equilibrium (mm/kPa, mm³/kPa),
         with K the exact full tangent on the free dofs: the same quantities the reduced model gives."""
@@ -276,8 +300,10 @@ class FullModel:
         free = self.assembler.free
         Ha = self.system.pair_volume_gradients(self.x).reshape(self.mesh.n_pairs, -1)[:, free]
         t0 = time.perf_counter()
-        sol = f.solve(np.ascontiguousarray(Ha.T))  # K⁻¹ H_aᵀ
-        sol = sol.reshape(len(free), -1)
+        rhs = np.ascontiguousarray(Ha.T)
+        sol = f.solve(rhs).reshape(len(free), -1)  # K⁻¹ H_aᵀ
+        for _ in range(3 if self.sparse.single else 0):  # refinement against the exact tangent
+            sol = sol + f.solve(np.ascontiguousarray(rhs - f.K @ sol)).reshape(len(free), -1)
         self.timings["linear_solve"] += time.perf_counter() - t0
 
         def eff(key):

@@ -11,6 +11,13 @@ Backends:
 - 'superlu' — SciPy SuperLU (always available), MMD on AᵀA+A with symmetric mode;
   'superlu-colamd' — COLAMD ordering. SuperLU redoes the ordering at every factorisation.
 `auto` picks pardiso when MKL is importable, else SuperLU.
+
+Precision: `single=True` factorises in single precision (PARDISO iparm(28) = 1; SuperLU on the
+float32 matrix), solves returning float64. For an iteration that only uses the factor as its
+preconditioner (modified Newton: convergence is decided by the exact double-precision residual)
+it is as good as the double factor: one solve's relative residual is ≈ 4e-3 on the virtual rig's
+tangent, where a stale double factor's is of order 1. Measured on `medium` (20,736 dofs, one
+thread): factorisation 155 ms instead of 266 ms, a solve 8.3 ms instead of 11.2 ms (loaded machine).
 """
 
 from __future__ import annotations
@@ -60,10 +67,11 @@ class StaleFactorization(RuntimeError):
 class _Pardiso:
     """One PARDISO handle for matrices of a fixed pattern: analysis once, then numeric factorisations."""
 
-    def __init__(self, symmetric: bool):
+    def __init__(self, symmetric: bool, single: bool = False):
         import pypardiso
 
         self._ps = pypardiso.PyPardisoSolver(mtype=-2 if symmetric else 11)
+        self.dtype = np.float32 if single else np.float64
         ip = self._ps.iparm  # 0-based copy of PARDISO's 1-based iparm
         ip[0] = 1  # our settings below (the rest 0 = default)
         ip[1] = 2  # nested-dissection (METIS) ordering
@@ -73,6 +81,7 @@ class _Pardiso:
         ip[10] = 0 if symmetric else 1  # scaling and weighted matching (unsymmetric only)
         ip[12] = 0 if symmetric else 1
         ip[20] = 1  # Bunch-Kaufman pivoting (symmetric indefinite)
+        ip[27] = 1 if single else 0  # single-precision factorisation and solves
         self.symmetric = symmetric
         self._pattern: tuple[np.ndarray, np.ndarray] | None = None  # analysed (indptr, indices), 1-based int32
         self._key: tuple[np.ndarray, np.ndarray] | None = None
@@ -83,10 +92,11 @@ class _Pardiso:
         ps = self._ps
         assert self._pattern is not None  # analysed before any call
         ia, ja = self._pattern
+        assert data.dtype == self.dtype and b.dtype == self.dtype
         x = np.zeros_like(b)
         err = ctypes.c_int32(0)
         i32 = ctypes.POINTER(ctypes.c_int32)
-        f64 = ctypes.POINTER(ctypes.c_double)
+        f64 = ctypes.POINTER(ctypes.c_float if self.dtype == np.float32 else ctypes.c_double)
         ps._mkl_pardiso(
             ps.pt.ctypes.data_as(ctypes.POINTER(ps._pt_type[0])),
             ctypes.byref(ctypes.c_int32(1)),
@@ -138,10 +148,10 @@ class _Pardiso:
                 self._upper = None
                 self._pattern = ((K.indptr + 1).astype(np.int32), (K.indices + 1).astype(np.int32))
             data = self._data(K)
-            self._call(11, data, np.zeros(K.shape[0]))
+            self._call(11, data, np.zeros(K.shape[0], self.dtype))
         data = self._data(K)
         self._ps.iparm[7] = 0
-        self._call(22, data, np.zeros(K.shape[0]))
+        self._call(22, data, np.zeros(K.shape[0], self.dtype))
         if self._ps.iparm[13] > 0:  # perturbed pivots: let the solves refine
             self._ps.iparm[7] = 2
         self.generation += 1
@@ -150,18 +160,18 @@ class _Pardiso:
         def solve(b: np.ndarray) -> np.ndarray:
             if gen != self.generation:
                 raise StaleFactorization("this PARDISO factorisation was replaced by a newer one")
-            bb = np.asfortranarray(np.asarray(b, dtype=np.float64))
-            return np.ascontiguousarray(self._call(33, data, bb))
+            bb = np.asfortranarray(np.asarray(b, dtype=self.dtype))
+            return np.ascontiguousarray(self._call(33, data, bb), dtype=np.float64)
 
         return solve
 
     def _data(self, K: sp.csr_matrix) -> np.ndarray:
-        return np.ascontiguousarray(K.data[self._upper] if self._upper is not None else K.data)
+        return np.ascontiguousarray(K.data[self._upper] if self._upper is not None else K.data, dtype=self.dtype)
 
     def __del__(self):  # release PARDISO's memory
         try:
             if self._pattern is not None:
-                self._call(-1, np.zeros(1), np.zeros(len(self._pattern[0]) - 1))
+                self._call(-1, np.zeros(1, self.dtype), np.zeros(len(self._pattern[0]) - 1, self.dtype))
         except (np.linalg.LinAlgError, OSError, AttributeError, TypeError, ImportError):  # at shutdown
             return
 
@@ -170,18 +180,24 @@ class SparseSolver:
     """Repeated factorisations of matrices with one sparsity pattern (the FEM tangent).
 
     `factorize(K)` returns a solve function; with PARDISO the symbolic analysis is reused and only
-    the newest factorisation stays valid (an older solve function raises StaleFactorization)."""
+    the newest factorisation stays valid (an older solve function raises StaleFactorization).
+    `single`: factorise in single precision (see the module's note; solves return float64)."""
 
-    def __init__(self, name: str = "auto"):
+    def __init__(self, name: str = "auto", single: bool = False):
         self.name = resolve(name)
-        self._pardiso = _Pardiso(symmetric=self.name == "pardiso") if self.name.startswith("pardiso") else None
+        self.single = single
+        pardiso = self.name.startswith("pardiso")
+        self._pardiso = _Pardiso(self.name == "pardiso", single) if pardiso else None
 
     def factorize(self, K: sp.csr_matrix) -> Solve:
         if self._pardiso is not None:
             return self._pardiso.factorize(K)
         perm = "COLAMD" if self.name == "superlu-colamd" else SUPERLU_ORDERING
-        lu = spla.splu(sp.csc_matrix(K), permc_spec=perm, options={"SymmetricMode": True})
-        return lu.solve
+        A = sp.csc_matrix(K, dtype=np.float32 if self.single else np.float64)
+        lu = spla.splu(A, permc_spec=perm, options={"SymmetricMode": True})
+        if not self.single:
+            return lu.solve
+        return lambda b: lu.solve(np.asarray(b, np.float32)).astype(np.float64)
 
 
 def factorize(K: sp.csr_matrix, name: str = "auto") -> Solve:

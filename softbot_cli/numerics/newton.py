@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -366,22 +367,27 @@ class SubspaceStart:
     virtual rig (`medium`, closed-loop C40 replay): 4.8 Newton iterations per solve instead of 9.7
     at the same tolerance, at the cost of 2 (depth + 2) residuals."""
 
-    def __init__(self, depth: int = 6, steps: int = 2, fd: float = 1e-4) -> None:
-        self.depth, self.steps, self.fd = depth, steps, fd
+    def __init__(self, depth: int = 6, steps: int = 6, fd: float = 1e-4, recycle: int = 3, refresh: int = 3) -> None:
+        self.depth, self.steps, self.fd, self.recycle, self.refresh = depth, steps, fd, recycle, refresh
         self.solutions: list[np.ndarray] = []  # the last solutions (vectors of unknowns), newest first
+        self.remainders: list[np.ndarray] = []  # solution − corrected start of the last solves
 
     def reset(self) -> None:
-        self.solutions = []
+        self.solutions, self.remainders = [], []
 
-    def remember(self, u: np.ndarray) -> None:
+    def remember(self, u: np.ndarray, start: np.ndarray | None = None) -> None:
+        """A solution u (and the corrected start its solve began at, for the remainders)."""
         self.solutions = [np.array(u, float)] + self.solutions[: self.depth]
+        if start is not None and self.recycle:
+            self.remainders = [np.asarray(u, float) - start] + self.remainders[: self.recycle - 1]
 
     def basis(self, extra: list[np.ndarray]) -> np.ndarray | None:
         """V (orthonormal columns), or None before two solutions are known."""
         h = self.solutions
         if len(h) < 2:
             return None
-        Q, R = np.linalg.qr(np.stack([u - h[0] for u in h[1:]] + list(extra), axis=1))
+        cols = [u - h[0] for u in h[1:]] + [e for e in self.remainders if np.any(e)] + list(extra)
+        Q, R = np.linalg.qr(np.stack(cols, axis=1))
         diag = np.abs(np.diag(R))
         return Q[:, diag > 1e-10 * diag.max()]
 
@@ -397,20 +403,23 @@ class SubspaceStart:
         V = self.basis(extra)
         if V is None:
             return state, r
-        for _ in range(self.steps):
-            h = self.fd / max(float(np.abs(V).max()), 1e-300)
-            KV = np.empty_like(V)
+        A: np.ndarray | None = None
+        for k in range(self.steps):
+            if A is None or k % self.refresh == 0:  # VᵀKV by finite differences at this state
+                h = self.fd / max(float(np.abs(V).max()), 1e-300)
+                KV = np.empty_like(V)
+                try:
+                    for j in range(V.shape[1]):
+                        KV[:, j] = (r - evaluate(state, h * V[:, j])[1]) / h
+                except ConvergenceError:
+                    break
+                A = V.T @ KV
+                A = 0.5 * (A + A.T)
             try:
-                for j in range(V.shape[1]):
-                    KV[:, j] = (r - evaluate(state, h * V[:, j])[1]) / h
-            except ConvergenceError:
-                break
-            A = V.T @ KV
-            try:
-                a = np.linalg.solve(0.5 * (A + A.T), V.T @ r)
+                a = np.linalg.solve(A, V.T @ r)
             except np.linalg.LinAlgError:
                 break
-            got = energy_search(lambda inc, x=state: evaluate(x, inc), V @ a, r, float(np.linalg.norm(r)))
+            got = energy_search(partial(evaluate, state), V @ a, r, float(np.linalg.norm(r)))
             if got is None:
                 break
             state, r = got[0], got[1]

@@ -26,7 +26,6 @@ from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.mesh.resolve import resolve_mesh
 from softbot_cli.models.full import FullModel
 from softbot_cli.models.reduced.rotations import exp_so3
-from softbot_cli.numerics.newton import SubspaceStart
 from softbot_cli.plants.base import Measurement
 from softbot_cli.robot.description import resolve_design
 
@@ -154,8 +153,8 @@ class SimulatedPlant:
         )
         self.young_source = setup.young_source
         self.model = setup.build(self.mesh)
-        if isinstance(self.model, FullModel):  # warm starts corrected on the last solutions' span
-            self.model.subspace = SubspaceStart()
+        if isinstance(self.model, FullModel):  # the fast path (FullModel.configure_plant)
+            self.model.configure_plant()
         self.regulator = Regulator(
             self.n_pairs, config.regulator_tau_s, config.regulator_max_kpa, config.regulator_bits
         )
