@@ -432,6 +432,7 @@ def main() -> None:
     ap.add_argument("--anderson", type=int, default=None, help="Anderson memory (default: the model's)")
     ap.add_argument("--tighten", type=float, default=None, help="fast path's tolerance: this × rtol")
     ap.add_argument("--recycle", type=int, default=None, help="remainders in the Galerkin start's basis")
+    ap.add_argument("--subspace-depth", type=int, default=None, help="solutions in the Galerkin start's basis")
     ap.add_argument("--subspace-steps", type=int, default=None, help="Galerkin steps of the start")
     ap.add_argument("--subspace-refresh", type=int, default=None, help="VᵀKV by differences every N steps")
     ap.add_argument("--stall", type=float, default=None, help="refactorise below this decrement ratio")
@@ -448,7 +449,12 @@ def main() -> None:
         model.stall = a.stall
     global TIGHTEN
     TIGHTEN = a.tighten
-    for key, v in (("recycle", a.recycle), ("steps", a.subspace_steps), ("refresh", a.subspace_refresh)):
+    for key, v in (
+        ("recycle", a.recycle),
+        ("steps", a.subspace_steps),
+        ("refresh", a.subspace_refresh),
+        ("depth", a.subspace_depth),
+    ):
         if v is not None:
             SUBSPACE[key] = v
     out = {"mesh": a.mesh, "modules": a.modules, "steps": [lo, hi], "directions": {}}

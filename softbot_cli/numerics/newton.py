@@ -356,16 +356,19 @@ class SubspaceStart:
     """Galerkin correction of a warm start on the sequence's own global basis (a two-level start:
     a coarse space recycled from step to step, no factorisation, no assembly).
 
-    The basis V: the differences of the last `depth` + 1 solutions (`remember`, newest first) and
-    the caller's extra directions (the step T⁻¹r of the tangent at hand), orthonormalised. From
-    the start x, `steps` Newton steps restricted to x + V a: (VᵀKV) a = Vᵀr with the columns KV
-    by finite differences of residuals (one residual per column, a displacement of `fd` mm), each
-    cut by the energy line search. Why: along a closed-loop pressure path the error of the
-    extrapolated start (0.1-0.2 mm at the tip on the virtual rig) is the body's bending, which the
-    recent solutions span and a stale factorisation resolves poorly (its first step must be cut
-    to α ≈ 0.3); on that basis the start lands within a few µm of the solution. Measured on the
-    virtual rig (`medium`, closed-loop C40 replay): 4.8 Newton iterations per solve instead of 9.7
-    at the same tolerance, at the cost of 2 (depth + 2) residuals."""
+    The basis V: the differences of the last `depth` + 1 solutions (`remember`, newest first), the
+    remainders (solution − corrected start) of the last `recycle` solves — what the correction
+    missed before, which changes little from one step to the next — and the caller's extra
+    directions (the step T⁻¹r of the tangent at hand), orthonormalised. From the start x, `steps`
+    Newton steps restricted to x + V a: (VᵀKV) a = Vᵀr, with the columns KV by finite differences
+    of residuals (one residual per column, a displacement of `fd` mm) at the first step and every
+    `refresh` steps after it, each step cut by the energy line search. Why: along a closed-loop
+    pressure path the extrapolated start is 0.1-1.5 mm from the solution at the tip on the virtual
+    rig (`medium`), an error in the body's bending that the recent solutions nearly span and that
+    a factorisation of the previous step resolves poorly (its first step must be cut to α ≈ 0.3);
+    corrected, the start is 0.002-0.1 mm off. Measured (docs/performance.md §9.2): 3.8 Newton
+    iterations per solve instead of 9.7 at the same tolerance, and 1.0 factorisations instead
+    of 2.0, for about 30 residual evaluations (1.8 ms each on `medium`)."""
 
     def __init__(self, depth: int = 6, steps: int = 6, fd: float = 1e-4, recycle: int = 3, refresh: int = 3) -> None:
         self.depth, self.steps, self.fd, self.recycle, self.refresh = depth, steps, fd, recycle, refresh
