@@ -223,3 +223,26 @@ def test_virtual_rig_plant_stays_within_the_answer_tolerance_of_plain_newton():
                 assert np.linalg.norm(fast.trackers[key] - ref.trackers[key]) <= 0.002, (k, key)
             assert np.sqrt(np.max(np.sum((fast.x - ref.x) ** 2, axis=1))) <= 0.01, k
     assert iterations[True] < 0.6 * iterations[False], iterations
+
+
+def test_single_precision_factor_leaves_the_linearisation_exact(coarse):
+    """A model with single-precision factorisations (the plant's) linearises with a double
+    factorisation of its tangent: W_ea and W_aa equal the double-precision model's to 1e-9
+    relative at the same equilibrium, and W_ea matches a finite difference of the equilibria."""
+    cfg = MechanicsConfig(material="neohookean")
+    p = np.array([60.0, 20.0, 0.0])
+    double, single = FullModel(coarse, cfg), FullModel(coarse, cfg)
+    single.configure_plant(single_precision=True)
+    assert single.sparse.single and not double.sparse.single
+    x = double.solve_reference(p, warm_start=False).x
+    for m in (double, single):
+        m.system.set_pressures(p)
+        m.x = x.copy()
+    a, b = double.linearization(), single.linearization()
+    scale = np.abs(a.W_ea).max()
+    assert np.abs(a.W_ea - b.W_ea).max() <= 1e-9 * scale
+    assert np.abs(a.W_aa - b.W_aa).max() <= 1e-9 * np.abs(a.W_aa).max()
+    h = 0.5  # kPa, central difference of the tip in pair 0's pressure
+    tips = [double.solve_reference(p + s * h * np.eye(3)[0], warm_start=False).tip for s in (1, -1)]
+    fd = (tips[0] - tips[1]) / (2 * h)
+    assert np.linalg.norm(fd - b.W_ea[:, 0]) <= 1e-3 * np.linalg.norm(fd)

@@ -283,8 +283,10 @@ class FullModel:
         """The virtual rig's fast path: warm starts corrected on the last solutions' span
         (newton.SubspaceStart) and, with `single_precision`, tangents factorised in single
         precision (linsolve: the factor is only the iteration's preconditioner; convergence is
-        still decided by the exact residual at rtol). `linearization` refines its solves against
-        the exact tangent when the factor is single precision."""
+        still decided by the exact residual), converging to a tenth of rtol (PLANT_TIGHTEN).
+        `linearization` factorises its tangent in double precision when the factors are single
+        (a single-precision solve refined against the exact tangent contracts only ≈ 0.07 per
+        refinement on this model)."""
         self.subspace = SubspaceStart()
         self.tighten = PLANT_TIGHTEN
         if single_precision != self.sparse.single:
@@ -300,10 +302,12 @@ class FullModel:
         free = self.assembler.free
         Ha = self.system.pair_volume_gradients(self.x).reshape(self.mesh.n_pairs, -1)[:, free]
         t0 = time.perf_counter()
-        rhs = np.ascontiguousarray(Ha.T)
-        sol = f.solve(rhs).reshape(len(free), -1)  # K⁻¹ H_aᵀ
-        for _ in range(3 if self.sparse.single else 0):  # refinement against the exact tangent
-            sol = sol + f.solve(np.ascontiguousarray(rhs - f.K @ sol)).reshape(len(free), -1)
+        solve = f.solve
+        if self.sparse.single:  # the sensitivities need exact solves: the same tangent in double
+            if self._reference_solver is None:
+                self._reference_solver = linsolve.SparseSolver(self.solver)
+            solve = self._reference_solver.factorize(f.K)
+        sol = solve(np.ascontiguousarray(Ha.T)).reshape(len(free), -1)  # K⁻¹ H_aᵀ
         self.timings["linear_solve"] += time.perf_counter() - t0
 
         def eff(key):

@@ -15,9 +15,12 @@ Backends:
 Precision: `single=True` factorises in single precision (PARDISO iparm(28) = 1; SuperLU on the
 float32 matrix), solves returning float64. For an iteration that only uses the factor as its
 preconditioner (modified Newton: convergence is decided by the exact double-precision residual)
-it is as good as the double factor: one solve's relative residual is ≈ 4e-3 on the virtual rig's
-tangent, where a stale double factor's is of order 1. Measured on `medium` (20,736 dofs, one
-thread): factorisation 155 ms instead of 266 ms, a solve 8.3 ms instead of 11.2 ms (loaded machine).
+it is nearly as good as the double factor: one solve's relative residual is 4e-4 … 4e-3 on the
+virtual rig's tangent (a stale double factor's is of order 1), and the closed-loop replay of
+docs/performance.md §9.2 takes 4.1 Newton iterations per step instead of 3.8. Not for solves
+that must be exact (sensitivities): refined against the exact tangent, such a solve's residual
+falls by only ≈ 0.07 per refinement. Measured on `medium` (20,736 dofs, one thread, loaded
+machine): factorisation 155 ms instead of 266 ms, a solve 8.3 ms instead of 11.2 ms.
 """
 
 from __future__ import annotations
