@@ -41,7 +41,9 @@ every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided
 - `subspace:S`     `plant-double` with the answer-based stop; `subspace1` with one Galerkin step;
                    `subspace-stale:S` / `subspace-stale-exact` `subspace:S` / `plant-double` with
                    every solve starting on the factorisation at hand. The Galerkin start's settings:
-                   --recycle, --subspace-steps, --subspace-refresh (default: SubspaceStart's).
+                   --recycle, --subspace-steps, --subspace-refresh, --subspace-depth (default:
+                   SubspaceStart's); --inner adds a Galerkin chord step on its basis after every
+                   step of the iteration (FullModel.subspace_inner).
 
 Per step: CPU seconds (time.process_time), factorisations, Newton iterations, residual
 evaluations, the tip / middle / largest node distance to the reference. Prints one summary row per
@@ -66,6 +68,7 @@ from softbot_cli.numerics.newton import AndersonMixer, NewtonResult, SubspaceSta
 from softbot_cli.plants.simulated import SimulatedPlant
 
 NODE_MM, POINT_MM = 0.01, 0.002  # the answer's bounds: every node, the tracked points
+INNER = False  # a Galerkin chord step after every step of the iteration too (--inner)
 TIGHTEN: float | None = None  # the fast path's tolerance factor (--tighten; default: the direction's)
 SUBSPACE: dict = {}  # SubspaceStart's settings (--recycle, --subspace-steps, --subspace-refresh)
 
@@ -355,6 +358,7 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
         model.config = replace(model.config, rtol=float(arg))
     elif arg:
         model.answer = model.answer_test(NODE_MM, POINT_MM, float(arg))
+    model.subspace_inner = INNER
     if "stale" in name:  # every solve starts with the factorisation at hand
         model._start.fresh = lambda: False  # type: ignore[method-assign]
     obs = model.observers
@@ -430,6 +434,7 @@ def main() -> None:
     ap.add_argument("--direction", action="append", default=[])
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--anderson", type=int, default=None, help="Anderson memory (default: the model's)")
+    ap.add_argument("--inner", action="store_true", help="Galerkin chord step after every step")
     ap.add_argument("--tighten", type=float, default=None, help="fast path's tolerance: this × rtol")
     ap.add_argument("--recycle", type=int, default=None, help="remainders in the Galerkin start's basis")
     ap.add_argument("--subspace-depth", type=int, default=None, help="solutions in the Galerkin start's basis")
@@ -447,8 +452,8 @@ def main() -> None:
         model._mixer = AndersonMixer(a.anderson, carry=True)
     if a.stall is not None:
         model.stall = a.stall
-    global TIGHTEN
-    TIGHTEN = a.tighten
+    global TIGHTEN, INNER
+    TIGHTEN, INNER = a.tighten, a.inner
     for key, v in (
         ("recycle", a.recycle),
         ("steps", a.subspace_steps),

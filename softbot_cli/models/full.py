@@ -104,6 +104,7 @@ class FullModel:
         self.answer: AnswerTest | None = None  # answer-based stop of the fast path (None: ‖r‖ ≤ tol only)
         # Galerkin correction of warm starts on the last solutions (None: off; the virtual rig's plant sets it)
         self.subspace: SubspaceStart | None = None
+        self.subspace_inner = False  # a Galerkin chord step on its basis after every step too
 
     # --- residual and tangent ------------------------------------------------------------------
     def evaluate(self, x: NDArray[np.float64]):
@@ -208,6 +209,7 @@ class FullModel:
             stall=self.stall,
             mixer=self._mixer,
             answer=self.answer,
+            coarse=self._coarse if self.subspace is not None and self.subspace_inner else None,
         )
         self._predictor.remember(self.system.pressures_kpa, res.state)
         if self.subspace is not None:
@@ -232,6 +234,15 @@ class FullModel:
             return trial, self.residual(trial)
 
         return self.subspace.correct(start, r, evaluate, extra)
+
+    def _coarse(self, x, r):
+        assert self.subspace is not None
+
+        def evaluate(x, inc):
+            trial = self._retract(x, inc)
+            return trial, self.residual(trial)
+
+        return self.subspace.chord(x, r, evaluate)
 
     def answer_test(self, node_mm: float, point_mm: float, safety: float = 1.0) -> AnswerTest:
         """An AnswerTest bounding the error left in every node (`node_mm`, Euclidean per node) and

@@ -234,6 +234,7 @@ def anderson_newton(
     stall: float = 0.8,
     mixer: AndersonMixer | None = None,
     answer: Callable[[np.ndarray], bool] | None = None,
+    coarse: Callable[[Any, np.ndarray], tuple[Any, np.ndarray, np.ndarray]] | None = None,
 ) -> NewtonResult:
     """Newton for the minimum of an energy (r = −∇E: a conservative system, symmetric tangent)
     with one tangent factorisation reused for as long as it pays, for large sparse tangents.
@@ -302,11 +303,15 @@ def anderson_newton(
             dd_prev = None
             continue
         state, r, n_new, alpha = got
-        mixer.accept(alpha * s)
+        inc = alpha * s
+        if coarse is not None:
+            state, r, extra = coarse(state, r)
+            n_new, inc = float(np.linalg.norm(r)), inc + extra
+        mixer.accept(inc)
         history.append(n_new)
         it += 1
         fresh, dd_prev = False, dd
-        answered = answer is not None and answer(alpha * s)
+        answered = answer is not None and answer(inc)
     return _result(state, history, T, refreshes, tol, raise_on_failure, answered)
 
 
@@ -374,9 +379,12 @@ class SubspaceStart:
         self.depth, self.steps, self.fd, self.recycle, self.refresh = depth, steps, fd, recycle, refresh
         self.solutions: list[np.ndarray] = []  # the last solutions (vectors of unknowns), newest first
         self.remainders: list[np.ndarray] = []  # solution − corrected start of the last solves
+        self._V: np.ndarray | None = None  # the last correction's basis and reduced tangent (chord)
+        self._A: np.ndarray | None = None
 
     def reset(self) -> None:
         self.solutions, self.remainders = [], []
+        self._V = self._A = None
 
     def remember(self, u: np.ndarray, start: np.ndarray | None = None) -> None:
         """A solution u (and the corrected start its solve began at, for the remainders)."""
@@ -404,6 +412,7 @@ class SubspaceStart:
         """The corrected (state, r); `evaluate(state, increment) -> (state', r')` (ConvergenceError
         for an inadmissible state). Unchanged when the basis is not known yet or a step fails."""
         V = self.basis(extra)
+        self._V = self._A = None
         if V is None:
             return state, r
         A: np.ndarray | None = None
@@ -426,7 +435,23 @@ class SubspaceStart:
             if got is None:
                 break
             state, r = got[0], got[1]
+        self._V, self._A = V, A
         return state, r
+
+    def chord(self, state: Any, r: np.ndarray, evaluate: Callable[[Any, np.ndarray], tuple[Any, np.ndarray]]):
+        """One more Galerkin step on the last correction's basis with its reduced tangent (no
+        differences): (state, r, increment); unchanged (increment 0) without them or on failure."""
+        V, A = self._V, self._A
+        if V is None or A is None:
+            return state, r, np.zeros_like(r)
+        try:
+            a = np.linalg.solve(A, V.T @ r)
+        except np.linalg.LinAlgError:
+            return state, r, np.zeros_like(r)
+        got = energy_search(partial(evaluate, state), V @ a, r, float(np.linalg.norm(r)), max_trials=3)
+        if got is None:
+            return state, r, np.zeros_like(r)
+        return got[0], got[1], got[3] * (V @ a)
 
 
 class AnswerTest:
