@@ -40,6 +40,7 @@ from softbot_cli.numerics.newton import (
     TrajectoryPredictor,
     anderson_newton,
     newton,
+    solve_in_load_steps,
     solve_with_load_steps,
 )
 from softbot_cli.units import KPA
@@ -98,6 +99,7 @@ class FullModel:
         self.tighten = 1.0  # the fast path's tolerance: tighten × tolerance() (solve_reference: 1)
         self._start = StartPolicy()  # reuse the last tangent or factorise at the start (measured)
         self._x_reference: NDArray[np.float64] | None = None  # last solution of solve_reference
+        self._p_reference: NDArray[np.float64] | None = None  # and its pressures
         self._reference_solver: linsolve.SparseSolver | None = None
         self.timings: dict[str, float] = {"elements": 0.0, "factorization": 0.0, "linear_solve": 0.0}
         self.load_step_retries = 0  # solves that needed the load-step fallback
@@ -262,14 +264,34 @@ class FullModel:
         """Work done so far in residual evaluations, a factorisation counting FACTORISATION_COST."""
         return self.residuals + FACTORISATION_COST * self.factorizations
 
-    def solve_reference(self, pressures_kpa: NDArray[np.float64], warm_start: bool = True) -> StaticResult:
+    def solve_reference(
+        self, pressures_kpa: NDArray[np.float64], warm_start: bool = True, load_steps: bool = True
+    ) -> StaticResult:
         """The same equilibrium by plain Newton: a fresh tangent and factorisation at every iteration,
         no predictor, no reuse, the backtracking line search of `newton`; from the last solution (or
         rest). The yardstick of the fast path (tests, `softbot bench --plant`); leaves the fast
-        path's state alone."""
+        path's state alone. With `load_steps`, a pressure change on which plain Newton does not
+        converge (it can crawl: ‖r‖ is dominated by the stiff modes) is retried in load steps from
+        the last reference solution (solve_in_load_steps), each again plain Newton at rtol."""
+        p_new = np.asarray(pressures_kpa, float)
+        x_old = self._x_reference if warm_start else None
+        p_old = self._p_reference if x_old is not None and self._p_reference is not None else np.zeros_like(p_new)
+        try:
+            return self._reference_once(p_new, x_old)
+        except ConvergenceError:
+            if not load_steps:
+                raise
+
+            def restore() -> None:
+                self._x_reference = x_old
+
+            res, _ = solve_in_load_steps(lambda p: self._reference_once(p, self._x_reference), restore, p_old, p_new)
+            return res
+
+    def _reference_once(self, pressures_kpa: NDArray[np.float64], x_start) -> StaticResult:
         t0 = time.perf_counter()
         self.system.set_pressures(np.asarray(pressures_kpa, float))
-        x0 = self._x_reference if warm_start and self._x_reference is not None else self.mesh.nodes.copy()
+        x0 = x_start if x_start is not None else self.mesh.nodes.copy()
         if self._reference_solver is None:  # its own solver: the fast path's factorisation stays valid
             self._reference_solver = linsolve.SparseSolver(self.solver)
         solver = self._reference_solver
@@ -282,6 +304,7 @@ class FullModel:
             self.config.max_iterations,
         )
         self._x_reference = out.state
+        self._p_reference = self.system.pressures_kpa.copy()
         return StaticResult.of_newton(out.state, self.observers, out, self.tolerance(), t0)
 
     def reset(self) -> None:
