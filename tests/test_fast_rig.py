@@ -246,3 +246,20 @@ def test_single_precision_factor_leaves_the_linearisation_exact(coarse):
     tips = [double.solve_reference(p + s * h * np.eye(3)[0], warm_start=False).tip for s in (1, -1)]
     fd = (tips[0] - tips[1]) / (2 * h)
     assert np.linalg.norm(fd - b.W_ea[:, 0]) <= 1e-3 * np.linalg.norm(fd)
+
+
+def test_reference_retries_in_load_steps_where_plain_newton_does_not_converge(coarse):
+    """Plain Newton limited to 4 iterations cannot take the robot from rest to 150 kPa in one
+    solve; solve_reference then reaches the same equilibrium in load steps, each converged at rtol."""
+    from softbot_cli.errors import ConvergenceError
+
+    p = np.array([150.0, 0.0, 0.0])
+    model = FullModel(coarse, MechanicsConfig(material="neohookean", max_iterations=4))
+    with pytest.raises(ConvergenceError):
+        model.solve_reference(p, warm_start=False, load_steps=False)
+    res = model.solve_reference(p, warm_start=False)
+    assert res.converged
+    r = model.residual(res.x)
+    assert np.linalg.norm(r) <= model.tolerance()
+    exact = FullModel(coarse, MechanicsConfig(material="neohookean")).solve_reference(p, warm_start=False)
+    assert np.linalg.norm(res.tip - exact.tip) < 2e-3
