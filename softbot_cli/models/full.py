@@ -12,6 +12,9 @@ state is decided by the work the last solves took, counted in residual evaluatio
 reproducible to the bit whatever the load of the machine. The sparse solver keeps its symbolic
 analysis for the fixed pattern (linsolve.SparseSolver). `solve_reference` is plain Newton with a
 fresh factorisation at every iteration: the yardstick.
+The virtual rig's plant (`configure_plant`) adds a Galerkin correction of each warm start on the
+span of the last solutions (newton.SubspaceStart), single-precision factorisations, and a tenth
+of the tolerance (docs/performance.md §9.2).
 """
 
 from __future__ import annotations
@@ -230,21 +233,16 @@ class FullModel:
             return start, r0
         r = self.residual(start) if r0 is None else r0
         extra = [self._step(f, r)] if f is not None else []
-
-        def evaluate(x, inc):
-            trial = self._retract(x, inc)
-            return trial, self.residual(trial)
-
-        return self.subspace.correct(start, r, evaluate, extra)
+        return self.subspace.correct(start, r, self._moved, extra)
 
     def _coarse(self, x, r):
         assert self.subspace is not None
+        return self.subspace.chord(x, r, self._moved)
 
-        def evaluate(x, inc):
-            trial = self._retract(x, inc)
-            return trial, self.residual(trial)
-
-        return self.subspace.chord(x, r, evaluate)
+    def _moved(self, x, inc):
+        """(x moved by the free-dof increment inc, its residual)."""
+        trial = self._retract(x, inc)
+        return trial, self.residual(trial)
 
     def answer_test(self, node_mm: float, point_mm: float, safety: float = 1.0) -> AnswerTest:
         """An AnswerTest bounding the error left in every node (`node_mm`, Euclidean per node) and
