@@ -56,6 +56,7 @@ import argparse
 import json
 import time
 from dataclasses import replace
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -172,12 +173,7 @@ def lbfgs_solve(model: FullModel, p: np.ndarray, warm: bool, stall: float = 0.8,
             H = LBFGS()
             dd_prev = None
             continue
-
-        def evaluate(inc, x=x):
-            trial = model._retract(x, inc)
-            return trial, model.residual(trial)
-
-        got = energy_search(evaluate, d, r, history[-1])
+        got = energy_search(partial(model._moved, x), d, r, history[-1])
         if got is None:
             model.tangent(x)
             H = LBFGS()
@@ -286,12 +282,7 @@ def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inne
         if not ok:
             model.tangent(x)
             continue
-
-        def evaluate(inc, x=x):
-            trial = model._retract(x, inc)
-            return trial, model.residual(trial)
-
-        got = energy_search(evaluate, d, r, history[-1])
+        got = energy_search(partial(model._moved, x), d, r, history[-1])
         if got is None:
             model.tangent(x)
             continue
