@@ -146,6 +146,14 @@ def _start(model: FullModel, p: np.ndarray, warm: bool):
     return start, r0, model.tolerance()
 
 
+def _answer(model: FullModel):
+    """The model's answer-based test, restarted for a new solve (these directions need one)."""
+    answer = model.answer
+    assert answer is not None, "this direction needs the answer-based stop (NAME:S)"
+    answer.restart()
+    return answer
+
+
 def _finish(model: FullModel, x, history, tangents) -> None:
     model._predictor.remember(model.system.pressures_kpa, x)
     model.x = x
@@ -156,9 +164,7 @@ def lbfgs_solve(model: FullModel, p: np.ndarray, warm: bool, stall: float = 0.8,
     x, r, tol = _start(model, p, warm)
     if model._factor is None:
         model.tangent(x)
-    answer = model.answer
-    assert answer is not None
-    answer.restart()
+    answer = _answer(model)
     H = LBFGS()
     history = [float(np.linalg.norm(r))]
     f0 = model.factorizations
@@ -249,9 +255,7 @@ def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inne
     x, r, tol = _start(model, p, warm)
     if model._factor is None:
         model.tangent(x)
-    answer = model.answer
-    assert answer is not None
-    answer.restart()
+    answer = _answer(model)
     history = [float(np.linalg.norm(r))]
     f0 = model.factorizations
     eta, n_prev = 0.1, None
