@@ -69,6 +69,7 @@ from softbot_cli.numerics.newton import AndersonMixer, NewtonResult, SubspaceSta
 from softbot_cli.plants.simulated import SimulatedPlant
 
 NODE_MM, POINT_MM = 0.01, 0.002  # the answer's bounds: every node, the tracked points
+NO_SETTLE = False  # the plant without its settle guard (--no-settle)
 INNER = False  # a Galerkin chord step after every step of the iteration too (--inner)
 TIGHTEN: float | None = None  # the fast path's tolerance factor (--tighten; default: the direction's)
 SUBSPACE: dict = {}  # SubspaceStart's settings (--recycle, --subspace-steps, --subspace-refresh)
@@ -339,7 +340,9 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
     # the Galerkin start on the last solutions (newton.SubspaceStart): the plant's, and the rows built on it
     model.configure_plant(single_precision=name == "plant")  # the plant's settings; double factors
     if name not in ("plant", "plant-double"):
-        model.tighten = 1.0
+        model.tighten, model.settle = 1.0, None
+    if NO_SETTLE:
+        model.settle = None
     if TIGHTEN is not None:
         model.tighten = TIGHTEN
     model.subspace = None
@@ -429,6 +432,7 @@ def main() -> None:
     ap.add_argument("--direction", action="append", default=[])
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--anderson", type=int, default=None, help="Anderson memory (default: the model's)")
+    ap.add_argument("--no-settle", action="store_true", help="the plant without its settle guard")
     ap.add_argument("--inner", action="store_true", help="Galerkin chord step after every step")
     ap.add_argument("--tighten", type=float, default=None, help="fast path's tolerance: this × rtol")
     ap.add_argument("--recycle", type=int, default=None, help="remainders in the Galerkin start's basis")
@@ -447,8 +451,8 @@ def main() -> None:
         model._mixer = AndersonMixer(a.anderson, carry=True)
     if a.stall is not None:
         model.stall = a.stall
-    global TIGHTEN, INNER
-    TIGHTEN, INNER = a.tighten, a.inner
+    global TIGHTEN, INNER, NO_SETTLE
+    TIGHTEN, INNER, NO_SETTLE = a.tighten, a.inner, a.no_settle
     for key, v in (
         ("recycle", a.recycle),
         ("steps", a.subspace_steps),

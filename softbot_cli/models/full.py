@@ -58,6 +58,10 @@ FACTORISATION_COST = 10.0
 # Newton's solution at the tip, which overshoots its tolerance); a tenth of it keeps the tracked
 # points within 0.002 mm of that solution with room to spare.
 PLANT_TIGHTEN = 0.1
+# ... and its last step must move no node by more than 1e-3 mm and no tracked point by more than
+# 2e-4 mm (a tenth of the answer's bounds: 0.01 mm every node, 0.002 mm the tracked points): on
+# two modules (softer in bending) ‖r‖ ≤ rtol/10 alone still left 1.2e-3 mm at the tip.
+PLANT_SETTLE_MM = (1e-3, 2e-4)
 
 
 @dataclass
@@ -110,6 +114,8 @@ class FullModel:
         # Galerkin correction of warm starts on the last solutions (None: off; the virtual rig's plant sets it)
         self.subspace: SubspaceStart | None = None
         self.subspace_inner = False  # a Galerkin chord step on its basis after every step too
+        # with ‖r‖ ≤ tol, iterate until the last increment passes this too (None: ‖r‖ alone)
+        self.settle: Callable[[NDArray[np.float64]], bool] | None = None
 
     # --- residual and tangent ------------------------------------------------------------------
     def evaluate(self, x: NDArray[np.float64]):
@@ -215,6 +221,7 @@ class FullModel:
             mixer=self._mixer,
             answer=self.answer,
             coarse=self._coarse if self.subspace is not None and self.subspace_inner else None,
+            settle=self.settle,
         )
         self._predictor.remember(self.system.pressures_kpa, res.state)
         if self.subspace is not None:
@@ -257,6 +264,13 @@ class FullModel:
             return np.array([_largest(u), _largest(H @ s)])
 
         return AnswerTest(measure, np.array([node_mm, point_mm]), safety)
+
+    def settle_test(self, node_mm: float, point_mm: float) -> Callable[[NDArray[np.float64]], bool]:
+        """A `settle` guard: an increment moved no node by more than `node_mm` and no tracked
+        point by more than `point_mm`."""
+        measure = self.answer_test(node_mm, point_mm).measure
+        bounds = np.array([node_mm, point_mm])
+        return lambda s: bool(np.all(measure(s) <= bounds))
 
     def _work(self) -> float:
         """Work done so far in residual evaluations, a factorisation counting FACTORISATION_COST."""
@@ -321,6 +335,7 @@ class FullModel:
         refinement on this model)."""
         self.subspace = SubspaceStart()
         self.tighten = PLANT_TIGHTEN
+        self.settle = self.settle_test(*PLANT_SETTLE_MM)
         if single_precision != self.sparse.single:
             self.sparse = linsolve.SparseSolver(self.solver, single=single_precision)
             self._factor = None

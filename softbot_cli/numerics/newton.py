@@ -235,6 +235,7 @@ def anderson_newton(
     mixer: AndersonMixer | None = None,
     answer: Callable[[np.ndarray], bool] | None = None,
     coarse: Callable[[Any, np.ndarray], tuple[Any, np.ndarray, np.ndarray]] | None = None,
+    settle: Callable[[np.ndarray], bool] | None = None,
 ) -> NewtonResult:
     """Newton for the minimum of an energy (r = −∇E: a conservative system, symmetric tangent)
     with one tangent factorisation reused for as long as it pays, for large sparse tangents.
@@ -256,8 +257,11 @@ def anderson_newton(
       378 ms): after a refresh the iteration is not quadratic for long either.
     Converged when ‖r‖₂ ≤ tol (the same test as `newton`), or, with `answer`, as soon as
     `answer(increment)` accepts the increment a step took (an answer-based test on the remaining
-    error, e.g. AnswerTest); `r0` is the residual at `state` if the caller has it. The result's
-    `tangent` is the last tangent used, `tangents` the ones made here."""
+    error, e.g. AnswerTest); with `settle`, ‖r‖ ≤ tol is not enough: the iteration goes on
+    until the increment of its last step passes `settle(increment)` too (an answer-based guard: a
+    small ‖r‖ can leave a soft mode off); `r0` is the residual at `state` if the caller has it.
+    `coarse(state, r) -> (state, r, increment)` (optional) corrects the state after every step.
+    The result's `tangent` is the last tangent used, `tangents` the ones made here."""
 
     def evaluate(inc: np.ndarray):
         trial = retract(state, inc)
@@ -278,7 +282,8 @@ def anderson_newton(
     dd_prev: float | None = None  # r·T⁻¹r of the last step taken with this T
     it = 0
     answered = False
-    while it < max_iterations and history[-1] > tol and not answered:
+    settled = settle is None  # the last step's increment passed `settle` (or no such test)
+    while it < max_iterations and (history[-1] > tol or not settled) and not answered:
         rn = history[-1]
         d = step(T, r)
         dd = float(d @ r)
@@ -312,6 +317,7 @@ def anderson_newton(
         it += 1
         fresh, dd_prev = False, dd
         answered = answer is not None and answer(inc)
+        settled = settle is None or settle(inc)
     return _result(state, history, T, refreshes, tol, raise_on_failure, answered)
 
 
