@@ -18,10 +18,11 @@ once and kept in `--reference` (an .npz, reused when its pressures match).
 Directions (`--direction NAME[:ARG]`, repeatable; S: the answer-based stop, FullModel.answer_test:
 every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided by the safety S):
 - `plant`          the virtual rig's plant solver as shipped (FullModel.configure_plant: the Galerkin
-                   start on the last solutions, newton.SubspaceStart, and single-precision
-                   factorisations; ‖r‖ to a tenth of rtol 1e-6, PLANT_TIGHTEN); `plant-double`
-                   the same with double-precision ones; every other direction factorises in double
-                   precision to rtol 1e-6 (--tighten F: F × rtol for any direction);
+                   start on the last solutions, newton.SubspaceStart, single-precision
+                   factorisations, rtol 1e-6 and the settle guard on the last step,
+                   PLANT_SETTLE_MM; --no-settle without it); `plant-double` the same with
+                   double-precision ones; every other direction factorises in double precision,
+                   to rtol 1e-6 without the guard (--tighten F: ‖r‖ to F × rtol, any direction);
 - `anderson`       FullModel.solve without that start: the predictor's extrapolation, then
                    Anderson-accelerated modified Newton (rtol 1e-6);
 - `trace`          `anderson`, recording each step's increment and the error left after it (the data

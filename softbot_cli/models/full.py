@@ -13,8 +13,8 @@ reproducible to the bit whatever the load of the machine. The sparse solver keep
 analysis for the fixed pattern (linsolve.SparseSolver). `solve_reference` is plain Newton with a
 fresh factorisation at every iteration: the yardstick.
 The virtual rig's plant (`configure_plant`) adds a Galerkin correction of each warm start on the
-span of the last solutions (newton.SubspaceStart), single-precision factorisations, and a tenth
-of the tolerance (docs/performance.md §9.2).
+span of the last solutions (newton.SubspaceStart), single-precision factorisations, and a guard
+on the last step's size besides the tolerance (docs/performance.md §9.2).
 """
 
 from __future__ import annotations
@@ -52,15 +52,13 @@ from softbot_cli.units import KPA
 # solves (medium mesh: ≈ 0.2 s against ≈ 10 ms + 9 ms on one idle core).
 FACTORISATION_COST = 10.0
 
-# The virtual rig's tolerance on ‖r‖ is this × rtol: ‖r‖ is dominated by the stiff, nearly
-# incompressible modes, so a state just below rtol can be 1e-3 mm off in the soft bending (measured:
-# a solve that the Galerkin start leaves one iteration from rtol 1e-6 ended 1.4e-3 mm from plain
-# Newton's solution at the tip, which overshoots its tolerance); a tenth of it keeps the tracked
-# points within 0.002 mm of that solution with room to spare.
-PLANT_TIGHTEN = 0.1
-# ... and its last step must move no node by more than 1e-3 mm and no tracked point by more than
-# 2e-4 mm (a tenth of the answer's bounds: 0.01 mm every node, 0.002 mm the tracked points): on
-# two modules (softer in bending) ‖r‖ ≤ rtol/10 alone still left 1.2e-3 mm at the tip.
+# The virtual rig's plant does not stop at ‖r‖ ≤ tol alone: its last step must also move no node by
+# more than 1e-3 mm and no tracked point by more than 2e-4 mm (a tenth of the answer's bounds,
+# 0.01 mm every node and 0.002 mm the tracked points). ‖r‖ is dominated by the stiff, nearly
+# incompressible modes, so a state just below rtol can be 1e-3 mm off in the soft bending
+# (measured against plain Newton's solution, which overshoots its tolerance: 1.4e-3 mm at the tip
+# after a solve that the Galerkin start left one iteration from rtol 1e-6 on one module; 1.2e-3 mm
+# on two modules even at rtol 1e-7); with the guard every step stayed within 7e-5 mm.
 PLANT_SETTLE_MM = (1e-3, 2e-4)
 
 
@@ -329,12 +327,11 @@ class FullModel:
         """The virtual rig's fast path: warm starts corrected on the last solutions' span
         (newton.SubspaceStart) and, with `single_precision`, tangents factorised in single
         precision (linsolve: the factor is only the iteration's preconditioner; convergence is
-        still decided by the exact residual), converging to a tenth of rtol (PLANT_TIGHTEN).
+        still decided by the exact residual), and the settle guard PLANT_SETTLE_MM on the last step.
         `linearization` factorises its tangent in double precision when the factors are single
         (a single-precision solve refined against the exact tangent contracts only ≈ 0.07 per
         refinement on this model)."""
         self.subspace = SubspaceStart()
-        self.tighten = PLANT_TIGHTEN
         self.settle = self.settle_test(*PLANT_SETTLE_MM)
         if single_precision != self.sparse.single:
             self.sparse = linsolve.SparseSolver(self.solver, single=single_precision)
