@@ -198,14 +198,14 @@ def test_answer_test_needs_two_consecutive_estimates_within_the_bound():
 
 
 def test_virtual_rig_plant_stays_within_the_answer_tolerance_of_plain_newton():
-    """The virtual rig's plant (coarse) on the applied pressures of 36 closed-loop C40 steps: at
-    every step the tracked points within 0.002 mm and every node within 0.01 mm of plain Newton at
-    rtol 1e-6 (FullModel.solve_reference, a fresh factorisation at every iteration), and the
-    Galerkin start on the last solutions takes fewer than 60 % of the Newton iterations the
-    extrapolated start alone needs."""
+    """The virtual rig's plant (coarse; Galerkin start, single-precision factors, the settle guard)
+    on the applied pressures of 36 closed-loop C40 steps: at every step the tracked points within
+    0.002 mm and every node within 0.01 mm of plain Newton at rtol 1e-6 (FullModel.solve_reference,
+    a fresh factorisation at every iteration), and the Galerkin start on the last solutions takes
+    fewer than 60 % of the Newton iterations the extrapolated start alone needs."""
     plant = SimulatedPlant("virtual", 1, mesh="coarse")
     model = plant.model
-    assert isinstance(model.subspace, SubspaceStart)
+    assert isinstance(model.subspace, SubspaceStart) and model.sparse.single and model.settle is not None
     iterations = {}
     for with_subspace in (True, False):
         model.subspace = SubspaceStart() if with_subspace else None
