@@ -30,7 +30,7 @@ def groups(folder: Path) -> list[list[list[str]]]:
     circle.write_text(TINY_EXP2)
     run = ["run", "exp1", "--config", str(config), "--plant", "reduced", "--mesh", "coarse"]
     coarse = ["--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--allow-unreachable"]
-    reduced = [
+    reduced = [  # the longer group: 138 s on the idle machine, the other done before it
         [*run, "--closed-loop", "--out", str(folder / "closed.mcap")],
         ["run", "exp2", "--config", str(circle), *coarse, "--out", str(folder / "circle.mcap")],
     ]
@@ -66,11 +66,21 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         logs = [Path(tmp) / f"group-{i}.log" for i in range(2)]
         procs = [run_group(g, log) for g, log in zip(groups(Path(tmp)), logs, strict=True)]
-        codes = [p.wait() for p in procs]
+        ends: dict[int, float] = {}  # each group's time, to keep the two balanced
+        while len(ends) < len(procs):
+            ends.update(
+                {i: time.perf_counter() - t0 for i, p in enumerate(procs) if i not in ends and p.poll() is not None}
+            )
+            time.sleep(0.2)
+        codes = [p.returncode for p in procs]
         for code, log in zip(codes, logs, strict=True):
             if code:
                 sys.stderr.write(log.read_text(errors="replace")[-2000:])
-    print(f"warm_kernels: compiled in {time.perf_counter() - t0:.0f} s (exit codes {codes})", file=sys.stderr)
+    times = ", ".join(f"{ends[i]:.0f} s" for i in range(len(procs)))
+    print(
+        f"warm_kernels: compiled in {time.perf_counter() - t0:.0f} s (groups {times}; exit codes {codes})",
+        file=sys.stderr,
+    )
     return max(codes)
 
 
