@@ -224,14 +224,16 @@ def plant_setup(
 ) -> ModelSetup:
     """A simulated plant's robot: the full FEM (virtual rig) or the reduced model (reduced rig:
     `kinematics` rigid, every element, or deformable sections, hyper-reduced) on `mesh`, with the
-    rig's `mechanics` (MechanicsConfig fields) and E from `plant_young`; `robot`: a robot design
-    (None: the paper's robot)."""
-    E, source = plant_young(kind, n_modules, rig_young_kpa, calibration, robot, kinematics)
+    rig's `mechanics` (MechanicsConfig fields) and E as `plant_young` gives it; `robot`: a robot
+    design (None: the paper's robot)."""
+    sections = kind == "reduced" and kinematics == "sections"
+    cal = _plant_calibration(kind, n_modules, rig_young_kpa, calibration, robot, kinematics, need=sections)
+    E, source = _young(_plant_model(kind), rig_young_kpa, "rig file", cal, _design(robot))
     mech = MechanicsConfig(young_kpa=E, **mechanics)
     setup = ModelSetup(_plant_model(kind), n_modules, mesh, mech, source, geometry=_geometry(robot))
-    if kind == "reduced" and kinematics == "sections":
-        basis = find_calibration(n_modules, calibration, kinematics, robot).basis
-        setup = replace(setup, kinematics=kinematics, basis=basis, controller_model="hyper")
+    if sections:
+        assert cal is not None
+        setup = replace(setup, kinematics=kinematics, basis=cal.basis, controller_model="hyper")
     return setup
 
 
@@ -245,13 +247,24 @@ def plant_young(
 ) -> tuple[float, str]:
     """(E, source) of a simulated plant's robot (`kind` virtual or reduced; `robot`: a design,
     None: the paper's; `kinematics`: the reduced plant's cross-sections, whose calibration gives E)."""
-    model = _plant_model(kind)
-    cal = (
-        find_calibration(n_modules, calibration, kinematics, robot)
-        if rig_young_kpa is None and model == "reduced"
-        else None
-    )
-    return _young(model, rig_young_kpa, "rig file", cal, _design(robot))
+    cal = _plant_calibration(kind, n_modules, rig_young_kpa, calibration, robot, kinematics)
+    return _young(_plant_model(kind), rig_young_kpa, "rig file", cal, _design(robot))
+
+
+def _plant_calibration(
+    kind: str,
+    n_modules: int,
+    rig_young_kpa: float | None,
+    calibration: str | None,
+    robot: Design | None,
+    kinematics: str,
+    need: bool = False,
+) -> Calibration | None:
+    """The calibration a reduced plant takes E from (None when the rig file gives E, or for the
+    full FEM); `need`: found all the same (the deformable sections' basis is the calibration's)."""
+    if _plant_model(kind) != "reduced" or (rig_young_kpa is not None and not need):
+        return None
+    return find_calibration(n_modules, calibration, kinematics, robot)
 
 
 def _plant_model(kind: str) -> ModelKind:
