@@ -33,7 +33,7 @@ from softbot_cli.models.reduced.deformable_hyper import TRAINING, HyperSectionMo
 from softbot_cli.models.reduced.hyper import cache_dir
 
 CALIBRATION_TESTS_KPA = ([100.0, 100.0, 100.0], [200.0, 0.0, 0.0], [150.0, 150.0, 0.0])
-STEPS = 200
+STEPS = int(__import__("os").environ.get("ZSTEPS", "200"))
 
 
 class _Lagged:

@@ -68,6 +68,9 @@ class ModelSetup:
     kinematics: str = "rigid"  # reduced only: rigid or deformable ("sections") cross-sections
     basis: tuple[str, ...] = ()  # sections: the section modes (() = the robot size's default)
     geometry: RobotGeometry | None = None  # a robot design's (None: the paper's robot of n_modules)
+    # sections, hyper-reduced: a simulated plant's model keeps every section coordinate
+    # (deformable_hyper.py: the plant's accuracy); a controller's works in their subspace (subspace.py)
+    plant: bool = False
 
     def __post_init__(self) -> None:
         if self.controller_model not in CONTROLLER_MODELS:
@@ -81,8 +84,8 @@ class ModelSetup:
         return resolve_mesh(self.n_modules, self.mesh, self.geometry)
 
     def build(self, mesh: TetMesh | None = None, solver: str = "auto") -> Any:
-        """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel or
-        HyperSectionModel) on `mesh` (default: this setup's mesh). A hyper-reduced model's fit is
+        """The model (FullModel, ReducedModel, HyperReducedModel, SectionModel, SubspaceSectionModel
+        or a plant's HyperSectionModel) on `mesh` (default: this setup's mesh). A hyper-reduced model's fit is
         read from (or, the first time, trained and written to) hyper.cache_dir()."""
         m = mesh if mesh is not None else self.build_mesh()
         if self.kind == "full":
@@ -91,8 +94,11 @@ class ModelSetup:
             from softbot_cli.models.reduced.deformable import SectionModel
             from softbot_cli.models.reduced.deformable_hyper import HyperSectionModel
             from softbot_cli.models.reduced.hyper import cache_dir
+            from softbot_cli.models.reduced.subspace import SubspaceSectionModel
 
-            cls = HyperSectionModel if self.controller_model == "hyper" else SectionModel
+            cls: type = SectionModel
+            if self.controller_model == "hyper":
+                cls = HyperSectionModel if self.plant else SubspaceSectionModel
             sections = cls(m, self.mechanics, basis=self.basis or None, cache=cache_dir())
             return sections if self.mounting is None else MountedModel(sections, self.mounting)
         if self.controller_model == "hyper":
@@ -233,7 +239,7 @@ def plant_setup(
     setup = ModelSetup(_plant_model(kind), n_modules, mesh, mech, source, geometry=_geometry(robot))
     if sections:
         assert cal is not None
-        setup = replace(setup, kinematics=kinematics, basis=cal.basis, controller_model="hyper")
+        setup = replace(setup, kinematics=kinematics, basis=cal.basis, controller_model="hyper", plant=True)
     return setup
 
 

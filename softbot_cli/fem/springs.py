@@ -14,7 +14,7 @@ from numpy.typing import NDArray
 @dataclass
 class Springs:
     rest_length: NDArray[np.float64]  # (E,)
-    stiffness: float  # N/mm per segment
+    stiffness: float | NDArray[np.float64]  # N/mm per segment (one value, or one per segment)
 
     def force(self, x_elem: NDArray[np.float64], with_stiffness: bool = True):
         """x_elem (E, 2, 3) -> forces (E, 2, 3), tangents (E, 6, 6)."""
@@ -26,7 +26,8 @@ class Springs:
         if not with_stiffness:
             return f, None
         nn = np.einsum("ei,ej->eij", n, n)
-        B = self.stiffness * nn + (T / length)[:, None, None] * (np.eye(3) - nn)
+        k = np.broadcast_to(np.asarray(self.stiffness, dtype=float), T.shape)
+        B = k[:, None, None] * nn + (T / length)[:, None, None] * (np.eye(3) - nn)
         K = np.empty((len(T), 2, 3, 2, 3))
         K[:, 0, :, 0] = B
         K[:, 1, :, 1] = B

@@ -61,8 +61,11 @@ class ForceSystem:
     mesh: TetMesh
     config: MechanicsConfig
     fibers: bool = True  # the full model has fiber springs; the reduced model does not need them
-    # a sampled mesh (ECSW): each tet's weight on its volume, and the nodal masses (None: the mesh's own)
+    # a sampled mesh (ECSW): each tet's weight on its volume, each fiber segment's on its stiffness,
+    # each cavity triangle's on its pressure, and the nodal masses (None: the mesh's own)
     element_weights: NDArray[np.float64] | None = None
+    fiber_weights: NDArray[np.float64] | None = None
+    triangle_weights: NDArray[np.float64] | None = None
     nodal_masses: NDArray[np.float64] | None = None
     conns: list[NDArray[np.int64]] = field(init=False)
 
@@ -77,12 +80,16 @@ class ForceSystem:
         self.springs = None
         if self.fibers and cfg.fiber_stiffness_n_per_mm > 0 and len(mesh.fibers):
             l0 = np.linalg.norm(mesh.nodes[mesh.fibers[:, 1]] - mesh.nodes[mesh.fibers[:, 0]], axis=1)
-            self.springs = Springs(l0, cfg.fiber_stiffness_n_per_mm)
+            k = cfg.fiber_stiffness_n_per_mm
+            self.springs = Springs(l0, k if self.fiber_weights is None else k * np.asarray(self.fiber_weights, float))
             self.conns.append(mesh.fibers)
         self.triangles = np.concatenate([c.triangles for c in mesh.cavities])
         self.tri_pair = np.concatenate([np.full(len(c.triangles), c.pair) for c in mesh.cavities])
         self.tri_cavity = np.concatenate([np.full(len(c.triangles), i) for i, c in enumerate(mesh.cavities)])
         self.conns.append(self.triangles)
+        self.tri_weight = np.ones(len(self.triangles))
+        if self.triangle_weights is not None:
+            self.tri_weight = np.asarray(self.triangle_weights, dtype=float)
         self.pressure = CavityPressure(np.zeros(len(self.triangles)))
         eff = np.ones(mesh.n_pairs)
         if cfg.pair_efficiency:
@@ -119,7 +126,7 @@ class ForceSystem:
         if p.shape != (self.mesh.n_pairs,):
             raise ValueError(f"expected {self.mesh.n_pairs} pressures, got {p.shape}")
         self.pressures_kpa = p.copy()
-        self.pressure.pressure_per_tri = (self.efficiency * p * KPA)[self.tri_pair]
+        self.pressure.pressure_per_tri = (self.efficiency * p * KPA)[self.tri_pair] * self.tri_weight
 
     def local(self, x: NDArray[np.float64], with_stiffness: bool = True):
         """Per-field element forces and tangents at nodal positions x (N, 3), in `conns` order."""
@@ -159,7 +166,7 @@ class ForceSystem:
     def pair_volume_gradients(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
         """H_a: ∂V_pair/∂x for each pair, (n_pairs, N, 3), scaled by the pair efficiency
         (so that g_pressure = −Σ_k p_k H_a[k] with p in N/mm²)."""
-        gl = volume_gradient(x[self.triangles]) * self.efficiency[self.tri_pair][:, None, None]
+        gl = volume_gradient(x[self.triangles]) * (self.efficiency[self.tri_pair] * self.tri_weight)[:, None, None]
         H = np.zeros((self.mesh.n_pairs, self.mesh.n_dofs))
         dofs = (3 * self.triangles[:, :, None] + np.arange(3)).reshape(len(self.triangles), -1)
         for k in range(self.mesh.n_pairs):

@@ -121,14 +121,30 @@ def fitted_reduction(
 
 
 def sampled_body(
-    mesh: TetMesh, mapping: SectionMapping, masses: FloatArray, reduction: HyperReduction
+    mesh: TetMesh,
+    mapping: SectionMapping,
+    masses: FloatArray,
+    reduction: HyperReduction,
+    fibers: NDArray[np.int64] | None = None,
+    triangles: NDArray[np.int64] | None = None,
+    effector_points: bool = False,
 ) -> tuple[TetMesh, FloatArray, FloatArray, dict[str, PointObserver]]:
     """(body, its modes, its nodal masses, its effector observers): the nodes of
     the sampled tets, the fibers, the cavity triangles and the effectors, then one gravity point
-    per frame (module docstring; frame 0 never moves, its point has no mass)."""
+    per frame (module docstring; frame 0 never moves, its point has no mass). `fibers`,
+    `triangles`: the fiber segments and cavity triangles kept (indices into mesh.fibers and the
+    cavities' triangles one after the other; None: all). `effector_points`: each effector as one
+    massless point at its nodes' mean offset and modes instead of its nodes (an effector's nodes
+    are one layer's, on one frame, and x_n is affine in r_n and Φ_n: the point is their mean)."""
     obs = observers(mesh)
-    used = [mesh.tets[reduction.elements].ravel(), mesh.fibers.ravel()]
-    used += [c.triangles.ravel() for c in mesh.cavities] + [o.nodes for o in obs.values()]
+    fib = mesh.fibers if fibers is None else mesh.fibers[fibers]
+    start = np.cumsum([0] + [len(c.triangles) for c in mesh.cavities])
+    keep = [np.arange(len(c.triangles)) for c in mesh.cavities]
+    if triangles is not None:
+        keep = [triangles[(triangles >= a) & (triangles < b)] - a for a, b in zip(start[:-1], start[1:])]
+    tris = [c.triangles[k] for c, k in zip(mesh.cavities, keep)]
+    used = [mesh.tets[reduction.elements].ravel(), fib.ravel()]
+    used += [t.ravel() for t in tris] + ([] if effector_points else [o.nodes for o in obs.values()])
     nodes = np.unique(np.concatenate(used))
     local = -np.ones(mesh.n_nodes, dtype=np.int64)
     local[nodes] = np.arange(len(nodes))
@@ -144,17 +160,28 @@ def sampled_body(
     points = mean + np.stack([np.zeros(F), np.zeros(F), mapping.frame_z], 1)
     points[0, 2] = 0.0
     frame_mass[0] = 0.0
+    eff_nodes, eff_modes, body_obs = np.zeros((0, 3)), np.zeros((0,) + mapping.modes.shape[1:]), {}
+    if effector_points:
+        if any(len(np.unique(mapping.frame_of_node[o.nodes])) != 1 for o in obs.values()):
+            raise ValueError("an effector's nodes are on more than one frame")
+        eff_nodes = np.stack([mesh.nodes[o.nodes].mean(axis=0) for o in obs.values()])
+        eff_modes = np.stack([mapping.modes[o.nodes].mean(axis=0) for o in obs.values()])
+        body_obs = {
+            k: PointObserver(np.array([len(nodes) + i]), o.rest_point, o.rest_nodes.mean(axis=0)[None])
+            for i, (k, o) in enumerate(obs.items())
+        }
+    else:
+        body_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
     body = TetMesh(
-        np.concatenate([mesh.nodes[nodes], points]),
+        np.concatenate([mesh.nodes[nodes], eff_nodes, points]),
         local[mesh.tets[reduction.elements]],
-        tuple(Cavity(c.chamber, c.pair, local[c.triangles]) for c in mesh.cavities),
-        local[mesh.fibers],
+        tuple(Cavity(c.chamber, c.pair, local[t]) for c, t in zip(mesh.cavities, tris)),
+        local[fib],
         local[np.intersect1d(mesh.fixed, nodes)],
         mesh.geometry,
     )
-    body_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
-    body_modes: FloatArray = np.concatenate([mapping.modes[nodes], frame_modes])
-    body_masses: FloatArray = np.concatenate([np.zeros(len(nodes)), frame_mass])
+    body_modes: FloatArray = np.concatenate([mapping.modes[nodes], eff_modes, frame_modes])
+    body_masses: FloatArray = np.concatenate([np.zeros(len(nodes) + len(eff_nodes)), frame_mass])
     return body, body_modes, body_masses, body_obs
 
 

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Protocol
 
 import numba
 import numpy as np
@@ -72,6 +72,22 @@ class _Point:
     h: FloatArray  # (n, 3, n_pairs) efficiency-weighted volume gradients
     base: FloatArray  # (n_q,) Jᵀ w − τ_el − Jᵀ f_spr
     HaJ: FloatArray  # (n_q, n_pairs) Jᵀ h_k
+
+
+class Tangent(Protocol):
+    """A reduced tangent a solve can reuse: BandTangent here, subspace.DenseTangent in z."""
+
+    state: Any  # the state it is exact at (None: updated)
+    T: FloatArray
+    residual: float
+    made_in: int
+
+    @property
+    def updates(self) -> int: ...
+
+    def solve(self, b: FloatArray) -> FloatArray: ...
+
+    def secant(self, d: FloatArray, y: FloatArray) -> Any: ...
 
 
 @dataclass
@@ -148,12 +164,16 @@ class ReducedStep:
         self._fibers = np.ascontiguousarray(local[body.fibers], dtype=np.int64).reshape(-1, 2)
         springs = sysm.springs
         self._rest_length = np.asarray(springs.rest_length if springs else np.zeros(0), dtype=np.float64)
-        self._spring_k = float(springs.stiffness) if springs else 0.0
-        if springs is None:
+        self._spring_k = np.zeros(0)
+        if springs is not None:
+            self._spring_k = np.ascontiguousarray(
+                np.broadcast_to(springs.stiffness, (len(self._fibers),)), dtype=np.float64
+            )
+        else:
             self._fibers = np.zeros((0, 2), dtype=np.int64)
         self._tris = np.ascontiguousarray(local[sysm.triangles], dtype=np.int64)
         self._tri_pair = np.ascontiguousarray(sysm.tri_pair, dtype=np.int64)
-        self._tri_eff = np.ascontiguousarray(sysm.efficiency[sysm.tri_pair], dtype=np.float64)
+        self._tri_eff = np.ascontiguousarray(sysm.efficiency[sysm.tri_pair] * sysm.tri_weight, dtype=np.float64)
         self._pattern = sk.surface_pattern(self._fibers, self._tris, len(S))
         n = len(S)
         self._dof_of_node = np.arange(3 * n, dtype=np.int64).reshape(n, 3)
@@ -161,8 +181,8 @@ class ReducedStep:
         self._comp_of_dof = np.arange(3 * n, dtype=np.int64) % 3
         self._surface_obs = {k: PointObserver(local[o.nodes], o.rest_point, o.rest_nodes) for k, o in obs.items()}
         self._fast: _Point | None = None
-        self._tangent: BandTangent | None = None  # what the next solve starts with
-        self._exact: BandTangent | None = None  # the last exact tangent made
+        self._tangent: Tangent | None = None  # what the next solve starts with
+        self._exact: Tangent | None = None  # the last exact tangent made
         self._solves = 0  # solves so far (a tangent's pressures are its solve's)
         self._predictor = RemainderPredictor()
         self._tolerance = 0.0  # of the last solve
@@ -227,22 +247,11 @@ class ReducedStep:
     def fast_tangent_matrix(self, state: SectionState) -> FloatArray:
         """T = Jᵀ K J − G(r) at `state` for the current pressures (SectionModel's pt.T)."""
         pt = self._evaluate_point(state)
+        T, G_surface = self._tangent_parts(state, pt)
+        data = self._surface_stiffness(pt)
         t0 = time.perf_counter()
-        mp = self.mapping  # type: ignore[attr-defined]
-        D = mp.width
-        _, Gth, Sc, blocks = self._elements(state, True)
-        t1 = time.perf_counter()
-        T = np.zeros((mp.n_dofs, mp.n_dofs))
-        sk.element_stiffness(self._pairs, blocks, D, T)
-        sk.element_geometric(self._el[0], np.ascontiguousarray(state.R), Gth, Sc, D, T)
-        sysm = self.system  # type: ignore[attr-defined]
-        indptr, indices, slot, n_entries = self._pattern
-        vals = np.empty(int(n_entries))
-        sk.surface_blocks(
-            pt.x, self._fibers, self._rest_length, self._spring_k, self._tris, sysm.pressure.pressure_per_tri, vals
-        )
-        data = np.bincount(slot, weights=vals, minlength=len(indices))
         sm = self._surface
+        indptr, indices, _, _ = self._pattern
         project_csr(
             indptr,
             indices,
@@ -256,14 +265,43 @@ class ReducedStep:
             sm.node_blocks(pt.u, pt.RPhi),
             T,
         )
+        T += G_surface
+        self.timings["projection"] += time.perf_counter() - t0  # type: ignore[attr-defined]
+        return T
+
+    def _tangent_parts(self, state: SectionState, pt: _Point) -> tuple[FloatArray, FloatArray]:
+        """(the elements' Jᵀ K J − G(g_el), the surface's −G(r_surface)), both (n_q, n_q)."""
+        t0 = time.perf_counter()
+        mp = self.mapping  # type: ignore[attr-defined]
+        D = mp.width
+        _, Gth, Sc, blocks = self._elements(state, True)
+        t1 = time.perf_counter()
+        T = np.zeros((mp.n_dofs, mp.n_dofs))
+        sk.element_stiffness(self._pairs, blocks, D, T)
+        sk.element_geometric(self._el[0], np.ascontiguousarray(state.R), Gth, Sc, D, T)
+        sysm = self.system  # type: ignore[attr-defined]
         g = pt.f_spr - pt.h @ (sysm.pressures_kpa * KPA) - sysm.weights[self._surface_nodes]
-        T += sm.geometric(state, pt.u, np.ascontiguousarray(g))
+        G_surface = self._surface.geometric(state, pt.u, np.ascontiguousarray(g))
         self.timings["elements"] += t1 - t0  # type: ignore[attr-defined]
         self.timings["projection"] += time.perf_counter() - t1  # type: ignore[attr-defined]
         self.step_counts["tangents"] += 1
-        return T
+        return T, G_surface
 
-    def fast_tangent(self, state: SectionState) -> BandTangent:
+    def _surface_stiffness(self, pt: _Point) -> FloatArray:
+        """The fibers' and cavity triangles' stiffness at the surface nodes, CSR data over
+        self._pattern (3n × 3n)."""
+        t0 = time.perf_counter()
+        indptr, indices, slot, n_entries = self._pattern
+        vals = np.empty(int(n_entries))
+        sk.surface_blocks(
+            pt.x, self._fibers, self._rest_length, self._spring_k, self._tris,
+            self.system.pressure.pressure_per_tri, vals,  # type: ignore[attr-defined]
+        )  # fmt: skip
+        data: FloatArray = np.bincount(slot, weights=vals, minlength=len(indices)).astype(np.float64)
+        self.timings["projection"] += time.perf_counter() - t0  # type: ignore[attr-defined]
+        return data
+
+    def fast_tangent(self, state: SectionState) -> Tangent:
         """The exact tangent at `state` (the last one made if it is at `state`, for these pressures)."""
         tg = self._exact
         if tg is not None and tg.state is state and tg.made_in == self._solves:
@@ -274,13 +312,13 @@ class ReducedStep:
         return self._exact
 
     # --- solving --------------------------------------------------------------------------------
-    def _secant(self, tg: BandTangent, d: FloatArray, r_old: FloatArray, r_new: FloatArray) -> BandTangent:
+    def _secant(self, tg: Tangent, d: FloatArray, r_old: FloatArray, r_new: FloatArray) -> Tangent:
         t0 = time.perf_counter()
         out = tg.secant(np.ascontiguousarray(d), np.ascontiguousarray(r_old - r_new))
         self.timings["linear_solve"] += time.perf_counter() - t0  # type: ignore[attr-defined]
         return out
 
-    def _fast_step(self, tg: BandTangent, rho: FloatArray) -> FloatArray:
+    def _fast_step(self, tg: Tangent, rho: FloatArray) -> FloatArray:
         t0 = time.perf_counter()
         d = tg.solve(rho)
         if not np.all(np.isfinite(d)):
@@ -323,7 +361,7 @@ class ReducedStep:
         self.last_newton = res
         return self._step_result(res, tol, t0)
 
-    def _predicted_start(self, q0: SectionState, r0: FloatArray, tg: BandTangent):
+    def _predicted_start(self, q0: SectionState, r0: FloatArray, tg: Tangent):
         """(start, ρ(start), tangent, d1): the first step d1 = T⁻¹ρ from q0 plus the remainder
         predicted from the last solve (numerics.newton.RemainderPredictor, as the rigid model's
         ReducedModel._first_step_start), kept if its residual beats q0's — then as a secant of the

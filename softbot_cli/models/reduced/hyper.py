@@ -228,7 +228,9 @@ def _cholesky_delete(L: NDArray[np.float64], i: int) -> NDArray[np.float64]:
     return np.ascontiguousarray(R[:-1].T)
 
 
-def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float) -> NDArray[np.float64]:
+def sparse_nnls(
+    A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float, lazy: bool = False
+) -> NDArray[np.float64]:
     """Lawson–Hanson active-set NNLS, stopped as soon as ‖A ξ − b‖ ≤ tolerance ‖b‖ (ECSW's sparse
     solution: each outer step adds the column most correlated with the residual). It works on the
     Gram matrix AᵀA (one matrix product; then every step costs O(n k), not O(m n), for k active
@@ -236,10 +238,12 @@ def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float
     buffer; the Cholesky factor of their Gram block gains one row per added column and loses a
     leaving one by Givens rotations; a column numerically dependent on the active ones is skipped.
     ‖A ξ − b‖² = bᵀb − ξ_Pᵀ(Aᵀb)_P (ξ_P solves the active least-squares problem) decides while it
-    is above round-off; the residual itself confirms."""
+    is above round-off; the residual itself confirms. `lazy`: a row of AᵀA is computed when its
+    column enters (Aᵀ a_j, O(m n)) instead of all of AᵀA at once (O(m n²) time, n² memory): for
+    wide problems with few active columns."""
     m, n = A.shape
     A = np.ascontiguousarray(A, dtype=np.float64)
-    G = A.T @ A
+    G = None if lazy else A.T @ A
     c = A.T @ b
     bb = float(b @ b)
     x = np.zeros(n)
@@ -248,7 +252,7 @@ def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float
     free: list[int] = []
     skip = np.zeros(n, dtype=bool)
     cap = min(m, n)
-    PG = np.zeros((cap, n))
+    PG = np.zeros((cap if G is not None else min(cap, 64), n))
     xs = np.zeros(cap)  # ξ by PG row
     Lbuf = np.zeros((cap, cap))
     w = np.empty(n)
@@ -268,17 +272,20 @@ def sparse_nnls(A: NDArray[np.float64], b: NDArray[np.float64], tolerance: float
         j = int(np.argmax(w))
         if not w[j] > 0.0:
             break
-        g = G[active, j]
+        Gj = G[j] if G is not None else A.T @ A[:, j]
+        g = Gj[active]
         ell = solve_triangular(Lbuf[:k, :k], g, lower=True, check_finite=False) if k else g[:0]
-        d2 = G[j, j] - float(ell @ ell)
-        if d2 <= 1e-12 * G[j, j]:
+        d2 = Gj[j] - float(ell @ ell)
+        if d2 <= 1e-12 * Gj[j]:
             skip[j] = True
             continue
         if free:
             r = free.pop()
         else:
             r, rows = rows, rows + 1
-        PG[r] = G[j]
+            if r == len(PG):
+                PG = np.concatenate([PG, np.zeros((min(len(PG), cap - len(PG)), n))])
+        PG[r] = Gj
         Lbuf[k, :k] = ell
         Lbuf[k, k] = np.sqrt(d2)
         Lbuf[:k, k] = 0.0

@@ -218,3 +218,23 @@ def slerp(R0: ArrayLike, R1: ArrayLike, s: ArrayLike) -> FloatArray:
     s = np.asarray(s, dtype=np.float64)
     phi = log_so3(np.swapaxes(R0, -1, -2) @ R1)
     return R0 @ exp_so3(s[..., None] * phi)
+
+
+def right_jacobian_derivative(phi: ArrayLike, m: ArrayLike) -> FloatArray:
+    """∂(J_r(φ) m)/∂φ at fixed m, (..., 3, 3). With J_r(φ) m = m − α φ×m + β φ×(φ×m):
+    −(φ×m) (α'/θ) φᵀ + α [m]^ + (φ×(φ×m)) (β'/θ) φᵀ + β ((φ·m) I + φ mᵀ − 2 m φᵀ)."""
+    phi = np.asarray(phi, dtype=np.float64)
+    m = np.asarray(m, dtype=np.float64)
+    theta = norm(phi)
+    a, b = coef_alpha(theta)[..., None, None], coef_beta(theta)[..., None, None]
+    da, db = coef_dalpha_over_theta(theta)[..., None, None], coef_dbeta_over_theta(theta)[..., None, None]
+    pm = np.cross(phi, m)
+    ppm = np.cross(phi, pm)
+    outer = lambda u, v: u[..., :, None] * v[..., None, :]  # noqa: E731
+    dot = np.einsum("...i,...i->...", phi, m)[..., None, None]
+    return (
+        -da * outer(pm, phi)
+        + a * hat(m)
+        + db * outer(ppm, phi)
+        + b * (dot * np.eye(3) + outer(phi, m) - 2.0 * outer(m, phi))
+    )

@@ -359,7 +359,7 @@ def element_stiffness(lower: IntArray, blocks: FloatArray, D: int, T: FloatArray
 
 @njit(cache=True)
 def surface_forces(x, fibers, rest_length, stiffness, tris, tri_pair, tri_eff, f_out, h_out):
-    """Fiber spring forces f_out (n, 3) (W = ½ k (l − l0)², as fem.springs.Springs) and each pair's
+    """Fiber spring forces f_out (n, 3) (W = ½ k (l − l0)², k per segment, as fem.springs.Springs) and each pair's
     efficiency-weighted volume gradient h_out (n, 3, n_pairs) (fem.cavity.volume_gradient) at the
     surface nodes' positions x (n, 3); outputs zeroed here."""
     f_out[:] = 0.0
@@ -368,7 +368,7 @@ def surface_forces(x, fibers, rest_length, stiffness, tris, tri_pair, tri_eff, f
         i, j = fibers[e, 0], fibers[e, 1]
         d0, d1, d2 = x[j, 0] - x[i, 0], x[j, 1] - x[i, 1], x[j, 2] - x[i, 2]
         length = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        T = stiffness * (length - rest_length[e]) / length
+        T = stiffness[e] * (length - rest_length[e]) / length
         f_out[i, 0] -= T * d0
         f_out[i, 1] -= T * d1
         f_out[i, 2] -= T * d2
@@ -417,12 +417,13 @@ def surface_blocks(x, fibers, rest_length, stiffness, tris, tri_pressure, out):
         length = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
         for q in range(3):
             d[q] /= length
-        T = stiffness * (length - rest_length[e])
+        k = stiffness[e]
+        T = k * (length - rest_length[e])
         for a in range(2):
             for q in range(3):
                 for b in range(2):
                     for r in range(3):
-                        v = stiffness * d[q] * d[r] + T / length * ((1.0 if q == r else 0.0) - d[q] * d[r])
+                        v = k * d[q] * d[r] + T / length * ((1.0 if q == r else 0.0) - d[q] * d[r])
                         out[o + (3 * a + q) * 6 + 3 * b + r] = v if a == b else -v
         o += 36
     for t in range(tris.shape[0]):
@@ -460,3 +461,24 @@ def band_update_solve(X, P, Dd):
             for i in range(n):
                 X[i, col] += P[j, i] * v
     return X
+
+
+@njit(cache=True, fastmath=True)
+def node_jacobians_z(frame_of_node, u, RPhi, Bt, out):
+    """out (n, 3, r): each node's ∂x/∂z = J_n B_k = B_t − [u_n]^ B_θ + R Φ_n B_c on its frame k
+    (Bt (F, r, D): B's rows of each frame, transposed; zero on frame 0)."""
+    r = Bt.shape[1]
+    M = RPhi.shape[2]
+    for n in range(frame_of_node.shape[0]):
+        f = frame_of_node[n]
+        for s in range(r):
+            b = Bt[f, s]
+            # −[u]^ b_θ = b_θ × u
+            out[n, 0, s] = b[0] + b[4] * u[n, 2] - b[5] * u[n, 1]
+            out[n, 1, s] = b[1] + b[5] * u[n, 0] - b[3] * u[n, 2]
+            out[n, 2, s] = b[2] + b[3] * u[n, 1] - b[4] * u[n, 0]
+            for k in range(3):
+                v = 0.0
+                for m in range(M):
+                    v += RPhi[n, k, m] * b[6 + m]
+                out[n, k, s] += v
