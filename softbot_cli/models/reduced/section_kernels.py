@@ -482,3 +482,18 @@ def node_jacobians_z(frame_of_node, u, RPhi, Bt, out):
                 for m in range(M):
                     v += RPhi[n, k, m] * b[6 + m]
                 out[n, k, s] += v
+
+
+@njit(cache=True, fastmath=True)
+def csr_times_dense(indptr, indices, data, X, out):
+    """out = K X for K in CSR (n × n) and X (n, r) (scipy's product with several columns is
+    slower for r of a few tens)."""
+    r = X.shape[1]
+    for i in range(indptr.shape[0] - 1):
+        for s in range(r):
+            out[i, s] = 0.0
+        for nz in range(indptr[i], indptr[i + 1]):
+            v = data[nz]
+            j = indices[nz]
+            for s in range(r):
+                out[i, s] += v * X[j, s]

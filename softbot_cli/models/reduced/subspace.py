@@ -41,7 +41,6 @@ from typing import Any, cast
 
 import numpy as np
 import scipy.linalg as sla
-import scipy.sparse as sp
 from numpy.typing import NDArray
 
 from softbot_cli.errors import ConvergenceError
@@ -370,35 +369,37 @@ class SubspaceSectionModel(ReducedStep, SectionModel):
         self.subspace = Subspace(red.V, self.mapping.width)
         self._rest = self.mapping.rest_state()
         self.z = np.zeros(self.subspace.rank)
-        self._at: tuple[FloatArray, SectionState] | None = None
+        self._at: tuple[FloatArray, SectionState, FloatArray, FloatArray] | None = None
 
     def describe(self) -> dict[str, Any]:
         return {**super().describe(), **self.reduction.describe(), "body_nodes": int(self.body.n_nodes)}
 
     # --- z ↔ the sections' state ----------------------------------------------------------------
-    def _state(self, z: FloatArray) -> SectionState:
+    def _point_at(self, z: FloatArray) -> tuple[SectionState, FloatArray, FloatArray]:
+        """(the state, B, θ) at z, kept for the last z (the solve asks for each several times)."""
         at = self._at
-        if at is not None and at[0] is z:
-            return at[1]
-        state = self.subspace.state(self._rest, z)
-        self._at = (z, state)
-        return state
+        if at is None or at[0] is not z:
+            B, theta = self.subspace.jacobian(z)
+            at = self._at = (z, self.subspace.state(self._rest, z), B, theta)
+        return at[1], at[2], at[3]
+
+    def _state(self, z: FloatArray) -> SectionState:
+        return self._point_at(z)[0]
 
     def _z_residual(self, z: FloatArray) -> FloatArray:
-        B, _ = self.subspace.jacobian(z)
-        return B.T @ self.fast_residual(self._state(z))
+        state, B, _ = self._point_at(z)
+        return B.T @ self.fast_residual(state)
 
     def _z_tangent(self, z: FloatArray) -> DenseTangent:
         """T_z = Bᵀ (T_elements − G_surface) B + Lᵀ K_surface L − curvature, L the surface nodes'
         ∂x/∂z (the surface projected straight into z)."""
-        state = self._state(z)
+        state, B, theta = self._point_at(z)
         rho = self.fast_residual(state)
         pt = self._evaluate_point(state)
         T, G_surface = self._tangent_parts(state, pt)
         T += G_surface
         data = self._surface_stiffness(pt)
         t0 = time.perf_counter()
-        B, theta = self.subspace.jacobian(z)
         D, r = self.mapping.width, self.subspace.rank
         Bt = np.zeros((self.mapping.n_frames, r, D))
         Bt[1:] = B.reshape(-1, D, r).transpose(0, 2, 1)
@@ -406,8 +407,9 @@ class SubspaceSectionModel(ReducedStep, SectionModel):
         sk.node_jacobians_z(self._surface.frame_of_node, pt.u, pt.RPhi, Bt, Lz)
         L = Lz.reshape(-1, r)
         indptr, indices, _, _ = self._pattern
-        K = sp.csr_matrix((data, indices, indptr), shape=(len(L), len(L)))
-        Tz = B.T @ _band_times(T, B, D) - self.subspace.curvature(theta, rho) + L.T @ (K @ L)
+        KL = np.empty_like(L)
+        sk.csr_times_dense(indptr, indices, data, L, KL)
+        Tz = B.T @ _band_times(T, B, D) - self.subspace.curvature(theta, rho) + L.T @ KL
         self.timings["projection"] += time.perf_counter() - t0
         return DenseTangent(Tz, z, float(np.linalg.norm(B.T @ rho)), self._solves)
 
@@ -471,7 +473,7 @@ class SubspaceSectionModel(ReducedStep, SectionModel):
             tg = self._z_tangent(z)
             self._exact = tg
         self._tangent = tg
-        B, _ = self.subspace.jacobian(z)
+        _, B, _ = self._point_at(z)
         HaB = B.T @ pt.HaJ
         t0 = time.perf_counter()
         sol = tg.solve(HaB)
@@ -490,7 +492,7 @@ class SubspaceSectionModel(ReducedStep, SectionModel):
         """Per effector: (d y/dE (3,), d y/dĝ (3, 3) at fixed weight magnitude), as SectionModel's,
         in z: T_z dz = Bᵀ ∂ρ/∂(E, ĝ)."""
         z = self.z
-        state = self._state(z)
+        state, B, _ = self._point_at(z)
         pt = self._evaluate_point(state)
         tau, *_ = self._elements(state, False)  # the elastic generalised force, ∝ E
         rhs = [-tau / self.system.young_kpa]
@@ -500,7 +502,6 @@ class SubspaceSectionModel(ReducedStep, SectionModel):
             w = gravity_load(self.system.masses, e, g)
             w[self.body.fixed] = 0.0
             rhs.append(self.mapping.generalized(u, RPhi, w))
-        B, _ = self.subspace.jacobian(z)
         dq = B @ self._z_tangent(z).solve(B.T @ np.stack(rhs, axis=1))
         out = {}
         for key in self._surface_obs:
