@@ -8,32 +8,38 @@ tests.
     python scripts/sections-step-options.py tolerance 1e-2          # its fit stopped at another residual
     python scripts/sections-step-options.py basis affine,anticlastic,chambers,pod3
     python scripts/sections-step-options.py lagged                  # linearised with the previous step's tangent
+    python scripts/sections-step-options.py subspace                # the controller's model (subspace.py)
 
 `lagged` linearises each step with the exact tangent of the previous equilibrium (what a tangent
 made on another core while the next step runs would give) and leaves that tangent's own cost out
-of the step's time. A new fit is trained on first use and cached like any other."""
+of the step's time. A new fit is trained on first use and cached like any other. BLAS runs on one
+thread too (OPENBLAS_NUM_THREADS=1 unless set: its threads spin on the small dense products)."""
 
 from __future__ import annotations
 
-import json
-import sys
-import time
-from dataclasses import replace
+import os
 
-import numba
-import numpy as np
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from softbot_cli.calibration.setup import controller_setup
-from softbot_cli.campaigns.bench import scenario
-from softbot_cli.campaigns.controlbench import _ModelEcho
-from softbot_cli.experiment.loop import ControlLoop
-from softbot_cli.experiment.protocol import Target, make_controller
-from softbot_cli.models.reduced import deformable_step as ds
-from softbot_cli.models.reduced.deformable_hyper import TRAINING, HyperSectionModel
-from softbot_cli.models.reduced.hyper import cache_dir
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from dataclasses import replace  # noqa: E402
+
+import numba  # noqa: E402
+import numpy as np  # noqa: E402
+
+from softbot_cli.calibration.setup import controller_setup  # noqa: E402
+from softbot_cli.campaigns.bench import scenario  # noqa: E402
+from softbot_cli.campaigns.controlbench import _ModelEcho  # noqa: E402
+from softbot_cli.experiment.loop import ControlLoop  # noqa: E402
+from softbot_cli.experiment.protocol import Target, make_controller  # noqa: E402
+from softbot_cli.models.reduced import deformable_step as ds  # noqa: E402
+from softbot_cli.models.reduced.deformable_hyper import TRAINING, HyperSectionModel  # noqa: E402
+from softbot_cli.models.reduced.hyper import cache_dir  # noqa: E402
 
 CALIBRATION_TESTS_KPA = ([100.0, 100.0, 100.0], [200.0, 0.0, 0.0], [150.0, 150.0, 0.0])
-STEPS = int(__import__("os").environ.get("ZSTEPS", "200"))
+STEPS = 200
 
 
 class _Lagged:
@@ -66,8 +72,11 @@ def build(option: str, value: str | None):
         training = replace(training, tolerance=float(value or 0))
     elif option == "basis":
         basis = tuple((value or "").split(","))
+    shipped = HyperSectionModel(mesh, setup.mechanics, basis=setup.basis or None, cache=cache_dir())
+    if option == "subspace":
+        return setup.build(mesh), shipped
     model = HyperSectionModel(mesh, setup.mechanics, basis=basis, training=training, cache=cache_dir())
-    return model, setup.build(mesh)
+    return model, shipped
 
 
 def closed_loop(model, lagged: _Lagged | None) -> tuple[np.ndarray, np.ndarray]:
@@ -94,7 +103,7 @@ def closed_loop(model, lagged: _Lagged | None) -> tuple[np.ndarray, np.ndarray]:
 def main() -> int:
     numba.set_num_threads(1)
     option, value = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else None)
-    if option not in ("shipped", "tolerance", "basis", "lagged"):
+    if option not in ("shipped", "tolerance", "basis", "lagged", "subspace"):
         raise SystemExit(__doc__)
     model, shipped = build(option, value)
     tips = [
@@ -109,7 +118,7 @@ def main() -> int:
     out = {
         "option": option,
         "value": value,
-        "coordinates_per_frame": int(model.mapping.width),
+        "coordinates": int(model.n_dofs),
         "elements": int(len(model.reduction.elements)),
         "step_cpu_ms": {"median": float(np.median(cpu)), "p99": float(np.percentile(cpu, 99))},
         "per_step": {k: (model.step_counts[k] - counts0[k]) / STEPS for k in counts0},
