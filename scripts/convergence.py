@@ -13,12 +13,16 @@ separates the discretisation error from the large-deflection nonlinearity.
 
     .venv/bin/python scripts/convergence.py [--presets coarse,medium,default,fine] [--modules 1]
         [--pressure 200] [--steps 4] [--pair 0] [--solver auto] [--fibers per-segment|per-length]
-        [--linear-only] [--json FILE]
+        [--linear-only] [--versus NAME=UX,UY,UZ[,W]] [--json FILE]
 
 A preset is a name (coarse, medium, default, fine) or a custom resolution MAX_AREA:CIRCLE_SEGMENTS:DZ
 (mm², count, mm; min_angle 28°), e.g. 0.25:12:1.5 = medium's section with default's layers, or a
 preset spec of `softbot --mesh`, e.g. medium:equal_area=1 (equal-area chamber polygons).
 `--linear-only` computes only the small-load column (one factorisation per mesh).
+`--versus NAME=UX,UY,UZ[,W]` compares every row with a result already known instead of the last row:
+its tip − rest (mm) and optionally its ‖W_ea‖ at rest (mm/kPa), e.g. fine's from docs/convergence.md
+§1, `--versus fine=-30.670,-0.000,-10.352,0.18763`, so that `fine` need not be solved again (with W
+the small-load column compares the norms ‖W_ea‖).
 
 Fibers. The model's fiber stiffness is per spring segment (100 N/mm). A chamber loop of n segments
 in layers dz apart then has the hoop line stiffness k_line = k · 2 sin(π/n) / dz (N/mm²: hoop
@@ -136,11 +140,28 @@ def run_preset(
     }
 
 
-def table(rows: list[dict], pressure: float, linear_only: bool = False) -> str:
-    """Markdown table; relative differences are against the last row."""
+def parse_versus(text: str) -> tuple[str, np.ndarray, float | None]:
+    """NAME=UX,UY,UZ[,W]: a known result's tip − rest (mm) and optionally its ‖W_ea‖ (mm/kPa)."""
+    name, _, numbers = text.partition("=")
+    values = [float(v) for v in numbers.split(",")]
+    if not name or len(values) not in (3, 4):
+        raise SystemExit(f"--versus: expected NAME=UX,UY,UZ[,W], got {text!r}")
+    return name, np.array(values[:3]), values[3] if len(values) == 4 else None
+
+
+def table(
+    rows: list[dict],
+    pressure: float,
+    linear_only: bool = False,
+    versus: tuple[str, np.ndarray, float | None] | None = None,
+) -> str:
+    """Markdown table; relative differences are against the last row, or `versus` (parse_versus)."""
     ref = np.asarray(rows[-1]["displacement"])
     w_ref = np.asarray(rows[-1]["W_ea_rest_mm_per_kpa"])
     vs = rows[-1]["preset"]
+    w_norm_ref = None  # compare ‖W_ea‖ with a known norm instead of the vectors
+    if versus is not None:
+        vs, ref, w_norm_ref = versus
     head = "| preset | nodes | tets | loop segments; layer (mm) | fiber k/segment (N/mm); k_line (N/mm²) "
     rule = "|---|---:|---:|---|---|"
     if not linear_only:
@@ -154,7 +175,12 @@ def table(rows: list[dict], pressure: float, linear_only: bool = False) -> str:
     for r in rows:
         u = np.asarray(r["displacement"])
         w = np.asarray(r["W_ea_rest_mm_per_kpa"])
-        w_rel = float(np.linalg.norm(w - w_ref) / np.linalg.norm(w_ref))
+        if w_norm_ref is not None:
+            w_rel = abs(float(np.linalg.norm(w)) - w_norm_ref) / w_norm_ref
+        elif versus is not None:
+            w_rel = float("nan")
+        else:
+            w_rel = float(np.linalg.norm(w - w_ref) / np.linalg.norm(w_ref))
         r["W_ea_relative_difference_vs_ref"] = w_rel
         line = (
             f"| {r['preset']} | {r['nodes']} | {r['tets']} | {r['loop_segments']}; {r['layer_mm']:g} "
@@ -197,8 +223,14 @@ def main(argv: list[str] | None = None) -> int:
         help="per-segment: 100 N/mm on every mesh (the model); per-length: medium's hoop line stiffness",
     )
     ap.add_argument("--linear-only", action="store_true", help="only the small-load W_ea at rest")
+    ap.add_argument(
+        "--versus",
+        default=None,
+        help="NAME=UX,UY,UZ[,W]: compare with this known tip − rest (mm) and ‖W_ea‖ (mm/kPa), not the last row",
+    )
     ap.add_argument("--json", default=None, help="also write the raw results to this file")
     args = ap.parse_args(argv)
+    versus = None if args.versus is None else parse_versus(args.versus)
     rows = [
         run_preset(p, args.modules, args.pressure, args.steps, args.pair, args.solver, args.fibers, args.linear_only)
         for p in presets(args.presets)
@@ -213,7 +245,7 @@ def main(argv: list[str] | None = None) -> int:
         f"fibers {args.fibers} (see the docstring), gravity on, rtol 1e-6, solver {args.solver}; "
         f"{platform.processor() or platform.machine()}, Python {platform.python_version()}.\n"
     )
-    print(table(rows, args.pressure, args.linear_only))
+    print(table(rows, args.pressure, args.linear_only, versus))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -46,9 +46,16 @@ every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided
                    SubspaceStart's); --inner adds a Galerkin chord step on its basis after every
                    step of the iteration (FullModel.subspace_inner).
 
+`--fiber-stiffness K` builds the replay's model with the fibers at K N/mm per spring segment
+instead of the virtual rig's (VirtualRigConfig.fiber_stiffness_n_per_mm): a measurement device for
+the fibers' share in the solve's conditioning (any K other than the rig's is another robot, so its
+reference is another one too: give it its own `--reference`).
+
 Per step: CPU seconds (time.process_time), factorisations, Newton iterations, residual
 evaluations, the tip / middle / largest node distance to the reference. Prints one summary row per
-direction (median and p90 CPU ms, means of the counts, largest distances).
+direction (median and p90 CPU ms, means of the counts, largest distances; `fresh`: the fraction of
+steps that factorised at least once, `reuse it`: the mean iterations of the steps that did not, on
+the factor of an earlier step alone).
 """
 
 from __future__ import annotations
@@ -67,7 +74,7 @@ from softbot_cli.errors import ConvergenceError
 from softbot_cli.logs.mcap import read_log
 from softbot_cli.models.full import FullModel
 from softbot_cli.numerics.newton import AndersonMixer, NewtonResult, SubspaceStart, energy_search
-from softbot_cli.plants.simulated import SimulatedPlant
+from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
 
 NODE_MM, POINT_MM = 0.01, 0.002  # the answer's bounds: every node, the tracked points
 NO_SETTLE = False  # the plant without its settle guard (--no-settle)
@@ -81,8 +88,11 @@ def applied_pressures(log_path: Path, steps: slice) -> np.ndarray:
     return np.array([m["kpa"] for m in log.messages["/pressure/applied"]], float)[steps]
 
 
-def build_model(mesh: str, n_modules: int) -> FullModel:
-    model = SimulatedPlant("virtual", n_modules, mesh=mesh).model
+def build_model(mesh: str, n_modules: int, fiber_stiffness: float | None = None) -> FullModel:
+    config = VirtualRigConfig()
+    if fiber_stiffness is not None:
+        config = replace(config, fiber_stiffness_n_per_mm=fiber_stiffness)
+    model = SimulatedPlant("virtual", n_modules, config=config, mesh=mesh).model
     assert isinstance(model, FullModel)
     return model
 
@@ -409,6 +419,7 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
 def summary(direction: str, rows: list[dict], skip: int) -> dict:
     r = rows[skip:]
     cpu = np.array([x["cpu_s"] for x in r]) * 1e3
+    reuse = [x["iterations"] for x in r if x["factorizations"] == 0]
     return {
         "direction": direction,
         "steps": len(r),
@@ -417,6 +428,9 @@ def summary(direction: str, rows: list[dict], skip: int) -> dict:
         "factorizations": float(np.mean([x["factorizations"] for x in r])),
         "iterations": float(np.mean([x["iterations"] for x in r])),
         "inner": float(np.mean([x["inner"] for x in r])),
+        "fresh_fraction": float(np.mean([x["factorizations"] > 0 for x in r])),
+        "reuse_steps": len(reuse),
+        "reuse_iterations": float(np.mean(reuse)) if reuse else float("nan"),
         "max_points_mm": max(x["points_mm"] for x in rows),
         "max_node_mm": max(x["node_mm"] for x in rows),
     }
@@ -441,10 +455,13 @@ def main() -> None:
     ap.add_argument("--subspace-steps", type=int, default=None, help="Galerkin steps of the start")
     ap.add_argument("--subspace-refresh", type=int, default=None, help="VᵀKV by differences every N steps")
     ap.add_argument("--stall", type=float, default=None, help="refactorise below this decrement ratio")
+    ap.add_argument(
+        "--fiber-stiffness", type=float, default=None, help="fibers at K N/mm per segment (default: the rig's)"
+    )
     a = ap.parse_args()
     lo, hi = (int(v) for v in a.steps.split(":"))
     P = applied_pressures(a.log, slice(lo, hi))
-    model = build_model(a.mesh, a.modules)
+    model = build_model(a.mesh, a.modules, a.fiber_stiffness)
     model.residual(model.mesh.nodes)  # compile the kernels before any timing
     ref = reference(model, P, a.reference)
     if a.anderson is not None:
@@ -462,21 +479,25 @@ def main() -> None:
     ):
         if v is not None:
             SUBSPACE[key] = v
-    out = {"mesh": a.mesh, "modules": a.modules, "steps": [lo, hi], "directions": {}}
+    fibers = model.config.fiber_stiffness_n_per_mm
+    out = {"mesh": a.mesh, "modules": a.modules, "steps": [lo, hi], "fiber_n_per_mm": fibers, "directions": {}}
     for d in a.direction or ["plant"]:
         rows = replay(model, P, ref, d)
         out["directions"][d] = {"summary": summary(d, rows, a.skip), "rows": rows}
         print(json.dumps(out["directions"][d]["summary"]), flush=True)
     if a.json:
         a.json.write_text(json.dumps(out, indent=1))
+    print(f"fibers {fibers:g} N/mm per segment, mesh {a.mesh}")
     print(
-        f"{'direction':14s} {'median':>8s} {'p90':>8s} {'fact':>5s} {'iter':>5s} {'inner':>6s} {'points':>9s} {'node':>9s}"
+        f"{'direction':14s} {'median':>8s} {'p90':>8s} {'fact':>5s} {'iter':>5s} {'inner':>6s} {'points':>9s} "
+        f"{'node':>9s} {'fresh':>6s} {'reuse it':>9s}"
     )
     for d, v in out["directions"].items():
         s = v["summary"]
         print(
             f"{d:14s} {s['cpu_ms_median']:8.0f} {s['cpu_ms_p90']:8.0f} {s['factorizations']:5.2f} "
-            f"{s['iterations']:5.1f} {s['inner']:6.1f} {s['max_points_mm']:9.2e} {s['max_node_mm']:9.2e}"
+            f"{s['iterations']:5.1f} {s['inner']:6.1f} {s['max_points_mm']:9.2e} {s['max_node_mm']:9.2e} "
+            f"{s['fresh_fraction']:6.2f} {s['reuse_iterations']:5.1f} ({s['reuse_steps']})"
         )
 
 
