@@ -340,7 +340,8 @@ def test_a_log_written_with_live_equals_one_written_without(tmp_path, monkeypatc
 
 def _free_port_run(tmp_path: Path, out: Path) -> subprocess.Popen:
     cfg = yaml.safe_load((data_dir("experiments") / "exp1.yaml").read_text())
-    cfg["protocol"].update(points=[[0, 0, 50], [3, 3, 52]], hold_steps=400, repetitions=1)
+    # long enough to outlast a client that connects late on a loaded machine: the test stops it
+    cfg["protocol"].update(points=[[0, 0, 50], [3, 3, 52]], hold_steps=4000, repetitions=1)
     config = tmp_path / "tiny.yaml"
     config.write_text(yaml.safe_dump(cfg))
     cmd = [sys.executable, "-m", "softbot_cli.cli.main", "run", "exp1", "--plant", "reduced", "--mesh", "coarse"]
