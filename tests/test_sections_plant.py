@@ -47,3 +47,15 @@ def test_the_shipped_rig_file_changes_only_the_kinematics() -> None:
     assert shipped == replace(
         load(VirtualRigConfig, data_dir("experiments") / "rig-virtual.yaml"), reduced_kinematics="sections"
     )
+
+
+def test_the_converged_mesh_rig_changes_only_the_mesh() -> None:
+    """rig-converged: the virtual rig on `medium`'s section with 1.5 mm layers and equal-area
+    chamber polygons (docs/convergence.md §1.1), every frozen difference the virtual rig's."""
+    from softbot_cli.mesh.presets import get_preset
+
+    shipped = load(VirtualRigConfig, data_dir("experiments") / "rig-converged.yaml")
+    virtual = load(VirtualRigConfig, data_dir("experiments") / "rig-virtual.yaml")
+    assert shipped == replace(virtual, mesh="medium:dz=1.5,equal_area=1")
+    preset, medium = get_preset(shipped.mesh), get_preset("medium")
+    assert preset.equal_area and preset.dz == 1.5 and replace(preset, dz=medium.dz, equal_area=False) == medium
