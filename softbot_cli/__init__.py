@@ -16,6 +16,12 @@ _os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 # closed loop amplifies); the code path is the machine's own, so it costs no time (measured,
 # medium tangent: 0.89 s against 0.90 s; the portable COMPATIBLE path took 1.35-1.96 s).
 _os.environ.setdefault("MKL_CBWR", "AUTO")
+# OpenBLAS (numpy's and scipy's dense products) on one thread: softbot's dense products are small
+# (the reduced models' tangents, the QP), and OpenBLAS's threads spin on them — the deformable-
+# section subspace model's control step was 18.5 ms median with two threads, 8.8 ms with one
+# (`softbot bench control --reduced-kinematics sections`, idle 2-core machine); the rigid one's
+# is the same either way. The large linear algebra (PARDISO, the element kernels) keeps its threads.
+_os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 __version__ = "0.1.0"
 
