@@ -19,6 +19,7 @@ tip_sensitivity_to_young, load_sensitivities, set_gravity_direction.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -58,6 +59,23 @@ class _Point:
         assert self.T is not None
         X, self._lu = banded_solve(self.T, self.bandwidth, self._lu, b)
         return np.asarray(X).reshape(b.shape)
+
+
+def effector_linearization(
+    x: FloatArray, observers: dict, rows: Callable[[str], FloatArray], HaJ: FloatArray, sol: FloatArray
+) -> Linearization:
+    """The Linearization from T sol = HaJ (the pairs' generalised volume gradients, per N/mm²):
+    W_ea = rows(effector) · sol and W_aa = HaJᵀ sol, per kPa, for the tip and (if tracked) the
+    middle, observed at the positions x."""
+    W_aa = HaJ.T @ sol * KPA
+    mid = "middle" in observers
+    return Linearization(
+        observers["tip"](x),
+        observers["middle"](x) if mid else None,
+        rows("tip") @ sol * KPA,
+        rows("middle") @ sol * KPA if mid else None,
+        0.5 * (W_aa + W_aa.T),
+    )
 
 
 class SectionModel:
@@ -227,15 +245,7 @@ class SectionModel:
         t0 = time.perf_counter()
         sol = pt.solve(HaJ)
         self.timings["linear_solve"] += time.perf_counter() - t0
-        W_aa = HaJ.T @ sol * KPA
-        mid = "middle" in self.observers
-        return Linearization(
-            self.observers["tip"](pt.x),
-            self.observers["middle"](pt.x) if mid else None,
-            self._rows(pt, "tip") @ sol * KPA,
-            self._rows(pt, "middle") @ sol * KPA if mid else None,
-            0.5 * (W_aa + W_aa.T),
-        )
+        return effector_linearization(pt.x, self.observers, lambda key: self._rows(pt, key), HaJ, sol)
 
     def tip_sensitivity_to_young(self) -> NDArray[np.float64]:
         """d tip / d E (mm per kPa): T dq/dE = ∂ρ/∂E = −Jᵀ g_elastic / E (the material ∝ E)."""

@@ -117,7 +117,7 @@ def fitted_reduction(
         block, _ = frame_pairs(plain)
         return blockwise_ecsw_fit(lambda state: pair_contributions(plain, state, block), states, block, training)
 
-    return cached_reduction(f"sections-hyper-{key}.npz", cache, train, training, key)
+    return cached_reduction(f"sections-hyper-{key}.npz", cache, train, training, key, HyperReduction.load)
 
 
 def sampled_body(

@@ -42,6 +42,7 @@ from softbot_cli.fem.tet import lame
 from softbot_cli.models.base import LazyResult, Linearization, StaticResult
 from softbot_cli.models.effectors import PointObserver
 from softbot_cli.models.reduced import section_kernels as sk
+from softbot_cli.models.reduced.deformable import effector_linearization
 from softbot_cli.models.reduced.sections import SectionMapping, SectionState, banded_solve, project_csr
 from softbot_cli.numerics.newton import NewtonResult, RemainderPredictor, modified_newton
 from softbot_cli.units import KPA
@@ -417,15 +418,8 @@ class ReducedStep:
         t0 = time.perf_counter()
         sol = tg.solve(pt.HaJ)
         self.timings["linear_solve"] += time.perf_counter() - t0  # type: ignore[attr-defined]
-        W_aa = pt.HaJ.T @ sol * KPA
-        mid = "middle" in self._surface_obs
-        return Linearization(
-            self._surface_obs["tip"](pt.x),
-            self._surface_obs["middle"](pt.x) if mid else None,
-            self._effector_rows(pt, "tip") @ sol * KPA,
-            self._effector_rows(pt, "middle") @ sol * KPA if mid else None,
-            0.5 * (W_aa + W_aa.T),
-        )
+        rows = lambda key: self._effector_rows(pt, key)  # noqa: E731
+        return effector_linearization(pt.x, self._surface_obs, rows, pt.HaJ, sol)
 
     def _forget(self) -> None:
         self._predictor.reset()

@@ -32,7 +32,7 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import numba
 import numpy as np
@@ -440,20 +440,39 @@ def fitted_reduction(
     model = ReducedModel(mesh, config, frame_spacing)
     key = reduction_key(mesh, config, model.frame_z, training)
     return cached_reduction(
-        f"hyper-{key}.npz", cache, lambda: fit(model, training_states(model, training), training), training, key
+        f"hyper-{key}.npz",
+        cache,
+        lambda: fit(model, training_states(model, training), training),
+        training,
+        key,
+        HyperReduction.load,
     )
 
 
+class _Fit(Protocol):
+    info: dict
+
+    def save(self, path: Path) -> None: ...
+
+
+Fit = TypeVar("Fit", bound=_Fit)
+
+
 def cached_reduction(
-    name: str, cache: Path | None, train: Callable[[], HyperReduction], training: TrainingSet, key: str
-) -> HyperReduction:
-    """The fit `name` from `cache` (a directory) or the shipped fits if either holds it, else
-    `train()`'s, stored in `cache` (an unreadable file is refitted and replaced)."""
+    name: str,
+    cache: Path | None,
+    train: Callable[[], Fit],
+    training: TrainingSet,
+    key: str,
+    load: Callable[[Path], Fit],
+) -> Fit:
+    """The fit `name` from `cache` (a directory) or the shipped fits if either holds it (read by
+    `load`), else `train()`'s, stored in `cache` (an unreadable file is refitted and replaced)."""
     path = None if cache is None else Path(cache) / name
     for found in (path, SHIPPED / name):
         if found is not None and found.exists():
             try:
-                red = HyperReduction.load(found)
+                red = load(found)
                 red.info["cache"] = str(found)
                 return red
             except (OSError, ValueError, KeyError):

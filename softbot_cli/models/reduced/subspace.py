@@ -35,7 +35,7 @@ from __future__ import annotations
 import json
 import os
 import time
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, cast
 
@@ -50,7 +50,7 @@ from softbot_cli.fem.gravity import STANDARD_GRAVITY, gravity_load
 from softbot_cli.mesh.tetmesh import TetMesh
 from softbot_cli.models.base import Linearization, StaticResult
 from softbot_cli.models.reduced import section_kernels as sk
-from softbot_cli.models.reduced.deformable import SectionModel
+from softbot_cli.models.reduced.deformable import SectionModel, effector_linearization
 from softbot_cli.models.reduced.deformable_hyper import (
     RAMP_KPA,
     frame_pairs,
@@ -59,7 +59,7 @@ from softbot_cli.models.reduced.deformable_hyper import (
     sampled_body,
 )
 from softbot_cli.models.reduced.deformable_step import LINEARIZE_NEAR, MAX_UPDATES, TANGENT_COST, ReducedStep
-from softbot_cli.models.reduced.hyper import SHIPPED, HyperReduction, TrainingSet, sparse_nnls, training_states
+from softbot_cli.models.reduced.hyper import HyperReduction, TrainingSet, cached_reduction, sparse_nnls, training_states
 from softbot_cli.models.reduced.rotations import exp_so3, left_jacobian, log_so3, right_jacobian_derivative
 from softbot_cli.models.reduced.sections import SectionMapping, SectionState
 from softbot_cli.models.system import ForceSystem, MechanicsConfig, node_masses
@@ -294,23 +294,14 @@ def fitted_subspace(
     """The fit from `cache` or the shipped fits if either holds it, else trained on a plain
     SectionModel and stored in `cache`."""
     key = fit_key(mesh, config, basis, training)
-    name = f"sections-subspace-{key}.npz"
-    path = None if cache is None else Path(cache) / name
-    for found in (path, SHIPPED / name):
-        if found is not None and found.exists():
-            try:
-                red = SubspaceReduction.load(found)
-                red.info["cache"] = str(found)
-                return red
-            except (OSError, ValueError, KeyError):
-                pass
-    t0 = time.perf_counter()
-    red = fit_subspace(SectionModel(mesh, config, basis, cache), training)
-    red.info.update(training=asdict(training), training_seconds=time.perf_counter() - t0, key=key)
-    if path is not None:
-        red.save(path)
-        red.info["cache"] = str(path)
-    return red
+    return cached_reduction(
+        f"sections-subspace-{key}.npz",
+        cache,
+        lambda: fit_subspace(SectionModel(mesh, config, basis, cache), training),
+        training,
+        key,
+        SubspaceReduction.load,
+    )
 
 
 class DenseTangent:
@@ -478,15 +469,8 @@ class SubspaceSectionModel(ReducedStep, SectionModel):
         t0 = time.perf_counter()
         sol = tg.solve(HaB)
         self.timings["linear_solve"] += time.perf_counter() - t0
-        W_aa = HaB.T @ sol * KPA
-        mid = "middle" in self._surface_obs
-        return Linearization(
-            self._surface_obs["tip"](pt.x),
-            self._surface_obs["middle"](pt.x) if mid else None,
-            self._effector_rows(pt, "tip") @ B @ sol * KPA,
-            self._effector_rows(pt, "middle") @ B @ sol * KPA if mid else None,
-            0.5 * (W_aa + W_aa.T),
-        )
+        rows = lambda key: self._effector_rows(pt, key) @ B  # noqa: E731
+        return effector_linearization(pt.x, self._surface_obs, rows, HaB, sol)
 
     def load_sensitivities(self) -> dict[str, tuple[FloatArray, FloatArray]]:
         """Per effector: (d y/dE (3,), d y/dĝ (3, 3) at fixed weight magnitude), as SectionModel's,
