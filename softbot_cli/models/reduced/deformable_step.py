@@ -29,6 +29,7 @@ same to the Newton tolerance.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -404,17 +405,22 @@ class ReducedStep:
         F[nodes] = np.eye(3) / len(nodes)
         return self._surface.generalized(pt.u, pt.RPhi, F).T
 
+    def _linearization_tangent(self, exact: Callable[[], Tangent]) -> Tangent:
+        """The solve's last exact tangent if it was made within LINEARIZE_NEAR tolerances of the
+        equilibrium, else `exact()` (made there); kept as the next solve's start."""
+        tg = self._exact
+        if tg is None or tg.made_in != self._solves or tg.residual > LINEARIZE_NEAR * self._tolerance:
+            tg = self._exact = exact()
+        self._tangent = tg
+        return tg
+
     def linearization(self) -> Linearization:
         """W_ea = H_e T⁻¹ (H_a J)ᵀ and W_aa = H_a J T⁻¹ (H_a J)ᵀ at the current equilibrium with an
         exact tangent (module docstring: the solve's last one if it was made within LINEARIZE_NEAR
         tolerances of the equilibrium), which the next solve starts with."""
         state = self.state  # type: ignore[attr-defined]
         pt = self._evaluate_point(state)
-        tg = self._exact
-        near = tg is not None and tg.made_in == self._solves and tg.residual <= LINEARIZE_NEAR * self._tolerance
-        if not near or tg is None:
-            tg = self.fast_tangent(state)
-        self._tangent = tg
+        tg = self._linearization_tangent(lambda: self.fast_tangent(state))
         t0 = time.perf_counter()
         sol = tg.solve(pt.HaJ)
         self.timings["linear_solve"] += time.perf_counter() - t0  # type: ignore[attr-defined]

@@ -58,7 +58,7 @@ from softbot_cli.models.reduced.deformable_hyper import (
     reduction_key,
     sampled_body,
 )
-from softbot_cli.models.reduced.deformable_step import LINEARIZE_NEAR, MAX_UPDATES, TANGENT_COST, ReducedStep
+from softbot_cli.models.reduced.deformable_step import MAX_UPDATES, TANGENT_COST, ReducedStep
 from softbot_cli.models.reduced.hyper import HyperReduction, TrainingSet, cached_reduction, sparse_nnls, training_states
 from softbot_cli.models.reduced.rotations import exp_so3, left_jacobian, log_so3, right_jacobian_derivative
 from softbot_cli.models.reduced.sections import SectionMapping, SectionState
@@ -204,15 +204,11 @@ def _nnls(blocks: list[FloatArray], rhs: list[FloatArray], tolerance: float) -> 
     return sel, xi[sel], float(np.linalg.norm(A[:, sel] @ xi[sel] - b) / np.linalg.norm(b))
 
 
-def _node_forces_z(
-    plain: SectionModel, B: FloatArray, state: SectionState, nodes: IntArray, f: FloatArray
-) -> FloatArray:
-    """(n_items, r): Σ_a (J_aᵀ f_a) · B on node a's frame, for items of nodes (n_items, a) with forces f (n_items, a, 3)."""
-    mp = plain.mapping
-    u, RPhi = mp.arms(state)
-    L = mp.node_blocks(u, RPhi)[nodes]  # (n, a, 3, D)
+def _node_forces_z(mp: SectionMapping, B: FloatArray, blocks: FloatArray, nodes: IntArray, f: FloatArray) -> FloatArray:
+    """(n_items, r): Σ_a (J_aᵀ f_a) · B on node a's frame, for items of nodes (n_items, a) with
+    forces f (n_items, a, 3); `blocks`: every node's J_n (mp.node_blocks)."""
     Bf = np.concatenate([np.zeros((1, mp.width, B.shape[1])), B.reshape(-1, mp.width, B.shape[1])])
-    q = np.einsum("nakd,nak->nad", L, f)
+    q = np.einsum("nakd,nak->nad", blocks[nodes], f)
     return np.einsum("nad,nadr->nr", q, Bf[mp.frame_of_node[nodes]])
 
 
@@ -244,24 +240,25 @@ def fit_subspace(plain: SectionModel, training: TrainingSet, progress=None) -> S
     fibers, tris = plain.mesh.fibers, sysm.triangles
     el_A, el_b, fb_A, fb_b, tr_A, tr_b = [], [], [], [], [], []
     n_pairs = plain.mesh.n_pairs
+    groups = [(k, np.flatnonzero(block == k)) for k in np.unique(block)]  # each pair of frames' elements
+    onehot = np.eye(n_pairs)[sysm.tri_pair]  # (T, n_pairs)
     for _, state in states:
         B = sub.jacobian_at(log_so3(state.R[1:]))
         tau = pair_contributions(plain, state, block)
         Bp = np.vstack([B, np.zeros((1, sub.rank))])
         tz = np.empty((n_el, sub.rank))
-        for k in np.unique(block):
-            sel = np.flatnonzero(block == k)
+        for k, sel in groups:
             tz[sel] = tau[sel] @ Bp[rows[k]]
         el_A.append(tz[cand].T)
         el_b.append(tz.sum(axis=0))
-        x = mp.positions(state)
+        u, RPhi = mp.arms(state)
+        x, blocks = mp.positions(state, u), mp.node_blocks(u, RPhi)
         if sysm.springs is not None:
             f = sysm.springs.force(x[fibers], False)[0]
-            fz = _node_forces_z(plain, B, state, fibers, f)
+            fz = _node_forces_z(mp, B, blocks, fibers, f)
             fb_A.append(fz.T)
             fb_b.append(fz.sum(axis=0))
-        hz = _node_forces_z(plain, B, state, tris, volume_gradient(x[tris]))
-        onehot = np.eye(n_pairs)[sysm.tri_pair]  # (T, n_pairs)
+        hz = _node_forces_z(mp, B, blocks, tris, volume_gradient(x[tris]))
         A = np.einsum("tr,tk->krt", hz, onehot).reshape(n_pairs * sub.rank, len(tris))
         tr_A.append(A)
         tr_b.append(A.sum(axis=1))
@@ -456,15 +453,9 @@ class SubspaceSectionModel(ReducedStep, SectionModel):
         the exact tangent there (the solve's last one if it was made within LINEARIZE_NEAR
         tolerances), which the next solve starts with."""
         z = self.z
-        state = self._state(z)
+        state, B, _ = self._point_at(z)
         pt = self._evaluate_point(state)
-        tg = self._exact
-        near = tg is not None and tg.made_in == self._solves and tg.residual <= LINEARIZE_NEAR * self._tolerance
-        if not near or tg is None:
-            tg = self._z_tangent(z)
-            self._exact = tg
-        self._tangent = tg
-        _, B, _ = self._point_at(z)
+        tg = self._linearization_tangent(lambda: self._z_tangent(z))
         HaB = B.T @ pt.HaJ
         t0 = time.perf_counter()
         sol = tg.solve(HaB)
