@@ -34,14 +34,7 @@ from softbot_cli.plants.simulated import SimulatedPlant, VirtualRigConfig
 from softbot_cli.resources import data_dir
 
 ROOT = Path(__file__).resolve().parent.parent
-SCENE_TOPICS = {
-    "/tf": "foxglove.FrameTransforms",
-    "/backbone/model": "foxglove.PosesInFrame",
-    "/scene/robot": "foxglove.SceneUpdate",
-    "/scene/points": "foxglove.SceneUpdate",
-    "/scene/path": "foxglove.SceneUpdate",
-    "/scene/trail": "foxglove.SceneUpdate",
-}
+SCENE_TOPICS = Scene.topics
 STEPS_PER_LAP, LEAD_IN, LAPS = 20, 5, 2
 # modules -> (scene JSON, log growth) bytes per step: measured 8.0 / 2.9 kB (one module; the virtual-rig C40
 # run's log: 8.1 / 3.0 kB), 11.6 / 3.5 kB (two), + 20 %
@@ -118,6 +111,26 @@ def test_every_scene_message_validates_against_the_official_schema(run_log):
     del bad["entities"][0]["lines"][0]["points"][0]["x"]
     with pytest.raises(jsonschema.ValidationError):
         validators("foxglove.SceneUpdate")[0].validate(bad)
+
+
+def test_the_live_view_announces_each_topic_as_the_log_registers_it(run_log):
+    """The channels a live view creates before its first viewer (`run_channels`) carry the log's
+    own schema name and bytes for every topic they share, and cover every topic of the log."""
+    from mcap.reader import make_reader
+
+    from softbot_cli.experiment.steplog import run_channels
+
+    log, _ = run_log
+    with open(log.path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    logged = {c.topic: summary.schemas[c.schema_id] for c in summary.channels.values()}
+    announced = {topic: (name, data) for topic, name, data in run_channels(Scene)}
+    assert set(logged) <= set(announced), set(logged) - set(announced)
+    for topic, sch in logged.items():
+        assert announced[topic] == (sch.name, sch.data), topic
+    assert Scene.topics == {"/tf": "foxglove.FrameTransforms", "/backbone/model": "foxglove.PosesInFrame"} | {
+        t: "foxglove.SceneUpdate" for t in ("/scene/robot", "/scene/points", "/scene/path", "/scene/trail")
+    }
 
 
 def test_the_log_registers_the_official_schemas_by_name(run_log):

@@ -20,7 +20,10 @@ Actuator dynamics: a first-order lag and a dead time per channel (calibration/ac
 from __future__ import annotations
 
 import datetime as _dt
+import multiprocessing
+import os
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Literal
 
@@ -197,6 +200,37 @@ def fit_statics(
     return StaticFit(material, StaticParams.unpack(sol.x, n), sol.x, r, J, float(sol.cost), int(sol.nfev), sol.message)
 
 
+def fit_materials(
+    make_model: Callable[[str, float], Any],
+    holds: list[HoldSample],
+    young0: float,
+    use_middle: bool,
+    progress: Callable[[str], None] | None = None,
+) -> dict[str, StaticFit]:
+    """`fit_statics` for each of `MATERIALS`: independent fits, run at once in worker processes
+    where there are the cores (so `make_model` and `progress` must pickle, e.g. `ModelFactory`)."""
+    if (os.cpu_count() or 1) < 2:
+        return {m: fit_statics(make_model, holds, m, young0, use_middle, progress) for m in MATERIALS}
+    with ProcessPoolExecutor(len(MATERIALS), mp_context=multiprocessing.get_context("spawn")) as pool:
+        jobs = {m: pool.submit(fit_statics, make_model, holds, m, young0, use_middle, progress) for m in MATERIALS}
+        return {m: job.result() for m, job in jobs.items()}
+
+
+@dataclass(frozen=True)
+class ModelFactory:
+    """The controller's reduced model on `mesh` for a material and E, with a design's other
+    mechanics (`mechanics`); a value, so a worker process can build its own."""
+
+    mesh: Any
+    mechanics: dict[str, Any] = field(default_factory=dict)
+
+    def __call__(self, material: str, young_kpa: float) -> Any:
+        from softbot_cli.models.reduced.model import ReducedModel
+        from softbot_cli.models.system import MechanicsConfig
+
+        return ReducedModel(self.mesh, MechanicsConfig(material=material, young_kpa=young_kpa, **self.mechanics))  # type: ignore[arg-type]
+
+
 # --------------------------------------------------------------------------------------------
 # what the data determine
 # --------------------------------------------------------------------------------------------
@@ -277,9 +311,7 @@ def identify(
     if len(data.holds) < 4:
         raise UserError(f"{data.path}: {len(data.holds)} holds with tracker samples; the fit needs at least 4")
     use_middle = data.n_modules == 2 and all(h.middle is not None for h in data.holds)
-    fits: dict[str, StaticFit] = {
-        m: fit_statics(make_model, data.holds, m, young0, use_middle, progress) for m in MATERIALS
-    }
+    fits = fit_materials(make_model, data.holds, young0, use_middle, progress)
     chosen = min(fits.values(), key=lambda f: f.cost)
     actuators = [fit_lag(data.command[:, k], data.applied[:, k], data.dt) for k in range(data.command.shape[1])]
     return IdentificationResult(data, fits, chosen, determined_parameters(chosen), actuators, model_settings)
@@ -296,15 +328,11 @@ def identify_log(
     `robot`: a robot design (None: the paper's robot), its geometry, silicone and fibers."""
     from softbot_cli.calibration.store import robot_record
     from softbot_cli.mesh.resolve import resolve_mesh
-    from softbot_cli.models.reduced.model import ReducedModel
-    from softbot_cli.models.system import MechanicsConfig
 
     design = None if robot is None or robot.is_paper else robot
     m = resolve_mesh(data.n_modules, mesh, None if design is None else design.geometry)
     own = {} if design is None else {k: v for k, v in design.mechanics().items() if k not in ("young_kpa", "material")}
-
-    def make_model(material: str, young_kpa: float) -> ReducedModel:
-        return ReducedModel(m, MechanicsConfig(material=material, young_kpa=young_kpa, **own))  # type: ignore[arg-type]
+    make_model = ModelFactory(m, own)
 
     settings = {
         "against": str(data.path),

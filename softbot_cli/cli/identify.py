@@ -70,6 +70,7 @@ def register(app: typer.Typer) -> None:
         """Identify the rig: static holds and pressure steps, then fit E, pair gains, mounting,
         material and actuator dynamics; writes a calibration for `softbot run --calibration`."""
         from softbot_cli.campaigns.identify import IdentifyOptions, identify_rig
+        from softbot_cli.campaigns.parallel import stderr_say
         from softbot_cli.cli.common import check_seed
         from softbot_cli.outputs import check_output_file
         from softbot_cli.signals import interrupt_exit_code
@@ -97,7 +98,7 @@ def register(app: typer.Typer) -> None:
             progress=not quiet,
             command=tuple(sys.argv),
         )
-        outcome = identify_rig(opts, None if quiet else (lambda msg: print(msg, file=sys.stderr, flush=True)))
+        outcome = identify_rig(opts, None if quiet else stderr_say)
         if outcome.interrupted:
             assert outcome.run is not None
             typer.echo(

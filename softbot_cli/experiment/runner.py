@@ -36,7 +36,7 @@ from softbot_cli.experiment.protocol import (
 from softbot_cli.experiment.reachability import check_trajectories, refuse_unreachable
 from softbot_cli.experiment.scene import Scene
 from softbot_cli.experiment.scoring import Scorer
-from softbot_cli.experiment.steplog import StepLog
+from softbot_cli.experiment.steplog import StepLog, run_channels
 from softbot_cli.experiment.timing import LoopTiming
 from softbot_cli.logs.live import LiveServer
 from softbot_cli.logs.mcap import LogWriter, new_log_path
@@ -265,7 +265,8 @@ def run_experiment(
         refuse_unreachable(reach, opts.reachability == "refuse")
     plant_desc = plant.describe()
     path = log_path(exp, opts, plant_desc)
-    live = _start_live(opts)
+    scene = Scene.for_run(exp, plant_desc, model)
+    live = _start_live(opts, run_channels(scene))
     meta = run_meta(exp, plant_desc, opts, model, setup, total)
     if reach:
         meta["reachability"] = reach
@@ -274,7 +275,7 @@ def run_experiment(
     except BaseException:
         _stop_live(live)
         raise
-    log = StepLog(writer, Scene.for_run(exp, plant_desc, model))
+    log = StepLog(writer, scene)
     scorer = Scorer(points=isinstance(proto, Exp1Config))
     progress = ProgressLine(total, opts.progress)
     pos = _Position()
@@ -341,11 +342,11 @@ def raise_on_failure(reason: str, message: str | None, confirmed: bool, path: Pa
         )
 
 
-def _start_live(opts: RunOptions) -> LiveServer | None:
-    """The live view's server (softbot_cli/logs/live.py), or None without --live."""
+def _start_live(opts: RunOptions, channels: list[tuple[str, str, bytes]]) -> LiveServer | None:
+    """The live view's server (softbot_cli/logs/live.py) with the run's channels, or None without --live."""
     if opts.live_port is None:
         return None
-    live = LiveServer(opts.live_host, opts.live_port)
+    live = LiveServer(opts.live_host, opts.live_port, channels=channels)
     sys.stderr.write(f"softbot: live view on {live.url} (Foxglove: Open connection, Foxglove WebSocket)\n")
     return live
 

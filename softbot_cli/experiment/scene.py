@@ -126,6 +126,15 @@ def _module_colors(kpa: Vec, p_max: float, n_modules: int | None = None) -> list
 class Scene:
     """Turns each StepRecord into the scene's messages (topic, Foxglove schema name, message)."""
 
+    topics = {
+        "/tf": "foxglove.FrameTransforms",
+        "/backbone/model": "foxglove.PosesInFrame",
+        "/scene/robot": "foxglove.SceneUpdate",
+        "/scene/points": "foxglove.SceneUpdate",
+        "/scene/path": "foxglove.SceneUpdate",
+        "/scene/trail": "foxglove.SceneUpdate",
+    }
+
     def __init__(
         self,
         plant: dict[str, Any],

@@ -17,7 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softbot_cli.experiment.protocol import Target
-from softbot_cli.logs.mcap import LogWriter
+from softbot_cli.logs import foxglove
+from softbot_cli.logs.mcap import TOPIC_SCHEMAS, LogWriter, topic_schema, tracker_topic
 
 Vec = NDArray[np.float64]
 
@@ -120,7 +121,17 @@ def _error(rec: StepRecord) -> dict[str, Any]:
 class SceneSource(Protocol):
     """What a step shows in 3D: (topic, Foxglove schema name, message) per message (experiment/scene.py)."""
 
+    topics: dict[str, str]  # every topic it writes -> its Foxglove schema name
+
     def messages(self, rec: StepRecord) -> Iterable[tuple[str, str, dict[str, Any]]]: ...
+
+
+def run_channels(scene: SceneSource | None) -> list[tuple[str, str, bytes]]:
+    """(topic, schema name, schema) of the topics a run writes, the trackers other than the tip
+    aside (their names come with the records): what a live view announces before a viewer joins."""
+    own = [(topic, None) for topic in TOPIC_SCHEMAS if tracker_topic(topic) is None]
+    shown = [(topic, foxglove.schema(name)) for topic, name in (scene.topics.items() if scene else ())]
+    return [(topic, *topic_schema(topic, schema)) for topic, schema in (*own, *shown)]
 
 
 class StepLog:

@@ -8,11 +8,14 @@ dropped) and sends them from threads of its own that never take Python's interpr
 control loop never waits for a viewer: handing a step over costs microseconds, and no Python
 thread competes with the loop for the interpreter lock (a publisher thread of softbot's own did,
 measured +3.5 ms median per step on a loaded 2-core machine; docs/performance.md §8). The server
-listens on localhost unless told otherwise. Needs the optional extra ``softbot[live]``.
+listens on localhost unless told otherwise. The run's topics (`channels`) are announced before
+the server starts: the SDK can refuse a subscription that a viewer sends at once on a channel
+created while it is connected ("Unknown channel ID"), and a viewer then never gets that topic. Needs the optional extra ``softbot[live]``.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from contextlib import suppress
 from types import ModuleType
 from typing import Any
@@ -35,12 +38,21 @@ def _foxglove() -> ModuleType:
 class LiveServer:
     """A Foxglove WebSocket server that publishes each flushed step of a log."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = DEFAULT_PORT, backlog: int = BACKLOG_MESSAGES):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = DEFAULT_PORT,
+        backlog: int = BACKLOG_MESSAGES,
+        channels: Iterable[tuple[str, str, bytes]] = (),
+    ):
         if not 0 <= port <= 65535:
             raise UserError(f"--port must be in 0 … 65535, got {port}")
         fox = _foxglove()
         self._fox = fox
         self._context = fox.Context()
+        self._channels: dict[str, Any] = {}
+        for topic, schema_name, schema in channels:
+            self._channel(topic, schema_name, schema)
         try:
             self._server = fox.start_server(
                 name="softbot", host=host, port=port, context=self._context, message_backlog_size=backlog
@@ -50,7 +62,6 @@ class LiveServer:
         self.host, self.port = host, int(self._server.port)
         self.published = 0
         self._step: list[Message] = []
-        self._channels: dict[str, Any] = {}
         self._closed = False
 
     @property

@@ -245,6 +245,17 @@ def _ns(t: float) -> int:
     return ns
 
 
+def topic_schema(topic: str, schema: Mapping[str, Any] | None = None) -> tuple[str, bytes]:
+    """The schema name and JSON a log registers for `topic`: `schema` (a JSON Schema dict) if
+    given, else the topic's own (`TOPIC_SCHEMAS`, or a tracker's position); unknown topics fail."""
+    sch = schema if schema is not None else TOPIC_SCHEMAS.get(topic)
+    if sch is None and tracker_topic(topic) is not None:
+        sch = _POSITION_SCHEMA
+    if sch is None:
+        raise ValueError(f"unknown log topic {topic!r} (known: {', '.join(TOPIC_SCHEMAS)}); pass schema= for a new one")
+    return str(sch.get("title", "softbot" + topic.replace("/", "."))), json.dumps(sch).encode()
+
+
 class LogTap(Protocol):
     """Receives every message as it is written and every flush, on the writing thread (both must
     return at once)."""
@@ -339,15 +350,7 @@ class LogWriter:
     def _channel(self, topic: str, schema: Mapping[str, Any] | None) -> int:
         cid = self._channels.get(topic)
         if cid is None:
-            sch = schema if schema is not None else TOPIC_SCHEMAS.get(topic)
-            if sch is None and tracker_topic(topic) is not None:
-                sch = _POSITION_SCHEMA
-            if sch is None:
-                raise ValueError(
-                    f"unknown log topic {topic!r} (known: {', '.join(TOPIC_SCHEMAS)}); pass schema= for a new one"
-                )
-            name = str(sch.get("title", "softbot" + topic.replace("/", ".")))
-            data = json.dumps(sch).encode()
+            name, data = topic_schema(topic, schema)
             sid = self._writer.register_schema(name, self._schema_encoding, data)
             cid = self._writer.register_channel(topic, self._encoding, sid)
             self._channels[topic] = cid
