@@ -209,11 +209,16 @@ def fit_materials(
 ) -> dict[str, StaticFit]:
     """`fit_statics` for each of `MATERIALS`: independent fits, run at once in worker processes
     where there are the cores (so `make_model` and `progress` must pickle, e.g. `ModelFactory`)."""
-    if (os.cpu_count() or 1) < 2:
+    if _cores() < 2:
         return {m: fit_statics(make_model, holds, m, young0, use_middle, progress) for m in MATERIALS}
     with ProcessPoolExecutor(len(MATERIALS), mp_context=multiprocessing.get_context("spawn")) as pool:
         jobs = {m: pool.submit(fit_statics, make_model, holds, m, young0, use_middle, progress) for m in MATERIALS}
         return {m: job.result() for m, job in jobs.items()}
+
+
+def _cores() -> int:
+    """The cores this process may run on (a CPU affinity mask counts, as under taskset)."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
 
 
 @dataclass(frozen=True)
