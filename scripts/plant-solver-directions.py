@@ -39,6 +39,11 @@ every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided
                    iterations;
 - `nk-coarse:S`    `nk:S` with a Galerkin coarse correction on the layers' rigid motions
                    (6 per node layer) added to the preconditioner (two-level, additive);
+- `gcrodr[:S]`     `nk:S` (without S: rtol 1e-6 alone) with flexible GCRO-DR(20, k) instead of PCG (Krylov recycling: k
+                   directions, --recycled, carried from system to system and step to step; GMRES's
+                   minimal residual, so an indefinite tangent does not stop it), preconditioned by
+                   the single-precision factorisation at hand; refactored when it needs more than
+                   40 iterations;
 - `subspace:S`     `plant-double` with the answer-based stop; `subspace1` with one Galerkin step;
                    `subspace-stale:S` / `subspace-stale-exact` `subspace:S` / `plant-double` with
                    every solve starting on the factorisation at hand. The Galerkin start's settings:
@@ -68,6 +73,7 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
+import scipy.linalg
 import scipy.sparse as sp
 
 from softbot_cli.errors import ConvergenceError
@@ -80,6 +86,10 @@ NODE_MM, POINT_MM = 0.01, 0.002  # the answer's bounds: every node, the tracked 
 NO_SETTLE = False  # the plant without its settle guard (--no-settle)
 INNER = False  # a Galerkin chord step after every step of the iteration too (--inner)
 TIGHTEN: float | None = None  # the fast path's tolerance factor (--tighten; default: the direction's)
+RECYCLED = 20  # GCRO-DR's recycled directions k (--recycled)
+KRYLOV_RTOL: float | None = (
+    None  # gcrodr: a fixed relative tolerance of each solve (--krylov-rtol; default Eisenstat–Walker)
+)
 SUBSPACE: dict = {}  # SubspaceStart's settings (--recycle, --subspace-steps, --subspace-refresh)
 
 
@@ -311,6 +321,157 @@ def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inne
     return inner_total
 
 
+class Recycled:
+    """GCRO-DR's recycled space, kept across Newton iterations and steps (flexible form: the
+    preconditioner M⁻¹, the factor at hand, changes on a refactorisation): `k` directions Z in the
+    solution space with U = M Z (exact while M is the factor `owner`; after a refactorisation Z is
+    rebuilt as M⁻¹U, k solves). C = K Z is rebuilt for each new tangent by k sparse products."""
+
+    def __init__(self, k: int):
+        self.k = k
+        self.Z: np.ndarray | None = None
+        self.U: np.ndarray | None = None
+        self.owner: object = None
+
+    def update(self, Z: np.ndarray, U: np.ndarray, G: np.ndarray, VW: np.ndarray) -> None:
+        """The k harmonic Ritz vectors of K M⁻¹ on span U with the smallest values (Parks et al.
+        2006): Gᵀ G y = θ Gᵀ (V̂ᵀ Ŵ) y, K Z = V̂ G, Ŵ = U."""
+        if Z.shape[1] <= self.k:
+            self.Z, self.U = Z, U
+            return
+        vals, vecs = scipy.linalg.eig(G.T @ G, G.T @ VW)
+        order = np.argsort(np.abs(vals))
+        P = []
+        for i in order:  # a complex pair gives its real and imaginary parts
+            for part in (vecs[:, i].real, vecs[:, i].imag):
+                if len(P) < self.k and np.linalg.norm(part) > 1e-12:
+                    P.append(part)
+        Q = np.linalg.qr(np.array(P).T)[0]
+        self.Z, self.U = Z @ Q, U @ Q
+
+
+def gcrodr(K, b: np.ndarray, precond, rtol: float, m: int, max_iter: int, rec: Recycled, owner: object):
+    """Flexible GCRO-DR(m, k) for K x = b from x = 0: the recycled directions first (C = K Z
+    orthonormalised, x = Z Cᵀb), then cycles of m flexible Arnoldi steps on (I − C Cᵀ) K with the
+    preconditioner; each cycle updates the recycled space. (x, iterations, converged)."""
+    nb = float(np.linalg.norm(b))
+    x, r = np.zeros_like(b), b.copy()
+    C = Z = U = None
+    if rec.Z is not None and rec.U is not None:
+        Z, U = rec.Z, rec.U
+        if rec.owner is not owner:
+            Z = np.column_stack([precond(u) for u in U.T])
+        Q, R = np.linalg.qr(K @ Z)
+        keep = np.abs(np.diag(R)) > 1e-12 * np.abs(np.diag(R)).max()
+        Rk = R[np.ix_(keep, keep)]
+        C = Q[:, keep]
+        Z = scipy.linalg.solve_triangular(Rk, Z[:, keep].T, trans="T").T
+        U = scipy.linalg.solve_triangular(Rk, U[:, keep].T, trans="T").T
+        y = C.T @ r
+        x += Z @ y
+        r -= C @ y
+    its = 0
+    while float(np.linalg.norm(r)) > rtol * nb and its < max_iter:
+        beta = float(np.linalg.norm(r))
+        V, W = [r / beta], []
+        H = np.zeros((m + 1, m))
+        B = np.zeros((0 if C is None else C.shape[1], m))
+        j = 0
+        for j in range(m):
+            z = precond(V[j])
+            W.append(z)
+            w = K @ z
+            its += 1
+            if C is not None:
+                B[:, j] = C.T @ w
+                w -= C @ B[:, j]
+            for _ in range(2):  # Gram–Schmidt twice
+                h = np.array(V) @ w
+                H[: j + 1, j] += h
+                w -= np.array(V).T @ h
+            H[j + 1, j] = float(np.linalg.norm(w))
+            V.append(w / H[j + 1, j] if H[j + 1, j] > 0 else w)
+            e = np.zeros(j + 2)
+            e[0] = beta
+            y = np.linalg.lstsq(H[: j + 2, : j + 1], e, rcond=None)[0]
+            if H[j + 1, j] <= 1e-14 * beta or np.linalg.norm(e - H[: j + 2, : j + 1] @ y) <= rtol * nb:
+                break
+        n = j + 1
+        Wm, Vn1 = np.array(W).T, np.array(V[: n + 1]).T
+        dx = Wm @ y
+        if C is not None:
+            dx -= Z @ (B[:, :n] @ y)
+        x += dx
+        r = b - K @ x
+        if rec.k:  # K [Z, Wm] = [C, V_{n+1}] G, with U = M [Z, Wm] = [U, V_n]
+            k0 = 0 if C is None else C.shape[1]
+            G = np.zeros((k0 + n + 1, k0 + n))
+            G[k0:, k0:] = H[: n + 1, :n]
+            Zs, Us = Wm, Vn1[:, :n]
+            VW = np.zeros((k0 + n + 1, k0 + n))
+            VW[k0 : k0 + n, k0:] = np.eye(n)
+            if C is not None:
+                G[:k0, :k0] = np.eye(k0)
+                G[:k0, k0:] = B[:, :n]
+                Zs, Us = np.hstack([Z, Wm]), np.hstack([U, Vn1[:, :n]])
+                VW[:k0, :k0] = C.T @ U
+                VW[k0:, :k0] = Vn1.T @ U
+            rec.update(Zs, Us, G, VW)
+            rec.owner = owner
+            C = Z = U = None  # the next cycle restarts on the updated space
+            if float(np.linalg.norm(r)) > rtol * nb and rec.Z is not None and rec.U is not None:
+                Q, R = np.linalg.qr(K @ rec.Z)
+                C, Z, U = Q, scipy.linalg.solve_triangular(R, rec.Z.T, trans="T").T, None
+                U = scipy.linalg.solve_triangular(R, rec.U.T, trans="T").T
+                y = C.T @ r
+                x += Z @ y
+                r -= C @ y
+    return x, its, float(np.linalg.norm(r)) <= rtol * nb
+
+
+def gcrodr_solve(model: FullModel, p: np.ndarray, warm: bool, rec: Recycled, m: int = 20, max_inner: int = 40):
+    """Inexact Newton (Eisenstat–Walker forcing terms as `nk`) with flexible GCRO-DR on the exact
+    tangent, preconditioned by the factorisation at hand, the recycled space carried from system to
+    system; refactorised when GCRO-DR does not reach its forcing term in `max_inner` iterations."""
+    x, r, tol = _start(model, p, warm)
+    if model._factor is None:
+        model.tangent(x)
+    answer = model.answer  # without one (`gcrodr`), ‖r‖ ≤ rtol alone stops
+    if answer is not None:
+        answer.restart()
+    history = [float(np.linalg.norm(r))]
+    f0 = model.factorizations
+    eta, n_prev, inner, loops = 0.1, None, 0, 0
+    while len(history) <= 30 and history[-1] > tol:
+        loops += 1
+        if loops > 60:
+            raise ConvergenceError("GCRO-DR Newton: no progress")
+        _, K = model.evaluate(x)
+        f = model._factor
+        assert f is not None
+        if KRYLOV_RTOL is not None:
+            eta = KRYLOV_RTOL
+        elif n_prev is not None:
+            eta_new = 0.9 * (history[-1] / n_prev) ** 2
+            eta = float(np.clip(max(eta_new, 0.9 * eta * eta) if 0.9 * eta * eta > 0.1 else eta_new, 1e-4, 0.5))
+        d, k, ok = gcrodr(K, r, f.solve, eta, m, max_inner, rec, f)
+        inner += k
+        if not ok:
+            model.tangent(x)
+            continue
+        got = energy_search(partial(model._moved, x), d, r, history[-1])
+        if got is None:
+            model.tangent(x)
+            continue
+        x, r, n_new, alpha = got
+        n_prev = history[-1]
+        history.append(n_new)
+        if answer is not None and answer(alpha * d):
+            break
+    _finish(model, x, history, model.factorizations - f0)
+    return inner
+
+
 class _Tracer:
     """An answer hook that never stops: records, per accepted step of solve k, the increment's
     largest node and tracked-point displacement and the errors left after it (to the reference)."""
@@ -349,7 +510,7 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
     model._mixer.reset()
     rtol = model.config.rtol
     # the Galerkin start on the last solutions (newton.SubspaceStart): the plant's, and the rows built on it
-    model.configure_plant(single_precision=name == "plant")  # the plant's settings; double factors
+    model.configure_plant(single_precision=name in ("plant", "gcrodr"))  # the plant's settings; double factors
     if name not in ("plant", "plant-double"):
         model.tighten, model.settle = 1.0, None
     if NO_SETTLE:
@@ -370,6 +531,7 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
     model.subspace_inner = INNER
     if "stale" in name:  # every solve starts with the factorisation at hand
         model._start.fresh = lambda: False  # type: ignore[method-assign]
+    recycled = Recycled(RECYCLED)
     obs = model.observers
     rows = []
     trace: list[list] = []
@@ -389,6 +551,8 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
             lbfgs_solve(model, p, k > 0)
         elif name in ("nk", "nk-coarse"):
             inner = nk_solve(model, p, k > 0, coarse=name == "nk-coarse")
+        elif name == "gcrodr":
+            inner = gcrodr_solve(model, p, k > 0, recycled)
         else:
             raise SystemExit(f"unknown direction {name!r}")
         cpu = time.process_time() - c0
@@ -454,6 +618,8 @@ def main() -> None:
     ap.add_argument("--subspace-depth", type=int, default=None, help="solutions in the Galerkin start's basis")
     ap.add_argument("--subspace-steps", type=int, default=None, help="Galerkin steps of the start")
     ap.add_argument("--subspace-refresh", type=int, default=None, help="VᵀKV by differences every N steps")
+    ap.add_argument("--recycled", type=int, default=20, help="gcrodr: recycled directions k (default 20)")
+    ap.add_argument("--krylov-rtol", type=float, default=None, help="gcrodr: fixed forcing term")
     ap.add_argument("--stall", type=float, default=None, help="refactorise below this decrement ratio")
     ap.add_argument(
         "--fiber-stiffness", type=float, default=None, help="fibers at K N/mm per segment (default: the rig's)"
@@ -469,8 +635,8 @@ def main() -> None:
         model._mixer = AndersonMixer(a.anderson, carry=True)
     if a.stall is not None:
         model.stall = a.stall
-    global TIGHTEN, INNER, NO_SETTLE
-    TIGHTEN, INNER, NO_SETTLE = a.tighten, a.inner, a.no_settle
+    global TIGHTEN, INNER, NO_SETTLE, RECYCLED, KRYLOV_RTOL
+    TIGHTEN, INNER, NO_SETTLE, RECYCLED, KRYLOV_RTOL = a.tighten, a.inner, a.no_settle, a.recycled, a.krylov_rtol
     for key, v in (
         ("recycle", a.recycle),
         ("steps", a.subspace_steps),
