@@ -8,9 +8,10 @@ dropped) and sends them from threads of its own that never take Python's interpr
 control loop never waits for a viewer: handing a step over costs microseconds, and no Python
 thread competes with the loop for the interpreter lock (a publisher thread of softbot's own did,
 measured +3.5 ms median per step on a loaded 2-core machine; docs/performance.md §8). The server
-listens on localhost unless told otherwise. The run's topics (`channels`) are announced before
-the server starts: the SDK can refuse a subscription that a viewer sends at once on a channel
-created while it is connected ("Unknown channel ID"), and a viewer then never gets that topic. Needs the optional extra ``softbot[live]``.
+listens on localhost unless told otherwise. The run's topics (`channels`) exist before the server
+starts: the SDK can refuse a subscription that a viewer sends at once on a channel created while
+it is connected ("Unknown channel ID"), and that viewer then never gets the topic. Needs the
+optional extra ``softbot[live]``.
 """
 
 from __future__ import annotations
