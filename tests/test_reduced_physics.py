@@ -175,3 +175,28 @@ def test_tip_sensitivity_to_young_equals_finite_difference(loaded):
     fd = (plus - minus) / (2 * h)
     assert np.linalg.norm(fd) > 1e-3  # a stiffer robot bends less: the derivative is not small
     np.testing.assert_allclose(dtip, fd, rtol=1e-3, atol=1e-4 * np.abs(fd).max())
+
+
+@pytest.mark.parametrize("material", ["linear", "neohookean"])
+def test_a_restored_snapshot_is_the_state_evaluated_afresh_at_the_new_young_and_gravity(mesh, material):
+    """`restore` rescales the snapshot's element pass to today's E and recomputes the weights: its
+    residual and tangent equal a fresh element pass at that state, for another E and mounting."""
+    model = ReducedModel(mesh, MechanicsConfig(material=material, gravity=True))
+    p = np.array([30.0, 10.0, 0.0])
+    model.solve(p)
+    model.linearization()  # the snapshot then carries the tangent's element pass
+    snap = model.snapshot()
+    state = snap[0]
+    model.set_young(model.system.young_kpa * 1.7)
+    model.set_gravity_direction((0.05, -0.03, 1.0))
+    model.restore(snap)
+    assert model.state is state
+    passes = dict(model.passes)
+    restored_r, restored_T = model.residual(state), model.tangent(state).T
+    assert model.passes == passes  # neither needed an element pass
+    model._eval, model._tangent = None, None  # a fresh pass at the same state, E and gravity
+    fresh_r, fresh_T = model.residual(state), model.tangent(state).T
+    np.testing.assert_allclose(restored_r, fresh_r, rtol=1e-12, atol=1e-12 * np.abs(fresh_r).max())
+    np.testing.assert_allclose(restored_T, fresh_T, rtol=1e-12, atol=1e-12 * np.abs(fresh_T).max())
+    assert model.passes != passes  # that one was a fresh element pass
+    assert np.abs(fresh_r).max() > 1e-6  # away from equilibrium under the new E: the check can fail

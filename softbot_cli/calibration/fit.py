@@ -115,18 +115,27 @@ def _reduced_tip_function(model, cases: dict[str, np.ndarray]) -> SensFunction:
 
     def f(E: float, p: np.ndarray):
         model.set_young(E)
-        res = solve_warm(model, states, np.asarray(p).tobytes(), p)
-        return res.tip, model.tip_sensitivity_to_young()
+        key = np.asarray(p).tobytes()
+        res = solve_warm(model, states, key, p)
+        sensitivity = model.tip_sensitivity_to_young()
+        keep_tangent(model, states, key)
+        return res.tip, sensitivity
 
     return f
 
 
 def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> StaticResult:
     """The equilibrium at `p`, warm-started from case `key`'s last one in `states` (from rest in
-    load steps when there is none, or Newton fails from it); `states[key]` is updated."""
+    load steps when there is none, or Newton fails from it); `states[key]` is updated. A model
+    with `snapshot`/`restore` (the rigid reduced model) keeps each case's element pass too, so the
+    solve starts with its exact tangent."""
     res = None
+    keeps = hasattr(model, "snapshot")
     if key in states:
-        model.state = states[key]
+        if keeps:
+            model.restore(states[key])
+        else:
+            model.state = states[key]
         try:
             res = model.solve(p)
         except ConvergenceError:
@@ -135,8 +144,14 @@ def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> S
         model.reset()
         model.system.set_pressures(np.zeros_like(p))
         res = solve_ramped(model, p)
-    states[key] = model.state
+    states[key] = model.snapshot() if keeps else model.state
     return res
+
+
+def keep_tangent(model: Any, states: dict[Any, Any], key: Any) -> None:
+    """After a case's linearisation: keep its element pass with the tangent for its next solve."""
+    if hasattr(model, "snapshot"):
+        states[key] = model.snapshot()
 
 
 def _fit_reduced(

@@ -544,6 +544,25 @@ class ReducedModel:
             out[key] = (rows[:, 0], rows[:, 1:])
         return out
 
+    def snapshot(self) -> tuple[BeamState, _Evaluation | None, float]:
+        """The equilibrium to come back to (`restore`): the state, its element pass if it has one,
+        and the E it was made at."""
+        ev = self._eval if self._eval is not None and self._eval.state is self.state else None
+        return self.state, ev, self.system.young_kpa
+
+    def restore(self, snap: tuple[BeamState, _Evaluation | None, float]) -> None:
+        """Back to a `snapshot`'s state with its element pass, valid at today's E and gravity: the
+        elastic forces and stiffness are linear in E at a fixed state (both Lamé parameters are), the
+        weights are recomputed; so the next solve starts with the exact tangent there at no element
+        pass (an identification revisits each hold at a new E and mounting)."""
+        state, ev, young = snap
+        self.state, self._tangent, self._eval = state, None, None
+        if ev is not None:
+            s = self.system.young_kpa / young
+            F_w, M_w = self._gravity(ev.frames)
+            K_el = None if ev.K_el is None else ev.K_el * s
+            self._eval = replace(ev, F_el=ev.F_el * s, M_el=ev.M_el * s, K_el=K_el, F_w=F_w, M_w=M_w)
+
     def set_gravity_direction(self, direction: NDArray[np.float64] | tuple[float, float, float]) -> None:
         """Gravity along `direction` in the robot frame (what a mounting rotation does to the robot);
         the weights keep their magnitude."""
