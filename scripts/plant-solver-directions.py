@@ -43,7 +43,8 @@ every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided
                    directions, --recycled, carried from system to system and step to step; GMRES's
                    minimal residual, so an indefinite tangent does not stop it), preconditioned by
                    the single-precision factorisation at hand; refactored when it needs more than
-                   40 iterations;
+                   40 iterations. `nk`, `nk-coarse`, `gcrodr`: --krylov-rtol F, a fixed forcing
+                   term F instead of Eisenstat–Walker's;
 - `subspace:S`     `plant-double` with the answer-based stop; `subspace1` with one Galerkin step;
                    `subspace-stale:S` / `subspace-stale-exact` `subspace:S` / `plant-double` with
                    every solve starting on the factorisation at hand. The Galerkin start's settings:
@@ -273,11 +274,26 @@ def pcg(K, b, precond, rtol: float, max_iter: int):
     return x, max_iter, False
 
 
-def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inner: int = 25, max_iter: int = 30):
+def nk_solve(
+    model: FullModel,
+    p: np.ndarray,
+    warm: bool,
+    coarse: bool = False,
+    linear=None,
+    max_inner: int = 25,
+    max_iter: int = 30,
+):
+    """Inexact Newton on the exact tangent: each system solved by `linear(K, r, factor, eta)` ->
+    (d, iterations, converged), default PCG preconditioned by the factor at hand (with the layers'
+    coarse correction if `coarse`), to the Eisenstat–Walker forcing term (--krylov-rtol: a fixed
+    one); refactorised when the solve fails. The answer-based stop if the direction has one, else
+    ‖r‖ ≤ rtol alone. Returns the inner iterations."""
     x, r, tol = _start(model, p, warm)
     if model._factor is None:
         model.tangent(x)
-    answer = _answer(model)
+    answer = model.answer
+    if answer is not None:
+        answer.restart()
     history = [float(np.linalg.norm(r))]
     f0 = model.factorizations
     eta, n_prev = 0.1, None
@@ -290,20 +306,15 @@ def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inne
         r_, K = model.evaluate(x)
         f = model._factor
         assert f is not None
-        if coarse:
-            Z = layer_basis(model)
-            KZ = K @ Z
-            Ac = np.asarray((Z.T @ KZ).todense())
-            Ac_inv = np.linalg.inv(Ac)
-
-            def precond(v, f=f, Z=Z, Ac_inv=Ac_inv):
-                return f.solve(v) + Z @ (Ac_inv @ (Z.T @ v))
-        else:
-            precond = f.solve
-        if n_prev is not None:  # Eisenstat–Walker choice 2 (γ 0.9, exponent 2), safeguarded
+        if KRYLOV_RTOL is not None:
+            eta = KRYLOV_RTOL
+        elif n_prev is not None:  # Eisenstat–Walker choice 2 (γ 0.9, exponent 2), safeguarded
             eta_new = 0.9 * (history[-1] / n_prev) ** 2
             eta = float(np.clip(max(eta_new, 0.9 * eta * eta) if 0.9 * eta * eta > 0.1 else eta_new, 1e-4, 0.5))
-        d, k, ok = pcg(K, r, precond, eta, max_inner)
+        if linear is not None:
+            d, k, ok = linear(K, r, f, eta)
+        else:
+            d, k, ok = pcg(K, r, _preconditioner(model, K, f, coarse), eta, max_inner)
         inner_total += k
         if not ok:
             model.tangent(x)
@@ -315,10 +326,19 @@ def nk_solve(model: FullModel, p: np.ndarray, warm: bool, coarse: bool, max_inne
         x, r, n_new, alpha = got
         n_prev = history[-1]
         history.append(n_new)
-        if answer(alpha * d):
+        if answer is not None and answer(alpha * d):
             break
     _finish(model, x, history, model.factorizations - f0)
     return inner_total
+
+
+def _preconditioner(model: FullModel, K, f, coarse: bool):
+    """The factor's solve, plus the additive Galerkin correction on the layers' rigid motions."""
+    if not coarse:
+        return f.solve
+    Z = layer_basis(model)
+    Ac_inv = np.linalg.inv(np.asarray((Z.T @ (K @ Z)).todense()))
+    return lambda v: f.solve(v) + Z @ (Ac_inv @ (Z.T @ v))
 
 
 class Recycled:
@@ -430,46 +450,14 @@ def gcrodr(K, b: np.ndarray, precond, rtol: float, m: int, max_iter: int, rec: R
 
 
 def gcrodr_solve(model: FullModel, p: np.ndarray, warm: bool, rec: Recycled, m: int = 20, max_inner: int = 40):
-    """Inexact Newton (Eisenstat–Walker forcing terms as `nk`) with flexible GCRO-DR on the exact
-    tangent, preconditioned by the factorisation at hand, the recycled space carried from system to
-    system; refactorised when GCRO-DR does not reach its forcing term in `max_inner` iterations."""
-    x, r, tol = _start(model, p, warm)
-    if model._factor is None:
-        model.tangent(x)
-    answer = model.answer  # without one (`gcrodr`), ‖r‖ ≤ rtol alone stops
-    if answer is not None:
-        answer.restart()
-    history = [float(np.linalg.norm(r))]
-    f0 = model.factorizations
-    eta, n_prev, inner, loops = 0.1, None, 0, 0
-    while len(history) <= 30 and history[-1] > tol:
-        loops += 1
-        if loops > 60:
-            raise ConvergenceError("GCRO-DR Newton: no progress")
-        _, K = model.evaluate(x)
-        f = model._factor
-        assert f is not None
-        if KRYLOV_RTOL is not None:
-            eta = KRYLOV_RTOL
-        elif n_prev is not None:
-            eta_new = 0.9 * (history[-1] / n_prev) ** 2
-            eta = float(np.clip(max(eta_new, 0.9 * eta * eta) if 0.9 * eta * eta > 0.1 else eta_new, 1e-4, 0.5))
-        d, k, ok = gcrodr(K, r, f.solve, eta, m, max_inner, rec, f)
-        inner += k
-        if not ok:
-            model.tangent(x)
-            continue
-        got = energy_search(partial(model._moved, x), d, r, history[-1])
-        if got is None:
-            model.tangent(x)
-            continue
-        x, r, n_new, alpha = got
-        n_prev = history[-1]
-        history.append(n_new)
-        if answer is not None and answer(alpha * d):
-            break
-    _finish(model, x, history, model.factorizations - f0)
-    return inner
+    """`nk_solve` with flexible GCRO-DR(m, k) on the exact tangent, preconditioned by the factor at
+    hand, the recycled space carried from system to system; refactorised when GCRO-DR does not
+    reach its forcing term in `max_inner` iterations."""
+
+    def linear(K, r, f, eta):
+        return gcrodr(K, r, f.solve, eta, m, max_inner, rec, f)
+
+    return nk_solve(model, p, warm, linear=linear)
 
 
 class _Tracer:
@@ -619,7 +607,7 @@ def main() -> None:
     ap.add_argument("--subspace-steps", type=int, default=None, help="Galerkin steps of the start")
     ap.add_argument("--subspace-refresh", type=int, default=None, help="VᵀKV by differences every N steps")
     ap.add_argument("--recycled", type=int, default=20, help="gcrodr: recycled directions k (default 20)")
-    ap.add_argument("--krylov-rtol", type=float, default=None, help="gcrodr: fixed forcing term")
+    ap.add_argument("--krylov-rtol", type=float, default=None, help="nk, gcrodr: fixed forcing term")
     ap.add_argument("--stall", type=float, default=None, help="refactorise below this decrement ratio")
     ap.add_argument(
         "--fiber-stiffness", type=float, default=None, help="fibers at K N/mm per segment (default: the rig's)"
