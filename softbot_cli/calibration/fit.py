@@ -118,7 +118,7 @@ def _reduced_tip_function(model, cases: dict[str, np.ndarray]) -> SensFunction:
         key = np.asarray(p).tobytes()
         res = solve_warm(model, states, key, p)
         sensitivity = model.tip_sensitivity_to_young()
-        keep_tangent(model, states, key)
+        remember(model, states, key)
         return res.tip, sensitivity
 
     return f
@@ -130,9 +130,8 @@ def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> S
     with `snapshot`/`restore` (the rigid reduced model) keeps each case's element pass too, so the
     solve starts with its exact tangent."""
     res = None
-    keeps = hasattr(model, "snapshot")
     if key in states:
-        if keeps:
+        if hasattr(model, "restore"):
             model.restore(states[key])
         else:
             model.state = states[key]
@@ -144,14 +143,14 @@ def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> S
         model.reset()
         model.system.set_pressures(np.zeros_like(p))
         res = solve_ramped(model, p)
-    states[key] = model.snapshot() if keeps else model.state
+    remember(model, states, key)
     return res
 
 
-def keep_tangent(model: Any, states: dict[Any, Any], key: Any) -> None:
-    """After a case's linearisation: keep its element pass with the tangent for its next solve."""
-    if hasattr(model, "snapshot"):
-        states[key] = model.snapshot()
+def remember(model: Any, states: dict[Any, Any], key: Any) -> None:
+    """Keep case `key`'s equilibrium for its next `solve_warm`; after its linearisation, so that a
+    model with `snapshot` keeps the element pass with the tangent."""
+    states[key] = model.snapshot() if hasattr(model, "snapshot") else model.state
 
 
 def _fit_reduced(

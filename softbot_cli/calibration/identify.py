@@ -33,7 +33,7 @@ from scipy.optimize import least_squares
 
 from softbot_cli import __version__
 from softbot_cli.calibration.actuators import LagFit, fit_lag
-from softbot_cli.calibration.fit import keep_tangent, solve_warm
+from softbot_cli.calibration.fit import remember, solve_warm
 from softbot_cli.calibration.identification_log import HoldSample, IdentificationData
 from softbot_cli.calibration.mounting import EXPERIMENT_GRAVITY, Mounting, rotation_matrix
 from softbot_cli.calibration.uncertainty import correlations, covariance, propagate
@@ -118,7 +118,7 @@ class HoldPredictor:
             res = solve_warm(self.model, self.states, h.index, prm.gains * h.kpa)
             lin = self.model.linearization()
             sens = self.model.load_sensitivities()
-            keep_tangent(self.model, self.states, h.index)
+            remember(self.model, self.states, h.index)
             outputs: list[tuple[str, Any, Any]] = [("tip", res.tip, lin.W_ea)]
             if self.use_middle:
                 outputs.append(("middle", res.middle, lin.W_ea_middle))
