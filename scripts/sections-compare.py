@@ -4,6 +4,7 @@ The full FEM at E = 100 kPa (fibers, linear, gravity) is the reference; each red
 its calibration's E (`--young-rigid`, `--young-sections` override) on the same mesh. Prints
 
 - the small-load W_ea (tip per kPa at rest, 5 kPa steps) of each model, relative to the full FEM's;
+- each model's tip distance to the full FEM's in the calibration's three tests (load-ramped);
 - the tip distance to the full FEM along the commanded pressures of a run log (every `--every`-th
   step), every model warm-started along the path: median, p90, max.
 
@@ -23,10 +24,29 @@ from dataclasses import replace
 
 import numpy as np
 
+from softbot_cli.calibration.fit import solve_ramped
 from softbot_cli.calibration.setup import model_setup
 from softbot_cli.logs.mcap import read_log
 from softbot_cli.mesh.resolve import resolve_mesh
 from softbot_cli.models.base import FULL_YOUNG_KPA
+from softbot_cli.models.loadcases import calibration_cases
+
+
+def calibration_tests(models: dict, mesh) -> dict[str, dict[str, float]]:
+    """Each reduced model's tip distance to the full FEM's in the calibration's three tests, every
+    model load-ramped from rest (calibration.fit.solve_ramped)."""
+    tips = {}
+    for name, model in models.items():
+        tips[name] = {}
+        for case, p in calibration_cases(mesh.geometry.n_modules, mesh.n_pairs).items():
+            model.reset()
+            model.system.set_pressures(np.zeros_like(p))
+            tips[name][case] = solve_ramped(model, p).tip
+    return {
+        name: {case: float(np.linalg.norm(tip - tips["full"][case])) for case, tip in cases.items()}
+        for name, cases in tips.items()
+        if name != "full"
+    }
 
 
 def small_load_W(model, n_pairs: int, step_kpa: float = 5.0) -> np.ndarray:
@@ -72,6 +92,7 @@ def main() -> None:
             k: float(np.linalg.norm(W[k] - W["full"]) / np.linalg.norm(W["full"])) for k in reduced
         },
     }
+    out["calibration_tests_mm"] = calibration_tests(models, mesh)
     pressures = np.array([m["kpa"] for m in log.messages["/pressure/command"]])[:: args.every]
     dist: dict[str, list[float]] = {k: [] for k in reduced}
     for p in pressures:
@@ -91,7 +112,9 @@ def main() -> None:
         path = out["path_mm"][k]
         print(
             f"{k:>14}: W_ea {out['W_ea_relative_difference'][k]:.4f} relative; tip − full FEM median "
-            f"{path['median']:.3f} mm, p90 {path['p90']:.3f}, max {path['max']:.3f}"
+            f"{path['median']:.3f} mm, p90 {path['p90']:.3f}, max {path['max']:.3f}; calibration tests "
+            + " / ".join(f"{d:.3f}" for d in out["calibration_tests_mm"][k].values())
+            + " mm"
         )
 
 
