@@ -24,13 +24,15 @@ TINY_EXP2 = (  # a short circle: the reach check's QP and the deformable-section
 
 
 def groups(folder: Path) -> list[list[list[str]]]:
-    """Two lists of softbot command lines; together they reach every compiled kernel."""
-    config, circle = folder / "tiny.yaml", folder / "circle.yaml"
+    """Two lists of softbot command lines; together they reach every compiled kernel, and no
+    kernel is compiled by both (they would compile it at the same time, twice the work)."""
+    config, circle, rig = folder / "tiny.yaml", folder / "circle.yaml", folder / "sections-rig.yaml"
     config.write_text(TINY_EXP1)
     circle.write_text(TINY_EXP2)
+    rig.write_text("mesh: coarse\nreduced_kinematics: sections\n")  # no rigid model in the second group
     run = ["run", "exp1", "--config", str(config), "--plant", "reduced", "--mesh", "coarse"]
     coarse = ["--plant", "reduced", "--mesh", "coarse", "--model-mesh", "coarse", "--allow-unreachable"]
-    reduced = [  # the longer group: 138 s on the idle machine, the other done before it
+    rigid = [  # the rigid reduced model and the controller's QP
         [*run, "--closed-loop", "--out", str(folder / "closed.mcap")],
         ["run", "exp2", "--config", str(circle), *coarse, "--out", str(folder / "circle.mcap")],
     ]
@@ -38,10 +40,11 @@ def groups(folder: Path) -> list[list[list[str]]]:
         ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse"],
         ["simulate", "-p", "20,0,0", "--model", "full", "--mesh", "coarse", "--material", "neohookean"],
         ["simulate", "-p", "20,0,0", "--model", "reduced", "--reduced-kinematics", "sections", "--mesh", "coarse"],
-        ["run", "exp2", "--config", str(circle), *coarse, "--reduced-kinematics", "sections",
-         "--controller-model", "hyper", "--out", str(folder / "sections.mcap")],
+        ["run", "exp2", "--config", str(circle), "--rig", str(rig), "--plant", "reduced", "--model-mesh", "coarse",
+         "--allow-unreachable", "--reduced-kinematics", "sections", "--controller-model", "hyper",
+         "--out", str(folder / "sections.mcap")],
     ]  # fmt: skip
-    return [reduced, full]
+    return [rigid, full]
 
 
 def run_group(commands: list[list[str]], log: Path) -> subprocess.Popen[bytes]:

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
+
+from softbot_cli.fem import kernels
+from softbot_cli.fem.material_kernels import readonly
 
 
 def box_mesh(n: int = 3, size: float = 2.0, jitter: float = 0.0, seed: int = 0):
@@ -41,3 +45,20 @@ def boundary_triangles(tets: np.ndarray) -> np.ndarray:
     key = np.sort(faces, axis=1)
     _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
     return faces[cnt[inv.ravel()] == 1]
+
+
+def element_forces_tangents(material: int, x, tets, rest, mu: float, lam: float, with_tangent: bool = True):
+    """Each element's force (M, n, 3) and tangent (M, 3n, 3n) from the full model's assembly kernel
+    (fem.kernels.tet_assemble), every element on nodes of its own so nothing is summed; and the
+    number of inverted elements (left at zero in the outputs)."""
+    M, n = tets.shape
+    m = 3 * n
+    own = np.arange(M * n, dtype=np.int64).reshape(M, n)
+    chunks = kernels.partition_chunks(own, np.arange(M, dtype=float), max(1, numba.config.NUMBA_NUM_THREADS), M * n)
+    f, K = np.zeros(M * m), np.zeros(M * m * m)
+    bad = kernels.tet_assemble(
+        material, readonly(np.asarray(x, float)[tets].reshape(-1, 3)), readonly(own), rest.grad, rest.volume, mu, lam,
+        *chunks, np.arange(M * m, dtype=np.int64).reshape(M, m), np.arange(M * m * m, dtype=np.int64).reshape(M, m, m),
+        f, K, with_tangent,
+    )  # fmt: skip
+    return f.reshape(M, n, 3), K.reshape(M, m, m), bad

@@ -14,12 +14,11 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from fem_fixtures import box_mesh
+from fem_fixtures import box_mesh, element_forces_tangents
 
 from softbot_cli.errors import ConvergenceError
-from softbot_cli.fem import kernels
 from softbot_cli.fem.corotational import Corotational
-from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
+from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN
 from softbot_cli.fem.neohookean import NeoHookean
 from softbot_cli.fem.tet import lame, tet_rest
 from softbot_cli.mesh.resolve import resolve_mesh
@@ -72,13 +71,8 @@ def test_element_kernels_match_the_numpy_reference(material):
     rest = tet_rest(X, tets)
     cls, code = MATERIALS[material]
     f_ref, K_ref = cls(rest, E, NU).force(x[tets])
-    f = np.zeros_like(f_ref)
-    K = np.zeros_like(K_ref)
-    mu, lam = lame(E, NU)
-    assert (
-        kernels.tet_forces_tangents(code, readonly(x), readonly(tets), rest.grad, rest.volume, mu, lam, f, K, True) == 0
-    )
-    assert rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
+    f, K, bad = element_forces_tangents(code, x, tets, rest, *lame(E, NU))
+    assert bad == 0 and rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
 
 
 def test_corotational_kernel_handles_inverted_elements_like_the_reference():
@@ -88,22 +82,8 @@ def test_corotational_kernel_handles_inverted_elements_like_the_reference():
     x = (x + 0.05 * np.random.default_rng(8).normal(size=x.shape)) @ exp_so3(np.array([0.3, 0.2, -0.5])).T
     rest = tet_rest(X, tets)
     f_ref, K_ref = Corotational(rest, E, NU).force(x[tets])
-    f = np.zeros_like(f_ref)
-    K = np.zeros_like(K_ref)
-    mu, lam = lame(E, NU)
-    kernels.tet_forces_tangents(
-        MATERIAL_COROTATIONAL,
-        readonly(x),
-        readonly(tets),
-        rest.grad,
-        rest.volume,
-        mu,
-        lam,
-        f,
-        K,
-        True,
-    )
-    assert rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
+    f, K, bad = element_forces_tangents(MATERIAL_COROTATIONAL, x, tets, rest, *lame(E, NU))
+    assert bad == 0 and rel(f, f_ref) < 1e-10 and rel(K, K_ref) < 1e-10
 
 
 def test_neohookean_kernel_reports_inverted_elements():
@@ -111,21 +91,7 @@ def test_neohookean_kernel_reports_inverted_elements():
     x = X.copy()
     x[:, 2] *= -1.0
     rest = tet_rest(X, tets)
-    f = np.zeros((len(tets), 4, 3))
-    K = np.zeros((len(tets), 12, 12))
-    mu, lam = lame(E, NU)
-    assert kernels.tet_forces_tangents(
-        MATERIAL_NEOHOOKEAN,
-        readonly(x),
-        readonly(tets),
-        rest.grad,
-        rest.volume,
-        mu,
-        lam,
-        f,
-        K,
-        True,
-    ) == len(tets)
+    assert element_forces_tangents(MATERIAL_NEOHOOKEAN, x, tets, rest, *lame(E, NU))[2] == len(tets)
 
 
 # --- full model -------------------------------------------------------------------------------------

@@ -5,13 +5,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fem_fixtures import box_mesh
+from fem_fixtures import box_mesh, element_forces_tangents
 
 from softbot_cli.errors import UserError
-from softbot_cli.fem import kernels
 from softbot_cli.fem.cavity import volume, volume_gradient, volume_hessian
 from softbot_cli.fem.corotational import Corotational
-from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN, readonly
+from softbot_cli.fem.material_kernels import MATERIAL_COROTATIONAL, MATERIAL_NEOHOOKEAN
 from softbot_cli.fem.neohookean import NeoHookean
 from softbot_cli.fem.quadratic import TET10_EDGES, TET_N, jacobian_ratio_bound, tet10_rest
 from softbot_cli.fem.tet import lame
@@ -116,12 +115,8 @@ def test_compiled_tet10_kernel_equals_reference(code):
     cls = Corotational if code == MATERIAL_COROTATIONAL else NeoHookean
     x = nodes + 0.05 * np.random.default_rng(5).standard_normal(nodes.shape)
     f_ref, K_ref = cls(rest, E, NU).force(x[tets10])
-    f, K = np.zeros((len(tets10), 10, 3)), np.zeros((len(tets10), 30, 30))
-    mu, lam = lame(E, NU)
-    assert (
-        kernels.tet_forces_tangents(code, readonly(x), readonly(tets10), rest.grad, rest.volume, mu, lam, f, K, True)
-        == 0
-    )
+    f, K, bad = element_forces_tangents(code, x, tets10, rest, *lame(E, NU))
+    assert bad == 0
     np.testing.assert_allclose(f, f_ref, atol=1e-11 * np.abs(f_ref).max())
     np.testing.assert_allclose(K, K_ref, atol=1e-11 * np.abs(K_ref).max())
 

@@ -13,7 +13,7 @@ arguments: TetElements (the element set and its material) and ElementScratch (a 
 arrays, allocated in the parallel region). The structs are unpacked in compiled functions of
 their own, not inside a prange loop (numba's parallel array analysis fails on that):
 `_assemble_one` per element — the shape the assembly had with positional arguments, so its
-compiled arithmetic and results are the same — and `_forces_tangents_range` per chunk.
+compiled arithmetic and results are the same.
 """
 
 from __future__ import annotations
@@ -167,38 +167,6 @@ def _element_scratch(n):
         np.empty((10, m)),
         np.empty((10, m)),
     )
-
-
-@njit(cache=True)
-def _forces_tangents_range(el, ws, e0, e1, with_tangent, f_out, K_out, bad):
-    """Elements e0 … e1 − 1 of `el` (TetElements) into f_out[e] and K_out[e] (see
-    tet_forces_tangents), on the chunk's scratch ws; bad[e] = 1 for an inverted one."""
-    n = el.tets.shape[1]
-    for e in range(e0, e1):
-        if not _tet_element(el, e, ws, with_tangent):
-            bad[e] = 1
-            continue
-        for a in range(n):
-            for i in range(3):
-                f_out[e, a, i] = ws.fe[a, i]
-        if with_tangent:
-            for p in range(3 * n):
-                for q in range(3 * n):
-                    K_out[e, p, q] = ws.Ke[p, q]
-
-
-@njit(cache=True, parallel=True)
-def tet_forces_tangents(material, x, tets, grad, vol, mu, lam, f_out, K_out, with_tangent):
-    """Element forces f_out (M, n, 3) and tangents K_out (M, 3n, 3n) (reference layout).
-    Returns the number of inverted elements (Neo-Hookean: an error for the caller)."""
-    M = tets.shape[0]
-    el = TetElements(material, x, tets, grad, vol, mu, lam)
-    bad = np.zeros(M, dtype=np.int64)
-    nchunk = 64
-    for c in prange(nchunk):
-        ws = _element_scratch(tets.shape[1])
-        _forces_tangents_range(el, ws, c * M // nchunk, (c + 1) * M // nchunk, with_tangent, f_out, K_out, bad)
-    return bad.sum()
 
 
 @njit(cache=True, fastmath=FASTMATH)

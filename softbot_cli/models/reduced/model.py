@@ -89,6 +89,11 @@ class _ElementSet:
             object.__setattr__(self, name, readonly(getattr(self, name)))
         object.__setattr__(self, "tables", tuple(readonly(t) for t in self.tables))
 
+    def __deepcopy__(self, memo: dict) -> _ElementSet:
+        # immutable: a copied model shares it (a deep copy's arrays would be writable, a second
+        # specialisation of the element kernel to compile)
+        return self
+
     def subset(self, index: NDArray[np.int64], weights: NDArray[np.float64]) -> _ElementSet:
         return _ElementSet(
             self.tets[index], self.grad[index], self.volume[index] * weights, tuple(t[index] for t in self.tables)
