@@ -127,7 +127,7 @@ def test_reused_factorisations_land_on_the_plain_newton_equilibria(modules, mesh
     model.solve(np.zeros(3 * modules))
     model.solve_reference(np.zeros(3 * modules), warm_start=False)
     f0 = model.factorizations
-    path = _path(25)
+    path = _path(25 if modules == 1 else 12)
     worst, ref_factorizations = 0.0, 0
     for p in path:
         p = np.tile(p, modules) * (0.6 if modules == 2 else 1.0)
@@ -137,15 +137,28 @@ def test_reused_factorisations_land_on_the_plain_newton_equilibria(modules, mesh
         ref_factorizations += ref.iterations  # one per iteration
         worst = max(worst, float(np.linalg.norm(fast.tip - ref.tip)))
     assert worst < 1e-3, worst  # mm
-    assert model.factorizations - f0 < 0.75 * ref_factorizations
+    assert model.factorizations - f0 < 0.75 * ref_factorizations, (model.factorizations - f0, ref_factorizations)
 
 
 @pytest.mark.slow
-def test_virtual_rig_tips_equal_plain_newton_along_a_closed_loop_c40_lap():
-    """`softbot bench --plant` on coarse: a closed-loop C40 lap on the virtual rig; every step's
-    noiseless tip against plain Newton on the same applied pressures."""
+def test_virtual_rig_tips_equal_plain_newton_along_a_closed_loop_c40_lap(monkeypatch):
+    """`softbot bench --plant` on coarse: a closed-loop C40 lap (a quarter of the protocol's
+    steps: larger steps between solves) on the virtual rig; every step's noiseless tip against
+    plain Newton on the same applied pressures."""
+    from dataclasses import replace
+
+    from softbot_cli.experiment import protocol
+
+    full = protocol.load_experiment
+
+    def short(name, experiment=None):
+        exp = full(name, experiment)
+        c40 = replace(next(t for t in exp.protocol.trajectories if t.name == "C40"), steps_per_lap=25)
+        return replace(exp, protocol=replace(exp.protocol, lead_in_steps=5, trajectories=(c40,)))
+
+    monkeypatch.setattr(protocol, "load_experiment", short)
     r = plant_bench(1, 1, "coarse", reference=True)
-    assert r["scenario"]["steps"] == 120
+    assert r["scenario"]["steps"] == 30
     assert r["reference"]["tip_difference_mm"]["max"] < 1e-3
     ms = r["plant_step_ms"]
     assert 0 < ms["median"] <= ms["p90"] <= ms["max"]

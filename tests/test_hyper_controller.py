@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from softbot_cli.models.reduced.hyper import (
+    SHIPPED,
     HyperReducedModel,
     HyperReduction,
     TrainingSet,
@@ -36,7 +37,7 @@ def bent(model, scale: float = 0.7):
 
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
-    """An empty cache and no shipped fits: the fits of this module are trained here."""
+    """An empty cache and no shipped fits: the fits this module's models build are trained here."""
     from softbot_cli.models.reduced import hyper as hyper_mod
 
     with pytest.MonkeyPatch.context() as mp:
@@ -52,12 +53,18 @@ def controller_mechanics(n: int) -> MechanicsConfig:
 
 @pytest.fixture(scope="module")
 def models(mesh1, mesh2, cache):
-    """(plain, hyper) controller models per module count on `coarse` (calibrated E), the hyper fit
-    shared through the cache with the setup, run and bench tests below."""
+    """(plain, hyper) controller models per module count on `coarse` (calibrated E): one module's
+    fit trained here, into the cache the setup, run and bench tests below share; two modules' the
+    shipped fit a run on `coarse` uses."""
     out = {}
     for n, m in ((1, mesh1), (2, mesh2)):
         mech = controller_mechanics(n)
-        out[n] = (ReducedModel(m, mech), HyperReducedModel(m, mech, cache=cache))
+        plain = ReducedModel(m, mech)
+        if n == 1:
+            out[n] = (plain, HyperReducedModel(m, mech, cache=cache))
+            continue
+        shipped = HyperReduction.load(SHIPPED / f"hyper-{reduction_key(m, mech, plain.frame_z, TrainingSet())}.npz")
+        out[n] = (plain, HyperReducedModel(m, mech, reduction=shipped))
     return out
 
 
