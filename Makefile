@@ -8,11 +8,13 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
+# --no-compile: a module is byte-compiled when first imported, not every file of every package at
+# install (Ray alone has thousands).
 install: $(BIN)/python
-	$(BIN)/python -m pip install -q -e .
+	$(BIN)/python -m pip install -q --no-compile -e .
 
 install-test: $(BIN)/python
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q --no-compile -e '.[test]'
 
 # Exp 2, closed loop, C40, one lap, on the full-FEM virtual rig. The paper-scale run (all four
 # trajectories, 10 laps) is `make demo-virtual`; docs/performance.md gives the wall times.
