@@ -200,3 +200,22 @@ def test_a_restored_snapshot_is_the_state_evaluated_afresh_at_the_new_young_and_
     np.testing.assert_allclose(restored_T, fresh_T, rtol=1e-12, atol=1e-12 * np.abs(fresh_T).max())
     assert model.passes != passes  # that one was a fresh element pass
     assert np.abs(fresh_r).max() > 1e-6  # away from equilibrium under the new E: the check can fail
+
+
+def test_a_copied_model_shares_its_read_only_elements_and_solves_alike(mesh):
+    """The reach check drives a deep copy of the controller's model: the copy keeps the read-only
+    element set (one specialisation of the compiled element kernel, not two) and lands on the
+    original's equilibrium."""
+    import copy
+
+    from softbot_cli.models.reduced import projection_kernels
+
+    model = ReducedModel(mesh, MechanicsConfig(material="neohookean"))
+    twin = copy.deepcopy(model)
+    assert twin._elements is model._elements and not twin._elements.tets.flags.writeable
+    assert twin.system is not model.system  # the rest is copied: the twin's solves leave the model alone
+    p = np.array([60.0, 0.0, 20.0])
+    tip = model.solve(p).tip
+    compiled = len(projection_kernels.project_tets.signatures)
+    assert np.array_equal(twin.solve(p).tip, tip)
+    assert len(projection_kernels.project_tets.signatures) == compiled
