@@ -8,13 +8,11 @@ $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
-# --no-compile: a module is byte-compiled when first imported, not every file of every package at
-# install (Ray alone has thousands).
 install: $(BIN)/python
-	$(BIN)/python -m pip install -q --no-compile -e .
+	$(BIN)/python -m pip install -q -e .
 
 install-test: $(BIN)/python
-	$(BIN)/python -m pip install -q --no-compile -e '.[test]'
+	$(BIN)/python -m pip install -q -e '.[test]'
 
 # Exp 2, closed loop, C40, one lap, on the full-FEM virtual rig. The paper-scale run (all four
 # trajectories, 10 laps) is `make demo-virtual`; docs/performance.md gives the wall times.
@@ -36,8 +34,10 @@ lint-checks:
 
 # The suite on every core, one test file per worker (a file's fixtures are built once), after the
 # compiled kernels are in their cache (scripts/warm_kernels.py: compiled once, not per process;
-# the lint runs while they compile).
+# the lint runs while they compile) and softbot's modules are byte-compiled (loaded by every
+# process the suite starts, also where PYTHONDONTWRITEBYTECODE keeps imports from caching them).
 test: install-test
+	@$(BIN)/python -m compileall -q softbot_cli
 	@$(BIN)/python scripts/warm_kernels.py & warm=$$!; \
 	$(MAKE) --no-print-directory lint-checks; lint=$$?; \
 	wait $$warm; warm=$$?; [ $$lint -eq 0 ] && [ $$warm -eq 0 ]
