@@ -24,24 +24,18 @@ from dataclasses import replace
 
 import numpy as np
 
-from softbot_cli.calibration.fit import solve_ramped
 from softbot_cli.calibration.setup import model_setup
 from softbot_cli.logs.mcap import read_log
 from softbot_cli.mesh.resolve import resolve_mesh
-from softbot_cli.models.base import FULL_YOUNG_KPA
+from softbot_cli.models.base import FULL_YOUNG_KPA, solve_from_rest
 from softbot_cli.models.loadcases import calibration_cases
 
 
 def calibration_tests(models: dict, mesh) -> dict[str, dict[str, float]]:
     """Each reduced model's tip distance to the full FEM's in the calibration's three tests, every
-    model load-ramped from rest (calibration.fit.solve_ramped)."""
-    tips = {}
-    for name, model in models.items():
-        tips[name] = {}
-        for case, p in calibration_cases(mesh.geometry.n_modules, mesh.n_pairs).items():
-            model.reset()
-            model.system.set_pressures(np.zeros_like(p))
-            tips[name][case] = solve_ramped(model, p).tip
+    model load-ramped from rest (models.base.solve_from_rest)."""
+    cases = calibration_cases(mesh.geometry.n_modules, mesh.n_pairs)
+    tips = {name: {case: solve_from_rest(model, p).tip for case, p in cases.items()} for name, model in models.items()}
     return {
         name: {case: float(np.linalg.norm(tip - tips["full"][case])) for case, tip in cases.items()}
         for name, cases in tips.items()

@@ -22,7 +22,7 @@ from softbot_cli import __version__
 from softbot_cli.calibration.store import robot_record, write_document
 from softbot_cli.errors import ConvergenceError, UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
-from softbot_cli.models.base import FULL_YOUNG_KPA, StaticResult, solve_ramped
+from softbot_cli.models.base import FULL_YOUNG_KPA, StaticResult, solve_from_rest
 from softbot_cli.models.loadcases import calibration_cases
 
 if TYPE_CHECKING:
@@ -126,9 +126,10 @@ def _reduced_tip_function(model, cases: dict[str, np.ndarray]) -> SensFunction:
 
 def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> StaticResult:
     """The equilibrium at `p`, warm-started from case `key`'s last one in `states` (from rest in
-    load steps when there is none, or Newton fails from it); `states[key]` is updated. A model
-    with `snapshot`/`restore` (the rigid reduced model) keeps each case's element pass too, so the
-    solve starts with its exact tangent."""
+    load steps when there is none, or Newton fails from it). The caller keeps the equilibrium for
+    the next solve with `remember`, once it has read what it needs. A model with
+    `snapshot`/`restore` (the rigid reduced model) keeps each case's element pass too, so the solve
+    starts with its exact tangent."""
     res = None
     if key in states:
         if hasattr(model, "restore"):
@@ -140,10 +141,7 @@ def solve_warm(model: Any, states: dict[Any, Any], key: Any, p: np.ndarray) -> S
         except ConvergenceError:
             res = None
     if res is None:
-        model.reset()
-        model.system.set_pressures(np.zeros_like(p))
-        res = solve_ramped(model, p)
-    remember(model, states, key)
+        res = solve_from_rest(model, p)
     return res
 
 
@@ -198,9 +196,7 @@ def calibrate_against_full(
     full = FullModel(m, MechanicsConfig(**{"young_kpa": FULL_YOUNG_KPA, **material}))
     targets, full_info = {}, {}
     for name, p in cases.items():
-        full.reset()
-        full.system.set_pressures(np.zeros_like(p))
-        res = solve_ramped(full, p)
+        res = solve_from_rest(full, p)
         targets[name] = res.tip
         full_info[name] = {"iterations": res.iterations, "seconds": round(res.seconds, 3)}
         if progress:

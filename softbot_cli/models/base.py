@@ -145,3 +145,12 @@ def solve_ramped(
     target = np.asarray(pressures_kpa, float)
     n = max(1, int(np.ceil(np.max(np.abs(target - start)) / max_step_kpa - 1e-9)))
     return ramp(model.solve, start, target, n, progress)
+
+
+def solve_from_rest(model: StaticModel, pressures_kpa, max_step_kpa: float = 50.0) -> StaticResult:
+    """The equilibrium at `pressures_kpa` reached from rest (the model reset, no pressure) in load
+    steps of at most `max_step_kpa` (solve_ramped): a case solved on its own, not warm-started."""
+    target = np.asarray(pressures_kpa, float)
+    model.reset()
+    model.system.set_pressures(np.zeros_like(target))
+    return solve_ramped(model, target, max_step_kpa)

@@ -42,7 +42,7 @@ from scipy.linalg import solve_triangular
 from softbot_cli.errors import ConvergenceError
 from softbot_cli.fem.tet import lame
 from softbot_cli.mesh.tetmesh import TetMesh, mesh_digest
-from softbot_cli.models.base import LazyResult, StaticResult, solve_ramped
+from softbot_cli.models.base import LazyResult, StaticResult, solve_from_rest
 from softbot_cli.models.loadcases import calibration_cases
 from softbot_cli.models.reduced import compiled, projection_kernels
 from softbot_cli.models.reduced.beam import BeamState
@@ -166,9 +166,7 @@ def training_states(
     (load-ramped solves from rest, load steps of at most `max_step_kpa`)."""
     out = []
     for p in training.pressures(model.mesh.n_pairs):
-        model.reset()
-        model.system.set_pressures(np.zeros(model.mesh.n_pairs))
-        solve_ramped(model, p, max_step_kpa)
+        solve_from_rest(model, p, max_step_kpa)
         out.append((p, model.state))
     model.reset()
     return out
@@ -666,12 +664,8 @@ class HyperReducedModel(ReducedModel):
 def compare_to_plain(plain: ReducedModel, hyper: ReducedModel) -> dict[str, float]:
     """|tip_hyper − tip_plain| (mm) in the calibration tests (load-ramped solves from rest; not
     training states)."""
-    out = {}
-    for name, p in calibration_cases(plain.mesh.geometry.n_modules, plain.mesh.n_pairs).items():
-        tips = []
-        for m in (plain, hyper):
-            m.reset()
-            m.system.set_pressures(np.zeros_like(p))
-            tips.append(solve_ramped(m, p).tip)
-        out[name] = float(np.linalg.norm(tips[1] - tips[0]))
-    return out
+    cases = calibration_cases(plain.mesh.geometry.n_modules, plain.mesh.n_pairs)
+    return {
+        name: float(np.linalg.norm(solve_from_rest(hyper, p).tip - solve_from_rest(plain, p).tip))
+        for name, p in cases.items()
+    }
