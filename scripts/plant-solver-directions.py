@@ -370,6 +370,18 @@ class Recycled:
         self.Z, self.U = Z @ Q, U @ Q
 
 
+def _recycled_start(K, Z: np.ndarray, U: np.ndarray, x: np.ndarray, r: np.ndarray):
+    """C = K Z orthonormalised, Z and U scaled alike (dependent directions dropped), and x, r
+    corrected by the residual's projection on span C: (C, Z, U, x, r)."""
+    Q, R = np.linalg.qr(K @ Z)
+    keep = np.abs(np.diag(R)) > 1e-12 * np.abs(np.diag(R)).max()
+    Rk, C = R[np.ix_(keep, keep)], Q[:, keep]
+    Z = scipy.linalg.solve_triangular(Rk, Z[:, keep].T, trans="T").T
+    U = scipy.linalg.solve_triangular(Rk, U[:, keep].T, trans="T").T
+    y = C.T @ r
+    return C, Z, U, x + Z @ y, r - C @ y
+
+
 def gcrodr(K, b: np.ndarray, precond, rtol: float, m: int, max_iter: int, rec: Recycled, owner: object):
     """Flexible GCRO-DR(m, k) for K x = b from x = 0: the recycled directions first (C = K Z
     orthonormalised, x = Z Cᵀb), then cycles of m flexible Arnoldi steps on (I − C Cᵀ) K with the
@@ -378,18 +390,8 @@ def gcrodr(K, b: np.ndarray, precond, rtol: float, m: int, max_iter: int, rec: R
     x, r = np.zeros_like(b), b.copy()
     C = Z = U = None
     if rec.Z is not None and rec.U is not None:
-        Z, U = rec.Z, rec.U
-        if rec.owner is not owner:
-            Z = np.column_stack([precond(u) for u in U.T])
-        Q, R = np.linalg.qr(K @ Z)
-        keep = np.abs(np.diag(R)) > 1e-12 * np.abs(np.diag(R)).max()
-        Rk = R[np.ix_(keep, keep)]
-        C = Q[:, keep]
-        Z = scipy.linalg.solve_triangular(Rk, Z[:, keep].T, trans="T").T
-        U = scipy.linalg.solve_triangular(Rk, U[:, keep].T, trans="T").T
-        y = C.T @ r
-        x += Z @ y
-        r -= C @ y
+        Z = rec.Z if rec.owner is owner else np.column_stack([precond(u) for u in rec.U.T])
+        C, Z, U, x, r = _recycled_start(K, Z, rec.U, x, r)
     its = 0
     while float(np.linalg.norm(r)) > rtol * nb and its < max_iter:
         beta = float(np.linalg.norm(r))
@@ -440,12 +442,7 @@ def gcrodr(K, b: np.ndarray, precond, rtol: float, m: int, max_iter: int, rec: R
             rec.owner = owner
             C = Z = U = None  # the next cycle restarts on the updated space
             if float(np.linalg.norm(r)) > rtol * nb and rec.Z is not None and rec.U is not None:
-                Q, R = np.linalg.qr(K @ rec.Z)
-                C, Z, U = Q, scipy.linalg.solve_triangular(R, rec.Z.T, trans="T").T, None
-                U = scipy.linalg.solve_triangular(R, rec.U.T, trans="T").T
-                y = C.T @ r
-                x += Z @ y
-                r -= C @ y
+                C, Z, U, x, r = _recycled_start(K, rec.Z, rec.U, x, r)
     return x, its, float(np.linalg.norm(r)) <= rtol * nb
 
 
