@@ -45,6 +45,16 @@ every node within 0.01 mm and the tracked points within 0.002 mm, bounds divided
                    the single-precision factorisation at hand; refactored when it needs more than
                    40 iterations. `nk`, `nk-coarse`, `gcrodr`: --krylov-rtol F, a fixed forcing
                    term F instead of Eisenstat–Walker's;
+- `async`          Courtecuisse et al.'s asynchronous preconditioner, emulated: before each solve
+                   the tangent at the last solution (the last pressures) is factorised as if on
+                   another core — its CPU is reported as `async_s`, left out of the step's — and
+                   the solve starts on it (`plant` otherwise; a refactorisation in the solve, on a
+                   stall, counts as the step's own); the most favourable lag, one step;
+- `warped`         `async` with that factor warped by the nodes' rotations (their "warped"
+                   preconditioner): T⁻¹ applied as Q T⁻¹ Qᵀ, Q block-diagonal with each node's
+                   rotation from the factor's state to the predictor's start (the polar part of the
+                   mean deformation gradient of the node's tets between the two), made once a
+                   step and counted in it;
 - `subspace:S`     `plant-double` with the answer-based stop; `subspace1` with one Galerkin step;
                    `subspace-stale:S` / `subspace-stale-exact` `subspace:S` / `plant-double` with
                    every solve starting on the factorisation at hand. The Galerkin start's settings:
@@ -486,6 +496,42 @@ class _Tracer:
         return False
 
 
+def node_rotations(mesh, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+    """(N, 3, 3): each node's rotation from x_from to x_to, the polar part of the volume-weighted
+    mean deformation gradient between the two over the node's tetrahedra."""
+    tets = mesh.tets
+
+    def edges(x):
+        return np.stack([x[tets[:, k]] - x[tets[:, 0]] for k in (1, 2, 3)], axis=2)  # (E, 3, 3)
+
+    D0 = edges(x_from)
+    F = edges(x_to) @ np.linalg.inv(D0)
+    w = np.abs(np.linalg.det(D0))[:, None, None] * F
+    node_F = np.zeros((mesh.n_nodes, 3, 3))
+    for k in range(4):
+        np.add.at(node_F, tets[:, k], w)
+    U, _, Vt = np.linalg.svd(node_F)
+    R = U @ Vt
+    flip = np.linalg.det(R) < 0
+    U[flip, :, 2] *= -1
+    return np.where(flip[:, None, None], U @ Vt, R)
+
+
+def warp(model: FullModel, f, Q: np.ndarray):
+    """The factor f with its solve warped: Q f⁻¹ Qᵀ on the free dofs (Q (N, 3, 3) per node)."""
+    free, n = model.assembler.free, model.mesh.n_nodes
+
+    def solve(b):
+        full = np.zeros(3 * n)
+        full[free] = b
+        y = np.einsum("nji,nj->ni", Q, full.reshape(n, 3)).ravel()  # Qᵀ b
+        full[:] = 0.0
+        full[free] = f.solve(y[free])
+        return np.einsum("nij,nj->ni", Q, full.reshape(n, 3)).ravel()[free]
+
+    return replace(f, solve=solve)
+
+
 # --- the replay ---------------------------------------------------------------------------------
 def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> list[dict]:
     name, _, arg = direction.partition(":")
@@ -495,15 +541,17 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
     model._mixer.reset()
     rtol = model.config.rtol
     # the Galerkin start on the last solutions (newton.SubspaceStart): the plant's, and the rows built on it
-    model.configure_plant(single_precision=name in ("plant", "gcrodr"))  # the plant's settings; double factors
-    if name not in ("plant", "plant-double"):
+    lagged = name in ("async", "warped")  # the plant with the factor of the last solution
+    # the plant's settings; double factors but for the plant's own directions
+    model.configure_plant(single_precision=name in ("plant", "gcrodr") or lagged)
+    if name not in ("plant", "plant-double") and not lagged:
         model.tighten, model.settle = 1.0, None
     if NO_SETTLE:
         model.settle = None
     if TIGHTEN is not None:
         model.tighten = TIGHTEN
     model.subspace = None
-    if name in ("plant", "plant-double") or name.startswith("subspace"):
+    if name in ("plant", "plant-double") or name.startswith("subspace") or lagged:
         model.subspace = SubspaceStart(**SUBSPACE)
         if name == "subspace1":
             model.subspace.steps = 1
@@ -514,7 +562,7 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
     elif arg:
         model.answer = model.answer_test(NODE_MM, POINT_MM, float(arg))
     model.subspace_inner = INNER
-    if "stale" in name:  # every solve starts with the factorisation at hand
+    if "stale" in name or lagged:  # every solve starts with the factorisation at hand
         model._start.fresh = lambda: False  # type: ignore[method-assign]
     recycled = Recycled(RECYCLED)
     obs = model.observers
@@ -525,11 +573,22 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
     for k, p in enumerate(P):
         if isinstance(model.answer, _Tracer):
             model.answer.k = k
+        async_s = 0.0
+        if lagged and k > 0:  # the last solution's factor, made on "another core"
+            a0 = time.process_time()
+            model.tangent(model.x)
+            async_s = time.process_time() - a0
         f0, r0 = model.factorizations, model.residuals
         c0 = time.process_time()
         inner = 0
-        if name in ("plant", "plant-double", "anderson", "rtol", "answer", "stale", "trace") or name.startswith(
-            "subspace"
+        if name == "warped" and k > 0 and model._factor is not None:
+            guess = model._predictor.predict(np.asarray(p, float)) if model.predictor else None
+            to = model.x if guess is None else guess
+            model._factor = warp(model, model._factor, node_rotations(model.mesh, model._factor.x, to))
+        if (
+            lagged
+            or name in ("plant", "plant-double", "anderson", "rtol", "answer", "stale", "trace")
+            or name.startswith("subspace")
         ):
             model.solve(p, warm_start=k > 0)
         elif name == "lbfgs":
@@ -551,6 +610,7 @@ def replay(model: FullModel, P: np.ndarray, ref: np.ndarray, direction: str) -> 
                 "iterations": res.iterations if res is not None else 0,
                 "residuals": model.residuals - r0,
                 "inner": inner,
+                "async_s": async_s,
                 "tip_mm": float(np.linalg.norm(obs["tip"](x) - obs["tip"](xr))),
                 "points_mm": max(float(np.linalg.norm(o(x) - o(xr))) for o in obs.values()),
                 "node_mm": float(np.sqrt(np.max(np.sum((x - xr) ** 2, axis=1)))),
@@ -577,6 +637,7 @@ def summary(direction: str, rows: list[dict], skip: int) -> dict:
         "factorizations": float(np.mean([x["factorizations"] for x in r])),
         "iterations": float(np.mean([x["iterations"] for x in r])),
         "inner": float(np.mean([x["inner"] for x in r])),
+        "async_ms_median": float(np.median([x.get("async_s", 0.0) for x in r]) * 1e3),
         "fresh_fraction": float(np.mean([x["factorizations"] > 0 for x in r])),
         "reuse_steps": len(reuse),
         "reuse_iterations": float(np.mean(reuse)) if reuse else float("nan"),
