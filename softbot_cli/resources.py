@@ -79,7 +79,7 @@ def file_record(path: str | Path) -> dict[str, Any]:
     return {"file": str(p), "sha256": hashlib.sha256(p.read_bytes()).hexdigest()}
 
 
-def calibration_name(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> str:
+def calibration_name(n_modules: int, kinematics: str, robot: str | None = None) -> str:
     """reduced-<n>module.yaml (rigid sections) or reduced-<kinematics>-<n>module.yaml for the
     paper's robot; <robot>-<kinematics>.yaml for the design named `robot`."""
     if robot is not None:
@@ -89,12 +89,12 @@ def calibration_name(n_modules: int, kinematics: str = "rigid", robot: str | Non
     )
 
 
-def user_calibration_path(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> Path:
+def user_calibration_path(n_modules: int, kinematics: str, robot: str | None = None) -> Path:
     """Where `softbot calibrate` writes by default: ./calibration/<calibration_name>."""
     return Path("calibration") / calibration_name(n_modules, kinematics, robot)
 
 
-def calibration_search(n_modules: int, kinematics: str = "rigid", robot: str | None = None) -> list[Path]:
+def calibration_search(n_modules: int, kinematics: str, robot: str | None = None) -> list[Path]:
     """The default calibration files, in the order they are tried (`robot`: a design other than
     the paper's, by name)."""
     return [

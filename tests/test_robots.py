@@ -246,7 +246,7 @@ def test_a_design_has_calibrations_of_its_own() -> None:
     search = calibration_search(1, "rigid", "three-chamber")
     assert [p.name for p in search] == ["three-chamber-rigid.yaml"] * 2
     assert search[0] == Path("calibration/three-chamber-rigid.yaml")
-    assert calibration_search(1)[0] == Path("calibration/reduced-1module.yaml")  # the paper's, unchanged
+    assert calibration_search(1, "rigid")[0] == Path("calibration/reduced-1module.yaml")  # the paper's, unchanged
 
 
 def test_a_calibration_for_another_robot_is_refused(tmp_path: Path) -> None:

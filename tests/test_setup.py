@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 
 import pytest
@@ -131,6 +132,43 @@ def test_the_reduced_kinematics_has_its_own_calibration(tmp_path, monkeypatch):
     bad.write_text(yaml.safe_dump({"young_kpa": 1.0, "settings": {"kinematics": "bendy"}}))
     with pytest.raises(UserError, match="settings.kinematics"):
         read_calibration(bad)
+
+
+def test_every_default_cross_section_kinematics_is_the_one_setting():
+    """Where no command option, run, rig or sweep file says, every entry point takes the
+    cross-sections of DEFAULT_KINEMATICS, so that changing it changes them all."""
+    import typer
+
+    from softbot_cli.calibration.setup import ModelSetup
+    from softbot_cli.calibration.store import DEFAULT_KINEMATICS
+    from softbot_cli.campaigns.sweep_runs import RunSpec
+    from softbot_cli.cli.main import app
+    from softbot_cli.experiment.runner import RunOptions
+    from softbot_cli.plants.simulated import VirtualRigConfig
+
+    options = {}
+
+    def walk(command, path=()):
+        for p in getattr(command, "params", []):
+            if "--reduced-kinematics" in getattr(p, "opts", []):
+                options[" ".join(path)] = p.default.value
+        for name, sub in getattr(command, "commands", {}).items():
+            walk(sub, (*path, name))
+
+    walk(typer.main.get_command(app))
+    assert set(options) == {"run", "calibrate", "simulate", "bench control"}
+    assert set(options.values()) == {DEFAULT_KINEMATICS}
+    fields = {
+        cls: next(f for f in dataclasses.fields(cls) if f.name == name).default
+        for cls, name in (
+            (RunOptions, "reduced_kinematics"),
+            (VirtualRigConfig, "reduced_kinematics"),
+            (RunSpec, "reduced_kinematics"),
+            (ModelSetup, "kinematics"),
+        )
+    }
+    assert set(fields.values()) == {DEFAULT_KINEMATICS}
+    assert controller_setup(1).kinematics == DEFAULT_KINEMATICS
 
 
 def test_the_wheel_lists_every_package_and_maps_the_shipped_data():

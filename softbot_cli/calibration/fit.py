@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from softbot_cli import __version__
-from softbot_cli.calibration.store import robot_record, write_document
+from softbot_cli.calibration.store import DEFAULT_KINEMATICS, robot_record, write_document
 from softbot_cli.errors import ConvergenceError, UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.models.base import FULL_YOUNG_KPA, StaticResult, solve_from_rest
@@ -171,7 +171,7 @@ def calibrate_against_full(
     young0: float = 100.0,
     tol: float = 1e-6,
     progress: Callable[[str], None] | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
     robot: Any = None,
 ) -> tuple[CalibrationResult, dict[str, Any]]:
     """Fit the reduced model's E (rigid or deformable sections) to the full FEM (E = 100 kPa,
@@ -245,7 +245,7 @@ def calibrate_against_full(
 def reduced_model(
     mesh: TetMesh,
     young_kpa: float,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
     frame_spacing: float | None = None,
     **mechanics: Any,
 ) -> ReducedModel | SectionModel:
@@ -299,7 +299,7 @@ def calibrate_against_log(
     max_samples: int = 40,
     tol: float = 1e-6,
     progress: Callable[[str], None] | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
 ) -> tuple[CalibrationResult, dict[str, Any]]:
     """Fit the reduced model's E to the measured tip positions and applied pressures of a logged run.
 

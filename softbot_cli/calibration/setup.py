@@ -32,7 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Any, Literal, cast
 
 from softbot_cli.calibration.mounting import MountedModel, Mounting
-from softbot_cli.calibration.store import KINEMATICS, Calibration, find_calibration
+from softbot_cli.calibration.store import DEFAULT_KINEMATICS, KINEMATICS, Calibration, find_calibration
 from softbot_cli.config import to_dict
 from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH, get_preset, is_preset
@@ -65,7 +65,7 @@ class ModelSetup:
     # reduced only: every element (a plant's, simulate's or bench's model) or hyper-reduced; the
     # controller's is chosen by controller_setup
     controller_model: ControllerModel = "plain"
-    kinematics: str = "rigid"  # reduced only: rigid or deformable ("sections") cross-sections
+    kinematics: str = DEFAULT_KINEMATICS  # reduced only: rigid or deformable ("sections") cross-sections
     basis: tuple[str, ...] = ()  # sections: the section modes (() = the robot size's default)
     geometry: RobotGeometry | None = None  # a robot design's (None: the paper's robot of n_modules)
     # sections, hyper-reduced: a simulated plant's model keeps every section coordinate
@@ -143,7 +143,7 @@ def mesh_spec(mesh: str) -> dict[str, Any] | str:
     return to_dict(get_preset(mesh)) if is_preset(mesh) else str(mesh)
 
 
-def controller_kind(controller_model: str | None, kinematics: str = "rigid") -> ControllerModel:
+def controller_kind(controller_model: str | None, kinematics: str = DEFAULT_KINEMATICS) -> ControllerModel:
     """The controller's reduced model: `controller_model`, or (None) DEFAULT_CONTROLLER_MODEL."""
     if controller_model is None:
         return DEFAULT_CONTROLLER_MODEL.get(kinematics, "plain")  # an unknown kinematics: refused by ModelSetup
@@ -155,7 +155,7 @@ def controller_setup(
     mesh: str | None = None,
     calibration: str | None = None,
     controller_model: str | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
     young_kpa: float | None = None,
     robot: Design | None = None,
 ) -> ModelSetup:
@@ -194,7 +194,7 @@ def model_setup(
     mesh: str | None = None,
     calibration: str | None = None,
     frame_spacing: float | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
     robot: Design | None = None,
     **mechanics: Any,
 ) -> ModelSetup:
@@ -225,7 +225,7 @@ def plant_setup(
     rig_young_kpa: float | None,
     calibration: str | None = None,
     robot: Design | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
     **mechanics: Any,
 ) -> ModelSetup:
     """A simulated plant's robot: the full FEM (virtual rig) or the reduced model (reduced rig:
@@ -249,7 +249,7 @@ def plant_young(
     rig_young_kpa: float | None,
     calibration: str | None = None,
     robot: Design | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
 ) -> tuple[float, str]:
     """(E, source) of a simulated plant's robot (`kind` virtual or reduced; `robot`: a design,
     None: the paper's; `kinematics`: the reduced plant's cross-sections, whose calibration gives E)."""

@@ -17,7 +17,7 @@ import hashlib
 import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Final
 
 import yaml
 
@@ -34,6 +34,10 @@ if TYPE_CHECKING:
 
 # the reduced model's cross-sections: rigid, or deformable (models/reduced/deformable.py)
 KINEMATICS = ("rigid", "sections")
+#: The cross-sections of the controller's and the reduced plant's model where a command, a rig, run
+#: or sweep file does not say (every default of the package is this one). A calibration file
+#: without the setting is rigid: that is the file format's, not this default.
+DEFAULT_KINEMATICS: Final = "rigid"
 IDENTIFIED_KEYS = ("material", "pair_gains", "mounting", "actuators", "provenance")
 #: Keys every calibration file has (`write_calibration`, `identification_document`): a file
 #: without them is cut short or not a calibration.
@@ -259,7 +263,10 @@ def _mounting(p: Path, value: Any) -> Mounting | None:
 
 
 def find_calibration(
-    n_modules: int, path: str | Path | None = None, kinematics: str = "rigid", robot: Design | None = None
+    n_modules: int,
+    path: str | Path | None = None,
+    kinematics: str = DEFAULT_KINEMATICS,
+    robot: Design | None = None,
 ) -> Calibration:
     """The calibration of the `kinematics` reduced model for an `n_modules` robot (the design
     `robot`; None: the paper's): `path`, else the first file of the search path. UserError when
@@ -271,7 +278,7 @@ def find_calibration(
         search = calibration_search(n_modules, kinematics, design)
         found = next((p for p in search if p.is_file()), None)
         if found is None:
-            flag = "" if kinematics == "rigid" else f" --reduced-kinematics {kinematics}"
+            flag = "" if kinematics == DEFAULT_KINEMATICS else f" --reduced-kinematics {kinematics}"
             which = f"--robot {design}" if design else f"--modules {n_modules}"
             raise UserError(
                 f"no calibration for {design or f'{n_modules} module(s)'} (looked in {', '.join(map(str, search))}); "

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from softbot_cli.calibration.store import DEFAULT_KINEMATICS
 from softbot_cli.campaigns.targets import TARGETS, as_dict
 from softbot_cli.experiment.timing import percentiles
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
@@ -196,7 +197,7 @@ def control_bench(
     progress: Progress | None = None,
     rig_repetitions: int = 2,
     robot: Design | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
     config: str | None = None,
 ) -> dict[str, Any]:
     """Both loops on every model for every module count; every field of the JSON output.

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from softbot_cli.calibration.store import DEFAULT_KINEMATICS
 from softbot_cli.campaigns.sweep_file import Axis, Sweep, assign_key
 from softbot_cli.errors import UserError
 
@@ -47,7 +48,7 @@ class RunSpec:
     # the controller's reduced model, hyper or plain: a sweep run's is resolved where the sweep
     # starts (calibration/setup.py controller_setup, as for `softbot run`); None: the resolver's default
     controller_model: str | None = None
-    reduced_kinematics: str = "rigid"  # standalone: its cross-sections, rigid or sections
+    reduced_kinematics: str = DEFAULT_KINEMATICS  # standalone: its cross-sections, rigid or sections
     # a design sweep's point: its robot description (plain data), the file it is written to
     # (absolute; the experiment's `robot`) and its calibration (`calibration`, made by the run
     # against the design's full FEM on `mesh` when it does not exist). young_kpa is then 0: the
@@ -74,6 +75,8 @@ class RunSpec:
             "controller_model": self.controller_model,
             "seed": self.seed,
             **({} if self.robot is None else {"robot": self.robot}),
+            # rigid, the only kinematics before the field: the hashes of those runs stay as they were
+            **({} if self.reduced_kinematics == "rigid" else {"reduced_kinematics": self.reduced_kinematics}),
             **({"reach": True} if self.reach else {}),
         }
         return hashlib.sha256(json.dumps(data, sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -17,18 +17,20 @@ from softbot_cli.errors import SoftbotError
 ERROR_CHARS = 500  # error messages in the index are one line of at most this many characters
 
 # controller models of this worker process and their setups (the models are reset every run)
-_MODELS: dict[tuple[int, str, float, str | None], tuple[Any, Any]] = {}
+_MODELS: dict[tuple[int, str, float, str | None, str], tuple[Any, Any]] = {}
 
 
 def _controller_model(spec: RunSpec, n_modules: int) -> tuple[Any, Any]:
     """(model, setup): `softbot run`'s controller model (calibration/setup.py controller_setup) of
     the spec's kind and mesh, with the spec's E when this process reads another calibration; built
     once per process and kept."""
-    key = (n_modules, spec.mesh, spec.young_kpa, spec.controller_model)
+    key = (n_modules, spec.mesh, spec.young_kpa, spec.controller_model, spec.reduced_kinematics)
     if key not in _MODELS:
         from softbot_cli.calibration.setup import controller_setup
 
-        setup = controller_setup(n_modules, spec.mesh, None, spec.controller_model, young_kpa=spec.young_kpa)
+        setup = controller_setup(
+            n_modules, spec.mesh, None, spec.controller_model, spec.reduced_kinematics, young_kpa=spec.young_kpa
+        )
         _MODELS[key] = (setup.build(), setup)
     return _MODELS[key]
 
@@ -55,7 +57,7 @@ def prepare_design(spec: RunSpec, folder: Path | None = None) -> tuple[str, str]
         design = load_design(robot)
         young0 = design.spec.material.young_kpa
         result, settings = calibrate_against_full(
-            design.geometry.n_modules, spec.mesh, None, young0, 1e-6, None, "rigid", design
+            design.geometry.n_modules, spec.mesh, None, young0, 1e-6, None, spec.reduced_kinematics, design
         )
         cal.parent.mkdir(parents=True, exist_ok=True)
         write_calibration(result, cal, settings, force=True)
@@ -68,7 +70,9 @@ def _design_model(spec: RunSpec, exp: Any, calibration: str | None) -> tuple[Any
     from softbot_cli.robot.description import resolve_design
 
     robot = resolve_design(exp.robot, exp.protocol.modules)
-    return controller_model(exp.protocol.modules, spec.mesh, calibration, spec.controller_model, robot=robot)
+    return controller_model(
+        exp.protocol.modules, spec.mesh, calibration, spec.controller_model, spec.reduced_kinematics, robot=robot
+    )
 
 
 def reach(model: Any, exp: Any, trajectory: str | None, rays: int = 8) -> dict[str, Any]:

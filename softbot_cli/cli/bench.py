@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 
 from softbot_cli.cli.bench_text import plant_text, scaling_text, table2_text
-from softbot_cli.cli.common import ROBOT_HELP, ReducedKinematics, emit, robot_and_modules
+from softbot_cli.cli.common import DEFAULT_REDUCED_KINEMATICS, ROBOT_HELP, ReducedKinematics, emit, robot_and_modules
 from softbot_cli.errors import UserError
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
@@ -241,7 +241,7 @@ def run_control(
     quiet: bool,
     as_json: bool,
     robot: str | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_REDUCED_KINEMATICS.value,
     config: str | None = None,
 ) -> None:
     """`modules` () is the default: 1 and 2, or --robot's module count. `rig_repetitions` None is
@@ -409,10 +409,11 @@ def register(app: typer.Typer) -> None:
             ReducedKinematics,
             typer.Option(
                 "--reduced-kinematics",
-                help="The controller model's cross-sections: rigid (the default) or sections (deformable; "
-                "its calibration and hyper-reduction fit; the emulated rig keeps softbot run's model).",
+                help="The controller model's cross-sections: rigid or sections (deformable; its calibration "
+                "and hyper-reduction fit; the emulated rig keeps softbot run's model); "
+                f"default {DEFAULT_REDUCED_KINEMATICS.value}.",
             ),
-        ] = ReducedKinematics.rigid,
+        ] = DEFAULT_REDUCED_KINEMATICS,
         config: Annotated[
             str | None,
             typer.Option(

@@ -7,7 +7,14 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot_cli.cli.common import KINEMATICS_HELP, ROBOT_HELP, ReducedKinematics, emit, robot_and_modules
+from softbot_cli.cli.common import (
+    DEFAULT_REDUCED_KINEMATICS,
+    KINEMATICS_HELP,
+    ROBOT_HELP,
+    ReducedKinematics,
+    emit,
+    robot_and_modules,
+)
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 
 
@@ -43,7 +50,7 @@ def register(app: typer.Typer) -> None:
         young0: Annotated[Optional[float], typer.Option("--young0", help="Starting E, kPa.")] = None,
         reduced_kinematics: Annotated[
             ReducedKinematics, typer.Option("--reduced-kinematics", help=KINEMATICS_HELP)
-        ] = ReducedKinematics.rigid,
+        ] = DEFAULT_REDUCED_KINEMATICS,
         tol: Annotated[float, typer.Option("--tol", help="Stop when the relative change of E is below this.")] = 1e-6,
         force: Annotated[bool, typer.Option("--force", help="Replace the calibration file if it exists.")] = False,
         as_json: Annotated[bool, typer.Option("--json", help="One JSON object on stdout.")] = False,

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import typer
 
+from softbot_cli.calibration.store import DEFAULT_KINEMATICS
 from softbot_cli.errors import UserError
 
 if TYPE_CHECKING:
@@ -41,9 +42,11 @@ class ReducedKinematics(str, Enum):
     sections = "sections"
 
 
+DEFAULT_REDUCED_KINEMATICS = ReducedKinematics(DEFAULT_KINEMATICS)
 KINEMATICS_HELP = (
-    "The reduced model's cross-sections: rigid (the paper's beam, the default) or sections "
-    "(deformable cross-sections, no Poisson locking; its own calibration, reduced-sections-<n>module.yaml)."
+    "The reduced model's cross-sections: rigid (the paper's beam) or sections (deformable "
+    "cross-sections, no Poisson locking; its own calibration, reduced-sections-<n>module.yaml); "
+    f"default {DEFAULT_KINEMATICS}."
 )
 
 JsonOpt = typer.Option(False, "--json", help="Print one JSON object on stdout and nothing else.")

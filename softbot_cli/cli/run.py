@@ -9,7 +9,14 @@ from typing import Annotated, Optional
 
 import typer
 
-from softbot_cli.cli.common import ADDRESS_HELP, KINEMATICS_HELP, Backend, ReducedKinematics, emit
+from softbot_cli.cli.common import (
+    ADDRESS_HELP,
+    DEFAULT_REDUCED_KINEMATICS,
+    KINEMATICS_HELP,
+    Backend,
+    ReducedKinematics,
+    emit,
+)
 from softbot_cli.paper_results import PAPER, paper_median
 
 
@@ -140,7 +147,7 @@ def register(app: typer.Typer) -> None:
         ] = None,
         reduced_kinematics: Annotated[
             ReducedKinematics, typer.Option("--reduced-kinematics", help=KINEMATICS_HELP)
-        ] = ReducedKinematics.rigid,
+        ] = DEFAULT_REDUCED_KINEMATICS,
         no_progress: Annotated[bool, typer.Option("--no-progress", help="No progress line on stderr.")] = False,
         live: Annotated[
             bool,

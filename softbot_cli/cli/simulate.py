@@ -10,6 +10,7 @@ from typing import Annotated, Optional
 import typer
 
 from softbot_cli.cli.common import (
+    DEFAULT_REDUCED_KINEMATICS,
     KINEMATICS_HELP,
     ROBOT_HELP,
     ReducedKinematics,
@@ -64,7 +65,7 @@ def register(app: typer.Typer) -> None:
         ] = None,
         reduced_kinematics: Annotated[
             ReducedKinematics, typer.Option("--reduced-kinematics", help=KINEMATICS_HELP)
-        ] = ReducedKinematics.rigid,
+        ] = DEFAULT_REDUCED_KINEMATICS,
         no_gravity: Annotated[bool, typer.Option("--no-gravity", help="Switch gravity off.")] = False,
         max_pressure: Annotated[float, typer.Option("--max-pressure", help="Pressure limit, kPa.")] = 250.0,
         solver: Annotated[

@@ -21,6 +21,7 @@ from typing import Any
 
 from softbot_cli import __version__
 from softbot_cli.calibration.setup import ModelSetup, controller_setup
+from softbot_cli.calibration.store import DEFAULT_KINEMATICS
 from softbot_cli.config import to_dict
 from softbot_cli.errors import RuntimeFault, UserError
 from softbot_cli.experiment.loop import ControlLoop
@@ -58,7 +59,7 @@ class RunOptions:
     mesh: str | None = None  # the controller model's mesh (None: the mesh its calibration was made on)
     calibration: str | None = None  # the controller model's calibration file (None: the search path)
     controller_model: str | None = None  # hyper or plain (None: calibration/setup.py's default)
-    reduced_kinematics: str = "rigid"  # its cross-sections: rigid or deformable ("sections"; calibration/setup.py)
+    reduced_kinematics: str = DEFAULT_KINEMATICS  # its cross-sections: rigid or deformable ("sections")
     progress: bool = True
     log_dir: Path = Path("logs")
     command: list[str] = field(default_factory=lambda: list(sys.argv))
@@ -98,7 +99,7 @@ def controller_model(
     mesh: str | None = None,
     calibration: str | None = None,
     kind: str | None = None,
-    kinematics: str = "rigid",
+    kinematics: str = DEFAULT_KINEMATICS,
     robot: Design | None = None,
 ):
     """The controller's model (docs/design.md §10) and its setup (calibration/setup.py

@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from softbot_cli.calibration.setup import plant_setup
+from softbot_cli.calibration.store import DEFAULT_KINEMATICS
 from softbot_cli.config import check, to_dict
 from softbot_cli.mesh.presets import EXPERIMENT_MESH
 from softbot_cli.mesh.resolve import resolve_mesh
@@ -55,7 +56,7 @@ class VirtualRigConfig:
     # the reduced plant's cross-sections: rigid (the plain beam-reduced model) or deformable
     # (`sections`: the hyper-reduced deformable-section model at its calibration's E, fitted with
     # this rig's material and efficiencies on first use); the virtual rig ignores it
-    reduced_kinematics: Literal["rigid", "sections"] = "rigid"
+    reduced_kinematics: Literal["rigid", "sections"] = DEFAULT_KINEMATICS
 
     def __post_init__(self) -> None:
         check(self.young_kpa is None or 0 < self.young_kpa <= 1e6, "young_kpa", "must be in (0, 1e6] kPa")
