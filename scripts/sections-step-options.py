@@ -9,6 +9,7 @@ tests.
     python scripts/sections-step-options.py basis affine,anticlastic,chambers,pod3
     python scripts/sections-step-options.py lagged                  # linearised with the previous step's tangent
     python scripts/sections-step-options.py subspace                # the controller's model (subspace.py)
+    python scripts/sections-step-options.py subspace-tolerance 1e-4 # its ECSW fits stopped at another residual
 
 `lagged` linearises each step with the exact tangent of the previous equilibrium (what a tangent
 made on another core while the next step runs would give) and leaves that tangent's own cost out
@@ -35,6 +36,7 @@ from softbot_cli.campaigns.controlbench import _ModelEcho  # noqa: E402
 from softbot_cli.experiment.loop import ControlLoop  # noqa: E402
 from softbot_cli.experiment.protocol import Target, make_controller  # noqa: E402
 from softbot_cli.models.reduced import deformable_step as ds  # noqa: E402
+from softbot_cli.models.reduced import subspace  # noqa: E402
 from softbot_cli.models.reduced.deformable_hyper import TRAINING, HyperSectionModel  # noqa: E402
 from softbot_cli.models.reduced.hyper import cache_dir  # noqa: E402
 
@@ -75,6 +77,11 @@ def build(option: str, value: str | None):
     shipped = HyperSectionModel(mesh, setup.mechanics, basis=setup.basis or None, cache=cache_dir())
     if option == "subspace":
         return setup.build(mesh), shipped
+    if option == "subspace-tolerance":  # trained on first use, cached under its own key
+        shipped = setup.build(mesh)
+        subspace.TOLERANCE = dict.fromkeys(subspace.TOLERANCE, float(value or 0))
+        model = subspace.SubspaceSectionModel(mesh, setup.mechanics, basis=setup.basis or None, cache=cache_dir())
+        return model, shipped
     model = HyperSectionModel(mesh, setup.mechanics, basis=basis, training=training, cache=cache_dir())
     return model, shipped
 
@@ -103,7 +110,7 @@ def closed_loop(model, lagged: _Lagged | None) -> tuple[np.ndarray, np.ndarray]:
 def main() -> int:
     numba.set_num_threads(1)
     option, value = sys.argv[1], (sys.argv[2] if len(sys.argv) > 2 else None)
-    if option not in ("shipped", "tolerance", "basis", "lagged", "subspace"):
+    if option not in ("shipped", "tolerance", "basis", "lagged", "subspace", "subspace-tolerance"):
         raise SystemExit(__doc__)
     model, shipped = build(option, value)
     tips = [
@@ -120,6 +127,7 @@ def main() -> int:
         "value": value,
         "coordinates": int(model.n_dofs),
         "elements": int(len(model.reduction.elements)),
+        **{k: int(len(getattr(model.reduction, k))) for k in ("fibers", "triangles") if hasattr(model.reduction, k)},
         "step_cpu_ms": {"median": float(np.median(cpu)), "p99": float(np.percentile(cpu, 99))},
         "per_step": {k: (model.step_counts[k] - counts0[k]) / STEPS for k in counts0},
         "tip_error_mm_median": float(np.median(err)),
