@@ -12,7 +12,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -82,8 +81,9 @@ def main() -> None:
         a.copy_summaries.mkdir(parents=True, exist_ok=True)
         for p in logs:
             s = p.with_suffix(".json")
-            if s.is_file() and s.stat().st_size:
-                shutil.copy(s, a.copy_summaries / f"{p.parent.name}-{s.name}")
+            if s.is_file() and s.stat().st_size:  # paths under the checkout written relative to it
+                doc = relative(json.loads(s.read_text()), str(Path.cwd()) + "/")
+                (a.copy_summaries / f"{p.parent.name}-{s.name}").write_text(json.dumps(doc, indent=1) + "\n")
     print(f"{a.out}: {len(entries)} logs")
 
 
