@@ -48,7 +48,7 @@ class RunSpec:
     # the controller's reduced model, hyper or plain: a sweep run's is resolved where the sweep
     # starts (calibration/setup.py controller_setup, as for `softbot run`); None: the resolver's default
     controller_model: str | None = None
-    reduced_kinematics: str = DEFAULT_KINEMATICS  # standalone: its cross-sections, rigid or sections
+    reduced_kinematics: str = DEFAULT_KINEMATICS  # the controller model's cross-sections, rigid or sections
     # a design sweep's point: its robot description (plain data), the file it is written to
     # (absolute; the experiment's `robot`) and its calibration (`calibration`, made by the run
     # against the design's full FEM on `mesh` when it does not exist). young_kpa is then 0: the
