@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from softbot_cli.errors import UserError
-from softbot_cli.models.base import solve_ramped
+from softbot_cli.models.base import solve_from_rest
 from softbot_cli.models.full import FullModel
 from softbot_cli.models.loadcases import calibration_cases
 from softbot_cli.models.reduced.deformable import SectionModel
@@ -90,11 +90,7 @@ def test_deformable_sections_free_the_model_of_locking(mesh1, learned):
     cfg = MechanicsConfig(young_kpa=100.0)
     full, rigid = FullModel(mesh1, cfg), ReducedModel(mesh1, cfg)
     for name, p in calibration_cases(1).items():
-        tips = []
-        for m in (full, rigid, learned):
-            m.reset()
-            m.system.set_pressures(np.zeros_like(p))
-            tips.append(solve_ramped(m, p).tip)
+        tips = [solve_from_rest(m, p).tip for m in (full, rigid, learned)]
         assert np.linalg.norm(tips[1] - tips[0]) > 3.0, name
         assert np.linalg.norm(tips[2] - tips[0]) < 0.2, name
 

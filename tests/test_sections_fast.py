@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot_cli.models.base import solve_ramped
+from softbot_cli.models.base import solve_from_rest
 from softbot_cli.models.reduced.deformable import SectionModel
 from softbot_cli.models.reduced.deformable_hyper import HyperSectionModel
 from softbot_cli.models.reduced.deformable_step import BandTangent
@@ -63,10 +63,7 @@ def test_every_element_at_weight_one_is_the_plain_model(plain, whole):
     ref = plain._evaluate(s, True)
     assert _relative(whole.fast_residual(s), ref.rho) <= 1e-9
     assert _relative(whole.fast_tangent_matrix(s), ref.T) <= 1e-9
-    for m in (plain, whole):
-        m.reset()
-        m.system.set_pressures(np.zeros(3))
-    r_plain, r_fast = (solve_ramped(m, [100.0, 0.0, 0.0]) for m in (plain, whole))
+    r_plain, r_fast = (solve_from_rest(m, [100.0, 0.0, 0.0]) for m in (plain, whole))
     assert r_fast.converged and np.linalg.norm(r_fast.tip - r_plain.tip) < 1e-8
     wa, wb = plain.linearization(), whole.linearization()
     assert _relative(wb.W_ea, wa.W_ea) <= 1e-8 and _relative(wb.W_aa, wa.W_aa) <= 1e-8

@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from softbot_cli.models.base import solve_ramped
+from softbot_cli.models.base import solve_from_rest
 from softbot_cli.models.loadcases import calibration_cases
 from softbot_cli.models.reduced.deformable import SectionModel
 from softbot_cli.models.reduced.deformable_hyper import (
@@ -52,10 +52,7 @@ def test_every_element_at_weight_one_is_the_plain_model(mesh1, plain):
     a, b = plain._evaluate(s, True), h._evaluate(s, True)
     assert np.abs(b.rho - a.rho).max() <= 1e-9 * np.abs(a.rho).max()
     assert np.abs(b.T - a.T).max() <= 1e-9 * np.abs(a.T).max()
-    for m in (plain, h):
-        m.reset()
-        m.system.set_pressures(np.zeros(3))
-    r_plain, r_hyper = (solve_ramped(m, [100.0, 0.0, 0.0]) for m in (plain, h))
+    r_plain, r_hyper = (solve_from_rest(m, [100.0, 0.0, 0.0]) for m in (plain, h))
     assert np.linalg.norm(r_hyper.tip - r_plain.tip) < 1e-8
     assert np.abs(r_hyper.x - r_plain.x).max() < 1e-8  # the mesh's positions from the full mapping
     da, db = plain.load_sensitivities()["tip"], h.load_sensitivities()["tip"]
@@ -140,11 +137,7 @@ def test_an_ecsw_fit_follows_the_plain_model_with_few_elements(mesh1, plain, tmp
     h = HyperSectionModel(mesh1, config, basis=BASIS, reduction=red)
     ref = SectionModel(mesh1, config, basis=BASIS)
     for name, p in calibration_cases(1).items():
-        tips = []
-        for m in (ref, h):
-            m.reset()
-            m.system.set_pressures(np.zeros(3))
-            tips.append(solve_ramped(m, p).tip)
+        tips = [solve_from_rest(m, p).tip for m in (ref, h)]
         assert np.linalg.norm(tips[1] - tips[0]) < 0.05, name  # of tip motions of 5–20 mm
 
 
@@ -161,11 +154,7 @@ def test_a_two_module_fit_follows_the_plain_model(mesh2, tmp_path):
     assert np.all(np.bincount(block[red.elements], minlength=red.info["blocks"]) > 0)
     assert len(red.elements) < 0.25 * len(mesh2.tets)
     for name, p in calibration_cases(2, mesh2.n_pairs).items():
-        tips = []
-        for m in (ref, h):
-            m.reset()
-            m.system.set_pressures(np.zeros(mesh2.n_pairs))
-            tips.append(solve_ramped(m, p).tip)
+        tips = [solve_from_rest(m, p).tip for m in (ref, h)]
         assert np.linalg.norm(tips[1] - tips[0]) < 0.05, name
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from softbot_cli.fem.elements import rest_data
-from softbot_cli.models.base import solve_ramped
+from softbot_cli.models.base import solve_from_rest, solve_ramped
 from softbot_cli.models.reduced.deformable import SectionModel
 from softbot_cli.models.reduced.deformable_hyper import HyperSectionModel, sampled_body
 from softbot_cli.models.reduced.hyper import SHIPPED, HyperReduction, TrainingSet
@@ -69,10 +69,7 @@ def test_the_whole_basis_at_weight_one_is_the_plain_model(plain, whole):
         m.system.set_pressures(PRESSURES)
     B, _ = whole.subspace.jacobian(z)
     assert _relative(whole._z_residual(z), B.T @ plain._evaluate(state, False).rho) <= 1e-9
-    for m in (plain, whole):
-        m.reset()
-        m.system.set_pressures(np.zeros(3))
-    r_plain, r_sub = (solve_ramped(m, [100.0, 0.0, 60.0]) for m in (plain, whole))
+    r_plain, r_sub = (solve_from_rest(m, [100.0, 0.0, 60.0]) for m in (plain, whole))
     assert r_sub.converged and np.linalg.norm(r_sub.tip - r_plain.tip) < 1e-8
     wa, wb = plain.linearization(), whole.linearization()
     assert _relative(wb.W_ea, wa.W_ea) <= 1e-8 and _relative(wb.W_aa, wa.W_aa) <= 1e-8
