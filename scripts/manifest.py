@@ -74,15 +74,16 @@ def main() -> None:
     ap.add_argument("--copy-summaries", type=Path, default=None, help="also copy each run's JSON summary here")
     a = ap.parse_args()
     logs = sorted(p for d in a.dirs for p in d.glob("*.mcap"))
-    entries = [relative(entry(p), str(Path.cwd()) + "/") for p in logs]
+    root = str(Path.cwd()) + "/"  # paths under the checkout are written relative to it
+    entries = [relative(entry(p), root) for p in logs]
     a.out.parent.mkdir(parents=True, exist_ok=True)
     a.out.write_text(json.dumps({"logs": entries}, indent=1) + "\n")
     if a.copy_summaries:
         a.copy_summaries.mkdir(parents=True, exist_ok=True)
         for p in logs:
             s = p.with_suffix(".json")
-            if s.is_file() and s.stat().st_size:  # paths under the checkout written relative to it
-                doc = relative(json.loads(s.read_text()), str(Path.cwd()) + "/")
+            if s.is_file() and s.stat().st_size:
+                doc = relative(json.loads(s.read_text()), root)
                 (a.copy_summaries / f"{p.parent.name}-{s.name}").write_text(json.dumps(doc, indent=1) + "\n")
     print(f"{a.out}: {len(entries)} logs")
 

@@ -88,6 +88,7 @@ import scipy.linalg
 import scipy.sparse as sp
 
 from softbot_cli.errors import ConvergenceError
+from softbot_cli.fem.tet import tet_rest
 from softbot_cli.logs.mcap import read_log
 from softbot_cli.models.full import FullModel
 from softbot_cli.numerics.newton import AndersonMixer, NewtonResult, SubspaceStart, energy_search
@@ -500,21 +501,14 @@ def node_rotations(mesh, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
     """(N, 3, 3): each node's rotation from x_from to x_to, the polar part of the volume-weighted
     mean deformation gradient between the two over the node's tetrahedra."""
     tets = mesh.tets
-
-    def edges(x):
-        return np.stack([x[tets[:, k]] - x[tets[:, 0]] for k in (1, 2, 3)], axis=2)  # (E, 3, 3)
-
-    D0 = edges(x_from)
-    F = edges(x_to) @ np.linalg.inv(D0)
-    w = np.abs(np.linalg.det(D0))[:, None, None] * F
+    ref = tet_rest(x_from, tets)  # ∂N_a/∂X and volumes at x_from
+    F = np.einsum("eai,eaj->eij", x_to[tets], ref.grad) * ref.volume[:, None, None]
     node_F = np.zeros((mesh.n_nodes, 3, 3))
-    for k in range(4):
-        np.add.at(node_F, tets[:, k], w)
+    for k in range(tets.shape[1]):
+        np.add.at(node_F, tets[:, k], F)
     U, _, Vt = np.linalg.svd(node_F)
-    R = U @ Vt
-    flip = np.linalg.det(R) < 0
-    U[flip, :, 2] *= -1
-    return np.where(flip[:, None, None], U @ Vt, R)
+    U[np.linalg.det(U @ Vt) < 0, :, 2] *= -1  # a rotation, not a reflection
+    return U @ Vt
 
 
 def warp(model: FullModel, f, Q: np.ndarray):

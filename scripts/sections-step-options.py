@@ -74,14 +74,14 @@ def build(option: str, value: str | None):
         training = replace(training, tolerance=float(value or 0))
     elif option == "basis":
         basis = tuple((value or "").split(","))
-    shipped = HyperSectionModel(mesh, setup.mechanics, basis=setup.basis or None, cache=cache_dir())
-    if option == "subspace":
-        return setup.build(mesh), shipped
-    if option == "subspace-tolerance":  # trained on first use, cached under its own key
+    if option == "subspace-tolerance":  # against the shipped subspace model; trained on first use, cached
         shipped = setup.build(mesh)
         subspace.TOLERANCE = dict.fromkeys(subspace.TOLERANCE, float(value or 0))
         model = subspace.SubspaceSectionModel(mesh, setup.mechanics, basis=setup.basis or None, cache=cache_dir())
         return model, shipped
+    shipped = HyperSectionModel(mesh, setup.mechanics, basis=setup.basis or None, cache=cache_dir())
+    if option == "subspace":
+        return setup.build(mesh), shipped
     model = HyperSectionModel(mesh, setup.mechanics, basis=basis, training=training, cache=cache_dir())
     return model, shipped
 
